@@ -91,7 +91,7 @@ def node_name(namespace, name):
 
 def parent_namespace(namespace):
     """
-    The namespace one level up: ``/hand/thumb`` -> ``/hand``, ``/thumb`` -> ``/``.
+    Return the namespace one level up: ``/hand/thumb`` -> ``/hand``, ``/thumb`` -> ``/``.
 
     A controller runs in ``<ns>/<finger>``; its hand-level topics live in ``<ns>``.
     """
@@ -103,13 +103,13 @@ def parent_namespace(namespace):
 
 
 def last_token(namespace):
-    """The last token of a namespace (``/hand/thumb`` -> ``thumb``), '' for the root."""
+    """Return the last token of a namespace (``/hand/thumb`` -> ``thumb``), '' for the root."""
     return namespace.rstrip('/').rsplit('/', 1)[-1]
 
 
 def default_sim_bus(namespace):
     """
-    The shared-memory sim bus name of the hand in ``namespace``.
+    Return the shared-memory sim bus name of the hand in ``namespace``.
 
     ``/hand`` keeps ``tcp_muscle_sim``; any other namespace gets its own bus
     (``/left_hand`` -> ``tcp_muscle_sim_left_hand``, ``/robot/hand`` ->
