@@ -10,6 +10,7 @@ API (all a finger needs)::
 
     loop = FingerLoop(load_finger_config('config/hbs2_hand.yaml', 'index'))
     loop.set_setpoint(0.07)              # raises SetpointError with the reason
+    loop.follow(profile, start_s)        # a ForceProfile (core.trajectory) from start_s on
     u_v2 = loop.on_sample(measured_n, stamp_s, received_s)   # one step per sample
     loop.set_enabled(False)              # -> 0.0: publish it now; later steps give 0
     loop.set_estop(True)                 # -> 0.0; latched, setpoint forgotten
@@ -32,6 +33,16 @@ Rules the loop enforces (the node documents them to users):
   nothing winds up. Otherwise the configured law's output, in ``[0, ceiling]``.
 * **Setpoints** hold until replaced. NaN, +-inf, negative values and values above
   ``max_force_n`` are refused, and so is any setpoint while the e-stop is latched.
+* **Trajectories** (:meth:`follow`, a :class:`~tcp_muscle_control.core.trajectory.
+  ForceProfile`): from its start time the target is the profile interpolated at each
+  sample's stamp, then its last point, held. A setpoint or a newer trajectory replaces it.
+  The checks of setpoints apply to every point, and the whole profile is refused or kept.
+* **Target and settled.** The target of a step is the setpoint or the trajectory's value at
+  the sample stamp (:attr:`setpoint_n` holds it). The finger is settled when the error has
+  stayed within ``settle_band_n`` for ``settle_dwell_s`` of sample time while the target
+  stood still (:class:`~tcp_muscle_control.core.trajectory.SettleMonitor`); every accepted
+  target clears it, and it is never set while stale, faulted, disabled or e-stopped.
+  :meth:`mode` names the state (:data:`~tcp_muscle_control.core.trajectory.MODES`).
 * **E-stop.** :meth:`set_estop` (True) latches 0 V**2 and forgets the setpoint; releasing
   does not restore it: a new setpoint must be sent.
 * **Stale measurement.** :meth:`check_stale` reports a fault when no sample was received for
@@ -54,7 +65,10 @@ import math
 from typing import Dict, Optional
 
 from tcp_muscle_control.core.config import controller_values, FingerConfig
-from tcp_muscle_control.core.params import FINGERS, ParameterError
+from tcp_muscle_control.core.params import ParameterError
+from tcp_muscle_control.core.trajectory import (DISABLED, ESTOP, FAULT, force_problem, IDLE,
+                                                names_problem, SETTLED, SettleMonitor, STALE,
+                                                Track, TRACKING, TrajectoryError)
 
 # Diagnostic levels, numerically those of diagnostic_msgs/DiagnosticStatus.
 OK = 0
@@ -78,30 +92,32 @@ class SetpointError(ValueError):
         self.reason = reason
 
 
-def joint_setpoints_problem(names, efforts):
+def joint_setpoints_problem(names, efforts, limits_n=None):
     """
-    Return why a hand-level ``/hand/force_setpoints`` message must be refused, or None.
+    Return why a hand-level ``<ns>/force_setpoints`` message must be refused, or None.
 
     The whole message is refused (by every finger) when a name is not a finger, a name
-    repeats, ``efforts`` does not match ``names`` in length, or any effort is NaN, infinite or
-    negative: a grasp is never half applied for those. Each finger then checks its own value
-    against its ``max_force_n`` in :meth:`FingerLoop.set_setpoint`.
+    repeats, ``efforts`` does not match ``names`` in length, or any effort is NaN, infinite,
+    negative or above the ``max_force_n`` of its finger where that is known (``limits_n``):
+    a grasp is never half applied for those. Each finger checks its own value against its
+    own ``max_force_n`` in :meth:`FingerLoop.set_setpoint` in any case.
 
     :param names: the JointState's ``name``.
     :param efforts: the JointState's ``effort``, N.
+    :param limits_n: ``{finger: max_force_n}`` of the fingers whose limit is known.
     """
     names = list(names)
     efforts = list(efforts)
-    unknown = [n for n in names if n not in FINGERS]
-    if unknown:
-        return f'unknown finger name(s) {", ".join(map(repr, unknown))}'
-    if len(set(names)) != len(names):
-        return 'repeated finger names'
+    limits_n = limits_n or {}
+    problem = names_problem(names)
+    if problem:
+        return problem
     if len(efforts) != len(names):
         return f'{len(names)} names but {len(efforts)} efforts'
     for name, value in zip(names, efforts):
-        if not math.isfinite(value) or value < 0.0:
-            return f'effort {value!r} for {name} is not a finite force >= 0'
+        problem = force_problem(name, value, limits_n.get(name))
+        if problem:
+            return problem.replace('force ', 'effort ', 1)
     return None
 
 
@@ -132,6 +148,15 @@ class FingerLoop:
         self._pending: Optional[FingerConfig] = None
         self.controller = config.make_controller()
         self.setpoint_n: Optional[float] = None
+        # The running trajectory (None: the setpoint holds), what set the target and when.
+        self.track: Optional[Track] = None
+        self.target_source = 'none'
+        self.target_stamp_s: Optional[float] = None
+        self.settle = SettleMonitor(config.values['settle_band_n'],
+                                    config.values['settle_dwell_s'])
+        self._last_bad_output_s: Optional[float] = None
+        self._status_key = None
+        self._status_s: Optional[float] = None
         self.enabled = True
         self.estopped = False
         self.stale = False
@@ -193,10 +218,11 @@ class FingerLoop:
         new = controller_values(merged, context)
         if new['finger'] != current.values['finger']:
             raise ParameterError(f"{context}: parameter 'finger' is read-only")
-        if self.setpoint_n is not None and self.setpoint_n > new['max_force_n']:
+        highest = self.highest_target_n()
+        if highest is not None and highest > new['max_force_n']:
             raise ParameterError(
                 f"{context}: parameter 'max_force_n': got {new['max_force_n']!r}, below the "
-                f'active setpoint {self.setpoint_n!r} N; send a lower setpoint first')
+                f'active setpoint {highest!r} N; send a lower setpoint first')
         self._pending = FingerConfig(self.finger, new)
         return self._pending
 
@@ -205,17 +231,28 @@ class FingerLoop:
             return
         self._config, self._pending = self._pending, None
         self.controller = self._config.make_controller()
+        self.settle.band_n = self._config.values['settle_band_n']
+        self.settle.dwell_s = self._config.values['settle_dwell_s']
         if self._active is not None:
             self.controller.bumpless_transfer(self._active[2], self._active[0],
                                               self._active[1])
 
     # ----------------------------------------------------------------- commands
 
-    def set_setpoint(self, force_n):
+    def highest_target_n(self):
+        """Return the highest target still to come (setpoint, or the trajectory's), N."""
+        values = [] if self.setpoint_n is None else [self.setpoint_n]
+        if self.track is not None:
+            values += list(self.track.values_n)
+        return max(values) if values else None
+
+    def set_setpoint(self, force_n, stamp_s=None):
         """
-        Accept a setpoint, held until replaced.
+        Accept a setpoint, held until replaced; it ends a running trajectory.
 
         :param force_n: desired force, N.
+        :param stamp_s: what identifies the command (its header stamp or receive time), s;
+            reported as ``target_stamp``.
         :return: the setpoint as a float.
         :raises SetpointError: for NaN, +-inf, negative, above ``max_force_n``, or while the
             e-stop is latched; the current setpoint is kept.
@@ -237,12 +274,59 @@ class FingerLoop:
             return self._refuse('e-stop latched: setpoint refused until released')
         self.setpoint_n = value
         self.counts['setpoints'] += 1
+        self._new_target(None, 'setpoint', stamp_s)
         return value
 
-    def _refuse(self, reason):
-        self.counts['rejected_setpoints'] += 1
+    def follow(self, profile, start_s, stamp_s=None):
+        """
+        Follow this finger's part of a :class:`~tcp_muscle_control.core.trajectory.ForceProfile`.
+
+        The caller has run the whole-message check (``parse_profile``); here the finger's
+        own limit and the e-stop are checked, on every point.
+
+        :param profile: the profile; a profile without this finger changes nothing.
+        :param start_s: absolute start time, s, on the clock of the sample stamps.
+        :param stamp_s: what identifies the command (default ``start_s``), s.
+        :return: the :class:`~tcp_muscle_control.core.trajectory.Track`, or None when the
+            profile does not list this finger.
+        :raises TrajectoryError: above ``max_force_n`` or while the e-stop is latched; the
+            current target is kept.
+        """
+        if self.finger not in profile.fingers:
+            return None
+        values = profile.values(self.finger)
+        limit = self.config.max_force_n
+        for i, value in enumerate(values):
+            reason = force_problem(self.finger, value, limit)
+            if reason:
+                return self._refuse(f'trajectory point {i}: {reason}', TrajectoryError)
+        if self.estopped:
+            return self._refuse('e-stop latched: trajectory refused until released',
+                                TrajectoryError)
+        prior = self.setpoint_n
+        if prior is not None:
+            start_n = prior
+        elif self.last_measured_n is not None:
+            start_n = min(max(self.last_measured_n, 0.0), limit)
+        else:
+            start_n = 0.0
+        track = Track(start_s, profile.times_s, values, prior_n=prior, from_n=start_n)
+        self.counts['trajectories'] += 1
+        self._new_target(track, 'trajectory', start_s if stamp_s is None else stamp_s)
+        return track
+
+    def _new_target(self, track, source, stamp_s):
+        self.track = track
+        self.target_source = source
+        self.target_stamp_s = None if stamp_s is None else float(stamp_s)
+        self.counts['targets'] += 1
+        self.settle.reset()
+
+    def _refuse(self, reason, error=SetpointError):
+        self.counts['rejected_trajectories' if error is TrajectoryError
+                    else 'rejected_setpoints'] += 1
         self.last_fault = reason
-        raise SetpointError(reason)
+        raise error(reason)
 
     def set_enabled(self, enabled):
         """
@@ -269,6 +353,8 @@ class FingerLoop:
         if not self.estopped:
             return None
         self.setpoint_n = None
+        self.track = None
+        self.target_source = 'none'
         self._zero()
         return 0.0
 
@@ -297,6 +383,7 @@ class FingerLoop:
         self.controller.reset()
         self._active = None
         self.last_u_v2 = 0.0
+        self.settle.reset()
 
     # ----------------------------------------------------------------- the step
 
@@ -333,9 +420,20 @@ class FingerLoop:
             self.stale = False
             self.counts['stale_recoveries'] += 1
         self._apply_pending()
+        if self.track is not None:
+            self.setpoint_n = self.track.value(stamp)
         u = self._step(measured_n, received)
         self.last_u_v2 = u
+        self._update_settle(stamp)
         return u
+
+    def _update_settle(self, stamp_s):
+        driven = (self.setpoint_n is not None and self.enabled and not self.estopped
+                  and self._active is not None)
+        still = self.track is None or self.track.stationary(stamp_s)
+        error = (math.nan if not driven or self.last_measured_n is None
+                 else self.setpoint_n - self.last_measured_n)
+        self.settle.update(stamp_s, error, still, driven)
 
     def _step(self, measured_n, now_s):
         try:
@@ -354,6 +452,7 @@ class FingerLoop:
             return 0.0
         u = float(self.controller.step(self.setpoint_n, measured))
         if not (math.isfinite(u) and u >= 0.0):
+            self._last_bad_output_s = now_s
             self._fault(f'controller output {u!r} is invalid: output 0', now_s)
             self._zero()
             return 0.0
@@ -447,8 +546,96 @@ class FingerLoop:
             'sample_rate_hz': f'{rate:.2f}',
             'nominal_rate_hz': f'{1.0 / cfg.period_s:.2f}',
             'last_fault': self.last_fault or 'none',
+            'mode': self.mode(now),
+            'source': self.target_source,
         }
         for key in ('samples', 'missed_samples', 'dropped_samples', 'bad_measurements',
-                    'rejected_setpoints', 'stale_events'):
+                    'rejected_setpoints', 'rejected_trajectories', 'stale_events'):
             values[key] = str(self.counts[key])
         return LoopStatus(level, message, values)
+
+    # ----------------------------------------------------------------- planner status
+
+    def mode(self, now_s):
+        """
+        Return the finger's mode at ``now_s``: one of ``core.trajectory.MODES``.
+
+        ``estop``, then ``stale`` (no sample within the stale timeout), ``fault`` (a
+        non-finite measurement or controller output in the last :data:`RECENT_S`),
+        ``disabled``, ``idle`` (no target: 0 V**2), ``settled``, else ``tracking``.
+        """
+        now = float(now_s)
+
+        def recent(t):
+            return t is not None and now - t <= RECENT_S
+
+        if self.estopped:
+            return ESTOP
+        if self.stale:
+            return STALE
+        if recent(self._last_bad_measure_s) or recent(self._last_bad_output_s):
+            return FAULT
+        if not self.enabled:
+            return DISABLED
+        if self.setpoint_n is None:
+            return IDLE
+        return SETTLED if self.settle.settled else TRACKING
+
+    def planner_status(self, now_s):
+        """
+        Return the ``<ns>/force_status`` content of this finger as a :class:`LoopStatus`.
+
+        ``message`` is the mode; ``level`` OK (idle, tracking, settled), WARN (disabled,
+        estop) or ERROR (stale, fault). The keys are documented in doc/planner_interface.md.
+        """
+        mode = self.mode(now_s)
+        level = {ESTOP: WARN, DISABLED: WARN, STALE: ERROR, FAULT: ERROR}.get(mode, OK)
+        target = self.setpoint_n
+        measured = self.last_measured_n
+        settled = mode == SETTLED
+
+        def num(value, digits=6):
+            return 'none' if value is None else f'{value:.{digits}f}'
+
+        final = None
+        if self.track is not None:
+            final = self.track.values_n[-1]
+        elif target is not None:
+            final = target
+        values = {
+            'mode': mode,
+            'target_n': num(target),
+            'final_target_n': num(final),
+            'force_n': num(measured),
+            'error_n': num(None if target is None or measured is None else target - measured),
+            'settled': str(settled).lower(),
+            'settled_for_s': f'{self.settle.settled_for_s if settled else 0.0:.3f}',
+            'source': self.target_source if target is not None or self.track else 'none',
+            'target_stamp': num(self.target_stamp_s, 9),
+            'trajectory_end': num(None if self.track is None else self.track.end_s, 9),
+            'max_force_n': f'{self.config.max_force_n:.6f}',
+            'stamp': num(self.last_stamp_s, 9),
+        }
+        return LoopStatus(level, mode, values)
+
+    def status_due(self, now_s, sample_s=None):
+        """
+        Say whether ``<ns>/force_status`` is due now, and if so count it as published.
+
+        Due when the mode, the target command or the settled flag changed since the last one,
+        or ``status_period_s`` of sample time has passed (every sample when it is 0).
+
+        :param now_s: the current time, s (for the mode).
+        :param sample_s: the stamp of the sample just handled, s; None for a change between
+            samples (a command, the watchdog).
+        """
+        key = (self.mode(now_s), self.counts['targets'], self.settle.settled)
+        period = self.config.values['status_period_s']
+        due = key != self._status_key
+        if not due and sample_s is not None:
+            due = self._status_s is None or sample_s - self._status_s >= period - 1e-6
+        if due:
+            self._status_key = key
+            if sample_s is not None or self._status_s is None:
+                self._status_s = sample_s if sample_s is not None else self.last_stamp_s
+        return due

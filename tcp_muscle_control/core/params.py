@@ -142,6 +142,14 @@ CONTROLLER_PARAMS = (
     ParamSpec('stale_timeout_periods', 5, 'Stale-measurement watchdog k: when no force sample '
               'has arrived for k * sample_period_s, the controller outputs 0 V**2, resets '
               'its integral and reports an ERROR until samples resume.', 1, 1000),
+    _f('settle_band_n', 0.002, 'Settling band, N: the finger is settled once |target - '
+       'force| has stayed within it for settle_dwell_s with a still target.', 0.0, 10.0,
+       positive=True),
+    _f('settle_dwell_s', 0.6, 'Settling dwell, s of sample time: how long the error must '
+       'stay within settle_band_n before the finger reports settled.', 0.0, 60.0),
+    _f('status_period_s', 0.1, 'Period of the force_status message, s of sample time (0: at '
+       'every sample); a change of mode or target is published at once whatever it is.',
+       0.0, 10.0),
 )
 
 MODEL_PARAMS = (
