@@ -40,6 +40,7 @@ setup(
             'identify = tcp_muscle_control.tools.identify:main',
             'tune = tcp_muscle_control.tools.tune:main',
             'bench = tcp_muscle_control.tools.bench:main',
+            'grasp = tcp_muscle_control.tools.grasp:main',
         ],
     },
 )

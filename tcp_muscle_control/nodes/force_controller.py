@@ -4,7 +4,8 @@ The per-finger force controller node: ``/hand/<finger>/force_controller``.
 A thin shell over :class:`tcp_muscle_control.core.finger_loop.FingerLoop`: every decision
 (setpoint checks, the step, enable, e-stop, the stale watchdog, reconfiguration) is made
 there, so a bag replayed through the pure loop gives the commands this node gave. The node
-only moves messages in and out. See ``doc/force_controller.md`` for the full interface.
+only moves messages in and out. See ``doc/force_controller.md`` for the full interface, and
+``doc/planner_interface.md`` for ``<ns>/force_trajectory`` and ``<ns>/force_status``.
 
 Run one finger on its own::
 
@@ -30,12 +31,16 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
 
+from tcp_muscle_control.core import names
 from tcp_muscle_control.core.finger_loop import (FingerLoop, joint_setpoints_problem,
                                                  SetpointError)
 from tcp_muscle_control.core.params import (CONTROLLER_PARAMS, FINGERS, ParameterError,
                                             spec_table)
-from tcp_muscle_control.nodes.common import COMMAND_QOS, descriptor, LATCHED_QOS, QuietEvents
+from tcp_muscle_control.core.trajectory import parse_profile, TrajectoryError
+from tcp_muscle_control.nodes.common import (COMMAND_QOS, descriptor, LATCHED_QOS, QuietEvents,
+                                             STATUS_QOS, STATUS_SUB_QOS)
 
 DIAGNOSTICS_PERIOD_S = 1.0
 # Bad input is logged at most this often per kind, s.
@@ -58,6 +63,25 @@ def _locked(method):
 def stamp_to_s(stamp):
     """Seconds of a ``builtin_interfaces/Time``."""
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def duration_to_s(duration):
+    """Seconds of a ``builtin_interfaces/Duration``."""
+    return duration.sec + duration.nanosec * 1e-9
+
+
+def trajectory_content(msg):
+    """Return ``(names, times_s, efforts)`` of a JointTrajectory, for ``parse_profile``."""
+    return (list(msg.joint_names), [duration_to_s(p.time_from_start) for p in msg.points],
+            [list(p.effort) for p in msg.points])
+
+
+def status_value(status, key, default=None):
+    """Return the value of ``key`` in a DiagnosticStatus's key/values, or ``default``."""
+    for item in status.values:
+        if item.key == key:
+            return item.value
+    return default
 
 
 class ForceControllerNode(QuietEvents, Node):
@@ -104,6 +128,19 @@ class ForceControllerNode(QuietEvents, Node):
                                  LATCHED_QOS)
         self.create_subscription(Bool, '/hand/estop', self._on_estop, LATCHED_QOS)
         self.create_service(Trigger, '~/reset_integral', self._on_reset_integral)
+        # The planner interface, on the hand level (doc/planner_interface.md).
+        hand = names.parent_namespace(self.get_namespace())
+        self.create_subscription(JointTrajectory, names.join(hand, 'force_trajectory'),
+                                 self._on_trajectory, LATCHED_QOS)
+        self._status_pub = self.create_publisher(DiagnosticArray,
+                                                 names.join(hand, 'force_status'), STATUS_QOS)
+        # The other fingers' max_force_n, learned from their status, so that every
+        # controller refuses the same hand-level messages whole.
+        self._limits_n = {}
+        self._limits_lookup = None
+        self._limits_sub = self.create_subscription(
+            DiagnosticArray, names.join(hand, 'force_status'), self._on_status,
+            STATUS_SUB_QOS)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self._watchdog_period_s = None
         self._watchdog = None
@@ -196,32 +233,85 @@ class ForceControllerNode(QuietEvents, Node):
                                       throttle_duration_sec=LOG_THROTTLE_S)
             return
         self._publish(u)
+        self._publish_status(now, stamp)
 
-    def _apply_setpoint(self, value, source):
+    def _apply_setpoint(self, value, source, stamp_s=None):
         try:
-            self.loop.set_setpoint(value)
+            self.loop.set_setpoint(value, self._now_s() if stamp_s is None else stamp_s)
         except SetpointError as exc:
             self.get_logger().warning(f'{self.finger}: {source} refused: {exc.reason}',
                                       throttle_duration_sec=LOG_THROTTLE_S)
             return False
+        self._publish_status(self._now_s())
         return True
 
     @_locked
     def _on_setpoint(self, msg):
         self._apply_setpoint(msg.data, 'force_setpoint')
 
+    def _refuse_message(self, topic, reason, kind='rejected_setpoints'):
+        self.loop.counts[kind] += 1
+        self.loop.last_fault = f'{topic} refused: {reason}'
+        self.get_logger().warning(f'{self.finger}: {self.loop.last_fault}',
+                                  throttle_duration_sec=LOG_THROTTLE_S)
+
     @_locked
     def _on_joint_setpoints(self, msg):
-        reason = joint_setpoints_problem(msg.name, msg.effort)
+        reason = joint_setpoints_problem(msg.name, msg.effort, self.known_limits())
         if reason:
-            self.loop.counts['rejected_setpoints'] += 1
-            self.loop.last_fault = f'/hand/force_setpoints refused: {reason}'
-            self.get_logger().warning(f'{self.finger}: {self.loop.last_fault}',
-                                      throttle_duration_sec=LOG_THROTTLE_S)
+            self._refuse_message('force_setpoints', reason)
             return
         if self.finger in msg.name:
+            stamp = stamp_to_s(msg.header.stamp)
             self._apply_setpoint(msg.effort[list(msg.name).index(self.finger)],
-                                 '/hand/force_setpoints')
+                                 'force_setpoints', stamp if stamp > 0.0 else None)
+
+    @_locked
+    def _on_trajectory(self, msg):
+        try:
+            profile = parse_profile(*trajectory_content(msg), self.known_limits())
+        except TrajectoryError as exc:
+            self._refuse_message('force_trajectory', exc.reason, 'rejected_trajectories')
+            return
+        now = self._now_s()
+        stamp = stamp_to_s(msg.header.stamp)
+        # A zero stamp means: start now.
+        start = stamp if stamp > 0.0 else now
+        try:
+            track = self.loop.follow(profile, start)
+        except TrajectoryError as exc:
+            self.get_logger().warning(f'{self.finger}: force_trajectory refused: {exc.reason}',
+                                      throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        if track is not None:
+            self._publish_status(now)
+
+    def _on_status(self, msg):
+        for status in msg.status:
+            if status.name in FINGERS and status.name != self.finger:
+                try:
+                    self._limits_n[status.name] = float(status_value(status, 'max_force_n'))
+                except (TypeError, ValueError):
+                    pass
+
+    def known_limits(self):
+        """Return ``{finger: max_force_n}`` of every finger whose limit this node knows."""
+        limits = dict(self._limits_lookup() if self._limits_lookup else self._limits_n)
+        limits[self.finger] = self.loop.config.max_force_n
+        return limits
+
+    def share_limits(self, lookup):
+        """
+        Learn the other fingers' ``max_force_n`` from ``lookup()`` instead of their status.
+
+        The composed hand's controllers know each other; the status subscription is dropped.
+
+        :param lookup: returns ``{finger: max_force_n}``.
+        """
+        if self._limits_sub is not None:
+            self.destroy_subscription(self._limits_sub)
+            self._limits_sub = None
+        self._limits_lookup = lookup
 
     def _on_estop(self, msg):
         self._set_estop(bool(msg.data))
@@ -232,6 +322,7 @@ class ForceControllerNode(QuietEvents, Node):
         command = self.loop.set_estop(engaged)
         if command is not None:
             self._publish(command)
+        self._publish_status(self._now_s())
         if was != engaged and engaged:
             self.get_logger().warning(f'{self.finger}: e-stop latched: output 0')
         elif was != engaged:
@@ -249,6 +340,7 @@ class ForceControllerNode(QuietEvents, Node):
         command = self.loop.set_enabled(request.data)
         if command is not None:
             self._publish(command)
+        self._publish_status(self._now_s())
         response.success = True
         response.message = f'{self.finger}: {"enabled" if request.data else "disabled"}'
         return response
@@ -332,7 +424,9 @@ class ForceControllerNode(QuietEvents, Node):
     def check_stale(self):
         """Run the stale watchdog once: output 0 while no fresh sample has arrived."""
         was = self.loop.stale
-        reason = self.loop.check_stale(self._now_s())
+        now = self._now_s()
+        reason = self.loop.check_stale(now)
+        self._publish_status(now)
         if reason is None:
             if was != self.loop.stale:
                 self.get_logger().info(f'{self.finger}: force samples resumed')
@@ -350,6 +444,19 @@ class ForceControllerNode(QuietEvents, Node):
             level=bytes([st.level]), name=self.get_fully_qualified_name(),
             message=st.message, hardware_id=f'{self.finger}_muscle',
             values=[KeyValue(key=k, value=v) for k, v in st.values.items()])
+
+    def _publish_status(self, now_s, sample_s=None):
+        """Publish this finger's ``<ns>/force_status`` when it is due (see FingerLoop)."""
+        if not self.loop.status_due(now_s, sample_s):
+            return
+        st = self.loop.planner_status(now_s)
+        msg = DiagnosticArray(status=[DiagnosticStatus(
+            level=bytes([st.level]), name=self.finger, message=st.message,
+            hardware_id=f'{self.finger}_muscle',
+            values=[KeyValue(key=k, value=v) for k, v in st.values.items()])])
+        stamp_ns = int(round((now_s if sample_s is None else sample_s) * 1e9))
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        self._status_pub.publish(msg)
 
     def _publish_diagnostics(self):
         msg = DiagnosticArray(status=[self.diagnostic_status()])

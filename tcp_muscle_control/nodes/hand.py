@@ -195,6 +195,8 @@ class Hand:
             self._watchdog_period_s = None
             for node in self.controllers.values():
                 node.share_watchdog(self._arm_watchdog)
+                # In one process the controllers read each other's max_force_n directly.
+                node.share_limits(self._limits)
             self._arm_watchdog()
         except BaseException:
             self.shutdown()
@@ -217,6 +219,9 @@ class Hand:
             host.destroy_timer(self._watchdog)
         self._watchdog_period_s = period
         self._watchdog = host.create_timer(period, self._check_stale)
+
+    def _limits(self):
+        return {f: node.loop.config.max_force_n for f, node in self.controllers.items()}
 
     def _check_stale(self):
         for node in self.controllers.values():

@@ -8,7 +8,10 @@ geometry_msgs/WrenchStamped on ``/hand/<finger>/force`` (sensor-data QoS;
 ``wrench.force.z`` in N; ``header.stamp`` the time the conversion was read;
 ``header.frame_id`` ``<finger>_load_cell``). Cells not ready yet are probed again by a short
 retry timer (every :data:`RETRY_PERIOD_S`) until they are, or until the deadline makes them
-a data-ready timeout; no callback ever sleeps. A fault (saturation, data
+a data-ready timeout; no callback ever sleeps. When a round is over, ``<ns>/force_states``
+(sensor_msgs/JointState) carries all five forces in one message (``effort``, N; NaN for a
+cell without a valid sample in the round; ``header.stamp`` the latest read time of the
+round). A fault (saturation, data
 ready timeout, protocol break, implausible force, SPI error) is never published as a force;
 ``fault_threshold`` consecutive faults put the load cell in the fault state until
 ``clear_threshold`` consecutive valid samples clear it. ``/diagnostics`` reports each cell
@@ -34,6 +37,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
+from sensor_msgs.msg import JointState
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -46,7 +50,8 @@ from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.hw.hx711 import (Calibration, CellPoller, Hx711, Hx711Fault,
                                          LoadCell, SpiFault)
 from tcp_muscle_control.hw.spi import open_spidev, SpiError
-from tcp_muscle_control.nodes.common import declare_parameters, ParamGuard, QuietEvents, run
+from tcp_muscle_control.nodes.common import (COMMAND_QOS, declare_parameters, ParamGuard,
+                                             QuietEvents, run)
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 #: How often cells that were not ready at the start of a round are probed again, s. One
@@ -122,6 +127,9 @@ class LoadCellDriver(QuietEvents, Node):
         self._pubs = {f: self.create_publisher(WrenchStamped, f'{f}/force',
                                                qos_profile_sensor_data) for f in FINGERS}
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        # The hand's state topic, in the joint_state_broadcaster convention (reliable).
+        self._states_pub = self.create_publisher(JointState, 'force_states', COMMAND_QOS)
+        self._round = {}
         self._sample_group = MutuallyExclusiveCallbackGroup()
         self._service_group = MutuallyExclusiveCallbackGroup()
         self._timer = self.create_timer(values['sample_period_s'], self._tick,
@@ -218,6 +226,7 @@ class LoadCellDriver(QuietEvents, Node):
             msg.header.frame_id = f'{finger}_load_cell'
             msg.wrench.force.z = float(sample.force_n)
             self._pubs[finger].publish(msg)
+            self._round[finger] = (sample.force_n, stamp_ns)
             self._published[finger].append(sample.time_s)
             self._last_force[finger] = sample.force_n
             sink = self.sample_sinks.get(finger)
@@ -231,10 +240,13 @@ class LoadCellDriver(QuietEvents, Node):
             if self.poller.pending:
                 # The last round had not finished when this one began.
                 self.overruns += 1
+                self._publish_states()
             self.poller.start(self.values['data_ready_timeout_s'], emit)
             pending = bool(self.poller.pending)
         if pending:
             self._retry_timer.reset()
+        else:
+            self._publish_states()
         self._expire_tares(time.monotonic())
         self.ticks += 1
 
@@ -247,11 +259,23 @@ class LoadCellDriver(QuietEvents, Node):
         if not done:
             return
         self._retry_timer.cancel()
+        self._publish_states()
         if out and all(sample.fault is None for _, sample in out):
             # The tick came just before the chips' conversions were ready: move it to just
             # after them, so the next rounds find every cell ready at the first probe.
             self._timer.reset()
             self.rephases += 1
+
+    def _publish_states(self):
+        """Publish the round's forces on ``force_states``, one message for the five cells."""
+        got, self._round = self._round, {}
+        if not got or not self.context.ok():
+            return
+        msg = JointState(name=list(FINGERS))
+        msg.effort = [float(got[f][0]) if f in got else float('nan') for f in FINGERS]
+        stamp_ns = max(stamp for _, stamp in got.values())
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        self._states_pub.publish(msg)
 
     # -- tare -------------------------------------------------------------------------
 
