@@ -164,7 +164,7 @@ class HandClient:
     # ------------------------------------------------------------------ commands
 
     def now_s(self):
-        """The node's clock, s (the time stamped into commands)."""
+        """Return the node's clock, s (the time stamped into commands)."""
         return self.node.get_clock().now().nanoseconds * 1e-9
 
     def set_forces(self, forces_n):
@@ -249,7 +249,7 @@ class HandClient:
             self._finish(wait)
 
     def ready(self, fingers=FINGERS):
-        """True when every finger in ``fingers`` has reported and the commands have readers."""
+        """Say whether every finger in ``fingers`` has reported and the commands have readers."""
         with self._lock:
             heard = all(f in self.status for f in fingers)
         return (heard and self._trajectory_pub.get_subscription_count() > 0

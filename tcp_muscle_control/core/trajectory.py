@@ -229,7 +229,7 @@ class Track:
 
     def stationary(self, t_s):
         """
-        True when the target does not move at ``t_s``: on a flat part, or after the end.
+        Say whether the target stands still at ``t_s``: on a flat part, or after the end.
 
         Before the start it is False: the target is about to change, so the finger is not
         reported settled on the previous one.
