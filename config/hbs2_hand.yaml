@@ -1,8 +1,12 @@
 # HBS 2.0 hand: parameters of every node, in rcl --params-file form.
-#   ros2 launch tcp_muscle_control hand.launch.py
+#   ros2 launch tcp_muscle_control hand.launch.py [namespace:=left_hand]
 #   ros2 run tcp_muscle_control force_controller --ros-args -r __ns:=/hand/index \
 #       --params-file config/hbs2_hand.yaml
 # Units are SI: N, V, V^2, s. Sections apply in file order; later ones override earlier ones.
+# Every section matches its node in any namespace (`/**/` is rcl's wildcard for any number of
+# namespace tokens), so one file serves a hand in /hand, /left_hand or /robot/right_hand. To
+# change one finger of one hand, give a second --params-file after this one with that node's
+# full name, e.g. `/left_hand/thumb/force_controller:` (README, "Two hands").
 
 # Shared by every node of the hand.
 /**:
@@ -11,7 +15,7 @@
     sample_period_s: 0.2
 
 # Shared by the five force controllers: section 5's classical gains (Fig. 7 and 8).
-/hand/*/force_controller:
+/**/force_controller:
   ros__parameters:
     controller: tsk            # open_loop | p | fp | pi | tsk
     max_force_n: 0.2           # largest setpoint accepted, N
@@ -30,7 +34,7 @@
       ki: 70.0
 
 # thumb: Table 6, Cont. 1.
-/hand/thumb/force_controller:
+/**/thumb/force_controller:
   ros__parameters:
     finger: thumb
     tsk:
@@ -44,7 +48,7 @@
       ki: 60.0
 
 # index: Table 6, Cont. 2.
-/hand/index/force_controller:
+/**/index/force_controller:
   ros__parameters:
     finger: index
     tsk:
@@ -58,7 +62,7 @@
       ki: 65.0
 
 # middle: Table 6, Cont. 3.
-/hand/middle/force_controller:
+/**/middle/force_controller:
   ros__parameters:
     finger: middle
     tsk:
@@ -72,7 +76,7 @@
       ki: 75.0
 
 # ring: Table 6, Cont. 4.
-/hand/ring/force_controller:
+/**/ring/force_controller:
   ros__parameters:
     finger: ring
     tsk:
@@ -86,7 +90,7 @@
       ki: 88.0
 
 # little: Table 6, Cont. 5.
-/hand/little/force_controller:
+/**/little/force_controller:
   ros__parameters:
     finger: little
     tsk:
@@ -101,11 +105,11 @@
 
 # The HX711 load-cell driver (doc/load_cell_driver.md). One node samples all five cells.
 # Calibration: Omega LCEB-5 (22.24 N, 3 mV/V) at 3.3 V excitation on channel A x128 is
-# 3.45e-6 N per count; tare each cell (/hand/<finger>/tare) and copy offset_counts here.
+# 3.45e-6 N per count; tare each cell (<ns>/<finger>/tare) and copy offset_counts here.
 # The SPI devices are placeholders: set them for the board (each HX711 its own device).
-# backend (sim | spidev, default sim) and sim_bus (default tcp_muscle_sim) are left to the
+# backend (sim | spidev, default sim) and sim_bus (default: the namespace's own bus) are left to the
 # command line (`-p backend:=spidev`), which a node section here would override.
-/hand/load_cell_driver:
+/**/load_cell_driver:
   ros__parameters:
     rate_sps: 10               # 10 | 80, as the RATE pin is wired
     data_ready_timeout_s: 0.12 # s, shared by the five cells per sample
@@ -130,8 +134,8 @@
 # The muscle simulator (backend sim, doc/simulation.md): Table 2's first-order model for
 # every finger. A finger can override it, e.g. `ring: {model: {a_c: -0.2, b_c: 0.0045}}`.
 # Its amplifier and channel map are the physical hardware; they match the DAC driver's.
-# sim_bus (default tcp_muscle_sim) is left to the command line (`-p sim_bus:=name`).
-/hand/muscle_sim:
+# sim_bus (default: the namespace's own bus) is left to the command line (`-p sim_bus:=name`).
+/**/muscle_sim:
   ros__parameters:
     step_period_s: 0.01        # s, models discretised (ZOH) at this step
     model:
@@ -143,7 +147,7 @@
     disturbance_n: 0.05        # N
     seed: 0
     supply_v: 12.0             # V, muscle supply rail
-    publish_true_force: true   # /hand/<finger>/true_force
+    publish_true_force: true   # <ns>/<finger>/true_force
     true_force_period_s: 0.05  # s
     thumb:  {channel: 0, amplifier_gain: 4.0, amplifier_offset_v: 0.0}
     index:  {channel: 1, amplifier_gain: 4.0, amplifier_offset_v: 0.0}
@@ -153,9 +157,9 @@
 
 # The TLV5628 DAC / amplifier driver (doc/dac_driver.md). One node drives all five muscles.
 # REF 1.25 V, x2 range, amplifier gain 4.0: 0 .. 9.96 V at the muscle in 39 mV steps.
-# backend (sim | spidev, default sim) and sim_bus (default tcp_muscle_sim) are left to the
+# backend (sim | spidev, default sim) and sim_bus (default: the namespace's own bus) are left to the
 # command line (`-p backend:=spidev`), which a node section here would override.
-/hand/dac_driver:
+/**/dac_driver:
   ros__parameters:
     spi_bus: 0                 # /dev/spidev0.0
     spi_device: 0

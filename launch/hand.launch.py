@@ -1,19 +1,25 @@
 """
 Launch the HBS 2.0 hand as separate processes: the same graph as the ``hand`` executable.
 
-One process per node: ``/hand/dac_driver``, ``/hand/muscle_sim`` (backend sim only),
-``/hand/load_cell_driver`` and ``/hand/<finger>/force_controller`` for the five fingers,
-all given the same parameter file. See ``doc/bringup.md``.
+One process per node, in the hand namespace ``<ns>`` given by the ``namespace`` argument
+(default ``hand``, relative, so an including launch file's ``PushRosNamespace`` goes in
+front of it): ``<ns>/dac_driver``, ``<ns>/muscle_sim`` (backend sim only),
+``<ns>/load_cell_driver`` and ``<ns>/<finger>/force_controller`` for the five fingers, all
+given the same parameter file, whose sections match any namespace. See ``doc/bringup.md``.
 
     ros2 launch tcp_muscle_control hand.launch.py
     ros2 launch tcp_muscle_control hand.launch.py backend:=spidev params_file:=/path/x.yaml
+    ros2 launch tcp_muscle_control hand.launch.py namespace:=left_hand frame_prefix:=left_
+
+Two hands: include this file twice, with ``namespace:=left_hand`` and
+``namespace:=right_hand``; each gets its own topics, parameters and (sim) bus.
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.conditions import LaunchConfigurationEquals
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
@@ -23,33 +29,54 @@ FINGERS = ('thumb', 'index', 'middle', 'ring', 'little')
 CONFIG_FILE = os.path.join('config', 'hbs2_hand.yaml')
 
 
+def check_namespace(context):
+    """Refuse an invalid ``namespace`` argument before any process starts."""
+    from tcp_muscle_control.core.names import check_namespace as check
+    value = LaunchConfiguration('namespace').perform(context)
+    check(value)  # raises NamespaceError naming it; launch then starts nothing
+    return []
+
+
 def generate_launch_description():
     default_config = os.path.join(get_package_share_directory(PACKAGE), CONFIG_FILE)
     config = LaunchConfiguration('params_file')
     backend = LaunchConfiguration('backend')
     sim_bus = LaunchConfiguration('sim_bus')
+    namespace = LaunchConfiguration('namespace')
     # A dict after the file is written under the node's full name, so it overrides the
     # file's own section for that node (a -p argument would not: it applies to /**).
     wiring = {'backend': backend, 'sim_bus': sim_bus}
     actions = [
+        DeclareLaunchArgument('namespace', default_value='hand',
+                              description='Namespace of the hand, relative so that an '
+                                          'including PushRosNamespace goes in front of it; '
+                                          'the drivers run in it, each controller in '
+                                          '<namespace>/<finger>.'),
         DeclareLaunchArgument('backend', default_value='sim', choices=['sim', 'spidev'],
                               description='Hardware backend of the drivers; sim adds the '
                                           'muscle simulator.'),
         DeclareLaunchArgument('params_file', default_value=default_config,
                               description='rcl parameter file for every node.'),
-        DeclareLaunchArgument('sim_bus', default_value='tcp_muscle_sim',
-                              description='Name of the shared-memory sim bus (sim backend).'),
+        DeclareLaunchArgument('sim_bus', default_value='',
+                              description='Name of the shared-memory sim bus (sim backend); '
+                                          'empty: the one of the namespace.'),
+        DeclareLaunchArgument('frame_prefix', default_value='',
+                              description='Prefix of the frame ids of the load cells (e.g. '
+                                          'left_), so that the frames of two hands differ.'),
+        OpaqueFunction(function=check_namespace),
         # The DAC first: it writes 0 to every channel before anything else runs.
-        Node(package=PACKAGE, executable='dac_driver', name='dac_driver', namespace='/hand',
+        Node(package=PACKAGE, executable='dac_driver', name='dac_driver', namespace=namespace,
              parameters=[config, wiring], output='screen'),
-        Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace='/hand',
+        Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace=namespace,
              parameters=[config, {'sim_bus': sim_bus}], output='screen',
              condition=LaunchConfigurationEquals('backend', 'sim')),
         Node(package=PACKAGE, executable='load_cell_driver', name='load_cell_driver',
-             namespace='/hand', parameters=[config, wiring], output='screen'),
+             namespace=namespace,
+             parameters=[config, wiring, {'frame_prefix': LaunchConfiguration('frame_prefix')}],
+             output='screen'),
     ]
     for finger in FINGERS:
         actions.append(Node(package=PACKAGE, executable='force_controller',
-                            name='force_controller', namespace=f'/hand/{finger}',
+                            name='force_controller', namespace=[namespace, '/' + finger],
                             parameters=[config, {'finger': finger}], output='screen'))
     return LaunchDescription(actions)

@@ -223,7 +223,7 @@ def test_watchdog_zeroes_after_the_publisher_is_sigkilled(processes, bus, ros, c
     assert wait_for(lambda: probe.saw('ring', 0.0), executor=executor)
 
     def timeout_reported():
-        st = probe.status('dac_driver: ring')
+        st = probe.status('/hand/dac_driver: ring')
         return st is not None and st.level == b'\x02' and 'timeout' in st.message
 
     assert wait_for(timeout_reported, executor=executor)
@@ -247,11 +247,11 @@ def test_bad_commands_are_rejected_never_applied(processes, bus, ros, config):
     assert muscle_v(config, bus, 'middle') == pytest.approx(expected.volts)
 
     def rejected_reported():
-        st = probe.status('dac_driver: middle')
+        st = probe.status('/hand/dac_driver: middle')
         return st is not None and values_of(st)['rejected'] == str(len(bad))
 
     assert wait_for(rejected_reported, executor=executor)
-    st = probe.status('dac_driver: middle')
+    st = probe.status('/hand/dac_driver: middle')
     assert st.level == b'\x01' and 'rejected' in st.message
     assert proc.poll() is None
     lines = [ln for ln in processes.output(proc).splitlines() if 'rejected V**2' in ln]
@@ -290,7 +290,7 @@ def test_estop_topic_and_service_latch_and_release(processes, bus, ros, config):
     estop_pub.publish(Bool(data=False))
 
     def released():
-        st = probe.status('dac_driver')
+        st = probe.status('/hand/dac_driver')
         return st is not None and values_of(st)['estop'] == 'false'
 
     probe.diagnostics.clear()
@@ -325,7 +325,7 @@ def test_thermal_guard_derates_a_sustained_command(processes, bus, ros, config):
     node.create_timer(0.05, lambda: probe.cmd['little'].publish(Float64(data=36.0)))
 
     def derated():
-        st = probe.status('dac_driver: little')
+        st = probe.status('/hand/dac_driver: little')
         return (st is not None and values_of(st)['guard_state'] in ('derating', 'limited')
                 and st.level == b'\x01')
 
@@ -334,6 +334,6 @@ def test_thermal_guard_derates_a_sustained_command(processes, bus, ros, config):
     spin_until(executor, lambda: False, 1.0)
     lsb_v = config.fingers['little'].output.muscle_volts(1)
     assert muscle_v(config, bus, 'little') <= math.sqrt(limit_v2) + lsb_v
-    st = probe.status('dac_driver: little')
+    st = probe.status('/hand/dac_driver: little')
     assert float(values_of(st)['guard_heat_v2']) <= limit_v2 * 1.05
     assert 'thermal guard' in st.message

@@ -7,7 +7,7 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
 from conftest import spin_until
-from tcp_muscle_control.core.params import ParameterError
+from tcp_muscle_control.core.params import FINGERS, ParameterError
 from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.spi import SpiError
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
@@ -96,13 +96,12 @@ def test_diagnostics_cover_every_finger_and_the_driver(rclpy_context, bus):
     try:
         node.set_estop(True, 'test')
         statuses = {s.name: s for s in node.diagnostic_statuses()}
-        assert set(statuses) == {'dac_driver', 'dac_driver: thumb', 'dac_driver: index',
-                                 'dac_driver: middle', 'dac_driver: ring',
-                                 'dac_driver: little'}
+        assert set(statuses) == {'/hand/dac_driver', *(f'/hand/dac_driver: {f}'
+                                                       for f in FINGERS)}
         for name, st in statuses.items():
             keys = {kv.key for kv in st.values}
             assert 'estop' in keys
-            if name != 'dac_driver':
+            if name != '/hand/dac_driver':
                 assert {'command_rate_hz', 'last_fault', 'guard_state',
                         'guard_heat_v2'} <= keys
                 assert st.level == b'\x01' and 'e-stop' in st.message

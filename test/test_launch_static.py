@@ -1,9 +1,10 @@
 """
-Static checks of launch/hand.launch.py (launch itself is not installed here).
+Static checks of launch/hand.launch.py (launch itself is not installed on the pip path).
 
 It must compile, start only executables that setup.py declares, name config files that exist
-and are installed, and build the fixed graph: the drivers under /hand and a force controller
-in /hand/<finger> for every finger.
+and are installed, and build the graph: the drivers in the ``namespace`` argument (default
+``hand``, relative) and a force controller in ``<namespace>/<finger>`` for every finger.
+test_launch_ros.py evaluates the same file with the real launch_ros where it is installed.
 """
 
 import ast
@@ -85,19 +86,33 @@ def test_graph_matches_the_public_names():
     consts = module_constants(tree)
     assert tuple(consts['FINGERS']) == FINGERS
     calls = node_calls(tree)
-    names = {(c['namespace'], c['name']) for c in calls}
-    assert ('/hand', 'dac_driver') in names
-    assert ('/hand', 'load_cell_driver') in names
-    assert ('/hand', 'muscle_sim') in names
+    by_name = {c['name']: c for c in calls}
+    assert {'dac_driver', 'load_cell_driver', 'muscle_sim', 'force_controller'} == set(by_name)
+    # The drivers run in the namespace argument itself, never an absolute namespace.
+    for name in ('dac_driver', 'load_cell_driver', 'muscle_sim'):
+        ns = by_name[name]['namespace']
+        assert isinstance(ns, ast.Name) and ns.id == 'namespace', name
     controllers = [c for c in calls if c['executable'] == 'force_controller']
     assert len(controllers) == 1  # built once per finger in a loop over FINGERS
-    assert controllers[0]['namespace'] == "f'/hand/{finger}'"
+    # namespace=[namespace, '/' + finger]: <namespace>/<finger>, relative like the argument.
+    assert ast.unparse(controllers[0]['namespace']) == "[namespace, '/' + finger]"
     assert controllers[0]['name'] == 'force_controller'
     # Every node gets the parameter file.
     for call in calls:
         params = call['parameters']
         assert isinstance(params, ast.List)
         assert isinstance(params.elts[0], ast.Name) and params.elts[0].id == 'config'
+
+
+def test_namespace_argument_is_relative_and_checked():
+    tree = launch_tree()
+    args = {a.args[0].value: a for a in ast.walk(tree) if isinstance(a, ast.Call)
+            and isinstance(a.func, ast.Name) and a.func.id == 'DeclareLaunchArgument'}
+    default = {kw.arg: kw.value for kw in args['namespace'].keywords}['default_value']
+    assert default.value == 'hand'  # relative: a PushRosNamespace goes in front
+    assert "'/hand" not in LAUNCH.read_text(encoding='utf-8')
+    assert any(isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
+               and n.func.id == 'OpaqueFunction' for n in ast.walk(tree))
 
 
 def test_config_files_exist_and_are_installed():

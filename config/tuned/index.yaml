@@ -3,7 +3,7 @@
 # cost (Eq. 11, N^2): tuning draw 8.63345e-06 (Table 6: 4.23478e-05); held-out draw 7.5691e-06 (Table 6: 3.35034e-05)
 # nominal steps: max settling/bound 1.2, max overshoot 2 mN; Delta family: max settling/nominal 2
 # reproduce: tune --finger index --config config/hbs2_hand.yaml --seed 1 --budget-s 100 --trajectories 24
-/hand/index/force_controller:
+/**/index/force_controller:
   ros__parameters:
     finger: index
     controller: tsk

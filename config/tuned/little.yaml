@@ -3,7 +3,7 @@
 # cost (Eq. 11, N^2): tuning draw 1.2262e-05 (Table 6: 0.000107916); held-out draw 1.05816e-05 (Table 6: 8.26178e-05)
 # nominal steps: max settling/bound 1.5, max overshoot 1.49 mN; Delta family: max settling/nominal 2.25
 # reproduce: tune --finger little --config config/hbs2_hand.yaml --seed 1 --budget-s 100 --trajectories 24
-/hand/little/force_controller:
+/**/little/force_controller:
   ros__parameters:
     finger: little
     controller: tsk

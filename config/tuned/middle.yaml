@@ -3,7 +3,7 @@
 # cost (Eq. 11, N^2): tuning draw 8.97565e-06 (Table 6: 4.41017e-05); held-out draw 7.82883e-06 (Table 6: 3.43011e-05)
 # nominal steps: max settling/bound 1.6, max overshoot 2 mN; Delta family: max settling/nominal 2
 # reproduce: tune --finger middle --config config/hbs2_hand.yaml --seed 1 --budget-s 100 --trajectories 24
-/hand/middle/force_controller:
+/**/middle/force_controller:
   ros__parameters:
     finger: middle
     controller: tsk

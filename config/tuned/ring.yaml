@@ -3,7 +3,7 @@
 # cost (Eq. 11, N^2): tuning draw 9.29503e-06 (Table 6: 4.61144e-05); held-out draw 8.2714e-06 (Table 6: 3.59105e-05)
 # nominal steps: max settling/bound 1, max overshoot 1.92 mN; Delta family: max settling/nominal 2
 # reproduce: tune --finger ring --config config/hbs2_hand.yaml --seed 1 --budget-s 100 --trajectories 24
-/hand/ring/force_controller:
+/**/ring/force_controller:
   ros__parameters:
     finger: ring
     controller: tsk

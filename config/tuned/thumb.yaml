@@ -3,7 +3,7 @@
 # cost (Eq. 11, N^2): tuning draw 8.14415e-06 (Table 6: 3.50934e-05); held-out draw 7.20057e-06 (Table 6: 2.78261e-05)
 # nominal steps: max settling/bound 1.14, max overshoot 0.701 mN; Delta family: max settling/nominal 1.67
 # reproduce: tune --finger thumb --config config/hbs2_hand.yaml --seed 1 --budget-s 100 --trajectories 24
-/hand/thumb/force_controller:
+/**/thumb/force_controller:
   ros__parameters:
     finger: thumb
     controller: tsk

@@ -21,6 +21,7 @@ import yaml
 
 from tcp_muscle_control.core.controllers import make_controller, TskParams
 from tcp_muscle_control.core.model import MuscleModel
+from tcp_muscle_control.core.names import controller_node, DEFAULT_NAMESPACE
 from tcp_muscle_control.core.params import (check_controller_values, CONTROLLER_PARAMS,
                                             FINGERS, MODEL_PARAMS, ParameterError,
                                             validate_values)
@@ -30,9 +31,9 @@ class ConfigError(ValueError):
     """A parameter file is unreadable or invalid; the message names the file and the key."""
 
 
-def controller_node_name(finger):
-    """Fully qualified name of a finger's force controller node."""
-    return f'/hand/{finger}/force_controller'
+def controller_node_name(finger, namespace=DEFAULT_NAMESPACE):
+    """Fully qualified name of a finger's force controller node in the hand ``namespace``."""
+    return controller_node(namespace, finger)
 
 
 def _flatten_params(tree, prefix=''):
@@ -79,27 +80,40 @@ def _pattern_matches(pattern, node_name):
 
 class ParamFile:
     """
-    A parsed ``--params-file``: the parameters each node would receive.
+    Parsed ``--params-file`` argument(s): the parameters each node would receive.
 
-    :param path: file to read.
-    :raises ConfigError: when the file cannot be read or is not a params file.
+    :param path: a file to read, or a sequence of files given in that order (``--params-file
+        a.yaml --params-file b.yaml``), merged as rcl merges them: a node-name key keeps the
+        place where it first appeared and a later file only updates its values.
+    :raises ConfigError: when a file cannot be read or is not a params file.
     """
 
     def __init__(self, path):
-        self.path = str(path)
+        paths = [str(p) for p in path] if isinstance(path, (list, tuple)) else [str(path)]
+        if not paths:
+            raise ConfigError('no parameter file given')
+        self.path = ', '.join(paths)
+        merged = {}
+        for one in paths:
+            for pattern, params in self._read(one):
+                merged.setdefault(pattern, {}).update(params)
+        self.sections = list(merged.items())
+
+    @staticmethod
+    def _read(path):
         try:
-            with open(self.path, encoding='utf-8') as stream:
+            with open(path, encoding='utf-8') as stream:
                 tree = yaml.safe_load(stream)
         except OSError as exc:
-            raise ConfigError(f'{self.path}: cannot read: {exc.strerror}') from None
+            raise ConfigError(f'{path}: cannot read: {exc.strerror}') from None
         except yaml.YAMLError as exc:
-            raise ConfigError(f'{self.path}: not valid YAML: {exc}') from None
+            raise ConfigError(f'{path}: not valid YAML: {exc}') from None
         if not isinstance(tree, dict):
-            raise ConfigError(f'{self.path}: expected a mapping of node names')
+            raise ConfigError(f'{path}: expected a mapping of node names')
         try:
-            self.sections = list(_node_sections(tree))
+            return list(_node_sections(tree))
         except ConfigError as exc:
-            raise ConfigError(f'{self.path}: {exc}') from None
+            raise ConfigError(f'{path}: {exc}') from None
 
     def node_params(self, node_name):
         """Return the parameters that apply to ``node_name`` (fully qualified)."""
@@ -164,14 +178,18 @@ def controller_values(raw, context=''):
     return values
 
 
-def load_finger_config(path, finger):
+def load_finger_config(path, finger, namespace=DEFAULT_NAMESPACE):
     """
     Read one finger's controller configuration from a params file.
 
+    :param path: a params file path or a :class:`ParamFile`.
+    :param finger: the finger.
+    :param namespace: the hand's namespace: the sections that apply are those a controller
+        ``<namespace>/<finger>/force_controller`` would receive.
     :raises ConfigError: naming the file, the node and the offending parameter.
     """
     pfile = path if isinstance(path, ParamFile) else ParamFile(path)
-    node = controller_node_name(finger)
+    node = controller_node_name(finger, namespace)
     raw = dict(pfile.node_params(node))
     raw.setdefault('finger', finger)
     try:
@@ -183,10 +201,10 @@ def load_finger_config(path, finger):
     return FingerConfig(finger, values)
 
 
-def load_hand_config(path):
-    """Return ``{finger: FingerConfig}`` for the five fingers."""
-    pfile = ParamFile(path)
-    return {finger: load_finger_config(pfile, finger) for finger in FINGERS}
+def load_hand_config(path, namespace=DEFAULT_NAMESPACE):
+    """Return ``{finger: FingerConfig}`` for the five fingers of the hand in ``namespace``."""
+    pfile = path if isinstance(path, ParamFile) else ParamFile(path)
+    return {finger: load_finger_config(pfile, finger, namespace) for finger in FINGERS}
 
 
 def load_model(path, node_name='/hand/muscle_sim', finger=None):

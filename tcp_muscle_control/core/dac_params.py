@@ -24,7 +24,7 @@ import math
 
 from tcp_muscle_control.core.guard import ThermalGuardParams
 from tcp_muscle_control.core.params import (FINGERS, ParameterError, ParamSpec, per_finger,
-                                            spec_table, validate_values)
+                                            SIM_BUS_PARAM, spec_table, validate_values)
 from tcp_muscle_control.hw.tlv5628 import (AmplifierCalibration, ChannelOutput, CHANNELS,
                                            UPDATE_INDIVIDUAL, UPDATE_SIMULTANEOUS)
 
@@ -43,8 +43,7 @@ DAC_PARAMS = (
     ParamSpec('backend', 'sim', 'Hardware backend: spidev (a TLV5628 on /dev/spidevB.D) or '
               'sim (the byte-level TLV5628 emulator writing to the sim bus).',
               choices=('spidev', 'sim'), read_only=True),
-    ParamSpec('sim_bus', 'tcp_muscle_sim', 'Name of the shared-memory sim bus (sim backend).',
-              read_only=True),
+    SIM_BUS_PARAM,
     _i('spi_bus', 0, 'SPI bus number B of /dev/spidevB.D.', 0, 255),
     _i('spi_device', 0, 'SPI chip-select number D of /dev/spidevB.D.', 0, 255),
     _i('spi_speed_hz', 500000, 'SPI clock, Hz (the TLV5628 allows up to 1 MHz).', 1000,

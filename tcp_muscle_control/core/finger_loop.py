@@ -54,6 +54,7 @@ import math
 from typing import Dict, Optional
 
 from tcp_muscle_control.core.config import controller_values, FingerConfig
+from tcp_muscle_control.core.names import controller_node, DEFAULT_NAMESPACE
 from tcp_muscle_control.core.params import FINGERS, ParameterError
 
 # Diagnostic levels, numerically those of diagnostic_msgs/DiagnosticStatus.
@@ -80,7 +81,7 @@ class SetpointError(ValueError):
 
 def joint_setpoints_problem(names, efforts):
     """
-    Return why a hand-level ``/hand/force_setpoints`` message must be refused, or None.
+    Return why a hand-level ``<ns>/force_setpoints`` message must be refused, or None.
 
     The whole message is refused (by every finger) when a name is not a finger, a name
     repeats, ``efforts`` does not match ``names`` in length, or any effort is NaN, infinite or
@@ -125,10 +126,13 @@ class FingerLoop:
 
     :param config: a validated :class:`~tcp_muscle_control.core.config.FingerConfig`
         (``load_finger_config`` or :meth:`from_values`).
+    :param node_name: the controller node's fully qualified name, for messages.
     """
 
-    def __init__(self, config):
+    def __init__(self, config, node_name=None):
         self._config = config
+        #: The controller node's fully qualified name, for messages.
+        self.node_name = node_name or controller_node(DEFAULT_NAMESPACE, config.finger)
         self._pending: Optional[FingerConfig] = None
         self.controller = config.make_controller()
         self.setpoint_n: Optional[float] = None
@@ -151,18 +155,21 @@ class FingerLoop:
         self._received = collections.deque()
 
     @classmethod
-    def from_values(cls, finger, raw):
+    def from_values(cls, finger, raw, node_name=None):
         """
         Build a loop from raw parameter values (missing ones take their defaults).
 
+        :param node_name: the controller's fully qualified name, for messages (default: the
+            finger's controller in the default namespace).
         :raises ParameterError: naming the parameter and its allowed range.
         """
         raw = dict(raw)
         raw.setdefault('finger', finger)
-        values = controller_values(raw, f'/hand/{finger}/force_controller')
+        node_name = node_name or controller_node(DEFAULT_NAMESPACE, finger)
+        values = controller_values(raw, node_name)
         if values['finger'] != finger:
             raise ParameterError(f"parameter 'finger' is {values['finger']!r}, not {finger!r}")
-        return cls(FingerConfig(finger, values))
+        return cls(FingerConfig(finger, values), node_name)
 
     # ----------------------------------------------------------------- configuration
 
@@ -184,7 +191,7 @@ class FingerLoop:
         :raises ParameterError: naming the parameter and its allowed range; nothing changes.
         """
         current = self.config
-        context = f'/hand/{self.finger}/force_controller'
+        context = self.node_name
         unknown = sorted(set(values) - set(current.values))
         if unknown:
             raise ParameterError(f'{context}: unknown parameter(s) {", ".join(unknown)}')

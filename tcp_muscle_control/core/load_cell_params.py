@@ -14,9 +14,10 @@ Default SPI wiring (placeholders, set them for the board): load cell i on
 ``/dev/spidev1.<i>`` at 1 MHz, away from the DAC on ``/dev/spidev0.0``.
 """
 
-from tcp_muscle_control.core.params import FINGERS, ParameterError, ParamSpec, per_finger
+from tcp_muscle_control.core.params import (FINGERS, ParameterError, ParamSpec, per_finger,
+                                            SIM_BUS_PARAM)
 
-NODE_NAME = '/hand/load_cell_driver'
+NODE_NAME = '/hand/load_cell_driver'  # in the default namespace
 GAINS = ('A128', 'A64', 'B32')
 DEFAULT_SCALE_N_PER_COUNT = 3.45e-6
 
@@ -33,8 +34,10 @@ LOAD_CELL_PARAMS = (
     ParamSpec('backend', 'sim', 'Hardware backend: spidev (HX711s on /dev/spidevB.D) or sim '
               '(byte-level HX711 emulators reading forces from the sim bus).',
               choices=('spidev', 'sim'), read_only=True),
-    ParamSpec('sim_bus', 'tcp_muscle_sim', 'Name of the shared-memory sim bus (sim backend).',
-              read_only=True),
+    SIM_BUS_PARAM,
+    ParamSpec('frame_prefix', '', 'Prefix of every header.frame_id (<frame_prefix><finger>'
+              '_load_cell), so the frames of two hands differ, as the frame_prefix of '
+              'robot_state_publisher does (e.g. left_).', read_only=True),
     _f('sample_period_s', 0.2, 'Sampling period of all five load cells, s (paper: T = '
        '0.2 s); at least one conversion period (1 / rate_sps).', 0.0125, 10.0),
     _i('rate_sps', 10, 'HX711 output data rate as the RATE pin is wired: 10 or 80 SPS.', 10,

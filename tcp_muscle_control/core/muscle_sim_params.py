@@ -15,7 +15,7 @@ import dataclasses
 from tcp_muscle_control.core.dac_params import FINGER_DAC_PARAMS
 from tcp_muscle_control.core.model import PAPER_DISTURBANCE_N, PAPER_NOISE_N
 from tcp_muscle_control.core.params import (FINGERS, MODEL_PARAMS, ParameterError, ParamSpec,
-                                            spec_table)
+                                            SIM_BUS_PARAM, spec_table)
 
 NODE_NAME = '/hand/muscle_sim'
 _DAC = spec_table(FINGER_DAC_PARAMS)
@@ -26,8 +26,7 @@ def _f(name, default, description, lo=None, hi=None, positive=False, read_only=F
 
 
 MUSCLE_SIM_PARAMS = (
-    ParamSpec('sim_bus', 'tcp_muscle_sim', 'Name of the shared-memory sim bus.',
-              read_only=True),
+    SIM_BUS_PARAM,
     _f('step_period_s', 0.01, 'Simulator step, s: the models are discretised exactly (ZOH) '
        'at it; the simulator catches up with wall time when a step is late.', 0.0005, 1.0,
        read_only=True),

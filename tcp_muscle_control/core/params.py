@@ -151,6 +151,12 @@ MODEL_PARAMS = (
        positive=True),
 )
 
+# The drivers' and the simulator's bus: the nodes of one simulated hand share it.
+SIM_BUS_PARAM = ParamSpec(
+    'sim_bus', '', 'Name of the shared-memory sim bus (sim backend); empty: the one of the '
+    'namespace (tcp_muscle_sim for /hand, tcp_muscle_sim_<ns> otherwise), so two simulated hands '
+    'need no setting.', read_only=True)
+
 
 def per_finger(specs, finger, defaults=None):
     """

@@ -518,7 +518,7 @@ def fragment(result, finger, model_source, command=''):
         f'{t["max_robust_ratio"]:.3g}']
     if command:
         lines.append(f'# reproduce: {command}')
-    lines += [f'/hand/{finger}/force_controller:', '  ros__parameters:', f'    finger: {finger}',
+    lines += [f'/**/{finger}/force_controller:', '  ros__parameters:', f'    finger: {finger}',
               '    controller: tsk', f'    anti_windup: {result.anti_windup}',
               f'    tracking_time_s: {result.tracking_time_s:.6g}', '    tsk:',
               f'      v_max_v: {p.v_max_v:.6g}', f'      m_nb_n: {p.m_nb_n:.6g}',

@@ -27,6 +27,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from tcp_muscle_control.core.names import default_sim_bus
 from tcp_muscle_control.core.params import ParameterError
 from tcp_muscle_control.hw.sim_bus import SimBusError
 from tcp_muscle_control.hw.spi import SpiError
@@ -78,25 +79,44 @@ def descriptor(spec):
     return desc
 
 
-def declare_parameters(node, specs):
+def declare_parameters(node, specs, defaults=None):
     """
     Declare every spec as a parameter of ``node``; return ``{name: value}``.
 
     :param node: an ``rclpy.node.Node`` (constructed with its parameter overrides).
     :param specs: a tuple of ParamSpec (per-finger tables: ``core.params.per_finger``).
+    :param defaults: optional ``{name: value}`` replacing a spec's default when nothing is
+        given (a default derived at run time, such as the sim bus from the namespace).
     :raises ParameterError: naming the parameter, the value given and its allowed range.
     """
+    defaults = defaults or {}
     # rclpy keeps the overrides from --params-file / -p here; reading them first lets the
     # spec produce the error message (rclpy's own names neither range nor value).
     overrides = getattr(node, '_parameter_overrides', {})
     values = {}
     for spec in specs:
-        value = spec.default
+        value = defaults.get(spec.name, spec.default)
         if spec.name in overrides:
             value = spec.check(overrides[spec.name].value)
         param = node.declare_parameter(spec.name, value, descriptor(spec),
                                        ignore_override=True)
         values[spec.name] = param.value
+    return values
+
+
+def sim_bus_default(node):
+    """
+    Return ``{'sim_bus': name}``: the sim bus of the hand whose namespace the node is in.
+
+    An empty ``sim_bus`` parameter means this default too (see :func:`resolve_sim_bus`).
+    """
+    return {'sim_bus': default_sim_bus(node.get_namespace())}
+
+
+def resolve_sim_bus(node, values):
+    """Replace an empty ``sim_bus`` value by the namespace's default bus, in place."""
+    if not values.get('sim_bus'):
+        values['sim_bus'] = default_sim_bus(node.get_namespace())
     return values
 
 

@@ -1,5 +1,5 @@
 """
-The TLV5628 DAC / amplifier driver node: ``/hand/dac_driver``.
+The TLV5628 DAC / amplifier driver node: ``<ns>/dac_driver`` (``<ns>`` default ``/hand``).
 
 A thin shell over :class:`~tcp_muscle_control.core.dac_supervisor.DacSupervisor` (checks,
 ceiling, thermal guard, watchdog, e-stop) and :class:`~tcp_muscle_control.hw.tlv5628.Tlv5628`
@@ -8,14 +8,15 @@ byte-level emulator writing to the sim bus), writes code 0 to all eight channels
 anything else, and again in ``destroy_node()``, which ``main()`` reaches on SIGINT and SIGTERM
 alike. See ``doc/dac_driver.md``.
 
-Topics and services (``<finger>`` in thumb, index, middle, ring, little):
+Topics and services, all relative to the node's namespace ``<ns>`` (``<finger>`` in thumb,
+index, middle, ring, little):
 
-* subscribes ``/hand/<finger>/voltage_squared`` (std_msgs/Float64, V**2, reliable, 10);
-* publishes ``/hand/<finger>/applied_voltage_squared`` (std_msgs/Float64, V**2) once per
+* subscribes ``<ns>/<finger>/voltage_squared`` (std_msgs/Float64, V**2, reliable, 10);
+* publishes ``<ns>/<finger>/applied_voltage_squared`` (std_msgs/Float64, V**2) once per
   write to that finger's channel: the v**2 actually applied after ceiling, guard and
   quantisation (commands, watchdog and e-stop zeroing alike);
-* subscribes and publishes ``/hand/estop`` (std_msgs/Bool, reliable, transient-local);
-  serves ``/hand/estop`` (std_srvs/SetBool): true latches every channel at 0 V until false;
+* subscribes and publishes ``<ns>/estop`` (std_msgs/Bool, reliable, transient-local);
+  serves ``<ns>/estop`` (std_srvs/SetBool): true latches every channel at 0 V until false;
 * publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every
   ``diagnostics_period_s`` (1 s).
 
@@ -27,6 +28,9 @@ publisher on the topic are still applied.
 Run it::
 
     dac_driver --ros-args --params-file config/hbs2_hand.yaml
+    dac_driver --ros-args -r __ns:=/left_hand --params-file config/hbs2_hand.yaml
+
+The sim backend's bus defaults to the namespace's own (``core.names.default_sim_bus``).
 """
 
 import collections
@@ -50,7 +54,8 @@ from tcp_muscle_control.hw.tlv5628 import (CHANNEL_NAMES, CHANNELS, SysfsGpioLin
                                            UPDATE_SIMULTANEOUS)
 from tcp_muscle_control.hw.tlv5628_emulator import Tlv5628Emulator
 from tcp_muscle_control.nodes.common import (COMMAND_QOS, declare_parameters, LATCHED_QOS,
-                                             ParamGuard, QuietEvents, run)
+                                             ParamGuard, QuietEvents, resolve_sim_bus, run,
+                                             sim_bus_default)
 
 
 def open_backend(values):
@@ -109,7 +114,7 @@ def _locked(method):
 
 class DacDriverNode(QuietEvents, Node):
     """
-    ``/hand/dac_driver``: V**2 commands in, DAC codes out, safely.
+    ``<ns>/dac_driver``: V**2 commands in, DAC codes out, safely.
 
     :param kwargs: passed to ``Node`` (``context``, ``parameter_overrides``, ``cli_args``).
     :raises ParameterError: on a bad parameter, naming it and its range.
@@ -127,7 +132,7 @@ class DacDriverNode(QuietEvents, Node):
         # The hand's direct path calls direct_command from the controllers' callbacks.
         self._lock = threading.RLock()
         specs = all_specs()
-        values = declare_parameters(self, specs)
+        values = resolve_sim_bus(self, declare_parameters(self, specs, sim_bus_default(self)))
         check_dac_values(values, self.get_fully_qualified_name())
         self.config = build_config(values)
         self.rng = self.config.rng
@@ -160,16 +165,16 @@ class DacDriverNode(QuietEvents, Node):
         self.dropped_echoes = 0
 
         self._applied_pubs = {
-            f: self.create_publisher(Float64, f'/hand/{f}/applied_voltage_squared', COMMAND_QOS)
+            f: self.create_publisher(Float64, f'{f}/applied_voltage_squared', COMMAND_QOS)
             for f in FINGERS}
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._estop_pub = self.create_publisher(Bool, '/hand/estop', LATCHED_QOS)
+        self._estop_pub = self.create_publisher(Bool, 'estop', LATCHED_QOS)
         for finger in FINGERS:
             self.create_subscription(
-                Float64, f'/hand/{finger}/voltage_squared',
+                Float64, f'{finger}/voltage_squared',
                 lambda msg, f=finger: self._on_topic_command(f, msg), COMMAND_QOS)
-        self.create_subscription(Bool, '/hand/estop', self._on_estop, LATCHED_QOS)
-        self.create_service(SetBool, '/hand/estop', self._on_estop_service)
+        self.create_subscription(Bool, 'estop', self._on_estop, LATCHED_QOS)
+        self._estop_srv = self.create_service(SetBool, 'estop', self._on_estop_service)
         self.create_timer(values['watchdog_period_s'], self._on_tick)
         self.create_timer(values['diagnostics_period_s'], self._publish_diagnostics)
 
@@ -293,7 +298,7 @@ class DacDriverNode(QuietEvents, Node):
 
     @_locked
     def set_estop(self, latched, source):
-        """Latch or release the e-stop; publish the new state on ``/hand/estop``."""
+        """Latch or release the e-stop; publish the new state on ``<ns>/estop``."""
         was = self.supervisor.estop
         writes = self.supervisor.set_estop(latched, time.monotonic(), source)
         self._publish_applied(writes)
@@ -310,11 +315,11 @@ class DacDriverNode(QuietEvents, Node):
             # The echo of what this node published after a service call.
             self._own_estop.popleft()
             return
-        self.set_estop(bool(msg.data), 'topic /hand/estop')
+        self.set_estop(bool(msg.data), f'topic {self._estop_pub.topic_name}')
 
     def _on_estop_service(self, request, response):
         latched = bool(request.data)
-        self.set_estop(latched, 'service /hand/estop')
+        self.set_estop(latched, f'service {self._estop_srv.service_name}')
         # Tell every other node (the controllers) too, and late joiners.
         self._own_estop.append(latched)
         self._estop_pub.publish(Bool(data=latched))
@@ -336,13 +341,13 @@ class DacDriverNode(QuietEvents, Node):
         statuses = []
         for st in sup.status(now):
             statuses.append(DiagnosticStatus(
-                level=bytes([st.level]), name=f'dac_driver: {st.finger}',
+                level=bytes([st.level]), name=f'{self.get_fully_qualified_name()}: {st.finger}',
                 message=st.message, hardware_id=f'tlv5628/{CHANNEL_NAMES[st.channel]}',
                 values=[KeyValue(key=k, value=v) for k, v in st.values.items()]))
         worst = max((s.level[0] for s in statuses), default=0)
         v = self._guard.values
         statuses.insert(0, DiagnosticStatus(
-            level=bytes([worst]), name='dac_driver',
+            level=bytes([worst]), name=self.get_fully_qualified_name(),
             message='e-stop latched' if sup.estop else ('ok' if worst == 0 else
                                                         'see the finger entries'),
             hardware_id='tlv5628',

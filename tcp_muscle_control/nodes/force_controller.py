@@ -1,14 +1,22 @@
 """
-The per-finger force controller node: ``/hand/<finger>/force_controller``.
+The per-finger force controller node: ``<ns>/<finger>/force_controller``.
 
 A thin shell over :class:`tcp_muscle_control.core.finger_loop.FingerLoop`: every decision
 (setpoint checks, the step, enable, e-stop, the stale watchdog, reconfiguration) is made
 there, so a bag replayed through the pure loop gives the commands this node gave. The node
 only moves messages in and out. See ``doc/force_controller.md`` for the full interface.
 
+Names: the node runs in ``<ns>/<finger>`` (``<ns>`` is the hand's namespace, default
+``/hand``). Its per-finger topics are relative (``force``, ``force_setpoint``,
+``voltage_squared``, ``~/enable``); the hand-level ones (``force_setpoints``, ``estop``) are
+resolved in ``<ns>``, the parent of its own namespace. The finger comes from the ``finger``
+parameter, or else from the last token of the namespace; a namespace that names no finger
+and no ``finger`` parameter is refused at start-up.
+
 Run one finger on its own::
 
     force_controller --ros-args -r __ns:=/hand/index --params-file config/hbs2_hand.yaml
+    force_controller --ros-args -r __ns:=/left_hand/index --params-file config/hbs2_hand.yaml
     force_controller --finger index --ros-args --params-file config/hbs2_hand.yaml
 """
 
@@ -31,6 +39,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
+from tcp_muscle_control.core import names
 from tcp_muscle_control.core.finger_loop import (FingerLoop, joint_setpoints_problem,
                                                  SetpointError)
 from tcp_muscle_control.core.params import (CONTROLLER_PARAMS, FINGERS, ParameterError,
@@ -64,45 +73,47 @@ class ForceControllerNode(QuietEvents, Node):
     """
     Regulate one finger's muscle force: force samples in, V**2 commands out.
 
-    :param finger: the finger, when not given by the ``finger`` parameter or the namespace.
+    :param finger: the finger, when not given by the ``finger`` parameter or the namespace;
+        without a ``namespace`` argument it also sets the namespace ``/hand/<finger>``.
     :param kwargs: passed to ``rclpy.node.Node`` (``context``, ``namespace``,
         ``parameter_overrides``, ``cli_args``...).
-    :raises ParameterError: on a start-up parameter that is out of range, naming it.
+    :raises ParameterError: on a start-up parameter that is out of range, naming it, or when
+        neither the namespace nor the ``finger`` parameter names a finger.
     """
 
     def __init__(self, finger=None, **kwargs):
         if finger and 'namespace' not in kwargs:
-            kwargs['namespace'] = f'/hand/{finger}'
+            kwargs['namespace'] = names.join(names.DEFAULT_NAMESPACE, finger)
         super().__init__('force_controller', **kwargs)
         # With the hand's direct path a sample arrives in the load-cell driver's callback,
         # which a multi-threaded executor may run beside this node's own callbacks.
         self._lock = threading.RLock()
         self._watchdog_rearm = None
         self._specs = spec_table(CONTROLLER_PARAMS)
-        default_finger = finger or self._finger_from_namespace()
-        values = self._declare_parameters(default_finger)
+        values = self._declare_parameters(finger or self._finger_from_namespace())
         self.finger = values['finger']
-        self.loop = FingerLoop.from_values(self.finger, values)
-        expected_ns = f'/hand/{self.finger}'
-        if self.get_namespace() != expected_ns:
+        self.loop = FingerLoop.from_values(self.finger, values,
+                                           self.get_fully_qualified_name())
+        #: The hand's namespace ``<ns>``: this node runs in ``<ns>/<finger>``.
+        self.hand_namespace = names.parent_namespace(self.get_namespace())
+        if names.last_token(self.get_namespace()) != self.finger:
             self.get_logger().warning(
-                f'namespace {self.get_namespace()!r} is not {expected_ns!r}: the parameter '
-                f'file sections for {expected_ns}/force_controller do not apply')
+                f'namespace {self.get_namespace()!r} does not end in the finger '
+                f'{self.finger!r}: hand-level topics resolve in {self.hand_namespace!r}')
         self.add_pre_set_parameters_callback(self._pre_set_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        base = f'/hand/{self.finger}'
-        self._command_pub = self.create_publisher(Float64, f'{base}/voltage_squared',
-                                                  COMMAND_QOS)
+        self._command_pub = self.create_publisher(Float64, 'voltage_squared', COMMAND_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._force_sub = self.create_subscription(WrenchStamped, f'{base}/force',
-                                                   self._on_force, qos_profile_sensor_data)
+        self._force_sub = self.create_subscription(WrenchStamped, 'force', self._on_force,
+                                                   qos_profile_sensor_data)
         self._command_sink = None
-        self.create_subscription(Float64, f'{base}/force_setpoint', self._on_setpoint,
-                                 LATCHED_QOS)
-        self.create_subscription(JointState, '/hand/force_setpoints', self._on_joint_setpoints,
-                                 LATCHED_QOS)
-        self.create_subscription(Bool, '/hand/estop', self._on_estop, LATCHED_QOS)
+        self.create_subscription(Float64, 'force_setpoint', self._on_setpoint, LATCHED_QOS)
+        self._joint_sub = self.create_subscription(
+            JointState, names.join(self.hand_namespace, 'force_setpoints'),
+            self._on_joint_setpoints, LATCHED_QOS)
+        self.create_subscription(Bool, names.join(self.hand_namespace, 'estop'),
+                                 self._on_estop, LATCHED_QOS)
         self.create_service(Trigger, '~/reset_integral', self._on_reset_integral)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self._watchdog_period_s = None
@@ -116,8 +127,9 @@ class ForceControllerNode(QuietEvents, Node):
     # ------------------------------------------------------------------ parameters
 
     def _finger_from_namespace(self):
-        parts = self.get_namespace().strip('/').split('/')
-        return parts[-1] if parts and parts[-1] in FINGERS else 'index'
+        """Return the finger the namespace's last token names, or None."""
+        token = names.last_token(self.get_namespace())
+        return token if token in FINGERS else None
 
     def _declare_parameters(self, default_finger):
         """
@@ -129,6 +141,12 @@ class ForceControllerNode(QuietEvents, Node):
         """
         # rclpy keeps the --params-file / -p values here; there is no public accessor.
         overrides = getattr(self, '_parameter_overrides', {})
+        here = self.get_fully_qualified_name()
+        if default_finger is None and 'finger' not in overrides:
+            raise ParameterError(
+                f'{here}: the last token of the namespace {self.get_namespace()!r} is not a '
+                f'finger ({", ".join(FINGERS)}) and no parameter finger is given; run '
+                'the controller in <hand namespace>/<finger> or set finger')
         values = {}
         for spec in CONTROLLER_PARAMS:
             default = default_finger if spec.name == 'finger' else spec.default
@@ -137,8 +155,13 @@ class ForceControllerNode(QuietEvents, Node):
                 values[spec.name] = spec.check(raw)
             except ParameterError as exc:
                 raise ParameterError(f'{self.get_fully_qualified_name()}: {exc}') from None
+        token = names.last_token(self.get_namespace())
+        if token in FINGERS and token != values['finger']:
+            raise ParameterError(
+                f'{here}: parameter finger is {values["finger"]!r} but the namespace '
+                f'{self.get_namespace()!r} names the finger {token!r}')
         # Cross-field rules, before anything is declared: no half-applied configuration.
-        FingerLoop.from_values(values['finger'], values)
+        FingerLoop.from_values(values['finger'], values, here)
         for spec in CONTROLLER_PARAMS:
             self.declare_parameter(spec.name, values[spec.name], descriptor(spec),
                                    ignore_override=True)
@@ -215,13 +238,13 @@ class ForceControllerNode(QuietEvents, Node):
         reason = joint_setpoints_problem(msg.name, msg.effort)
         if reason:
             self.loop.counts['rejected_setpoints'] += 1
-            self.loop.last_fault = f'/hand/force_setpoints refused: {reason}'
+            self.loop.last_fault = f'{self._joint_sub.topic_name} refused: {reason}'
             self.get_logger().warning(f'{self.finger}: {self.loop.last_fault}',
                                       throttle_duration_sec=LOG_THROTTLE_S)
             return
         if self.finger in msg.name:
             self._apply_setpoint(msg.effort[list(msg.name).index(self.finger)],
-                                 '/hand/force_setpoints')
+                                 self._joint_sub.topic_name)
 
     def _on_estop(self, msg):
         self._set_estop(bool(msg.data))
@@ -371,7 +394,8 @@ def parse_args(argv):
     """Split ``--finger`` from the ROS arguments."""
     parser = argparse.ArgumentParser(description='Force controller of one finger.')
     parser.add_argument('--finger', choices=FINGERS,
-                        help='finger (sets the namespace /hand/<finger>); else from -r __ns')
+                        help='finger (sets the namespace /hand/<finger> unless -r __ns:= is '
+                             'given); else the last token of the namespace')
     return parser.parse_args(argv)
 
 

@@ -1,17 +1,21 @@
 """
 The ``hand`` executable: every node of the hand in one process and one executor.
 
-It composes the DAC driver (``/hand/dac_driver``), the muscle simulator (``/hand/muscle_sim``,
-sim backend only), the load-cell driver (``/hand/load_cell_driver``) and the five force
-controllers (``/hand/<finger>/force_controller``): the pip path, and the low-overhead
-deployment on the Jetson. ``launch/hand.launch.py`` builds the same graph as separate
-processes from the same YAML. See ``doc/bringup.md``.
+It composes the DAC driver (``<ns>/dac_driver``), the muscle simulator (``<ns>/muscle_sim``,
+sim backend only), the load-cell driver (``<ns>/load_cell_driver``) and the five force
+controllers (``<ns>/<finger>/force_controller``): the pip path, and the low-overhead
+deployment on the Jetson. ``<ns>`` is the hand's namespace, ``/hand`` unless
+``--namespace NS`` or the standard ``--ros-args -r __ns:=NS`` says otherwise (both give the
+same graph; the hand takes the ``__ns`` remap itself, so each controller still gets its own
+``NS/<finger>``). ``launch/hand.launch.py`` builds the same graph as separate processes from
+the same YAML. See ``doc/bringup.md``.
 
 Usage::
 
     hand --backend sim --params-file config/hbs2_hand.yaml
     hand --backend spidev --executor events --ros-args --params-file my_overrides.yaml
     hand --fingers index middle --wiring topics
+    hand --namespace left_hand                # or: hand --ros-args -r __ns:=/left_hand
 
 ``--wiring direct`` (the default) is the in-process direct path: each finger's force sample
 goes from the load-cell driver to its controller, and the controller's command to the DAC
@@ -24,7 +28,8 @@ setpoints, the e-stop and V**2 commands from other publishers still arrive over 
 DAC drivers always serve all five).
 
 ``--backend`` and ``--sim-bus`` override the drivers' and the simulator's ``backend`` and
-``sim_bus`` parameters whatever the YAML says. Everything after ``--ros-args`` goes to rcl
+``sim_bus`` parameters whatever the YAML says; without ``--sim-bus`` the sim bus is the
+namespace's own (``tcp_muscle_sim`` for ``/hand``), so two simulated hands never share one. Everything after ``--ros-args`` goes to rcl
 unchanged; note that ``-p name:=value`` applies to ``/**`` and so loses to a node's own
 section of the YAML (rcl's precedence): override per-node values with a second
 ``--params-file``.
@@ -45,6 +50,7 @@ from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from tcp_muscle_control.core import names
 from tcp_muscle_control.core.params import FINGERS, ParameterError
 
 BACKENDS = ('sim', 'spidev')
@@ -76,9 +82,38 @@ def default_params_file():
     return None
 
 
+def take_namespace_remap(ros_args):
+    """
+    Take the global ``__ns`` remap (``-r __ns:=NS``, ``--remap __ns:=NS``) out of ``ros_args``.
+
+    rcl would give every node of the process that one namespace, the five controllers
+    included; the hand instead puts its drivers in ``NS`` and each controller in
+    ``NS/<finger>``. Node-specific rules (``dac_driver:__ns:=...``) stay for rcl.
+
+    :return: ``(namespace or None, remaining ros_args)``; the first rule wins, as in rcl.
+    """
+    namespace = None
+    rest = []
+    i = 0
+    while i < len(ros_args):
+        arg = ros_args[i]
+        if arg in ('-r', '--remap') and i + 1 < len(ros_args) and \
+                ros_args[i + 1].startswith('__ns:='):
+            if namespace is None:
+                namespace = ros_args[i + 1][len('__ns:='):]
+            i += 2
+            continue
+        rest.append(arg)
+        i += 1
+    return namespace, rest
+
+
 def parse_args(argv):
     """
     Parse the hand's own options; return ``(options, ros_args)``.
+
+    ``options.namespace`` is the checked, fully qualified hand namespace, from
+    ``--namespace`` or ``--ros-args -r __ns:=`` (the remap is taken out of ``ros_args``).
 
     :param argv: arguments without the program name.
     """
@@ -87,8 +122,13 @@ def parse_args(argv):
         own, ros_args = argv[:cut], argv[cut + 1:]
     else:
         own, ros_args = argv, []
+    remapped, ros_args = take_namespace_remap(ros_args)
     parser = argparse.ArgumentParser(
         prog='hand', description='All nodes of the HBS 2.0 hand in one process.')
+    parser.add_argument('--namespace', default=None, metavar='NS',
+                        help=f'the hand namespace (default {names.DEFAULT_NAMESPACE}); the '
+                             'drivers run in NS, each controller in NS/<finger>. Same as '
+                             '--ros-args -r __ns:=NS')
     parser.add_argument('--backend', choices=BACKENDS, default='sim',
                         help='hardware backend of the drivers (default: sim); sim adds '
                              'the muscle simulator')
@@ -109,6 +149,14 @@ def parse_args(argv):
                         help='compose the controllers of these fingers only (default: all '
                              f'five: {" ".join(FINGERS)})')
     opts = parser.parse_args(own)
+    try:
+        given = [names.check_namespace(ns) for ns in (opts.namespace, remapped)
+                 if ns is not None]
+    except names.NamespaceError as exc:
+        parser.error(str(exc))
+    if len(set(given)) > 1:
+        parser.error(f'--namespace {opts.namespace!r} and -r __ns:={remapped} disagree')
+    opts.namespace = given[0] if given else names.DEFAULT_NAMESPACE
     if opts.params_file is None:
         opts.params_file = default_params_file()
         if opts.params_file is None:
@@ -155,14 +203,18 @@ class Hand:
         published) or ``topics`` (every hop over DDS).
     :param executor: the executor kind the nodes will be spun by (``events`` cannot run
         the load-cell driver's coroutine tare service, which then refuses at once).
+    :param namespace: the hand namespace ``<ns>``: drivers in ``<ns>``, controllers in
+        ``<ns>/<finger>``.
     :raises ParameterError: when a node refuses its parameters (the nodes already built are
         destroyed, the DAC zeroed).
+    :raises NamespaceError: on an invalid namespace, before any node is built.
     """
 
     def __init__(self, backend='sim', sim_bus=None, context=None, fingers=FINGERS,
-                 wiring='direct', executor='single'):
+                 wiring='direct', executor='single', namespace=names.DEFAULT_NAMESPACE):
         if wiring not in WIRINGS:
             raise ValueError(f'wiring {wiring!r}: expected one of {", ".join(WIRINGS)}')
+        self.namespace = names.check_namespace(namespace)
         from tcp_muscle_control.nodes.dac_driver import DacDriverNode
         from tcp_muscle_control.nodes.force_controller import ForceControllerNode
         from tcp_muscle_control.nodes.load_cell_driver import LoadCellDriver
@@ -175,6 +227,7 @@ class Hand:
         backend_params = [Parameter('backend', value=backend)]
         bus = [Parameter('sim_bus', value=sim_bus)] if sim_bus else []
         common = {'context': context} if context is not None else {}
+        common['namespace'] = self.namespace
         try:
             # The DAC first: its start-up zero precedes everything else.
             self.dac = self._add(DacDriverNode(parameter_overrides=backend_params + bus, **common))
@@ -186,8 +239,9 @@ class Hand:
                 coroutine_services=executor != 'events', **common))
             for finger in FINGERS:
                 if finger in fingers:
-                    self.controllers[finger] = self._add(
-                        ForceControllerNode(finger=finger, **common))
+                    self.controllers[finger] = self._add(ForceControllerNode(
+                        finger=finger, **dict(common, namespace=names.join(self.namespace,
+                                                                           finger))))
             if self.wiring == 'direct':
                 for node in self.controllers.values():
                     node.wire_direct(self.load_cell, self.dac)
@@ -259,11 +313,12 @@ def main(args=None):
     code = 0
     try:
         hand = Hand(opts.backend, opts.sim_bus, fingers=opts.fingers, wiring=opts.wiring,
-                    executor=opts.executor)
+                    executor=opts.executor, namespace=opts.namespace)
         executor = make_executor(opts.executor)
         for node in hand.nodes:
             executor.add_node(node)
-        logger.info(f'hand up: {len(hand.nodes)} nodes, backend {opts.backend}, '
+        logger.info(f'hand up in {opts.namespace}: {len(hand.nodes)} nodes, backend '
+                    f'{opts.backend}, '
                     f'{opts.executor} executor, {opts.wiring} wiring, parameters '
                     f'{opts.params_file}')
         spin(executor, opts.executor)

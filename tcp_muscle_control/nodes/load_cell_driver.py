@@ -1,20 +1,23 @@
 """
-``/hand/load_cell_driver``: the five HX711 load-cell ADCs, sampled together.
+``<ns>/load_cell_driver``: the five HX711 load-cell ADCs, sampled together.
+
+Every name is relative to the node's namespace ``<ns>`` (default ``/hand``; ``-r __ns:=``
+moves it); only ``/diagnostics`` is absolute.
 
 Every ``sample_period_s`` one timer starts a sampling round of all five load cells
 (sharing one data-ready deadline): it probes each chip's DOUT once (one byte, no wait),
 reads each ready cell at once and publishes its force immediately as
-geometry_msgs/WrenchStamped on ``/hand/<finger>/force`` (sensor-data QoS;
+geometry_msgs/WrenchStamped on ``<ns>/<finger>/force`` (sensor-data QoS;
 ``wrench.force.z`` in N; ``header.stamp`` the time the conversion was read;
-``header.frame_id`` ``<finger>_load_cell``). Cells not ready yet are probed again by a short
-retry timer (every :data:`RETRY_PERIOD_S`) until they are, or until the deadline makes them
-a data-ready timeout; no callback ever sleeps. A fault (saturation, data
+``header.frame_id`` ``<frame_prefix><finger>_load_cell``). Cells not ready yet are probed
+again by a short retry timer (every :data:`RETRY_PERIOD_S`) until they are, or until the
+deadline makes them a data-ready timeout; no callback ever sleeps. A fault (saturation, data
 ready timeout, protocol break, implausible force, SPI error) is never published as a force;
 ``fault_threshold`` consecutive faults put the load cell in the fault state until
 ``clear_threshold`` consecutive valid samples clear it. ``/diagnostics`` reports each cell
 at ``diagnostics_period_s``.
 
-``/hand/<finger>/tare`` (std_srvs/Trigger) averages ``tare_samples`` samples of the relaxed
+``<ns>/<finger>/tare`` (std_srvs/Trigger) averages ``tare_samples`` samples of the relaxed
 finger and makes their mean the new ``<finger>.offset_counts`` (the parameter is updated, so
 ``ros2 param get`` shows it; put it in the YAML to keep it).
 
@@ -46,7 +49,8 @@ from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.hw.hx711 import (Calibration, CellPoller, Hx711, Hx711Fault,
                                          LoadCell, SpiFault)
 from tcp_muscle_control.hw.spi import open_spidev, SpiError
-from tcp_muscle_control.nodes.common import declare_parameters, ParamGuard, QuietEvents, run
+from tcp_muscle_control.nodes.common import (declare_parameters, ParamGuard, QuietEvents,
+                                             resolve_sim_bus, run, sim_bus_default)
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 #: How often cells that were not ready at the start of a round are probed again, s. One
@@ -83,9 +87,10 @@ class LoadCellDriver(QuietEvents, Node):
         kwargs.setdefault('namespace', '/hand')
         super().__init__('load_cell_driver', **kwargs)
         specs = all_specs()
-        values = declare_parameters(self, specs)
+        values = resolve_sim_bus(self, declare_parameters(self, specs, sim_bus_default(self)))
         check_load_cell_values(values, self.get_fully_qualified_name())
         self.values = values
+        self.frame_ids = {f: f'{values["frame_prefix"]}{f}_load_cell' for f in FINGERS}
         self._lock = threading.Lock()
         self._bus = None
         self._stamps = None
@@ -208,6 +213,7 @@ class LoadCellDriver(QuietEvents, Node):
         """Return ``emit(finger, sample)`` publishing one sample with its read time."""
         # One clock pair per round: stamps are read times mapped onto the ROS clock.
         offset_ns = self.get_clock().now().nanoseconds - time.monotonic_ns()
+        frames = self.frame_ids
 
         def emit(finger, sample):
             if not sample.ok or not self.context.ok():
@@ -215,7 +221,7 @@ class LoadCellDriver(QuietEvents, Node):
             msg = WrenchStamped()
             stamp_ns = int(sample.time_s * 1e9) + offset_ns
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-            msg.header.frame_id = f'{finger}_load_cell'
+            msg.header.frame_id = frames[finger]
             msg.wrench.force.z = float(sample.force_n)
             self._pubs[finger].publish(msg)
             self._published[finger].append(sample.time_s)

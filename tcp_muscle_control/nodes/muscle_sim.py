@@ -1,5 +1,5 @@
 """
-``/hand/muscle_sim``: the five simulated muscles between the emulated DAC and load cells.
+``<ns>/muscle_sim``: the five simulated muscles between the emulated DAC and load cells.
 
 Every ``step_period_s`` it reads the eight DAC channel voltages the TLV5628 emulator wrote to
 the sim bus, steps :class:`~tcp_muscle_control.hw.muscle_plant.HandPlant` (amplifier, supply
@@ -7,7 +7,7 @@ rail, Table 2 muscle discretised at the step, the paper's noise and disturbance 
 as many times as wall time requires, writes each finger's force for the HX711 emulator, and
 beats the bus heartbeat. It talks to the drivers only through the bus, so they run unchanged.
 
-Optionally publishes the noise-free force on ``/hand/<finger>/true_force``
+Optionally publishes the noise-free force on ``<ns>/<finger>/true_force``
 (std_msgs/Float64, N, reliable KEEP_LAST 10) every ``true_force_period_s``. See
 ``doc/simulation.md``.
 """
@@ -24,7 +24,8 @@ from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.hw.muscle_plant import FingerPlant, HandPlant
 from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
-from tcp_muscle_control.nodes.common import declare_parameters, ParamGuard, run
+from tcp_muscle_control.nodes.common import (declare_parameters, ParamGuard, resolve_sim_bus,
+                                             run, sim_bus_default)
 
 # Steps the simulator will replay at most in one tick after a stall, so a suspended
 # process does not spend seconds catching up; the rest of the gap is dropped.
@@ -37,7 +38,8 @@ class MuscleSim(Node):
     def __init__(self, **kwargs):
         kwargs.setdefault('namespace', '/hand')
         super().__init__('muscle_sim', **kwargs)
-        values = declare_parameters(self, MUSCLE_SIM_PARAMS)
+        values = resolve_sim_bus(self, declare_parameters(self, MUSCLE_SIM_PARAMS,
+                                                          sim_bus_default(self)))
         specs = list(MUSCLE_SIM_PARAMS)
         for finger in FINGERS:
             fspecs = finger_specs(finger, values)
