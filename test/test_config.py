@@ -92,7 +92,11 @@ def _rclpy_overrides(path, namespace, name):
     import rclpy
     from rclpy.context import Context
     context = Context()
-    rclpy.init(context=context, args=['x', '--ros-args', '--params-file', str(path)])
+    files = [str(p) for p in path] if isinstance(path, (list, tuple)) else [str(path)]
+    args = ['x', '--ros-args']
+    for one in files:
+        args += ['--params-file', one]
+    rclpy.init(context=context, args=args)
     try:
         node = rclpy.create_node(name, namespace=namespace, context=context,
                                  automatically_declare_parameters_from_overrides=True)
@@ -106,9 +110,36 @@ def _rclpy_overrides(path, namespace, name):
 
 
 @pytest.mark.parametrize('finger', ['thumb', 'little'])
-def test_loader_resolves_the_hand_config_exactly_as_rclpy(domain_id, finger):
-    ours = ParamFile(CONFIG).node_params(f'/hand/{finger}/force_controller')
-    assert ours == _rclpy_overrides(CONFIG, f'/hand/{finger}', 'force_controller')
+@pytest.mark.parametrize('hand', ['/hand', '/left_hand', '/robot/right_hand'])
+def test_loader_resolves_the_hand_config_exactly_as_rclpy(domain_id, finger, hand):
+    ours = ParamFile(CONFIG).node_params(f'{hand}/{finger}/force_controller')
+    assert ours == _rclpy_overrides(CONFIG, f'{hand}/{finger}', 'force_controller')
+    # The file's per-finger sections apply in any namespace: Table 6 for every hand.
+    assert load_finger_config(CONFIG, finger, hand).tsk == TABLE6[FINGERS.index(finger)]
+
+
+def test_a_second_file_overrides_one_finger_of_one_hand(domain_id, tmp_path):
+    """
+    One file serves both hands; a second file names one node to change it alone.
+
+    rcl merges the files: the second file's ``/left_hand/thumb/force_controller`` is a key
+    the first does not have, so it applies after the first file's ``/**/thumb/...`` section
+    and wins for that node only.
+    """
+    second = tmp_path / 'left_thumb.yaml'
+    second.write_text('/left_hand/thumb/force_controller:\n  ros__parameters:\n'
+                      '    tsk: {kp: 999.0}\n    controller: pi\n')
+    files = [CONFIG, second]
+    for node_ns, kp, kind in (('/left_hand/thumb', 999.0, 'pi'), ('/right_hand/thumb', 350.0,
+                                                                  'tsk'),
+                              ('/left_hand/index', 360.0, 'tsk')):
+        ours = ParamFile(files).node_params(f'{node_ns}/force_controller')
+        assert ours == _rclpy_overrides(files, node_ns, 'force_controller')
+        assert (ours['tsk.kp'], ours['controller']) == (kp, kind), node_ns
+    # The tools read the same result.
+    left = load_finger_config(ParamFile(files), 'thumb', '/left_hand')
+    assert left.kind == 'pi' and left.tsk.kp == 999.0
+    assert load_finger_config(ParamFile(files), 'thumb', '/right_hand').tsk.kp == 350.0
 
 
 def test_loader_resolves_precedence_exactly_as_rclpy(domain_id, tmp_path):

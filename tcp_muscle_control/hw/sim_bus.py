@@ -87,8 +87,21 @@ class SimBusError(RuntimeError):
     """The segment cannot be opened, or is of another layout version."""
 
 
+#: Environment variable naming another directory for the segments (tests keep two
+#: simulated hands with their default bus names apart from any other run this way).
+DIRECTORY_ENV = 'TCP_MUSCLE_SIM_BUS_DIR'
+
+
 def bus_directory():
-    """Directory holding the segments: ``/dev/shm`` where it exists, else the temp dir."""
+    """
+    Return the directory holding the segments.
+
+    ``$TCP_MUSCLE_SIM_BUS_DIR`` when set, else ``/dev/shm`` where it exists, else the temp
+    directory.
+    """
+    override = os.environ.get(DIRECTORY_ENV)
+    if override:
+        return override
     return '/dev/shm' if os.path.isdir('/dev/shm') else tempfile.gettempdir()
 
 

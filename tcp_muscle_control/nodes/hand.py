@@ -29,10 +29,10 @@ DAC drivers always serve all five).
 
 ``--backend`` and ``--sim-bus`` override the drivers' and the simulator's ``backend`` and
 ``sim_bus`` parameters whatever the YAML says; without ``--sim-bus`` the sim bus is the
-namespace's own (``tcp_muscle_sim`` for ``/hand``), so two simulated hands never share one. Everything after ``--ros-args`` goes to rcl
-unchanged; note that ``-p name:=value`` applies to ``/**`` and so loses to a node's own
-section of the YAML (rcl's precedence): override per-node values with a second
-``--params-file``.
+namespace's own (``tcp_muscle_sim`` for ``/hand``), so two simulated hands never share one.
+Everything after ``--ros-args`` but the ``__ns`` remap goes to rcl unchanged; note that
+``-p name:=value`` applies to ``/**`` and so loses to a node's own section of the YAML (rcl's
+precedence): override per-node values with a second ``--params-file``.
 
 Safety: the DAC driver is created first, so its start-up zero is written before anything
 else runs; on SIGINT or SIGTERM (rclpy ends ``spin``) every channel is written to 0 before
