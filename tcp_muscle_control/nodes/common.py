@@ -249,3 +249,7 @@ STATUS_QOS = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST,
 STATUS_SUB_QOS = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
                             reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# <ns>/force_trajectory readers: latched like the setpoints, deeper so a burst is not lost.
+TRAJECTORY_SUB_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                                reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -48,7 +48,7 @@ from tcp_muscle_control.core.params import (CONTROLLER_PARAMS, FINGERS, Paramete
                                             spec_table)
 from tcp_muscle_control.core.trajectory import parse_profile, TrajectoryError
 from tcp_muscle_control.nodes.common import (COMMAND_QOS, descriptor, LATCHED_QOS, QuietEvents,
-                                             STATUS_QOS, STATUS_SUB_QOS)
+                                             STATUS_QOS, STATUS_SUB_QOS, TRAJECTORY_SUB_QOS)
 
 DIAGNOSTICS_PERIOD_S = 1.0
 # Bad input is logged at most this often per kind, s.
@@ -140,9 +140,10 @@ class ForceControllerNode(QuietEvents, Node):
         self.create_service(Trigger, '~/reset_integral', self._on_reset_integral)
         # The planner interface, on the hand level (doc/planner_interface.md).
         hand = self.hand_namespace
+        # Depth 10: trajectories sent in a burst are each checked (and refused) in order.
         self._trajectory_sub = self.create_subscription(
             JointTrajectory, names.join(hand, 'force_trajectory'), self._on_trajectory,
-            LATCHED_QOS)
+            TRAJECTORY_SUB_QOS)
         self._status_pub = self.create_publisher(DiagnosticArray,
                                                  names.join(hand, 'force_status'), STATUS_QOS)
         # The other fingers' max_force_n, learned from their status, so that every
