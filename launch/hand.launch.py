@@ -16,12 +16,13 @@ Two hands: include this file twice, with ``namespace:=left_hand`` and
 """
 
 import os
+import sys
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
-from launch.conditions import LaunchConfigurationEquals
-from launch.substitutions import LaunchConfiguration
+from launch.conditions import IfCondition
+from launch.substitutions import EqualsSubstitution, LaunchConfiguration
 from launch_ros.actions import Node
 
 PACKAGE = 'tcp_muscle_control'
@@ -30,10 +31,15 @@ CONFIG_FILE = os.path.join('config', 'hbs2_hand.yaml')
 
 
 def check_namespace(context):
-    """Refuse an invalid ``namespace`` argument before any process starts."""
-    from tcp_muscle_control.core.names import check_namespace as check
+    """Refuse an invalid ``namespace`` argument before any process starts: exit status 2."""
+    from tcp_muscle_control.core.names import check_namespace as check, NamespaceError
     value = LaunchConfiguration('namespace').perform(context)
-    check(value)  # raises NamespaceError naming it; launch then starts nothing
+    try:
+        check(value)
+    except NamespaceError as exc:
+        print(f'hand.launch.py: argument namespace: {exc}', file=sys.stderr)
+        # SystemExit passes through the launch service, which has started nothing yet.
+        raise SystemExit(2) from None
     return []
 
 
@@ -69,7 +75,7 @@ def generate_launch_description():
              parameters=[config, wiring], output='screen'),
         Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace=namespace,
              parameters=[config, {'sim_bus': sim_bus}], output='screen',
-             condition=LaunchConfigurationEquals('backend', 'sim')),
+             condition=IfCondition(EqualsSubstitution(backend, 'sim'))),
         Node(package=PACKAGE, executable='load_cell_driver', name='load_cell_driver',
              namespace=namespace,
              parameters=[config, wiring, {'frame_prefix': LaunchConfiguration('frame_prefix')}],

@@ -1,0 +1,134 @@
+"""
+launch/hand.launch.py evaluated by the real launch and launch_ros, as a robot bring-up uses it.
+
+A robot's launch file includes the hand twice inside ``PushRosNamespace('robot')``, with
+``namespace:=left_hand`` and ``namespace:=right_hand``. Every action is evaluated by launch
+itself (arguments, conditions, group scoping, the namespace push, the namespace check); only
+the step that would start each process is left out, so the test reads what each node would
+be started with: its namespace, its name and the parameter files (the hand config, then the
+files launch_ros writes for the dicts), resolved here as rcl resolves them.
+
+launch and launch_ros are not on PyPI: these tests run where they can be imported (a ROS
+install) and are skipped elsewhere.
+"""
+
+import shutil
+
+import pytest
+
+launch = pytest.importorskip('launch')
+launch_ros = pytest.importorskip('launch_ros')
+
+from launch import LaunchContext, LaunchDescription  # noqa: E402, I100, I202
+from launch.actions import GroupAction, IncludeLaunchDescription  # noqa: E402
+from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
+from launch.utilities import visit_all_entities_and_collect_futures  # noqa: E402
+from launch_ros.actions import Node, PushRosNamespace  # noqa: E402
+
+from conftest import CONFIG, REPO  # noqa: E402, I100
+from tcp_muscle_control.core.config import load_finger_config, ParamFile  # noqa: E402
+from tcp_muscle_control.core.controllers import TABLE6  # noqa: E402
+from tcp_muscle_control.core.params import FINGERS  # noqa: E402
+
+LAUNCH = REPO / 'launch' / 'hand.launch.py'
+
+
+@pytest.fixture
+def share_prefix(tmp_path, monkeypatch):
+    """An ament prefix holding the package's share/ files, as ``colcon build`` installs it."""
+    share = tmp_path / 'share'
+    (share / 'ament_index' / 'resource_index' / 'packages').mkdir(parents=True)
+    (share / 'ament_index' / 'resource_index' / 'packages' / 'tcp_muscle_control').touch()
+    shutil.copytree(REPO / 'config', share / 'tcp_muscle_control' / 'config')
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(tmp_path))
+    return tmp_path
+
+
+@pytest.fixture
+def started(monkeypatch):
+    """Record each Node the launch would start instead of starting its process."""
+    nodes = []
+    # The first class above Node that defines execute() is the one that starts the process.
+    base = next(c for c in Node.__mro__[1:] if 'execute' in c.__dict__)
+
+    def execute(self, context):
+        nodes.append(self)
+        return None
+    monkeypatch.setattr(base, 'execute', execute)
+    return nodes
+
+
+def include(**arguments):
+    return IncludeLaunchDescription(PythonLaunchDescriptionSource(str(LAUNCH)),
+                                    launch_arguments=list(arguments.items()))
+
+
+def evaluate(description):
+    context = LaunchContext()
+    for entity in description.entities:
+        visit_all_entities_and_collect_futures(entity, context)
+    return context
+
+
+def param_files(node):
+    # launch_ros keeps the evaluated --params-file / -p arguments privately only.
+    return [arg for arg, is_file in node._Node__expanded_parameter_arguments if is_file]
+
+
+def test_two_hands_under_a_pushed_namespace(share_prefix, started):
+    evaluate(LaunchDescription([
+        GroupAction([PushRosNamespace('robot'), include(namespace='left_hand',
+                                                        frame_prefix='left_')]),
+        GroupAction([PushRosNamespace('robot'), include(namespace='right_hand')]),
+    ]))
+    by_name = {node.node_name: node for node in started}
+    for hand in ('/robot/left_hand', '/robot/right_hand'):
+        expected = {f'{hand}/dac_driver', f'{hand}/muscle_sim', f'{hand}/load_cell_driver'}
+        expected |= {f'{hand}/{f}/force_controller' for f in FINGERS}
+        assert expected <= set(by_name), sorted(by_name)
+        for finger in FINGERS:
+            node = by_name[f'{hand}/{finger}/force_controller']
+            assert node.expanded_node_namespace == f'{hand}/{finger}'
+            params = ParamFile(param_files(node)).node_params(node.node_name)
+            assert params['finger'] == finger
+            # Table 6 reaches every finger of both hands.
+            assert load_finger_config(ParamFile(param_files(node)), finger,
+                                      hand).tsk == TABLE6[FINGERS.index(finger)]
+        driver = by_name[f'{hand}/load_cell_driver']
+        values = ParamFile(param_files(driver)).node_params(driver.node_name)
+        assert values['backend'] == 'sim' and values['sim_bus'] == ''
+        assert values['rate_sps'] == 10  # the hand config's section, in this namespace too
+    assert len(started) == 16
+    left = by_name['/robot/left_hand/load_cell_driver']
+    right = by_name['/robot/right_hand/load_cell_driver']
+    assert ParamFile(param_files(left)).node_params(left.node_name)['frame_prefix'] == 'left_'
+    assert ParamFile(param_files(right)).node_params(right.node_name)['frame_prefix'] == ''
+
+
+def test_default_namespace_is_hand(share_prefix, started):
+    evaluate(LaunchDescription([include()]))
+    assert {n.node_name for n in started} == (
+        {'/hand/dac_driver', '/hand/muscle_sim', '/hand/load_cell_driver'}
+        | {f'/hand/{f}/force_controller' for f in FINGERS})
+
+
+def test_spidev_backend_drops_the_simulator(share_prefix, started):
+    evaluate(LaunchDescription([include(backend='spidev')]))
+    names = {n.node_name for n in started}
+    assert '/hand/muscle_sim' not in names and '/hand/dac_driver' in names
+
+
+def test_an_invalid_namespace_starts_nothing(share_prefix, started, capsys):
+    with pytest.raises(SystemExit) as exc:
+        evaluate(LaunchDescription([include(namespace='left hand')]))
+    assert exc.value.code == 2
+    assert "'left hand'" in capsys.readouterr().err
+    assert started == []
+
+
+def test_the_hand_config_is_the_default_params_file(share_prefix, started):
+    evaluate(LaunchDescription([include()]))
+    for node in started:
+        files = param_files(node)
+        assert files[0] == str(share_prefix / 'share' / 'tcp_muscle_control' / 'config'
+                               / CONFIG.name)
