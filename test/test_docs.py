@@ -31,7 +31,8 @@ def test_readme_links_resolve_and_name_the_public_topics():
         assert (REPO / link).is_file(), link
     for page in (REPO / 'doc').glob('*.md'):
         assert f'doc/{page.name}' in readme, f'README does not link {page.name}'
-    for topic in ('/hand/<finger>/force_setpoint', '/hand/force_setpoints', '/hand/<finger>/force',
-                  '/hand/<finger>/voltage_squared', '/hand/<finger>/applied_voltage_squared',
-                  '/hand/estop', '/diagnostics', 'make demo', 'make test'):
+    for topic in ('<ns>/<finger>/force_setpoint', '<ns>/force_setpoints', '<ns>/<finger>/force',
+                  '<ns>/<finger>/voltage_squared', '<ns>/<finger>/applied_voltage_squared',
+                  '<ns>/estop', '/diagnostics', 'make demo', 'make test', '`/hand` by default',
+                  'PushRosNamespace', 'frame_prefix'):
         assert topic in readme, topic
