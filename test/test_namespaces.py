@@ -220,10 +220,14 @@ def test_controller_refuses_a_namespace_without_a_finger(ros_env):
     assert "'/left_hand/wrist'" in message and 'finger' in message
 
 
-def test_controller_refuses_a_finger_that_contradicts_its_namespace(ros_env):
-    done = subprocess.run(
-        [sys.executable, '-m', CONTROLLER, '--ros-args', '-r', '__ns:=/left_hand/thumb',
-         '-p', 'finger:=index'],
-        env=ros_env, capture_output=True, text=True, timeout=60, cwd=str(REPO))
+@pytest.mark.parametrize('args, named', [
+    (['--ros-args', '-r', '__ns:=/left_hand/thumb', '-p', 'finger:=index'],
+     ("'index'", "'/left_hand/thumb'")),
+    (['--finger', 'index', '--ros-args', '-r', '__ns:=/left_hand'],
+     ("'index'", "'/left_hand'")),
+])
+def test_controller_refuses_a_finger_its_namespace_does_not_end_in(ros_env, args, named):
+    done = subprocess.run([sys.executable, '-m', CONTROLLER, *args], env=ros_env,
+                          capture_output=True, text=True, timeout=60, cwd=str(REPO))
     assert done.returncode == 2, done.stdout + done.stderr
-    assert "'index'" in done.stderr and "'thumb'" in done.stderr
+    assert all(n in done.stderr for n in named), done.stderr

@@ -96,10 +96,6 @@ class ForceControllerNode(QuietEvents, Node):
                                            self.get_fully_qualified_name())
         #: The hand's namespace ``<ns>``: this node runs in ``<ns>/<finger>``.
         self.hand_namespace = names.parent_namespace(self.get_namespace())
-        if names.last_token(self.get_namespace()) != self.finger:
-            self.get_logger().warning(
-                f'namespace {self.get_namespace()!r} does not end in the finger '
-                f'{self.finger!r}: hand-level topics resolve in {self.hand_namespace!r}')
         self.add_pre_set_parameters_callback(self._pre_set_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -156,10 +152,13 @@ class ForceControllerNode(QuietEvents, Node):
             except ParameterError as exc:
                 raise ParameterError(f'{self.get_fully_qualified_name()}: {exc}') from None
         token = names.last_token(self.get_namespace())
-        if token in FINGERS and token != values['finger']:
+        if token != values['finger']:
+            # The per-finger topics are relative to this namespace and the hand-level ones
+            # to its parent: anything but <ns>/<finger> would split the graph.
             raise ParameterError(
                 f'{here}: parameter finger is {values["finger"]!r} but the namespace '
-                f'{self.get_namespace()!r} names the finger {token!r}')
+                f'{self.get_namespace()!r} does not end in it; run the controller in '
+                f'<hand namespace>/{values["finger"]}')
         # Cross-field rules, before anything is declared: no half-applied configuration.
         FingerLoop.from_values(values['finger'], values, here)
         for spec in CONTROLLER_PARAMS:
