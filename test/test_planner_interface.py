@@ -372,6 +372,33 @@ def test_grasp_exit_codes(hand, hand_env):
     assert 'ring' in ok.stdout.splitlines()[-2] and 'yes' in ok.stdout
 
 
+def test_trajectory_is_recorded_and_regressed(planner, tmp_path):
+    """record's topic table has the trajectory, and the offline regress replays it exactly."""
+    from tcp_muscle_control.bag.recorder import Recorder
+    from tcp_muscle_control.bag.regression import regress_bag
+    from tcp_muscle_control.bag.storage import BagReader
+    from tcp_muscle_control.bag.topics import TRAJECTORY_TOPIC
+    recorder = Recorder(tmp_path / 'bag', fingers=['ring'], param_timeout_s=10.0,
+                        context=planner.node.context)
+    planner.exe.add_node(recorder)
+    try:
+        assert planner.spin_until(lambda: recorder.message_count > 10, 20.0)
+        client = planner.client
+        stamp = client.follow(parse_profile(['ring'], [0.0, 2.0], [[0.004], [0.008]]),
+                              start_s=client.now_s() + 0.5)
+        planner.wait_target('ring', stamp)
+        planner.spin_until(lambda: False, 3.5)
+    finally:
+        planner.exe.remove_node(recorder)
+        recorder.close()
+        recorder.destroy_node()
+    with BagReader(tmp_path / 'bag') as bag:
+        assert TRAJECTORY_TOPIC in bag.topics
+    report = regress_bag(tmp_path / 'bag', fingers=['ring'])
+    assert report.ok, report.text()
+    assert len(report.results[0].pairs) >= 10, report.text()
+
+
 class Muscle(Node):
     """The far side of a lone controller: force samples in, status out."""
 

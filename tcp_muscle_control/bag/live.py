@@ -3,8 +3,9 @@ Live regression: replay a bag's inputs into running force_controller nodes over 
 
 The nodes (``/hand/<finger>/force_controller``, freshly started, nothing else of the hand
 running) first get the recording-time parameters (SetParameters; or those of a params
-file), then the bag's force samples, setpoints and e-stop messages are published with their
-recorded timing while their ``/hand/<finger>/voltage_squared`` is collected.
+file), then the bag's force samples, setpoints, trajectories and e-stop messages are
+published with their recorded timing while their ``/hand/<finger>/voltage_squared`` is
+collected.
 
 **Matching rule (live).** Timing over DDS is not repeatable to the sample, so commands are
 attributed to samples: in both the bag and the live run, the first command received after
@@ -34,7 +35,7 @@ from tcp_muscle_control.bag.regression import FingerResult, Pair, Report, SYNC_S
 from tcp_muscle_control.bag.storage import BagError, BagReader
 from tcp_muscle_control.bag.topics import (COMMAND, command_topic, ESTOP_TOPIC, force_topic,
                                            PARAMETER_EVENTS_TOPIC, setpoint_topic,
-                                           SETPOINTS_TOPIC)
+                                           SETPOINTS_TOPIC, TRAJECTORY_TOPIC)
 from tcp_muscle_control.core.config import controller_node_name, load_finger_config
 from tcp_muscle_control.core.params import CONTROLLER_PARAMS, FINGERS
 
@@ -206,7 +207,7 @@ def regress_live(path, params_file=None, fingers=None, tolerance=1e-6, rate=1.0,
     executor = SingleThreadedExecutor(**kwargs)
     collector = _Collector(fingers, **kwargs)
     executor.add_node(collector)
-    inputs = {ESTOP_TOPIC, SETPOINTS_TOPIC}
+    inputs = {ESTOP_TOPIC, SETPOINTS_TOPIC, TRAJECTORY_TOPIC}
     for finger in fingers:
         inputs |= {force_topic(finger), setpoint_topic(finger)}
     player = None

@@ -13,6 +13,8 @@ recorded topic                            what the loop gets
                                           per sample, its command is due
 ``/hand/<f>/force_setpoint`` (Float64)    ``set_setpoint`` (a refused one changes nothing)
 ``/hand/force_setpoints`` (JointState)    the same, after the node's whole-message checks
+``/hand/force_trajectory``                ``follow`` after the same whole-message checks,
+(JointTrajectory)                         from its stamp (a zero stamp: its receive time)
 ``/hand/estop`` (Bool)                    ``set_estop``; latching makes a 0 command due
 ``/parameter_events`` for the node        ``reconfigure`` (effective at the next sample)
 ========================================  ================================================
@@ -47,6 +49,13 @@ compared.
 
 Service calls (``~/enable``, ``~/reset_integral``, the ``/hand/estop`` service) are not in
 a bag; a run that used them shows up as divergences at those instants.
+
+**Trajectories.** A trajectory is evaluated at the sample stamps, so one with a stamp
+replays exactly. One with a zero stamp ("start now") started when the node received it,
+which the replay takes to be when the recorder received it: a ramp then replays within the
+transport delay of its start (HandClient and ``grasp`` always stamp theirs). The replay
+checks hand-level messages against the finger's own ``max_force_n`` only; a message a node
+refused for another finger's limit shows up as a divergence.
 """
 
 from dataclasses import dataclass, field
@@ -57,11 +66,13 @@ from tcp_muscle_control.bag.convert import event_changes, snapshot_yaml, stamp_n
 from tcp_muscle_control.bag.storage import BagError, BagReader
 from tcp_muscle_control.bag.topics import (command_topic, ESTOP_TOPIC, force_topic,
                                            PARAMETER_EVENTS_TOPIC, setpoint_topic,
-                                           SETPOINTS_TOPIC)
+                                           SETPOINTS_TOPIC, TRAJECTORY_TOPIC)
 from tcp_muscle_control.core.config import controller_node_name, load_finger_config
 from tcp_muscle_control.core.finger_loop import (FingerLoop, joint_setpoints_problem,
                                                  SetpointError)
 from tcp_muscle_control.core.params import CONTROLLER_PARAMS, FINGERS, ParameterError
+from tcp_muscle_control.core.trajectory import (parse_profile, trajectory_content,
+                                                trajectory_start_s, TrajectoryError)
 
 DEFAULT_TOLERANCE_V2 = 1e-6
 DEFAULT_SLACK_S = 0.05
@@ -179,7 +190,8 @@ def _finger_events(messages, finger):
     node = controller_node_name(finger)
     topics = {force_topic(finger): 'sample', setpoint_topic(finger): 'setpoint',
               command_topic(finger): 'command', SETPOINTS_TOPIC: 'joint_setpoints',
-              ESTOP_TOPIC: 'estop', PARAMETER_EVENTS_TOPIC: 'parameters'}
+              ESTOP_TOPIC: 'estop', PARAMETER_EVENTS_TOPIC: 'parameters',
+              TRAJECTORY_TOPIC: 'trajectory'}
     events = []
     for order, (item, msg) in enumerate(messages):
         kind = topics.get(item.topic)
@@ -290,6 +302,8 @@ class _FingerReplay:
                 if (joint_setpoints_problem(msg.name, msg.effort) is None
                         and self.finger in list(msg.name)):
                     self._setpoint(list(msg.effort)[list(msg.name).index(self.finger)])
+            elif ev.kind == 'trajectory':
+                self._trajectory(ev.value, t_s)
             elif ev.kind == 'estop':
                 if self.loop.set_estop(bool(ev.value)) is not None and self.seen_sample:
                     self._produce(t_s, 'e-stop', 0.0)
@@ -321,6 +335,14 @@ class _FingerReplay:
         try:
             self.loop.set_setpoint(value)
         except SetpointError:
+            pass
+
+    def _trajectory(self, msg, t_s):
+        limits = {self.finger: self.loop.config.max_force_n}
+        try:
+            profile = parse_profile(*trajectory_content(msg), limits)
+            self.loop.follow(profile, trajectory_start_s(msg, t_s))
+        except TrajectoryError:
             pass
 
     def _on_sample(self, ev, t_s, events, index):
@@ -419,7 +441,7 @@ def regress_bag(path, params_file=None, fingers=None, tolerance=DEFAULT_TOLERANC
     return Report(str(path), start_s, results)
 
 
-_INPUTS = ('setpoint', 'joint_setpoints', 'estop', 'parameters')
+_INPUTS = ('setpoint', 'joint_setpoints', 'trajectory', 'estop', 'parameters')
 
 
 def _first_bad_s(result):

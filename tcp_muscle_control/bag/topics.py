@@ -14,6 +14,7 @@ FLOAT64 = 'std_msgs/msg/Float64'
 BOOL = 'std_msgs/msg/Bool'
 WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
+JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 PARAMETER_EVENT = 'rcl_interfaces/msg/ParameterEvent'
 
@@ -25,6 +26,7 @@ PARAMETER_EVENTS = QosSpec('reliable', 'volatile', 1000)
 
 SETPOINTS_TOPIC = '/hand/force_setpoints'
 ESTOP_TOPIC = '/hand/estop'
+TRAJECTORY_TOPIC = '/hand/force_trajectory'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 PARAMETER_EVENTS_TOPIC = '/parameter_events'
 
@@ -71,6 +73,7 @@ def hand_topics(fingers=FINGERS, diagnostics=True, parameter_events=True):
     :param parameter_events: include ``/parameter_events``.
     """
     out = [TopicSpec(SETPOINTS_TOPIC, JOINT_STATE, LATCHED_SETPOINT),
+           TopicSpec(TRAJECTORY_TOPIC, JOINT_TRAJECTORY, LATCHED_SETPOINT),
            TopicSpec(ESTOP_TOPIC, BOOL, LATCHED_SETPOINT)]
     for finger in fingers:
         out.extend(finger_topics(finger))

@@ -143,6 +143,23 @@ class ForceProfile:
         return tuple(point[i] for point in self.forces_n)
 
 
+def trajectory_content(msg):
+    """
+    Return ``(names, times_s, efforts)`` of a trajectory_msgs/JointTrajectory.
+
+    Duck-typed: works on rclpy messages and on bag (rosbags) messages alike.
+    """
+    return (list(msg.joint_names),
+            [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points],
+            [list(p.effort) for p in msg.points])
+
+
+def trajectory_start_s(msg, received_s):
+    """Return the start time of a trajectory message: its stamp, or ``received_s`` if zero."""
+    stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    return stamp if stamp > 0.0 else float(received_s)
+
+
 def parse_profile(names, times_s, efforts, limits_n=None):
     """
     Check a trajectory's content and return it as a :class:`ForceProfile`.

@@ -46,7 +46,8 @@ from tcp_muscle_control.core.finger_loop import (FingerLoop, joint_setpoints_pro
                                                  SetpointError)
 from tcp_muscle_control.core.params import (CONTROLLER_PARAMS, FINGERS, ParameterError,
                                             spec_table)
-from tcp_muscle_control.core.trajectory import parse_profile, TrajectoryError
+from tcp_muscle_control.core.trajectory import (parse_profile, trajectory_content,
+                                                trajectory_start_s, TrajectoryError)
 from tcp_muscle_control.nodes.common import (COMMAND_QOS, descriptor, LATCHED_QOS, QuietEvents,
                                              STATUS_QOS, STATUS_SUB_QOS, TRAJECTORY_SUB_QOS)
 
@@ -71,17 +72,6 @@ def _locked(method):
 def stamp_to_s(stamp):
     """Seconds of a ``builtin_interfaces/Time``."""
     return stamp.sec + stamp.nanosec * 1e-9
-
-
-def duration_to_s(duration):
-    """Seconds of a ``builtin_interfaces/Duration``."""
-    return duration.sec + duration.nanosec * 1e-9
-
-
-def trajectory_content(msg):
-    """Return ``(names, times_s, efforts)`` of a JointTrajectory, for ``parse_profile``."""
-    return (list(msg.joint_names), [duration_to_s(p.time_from_start) for p in msg.points],
-            [list(p.effort) for p in msg.points])
 
 
 def status_value(status, key, default=None):
@@ -298,11 +288,8 @@ class ForceControllerNode(QuietEvents, Node):
                                  'rejected_trajectories')
             return
         now = self._now_s()
-        stamp = stamp_to_s(msg.header.stamp)
-        # A zero stamp means: start now.
-        start = stamp if stamp > 0.0 else now
         try:
-            track = self.loop.follow(profile, start)
+            track = self.loop.follow(profile, trajectory_start_s(msg, now))
         except TrajectoryError as exc:
             self.get_logger().warning(f'{self.finger}: force_trajectory refused: {exc.reason}',
                                       throttle_duration_sec=LOG_THROTTLE_S)

@@ -5,9 +5,9 @@ Record the hand's topics to a rosbag2 bag (MCAP by default), like ``ros2 bag rec
     record -o run1 --duration 30 --storage sqlite3
     record --fingers index middle --no-diagnostics
 
-Records the setpoints, forces, V**2 commands, applied V**2, e-stop, /diagnostics and
-/parameter_events, plus a snapshot of every force controller's parameters at start.
-"""
+Records the setpoints, force trajectories, forces, V**2 commands, applied V**2, e-stop,
+/diagnostics and /parameter_events, plus a snapshot of every force controller's parameters
+at start. """
 
 import argparse
 import datetime
