@@ -7,7 +7,8 @@ Record the hand's topics to a rosbag2 bag (MCAP by default), like ``ros2 bag rec
 
 Records the setpoints, force trajectories, forces, V**2 commands, applied V**2, e-stop,
 /diagnostics and /parameter_events, plus a snapshot of every force controller's parameters
-at start. """
+at start.
+"""
 
 import argparse
 import datetime
