@@ -1,14 +1,17 @@
 """
 ``make demo``: the whole hand in simulation over real DDS on localhost, driven like a planner.
 
-It starts the ``hand`` executable (sim backend, its own sim bus) as a child process and sends
-a grasp through the public topics only:
+It starts the ``hand`` executable (sim backend, its own sim bus) as a child process and is
+the example of a grasp planner: it drives the hand through
+:class:`~tcp_muscle_control.client.HandClient` on its own node and executor, so through the
+public topics only:
 
-* staggered steps, one finger after the other, to the paper's 40, 55, 70, 85 and 100 mN on
-  ``/hand/<finger>/force_setpoint``;
-* then a ramp of every finger at once to a second grasp force, streamed as
-  ``/hand/force_setpoints`` (sensor_msgs/JointState) at 5 Hz;
-* then a release to 0.
+* staggered steps, one finger after the other, to the paper's 40, 55, 70, 85 and 100 mN
+  (``set_forces``, on ``<ns>/force_setpoints``); ``wait_settled_async`` then reports when
+  every finger holds its force;
+* then a ramp of every finger at once to a second grasp force: one timed profile
+  (``follow``, on ``<ns>/force_trajectory``), sent ahead and stamped with its start;
+* then a release to 0 (``release``).
 
 It prints a one-line progress view every second, then a table per finger (rise time,
 settling time, overshoot and steady-state error of the step, peak voltage of the run), and
@@ -38,6 +41,7 @@ import uuid
 
 import numpy as np
 
+from tcp_muscle_control.core import names
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.core.simulation import PAPER_STEPS_N, step_metrics
 
@@ -54,7 +58,8 @@ RAMP_END_S = 28.0
 RAMP_TO_N = dict(zip(FINGERS, (0.070, 0.085, 0.100, 0.055, 0.040)))
 RELEASE_S = 36.0
 END_S = 38.0
-JOINT_RATE_HZ = 5.0
+# The ramp's profile is sent this long before it starts, stamped with its start time.
+RAMP_LEAD_S = 1.0
 
 
 def localhost_env():
@@ -96,48 +101,42 @@ class Schedule:
 
 class Planner:
     """
-    The demo's ROS side: a node that sends the grasp and records what the hand does.
+    The demo's ROS side: a planner node with a HandClient, recording what the hand does.
 
     :param context: an initialised rclpy Context.
+    :param namespace: the hand namespace.
     """
 
-    def __init__(self, context):
+    def __init__(self, context, namespace=names.DEFAULT_NAMESPACE):
         from geometry_msgs.msg import WrenchStamped
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         from rclpy.qos import qos_profile_sensor_data
-        from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
 
-        from tcp_muscle_control.nodes.common import LATCHED_QOS
+        from tcp_muscle_control.client import HandClient
 
-        self.Float64 = Float64
-        self.JointState = JointState
         self.node = Node('demo_grasp_planner', context=context)
         self.exe = SingleThreadedExecutor(context=context)
         self.exe.add_node(self.node)
+        self.client = HandClient(self.node, namespace=namespace)
         self.t0 = None
         self.forces = {f: [] for f in FINGERS}
         self.applied = {f: [] for f in FINGERS}
         self.commands = {f: [] for f in FINGERS}
         self.sent = {f: [] for f in FINGERS}
-        self.setpoint_pubs = {}
         for f in FINGERS:
-            self.setpoint_pubs[f] = self.node.create_publisher(
-                Float64, f'/hand/{f}/force_setpoint', LATCHED_QOS)
             self.node.create_subscription(
-                WrenchStamped, f'/hand/{f}/force',
+                WrenchStamped, names.finger_topic(namespace, f, 'force'),
                 lambda m, f=f: self.forces[f].append(
                     (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.wrench.force.z)),
                 qos_profile_sensor_data)
             self.node.create_subscription(
-                Float64, f'/hand/{f}/applied_voltage_squared',
+                Float64, names.finger_topic(namespace, f, 'applied_voltage_squared'),
                 lambda m, f=f: self.applied[f].append((self.now_s(), m.data)), 50)
             self.node.create_subscription(
-                Float64, f'/hand/{f}/voltage_squared',
+                Float64, names.finger_topic(namespace, f, 'voltage_squared'),
                 lambda m, f=f: self.commands[f].append((self.now_s(), m.data)), 50)
-        self.joint_pub = self.node.create_publisher(JointState, '/hand/force_setpoints',
-                                                    LATCHED_QOS)
 
     def now_s(self):
         return self.node.get_clock().now().nanoseconds * 1e-9
@@ -148,31 +147,37 @@ class Planner:
             self.exe.spin_once(timeout_sec=max(min(deadline - time.monotonic(), 0.02), 0.0))
 
     def wait_ready(self, hand, timeout_s):
-        """Wait until all five controllers listen and every finger reports forces."""
+        """Wait until all five controllers report and listen, and every finger has forces."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if hand.poll() is not None:
                 return False
-            ready = all(self.setpoint_pubs[f].get_subscription_count() > 0
-                        and self.forces[f] for f in FINGERS)
-            if ready:
+            if self.client.ready(FINGERS) and all(self.forces[f] for f in FINGERS):
                 return True
             self.spin_for(0.1)
         return False
 
     def send_step(self, finger, force_n):
-        self.setpoint_pubs[finger].publish(self.Float64(data=float(force_n)))
+        self.client.set_forces({finger: float(force_n)})
         self.sent[finger].append((self.now_s(), float(force_n)))
 
-    def send_joint(self, values):
-        msg = self.JointState(name=list(values), effort=[float(v) for v in values.values()])
-        msg.header.stamp = self.node.get_clock().now().to_msg()
-        self.joint_pub.publish(msg)
+    def send_ramp(self, start_s, duration_s, from_n, to_n):
+        """Send one profile: every finger from ``from_n`` to ``to_n`` from ``start_s`` on."""
+        from tcp_muscle_control.core.trajectory import parse_profile
+        profile = parse_profile(FINGERS, [0.0, duration_s],
+                                [[from_n[f] for f in FINGERS], [to_n[f] for f in FINGERS]])
+        self.client.follow(profile, start_s=start_s)
+        for f in FINGERS:
+            self.sent[f] += [(start_s, from_n[f]), (start_s + duration_s, to_n[f])]
+
+    def release(self):
+        self.client.release(FINGERS)
         now = self.now_s()
-        for f, v in values.items():
-            self.sent[f].append((now, float(v)))
+        for f in FINGERS:
+            self.sent[f].append((now, 0.0))
 
     def close(self):
+        self.client.destroy()
         self.exe.shutdown()
         self.node.destroy_node()
 
@@ -193,26 +198,45 @@ def progress_line(planner, t_s, setpoints):
     return ' |'.join(parts)
 
 
+def settled_line(results):
+    """One line: how long after the last step each finger reported settled."""
+    parts = [f'{f} {r.time_s:.2f} s' if r.settled else f'{f} NOT ({r.mode})'
+             for f, r in results.items()]
+    return ('demo: grasp holds (HandClient.wait_settled, time since the last step): '
+            + ', '.join(parts))
+
+
 def run_grasp(planner, schedule, out=print):
     """Send the grasp in real time and print progress each second; return the start time."""
     t_start = planner.now_s()
     planner.t0 = t_start
     last_print = -1.0
-    last_joint = -math.inf
     stepped = set()
+    ramp_sent = released = False
+    settling = None
     while True:
         t = planner.now_s() - t_start
         if t >= schedule.end_s:
             break
         current = {f: schedule.setpoint(f, t) for f in FINGERS}
-        if t < schedule.ramp_start_s:
-            for f in FINGERS:
-                if current[f] is not None and f not in stepped:
-                    planner.send_step(f, current[f])
-                    stepped.add(f)
-        elif t - last_joint >= 1.0 / JOINT_RATE_HZ:
-            planner.send_joint({f: current[f] for f in FINGERS})
-            last_joint = t
+        for f in FINGERS:
+            if t < schedule.ramp_start_s and current[f] is not None and f not in stepped:
+                planner.send_step(f, current[f])
+                stepped.add(f)
+                if len(stepped) == len(FINGERS):
+                    # Non-blocking: the future completes in this executor's callbacks.
+                    settling = planner.client.wait_settled_async(
+                        FINGERS, timeout_s=schedule.ramp_start_s - t)
+        if settling is not None and settling.done():
+            out(settled_line(settling.result()))
+            settling = None
+        if not ramp_sent and t >= schedule.ramp_start_s - RAMP_LEAD_S * schedule.scale:
+            planner.send_ramp(t_start + schedule.ramp_start_s,
+                              schedule.ramp_end_s - schedule.ramp_start_s, STEP_N, RAMP_TO_N)
+            ramp_sent = True
+        if not released and t >= schedule.release_s:
+            planner.release()
+            released = True
         if t - last_print >= 1.0:
             out(progress_line(planner, t, current))
             last_print = t
