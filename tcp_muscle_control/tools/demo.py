@@ -167,8 +167,12 @@ class Planner:
         profile = parse_profile(FINGERS, [0.0, duration_s],
                                 [[from_n[f] for f in FINGERS], [to_n[f] for f in FINGERS]])
         self.client.follow(profile, start_s=start_s)
+        # For the plots (drawn as steps): the profile as the controllers sample it.
+        steps = max(int(duration_s / 0.1), 1)
         for f in FINGERS:
-            self.sent[f] += [(start_s, from_n[f]), (start_s + duration_s, to_n[f])]
+            self.sent[f] += [(start_s + duration_s * k / steps,
+                              from_n[f] + (to_n[f] - from_n[f]) * k / steps)
+                             for k in range(steps + 1)]
 
     def release(self):
         self.client.release(FINGERS)
