@@ -200,3 +200,22 @@ def test_pipeline_smoke_run(domain_id, tmp_path):
             {'hand'} if row['composition'] == 'hand'
             else {'load_cell_driver', 'dac_driver', 'force_controller_index'})
     assert (tmp_path / 'pipeline.md').read_text().count('|') > 10
+    # The planner case measured the delay of force_states (its value is not asserted).
+    planner = next(r for r in rows.values() if r['planner'])
+    assert planner['force_states']['count'] > 0
+    assert planner['force_states']['p50_ms'] > 0.0
+    assert planner['force_status_per_s'] > 0.0
+
+
+def test_state_topics_summary_is_a_ratio_within_the_run():
+    from tcp_muscle_control.bench.pipeline import state_topics_summary
+    from tcp_muscle_control.core.params import FINGERS
+    on = PipelineCase('hand', FINGERS, 80, 'single', planner=True)
+    off = PipelineCase('hand', FINGERS, 80, 'single', state_topics=False, planner=True)
+    rows = [{'case': on.name, 'cpu': {'total_percent': 12.0},
+             'force_states': {'count': 3, 'p50_ms': 1.0}, 'force_status_per_s': 50.0},
+            {'case': off.name, 'cpu': {'total_percent': 10.0}}]
+    out = state_topics_summary(rows)
+    assert out['cpu_ratio'] == pytest.approx(1.2)
+    assert out['reference'] == off.name
+    assert state_topics_summary(rows[1:]) is None

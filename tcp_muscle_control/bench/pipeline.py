@@ -11,6 +11,13 @@ window. Cases differ in composition (the one-process ``hand`` executable, with i
 in-process path or with every hop over DDS, against one process per node), the number of
 fingers, the sample rate and the executor; all run in one invocation so their ratios compare
 like with like.
+
+The planner-interface cases (``+planner``) add a subscriber in the benchmark process to
+``<ns>/force_states`` and ``<ns>/force_status``, as a grasp planner would: it measures the
+delay from a sample (the message's ``header.stamp``, the round's last read) to the arrival of
+its ``force_states`` message, and the same case with the state topics at their minimum
+(``no-state``: no force_states, force_status on changes only) gives their extra CPU as a
+ratio within the run.
 """
 
 from dataclasses import asdict, dataclass, field
@@ -53,6 +60,10 @@ class PipelineCase:
     :param sample_period_s: the load-cell timer period, s; 0 for ``1 / rate_sps``. A
         diagnostic case sets it a little longer than the conversion period.
     :param wiring: ``hand`` only: ``direct`` (its default) or ``topics``.
+    :param state_topics: False: no ``force_states`` and ``force_status`` only on changes
+        (``publish_force_states`` false, ``status_period_s`` 10 s).
+    :param planner: also subscribe to the state topics from the benchmark process and
+        measure the sample-to-``force_states`` delay.
     """
 
     composition: str
@@ -61,12 +72,16 @@ class PipelineCase:
     executor: str = 'single'
     sample_period_s: float = 0.0
     wiring: str = 'direct'
+    state_topics: bool = True
+    planner: bool = False
 
     @property
     def name(self):
         ex = f'/{self.executor}' if self.composition != 'separate' else ''
         extra = f' T={self.sample_period_s * 1e3:g}ms' if self.sample_period_s else ''
         extra += ' topics' if self.composition == 'hand' and self.wiring == 'topics' else ''
+        extra += '' if self.state_topics else ' no-state'
+        extra += ' +planner' if self.planner else ''
         return f'{self.composition}{ex} {len(self.fingers)}f {self.rate_sps}sps{extra}'
 
     @property
@@ -85,7 +100,7 @@ def default_cases(smoke=False):
     and over topics, and separate processes.
     """
     if smoke:
-        return [PipelineCase('hand', ('index',), 80, 'single'),
+        return [PipelineCase('hand', ('index',), 80, 'single', planner=True),
                 PipelineCase('hand', ('index',), 80, 'single', wiring='topics'),
                 PipelineCase('separate', ('index',), 80)]
     cases = []
@@ -96,6 +111,9 @@ def default_cases(smoke=False):
             cases.append(PipelineCase('hand', fingers, rate, 'single', wiring='topics'))
             cases.append(PipelineCase('separate', fingers, rate))
     cases.append(PipelineCase('hand', FINGERS, 80, 'single', 0.013))
+    # The state topics' cost: with them, and at their minimum, both with a planner listening.
+    cases.append(PipelineCase('hand', FINGERS, 80, 'single', planner=True))
+    cases.append(PipelineCase('hand', FINGERS, 80, 'single', state_topics=False, planner=True))
     return cases
 
 
@@ -154,6 +172,11 @@ def overlay_params(case, bus_name):
     }
     for finger in FINGERS:
         tree[f'/hand/{finger}/force_controller'] = {'ros__parameters': dict(timing)}
+    if not case.state_topics:
+        tree['/hand/load_cell_driver']['ros__parameters']['publish_force_states'] = False
+        for finger in FINGERS:
+            tree[f'/hand/{finger}/force_controller']['ros__parameters'][
+                'status_period_s'] = 10.0
     return tree
 
 
@@ -238,6 +261,58 @@ class _Setpoints:
         self._rclpy.try_shutdown(context=self.context)
 
 
+class _StateProbe:
+    """
+    A planner's subscriptions in this process, spun in a thread of their own for the window.
+
+    Records each ``force_states`` message's delay (arrival on the ROS clock minus its
+    ``header.stamp``) and counts both state topics' messages.
+    """
+
+    def __init__(self, context):
+        import threading
+
+        from diagnostic_msgs.msg import DiagnosticArray
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+
+        from tcp_muscle_control.nodes.common import COMMAND_QOS, STATUS_SUB_QOS
+        self.node = rclpy.create_node('bench_planner', context=context)
+        self.delays_ms = []
+        self.status_count = 0
+        self.counting = False
+        self.node.create_subscription(JointState, '/hand/force_states', self._on_states,
+                                      COMMAND_QOS)
+        self.node.create_subscription(DiagnosticArray, '/hand/force_status', self._on_status,
+                                      STATUS_SUB_QOS)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _on_states(self, msg):
+        if self.counting:
+            now_ns = self.node.get_clock().now().nanoseconds
+            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            self.delays_ms.append((now_ns - stamp_ns) * 1e-6)
+
+    def _on_status(self, msg):
+        if self.counting:
+            self.status_count += 1
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(5.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
 def _cpu_s(proc):
     """User + system CPU time of a process and its children, s (0 once it is gone)."""
     total = 0.0
@@ -300,13 +375,15 @@ def run_case(case, settings, profile_path=None):
     chans = channel_map(settings.config)
     finger_idx = [FINGERS.index(f) for f in case.fingers]
     channels = [chans[f] for f in case.fingers]
-    procs, setpoints = [], None
+    procs, setpoints, probe = [], None, None
     try:
         for name, argv in process_commands(case, settings, bus_name, profile_path):
             log = open(log_dir / f'{_slug(case)}.{name}.log', 'w+b')
             procs.append((name, subprocess.Popen(argv, env=env, stdout=log,
                                                  stderr=subprocess.STDOUT), log))
         setpoints = _Setpoints(case.fingers, settings.setpoint_n, int(env['ROS_DOMAIN_ID']))
+        if case.planner:
+            probe = _StateProbe(setpoints.context)
         problem = _wait_live(bus, finger_idx, channels, procs, settings.start_timeout_s)
         if problem:
             row['error'] = problem
@@ -317,8 +394,12 @@ def run_case(case, settings, profile_path=None):
         own0 = time.process_time()
         wall0 = time.monotonic()
         start_ns = time.monotonic_ns()
+        if probe is not None:
+            probe.counting = True
         # Nothing to poll: the emulators stamp every event themselves.
         time.sleep(settings.duration_s)
+        if probe is not None:
+            probe.counting = False
         end_ns = time.monotonic_ns()
         wall = time.monotonic() - wall0
         cpu = {name: 100.0 * (_cpu_s(h) - cpu0[name]) / wall for name, h in handles.items()}
@@ -333,8 +414,14 @@ def run_case(case, settings, profile_path=None):
         # Other work on the machine delays every process; the load says how much there was.
         row['load_average_1min'] = os.getloadavg()[0]
         row['samples_per_s_per_finger'] = row['conversions'] / max(len(finger_idx), 1) / wall
+        if probe is not None:
+            row['force_states'] = dict(latency_stats_ms(probe.delays_ms),
+                                       per_s=len(probe.delays_ms) / wall)
+            row['force_status_per_s'] = probe.status_count / wall
         return row
     finally:
+        if probe is not None:
+            probe.close()
         if setpoints is not None:
             setpoints.close()
         _stop(procs)
@@ -342,6 +429,40 @@ def run_case(case, settings, profile_path=None):
         SimBus.unlink(bus_name)
         stamps.close()
         StampRing.unlink(bus_name)
+
+
+def latency_stats_ms(values_ms):
+    """Return count, p50, p99, max and mean of delays given in ms."""
+    if not values_ms:
+        return {'count': 0}
+    ordered = sorted(values_ms)
+
+    def pct(q):
+        return ordered[min(int(round(q * (len(ordered) - 1))), len(ordered) - 1)]
+    return {'count': len(ordered), 'p50_ms': pct(0.5), 'p99_ms': pct(0.99),
+            'max_ms': ordered[-1], 'mean_ms': sum(ordered) / len(ordered)}
+
+
+def state_topics_summary(rows):
+    """
+    Return the planner-interface figures of a run, or None without both state cases.
+
+    Delay from a sample to its ``force_states`` message, the state topics' message rates,
+    and the CPU of the composed hand with them over the CPU at their minimum (same run).
+    """
+    on = PipelineCase('hand', FINGERS, 80, 'single', planner=True).name
+    off = PipelineCase('hand', FINGERS, 80, 'single', state_topics=False, planner=True).name
+    ok = {r['case']: r for r in rows if 'error' not in r}
+    if on not in ok:
+        return None
+    out = {'case': on, 'force_states': ok[on].get('force_states', {}),
+           'force_status_per_s': ok[on].get('force_status_per_s'),
+           'cpu_percent': ok[on]['cpu']['total_percent']}
+    if off in ok:
+        base = ok[off]['cpu']['total_percent']
+        out.update(reference=off, reference_cpu_percent=base,
+                   cpu_ratio=_ratio(out['cpu_percent'], base))
+    return out
 
 
 def _analyse(case, conversions, writes, finger_idx, channels):
@@ -386,6 +507,9 @@ def run_pipeline(cases, settings, progress=None):
             progress(_progress_line(row))
     extra = {'ratios': ratios(rows), 'targets': {'p99_ms': TARGET_P99_MS,
                                                  'cpu_percent_of_one_core': TARGET_CPU_PERCENT}}
+    states = state_topics_summary(rows)
+    if states is not None:
+        extra['state_topics'] = states
     if settings.profile:
         extra['profile'] = profile_hand(settings)
     return rows, extra
@@ -492,6 +616,21 @@ def pipeline_report(rows, extra):
         parts.append(f'Target (composed hand, 5 fingers, 80 sps): p99 {p99:.3f} ms '
                      f'(target <= {TARGET_P99_MS} ms: {lat_ok}), CPU {cpu:.1f} % of one core '
                      f'(target <= {TARGET_CPU_PERCENT} %: {cpu_ok}).')
+    states = extra.get('state_topics')
+    if states:
+        fs = states['force_states']
+        parts += ['### Planner interface: state topics at 5 fingers x 80 sps (composed hand)',
+                  table(['measure', 'value'], [
+                      ['sample -> force_states delay p50 / p99 / max ms',
+                       f'{fmt(fs.get("p50_ms"), 1, 3)} / {fmt(fs.get("p99_ms"), 1, 3)} / '
+                       f'{fmt(fs.get("max_ms"), 1, 3)}'],
+                      ['force_states messages/s', fmt(fs.get('per_s'), 1, 1)],
+                      ['force_status messages/s (5 fingers)',
+                       fmt(states.get('force_status_per_s'), 1, 1)],
+                      ['CPU with the state topics %', f'{states["cpu_percent"]:.1f}'],
+                      ['CPU at their minimum %',
+                       fmt(states.get('reference_cpu_percent'), 1, 1)],
+                      ['CPU ratio (with / minimum)', fmt(states.get('cpu_ratio'))]])]
     prof = extra.get('profile')
     if prof and 'top_self' in prof:
         parts += [f'### Profile of {prof["case"]} (cProfile, by own time)',

@@ -54,6 +54,8 @@ LOAD_CELL_PARAMS = (
        1000),
     _i('tare_samples', 10, 'Samples the tare service averages.', 1, 1000),
     _f('diagnostics_period_s', 1.0, 'Period of /diagnostics, s.', 0.1, 10.0, read_only=True),
+    ParamSpec('publish_force_states', True, 'Publish <ns>/force_states (all five forces in one '
+              'sensor_msgs/JointState per sampling round).', read_only=True),
     _f('sim_noise_counts', 0.0, 'sim backend: standard deviation of the emulated ADC noise, '
        'counts.', 0.0, 1.0e6, read_only=True),
     _i('sim_seed', 0, 'sim backend: seed of the emulated ADC noise.', 0, 2 ** 31 - 1,

@@ -133,7 +133,8 @@ class LoadCellDriver(QuietEvents, Node):
                                                qos_profile_sensor_data) for f in FINGERS}
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         # The hand's state topic, in the joint_state_broadcaster convention (reliable).
-        self._states_pub = self.create_publisher(JointState, 'force_states', COMMAND_QOS)
+        self._states_pub = (self.create_publisher(JointState, 'force_states', COMMAND_QOS)
+                            if values['publish_force_states'] else None)
         self._round = {}
         self._sample_group = MutuallyExclusiveCallbackGroup()
         self._service_group = MutuallyExclusiveCallbackGroup()
@@ -275,7 +276,7 @@ class LoadCellDriver(QuietEvents, Node):
     def _publish_states(self):
         """Publish the round's forces on ``force_states``, one message for the five cells."""
         got, self._round = self._round, {}
-        if not got or not self.context.ok():
+        if not got or self._states_pub is None or not self.context.ok():
             return
         msg = JointState(name=list(FINGERS))
         msg.effort = [float(got[f][0]) if f in got else float('nan') for f in FINGERS]
