@@ -200,7 +200,9 @@ def test_ramp_is_tracked_within_band_after_first_second(planner):
         for s in tracked:
             expected = final * (s.stamp_s - start) / ramp_s
             assert s.target_n == pytest.approx(expected, abs=1e-5)
-            assert abs(s.error_n) <= BAND_N, (finger, s)
+        worst = max(abs(s.error_n) for s in tracked)
+        print(f'{finger}: largest |error| after the first second {worst * 1e3:.2f} mN')
+        assert worst <= BAND_N, (finger, [(s.stamp_s - start, s.error_n) for s in tracked])
         assert all(s.mode == 'tracking' for s in tracked)
 
 
