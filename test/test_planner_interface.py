@@ -17,7 +17,7 @@ import time
 import uuid
 
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 import pytest
 import rclpy
@@ -35,7 +35,8 @@ from tcp_muscle_control.client import FingerStatus, HandClient
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.core.trajectory import parse_profile
 from tcp_muscle_control.hw.sim_bus import SimBus
-from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS, STATUS_SUB_QOS
+from tcp_muscle_control.nodes.common import (COMMAND_QOS, LATCHED_QOS, STATUS_QOS,
+                                             STATUS_SUB_QOS)
 
 HAND = 'tcp_muscle_control.nodes.hand'
 BAND_N = 0.002
@@ -466,4 +467,23 @@ def test_settled_never_while_stale_or_faulted(processes, rclpy_context):
     # A non-finite sample: fault, and not settled while the fault is recent.
     seen = feed(math.nan, 0.2) + feed(0.05, 1.0)
     assert all(s.mode == 'fault' and not s.settled for s in seen)
+    # The whole-message check knows another finger's max_force_n from its force_status.
+    status_pub = muscle.create_publisher(DiagnosticArray, '/hand/force_status', STATUS_QOS)
+    thumb = DiagnosticStatus(name='thumb', message='idle',
+                             values=[KeyValue(key='max_force_n', value='0.050000')])
+    rejected = []
+    muscle.create_subscription(
+        DiagnosticArray, '/diagnostics',
+        lambda m: rejected.extend(int(kv.value) for st in m.status for kv in st.values
+                                  if kv.key == 'rejected_trajectories'), 10)
+    assert spin_until(muscle.exe, lambda: status_pub.get_subscription_count() > 0)
+    status_pub.publish(DiagnosticArray(status=[thumb]))
+    spin_until(muscle.exe, lambda: False, 0.5)
+    before = client.status['index'].target_stamp_s
+    client.follow([(0.0, {'thumb': 0.08, 'index': 0.03})])
+    assert spin_until(muscle.exe, lambda: rejected and rejected[-1] >= 1, 10.0)
+    assert client.status['index'].target_stamp_s == pytest.approx(before, abs=1e-6)
+    accepted = client.follow([(0.0, {'thumb': 0.04, 'index': 0.03})])
+    assert spin_until(muscle.exe, lambda: abs((client.status['index'].target_stamp_s or 0)
+                                              - accepted) < 1e-6, 10.0)
     muscle.destroy_node()
