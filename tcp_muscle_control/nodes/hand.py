@@ -34,6 +34,10 @@ Everything after ``--ros-args`` but the ``__ns`` remap goes to rcl unchanged; no
 ``-p name:=value`` applies to ``/**`` and so loses to a node's own section of the YAML (rcl's
 precedence): override per-node values with a second ``--params-file``.
 
+The composed controllers read each other's ``max_force_n`` directly for the whole-message
+checks of ``<ns>/force_setpoints`` and ``<ns>/force_trajectory`` (separate processes learn
+them from ``<ns>/force_status``).
+
 Safety: the DAC driver is created first, so its start-up zero is written before anything
 else runs; on SIGINT or SIGTERM (rclpy ends ``spin``) every channel is written to 0 before
 any node is destroyed, and again when the DAC node itself is destroyed.
