@@ -1,10 +1,11 @@
 """
 Live regression: replay a bag's inputs into running force_controller nodes over DDS.
 
-The nodes (``/hand/<finger>/force_controller``, freshly started, nothing else of the hand
+The nodes (``<ns>/<finger>/force_controller``, freshly started, nothing else of the hand
 running) first get the recording-time parameters (SetParameters; or those of a params
 file), then the bag's force samples, setpoints and e-stop messages are published with their
-recorded timing while their ``/hand/<finger>/voltage_squared`` is collected.
+recorded timing while their ``<ns>/<finger>/voltage_squared`` is collected. The bag's hand
+may have been recorded in another namespace: its topics are then published under ``<ns>``.
 
 **Matching rule (live).** Timing over DDS is not repeatable to the sample, so commands are
 attributed to samples: in both the bag and the live run, the first command received after
@@ -30,12 +31,13 @@ from std_msgs.msg import Float64
 from tcp_muscle_control.bag.convert import event_changes
 from tcp_muscle_control.bag.player import Player
 from tcp_muscle_control.bag.recorder import rclpy_qos
-from tcp_muscle_control.bag.regression import FingerResult, Pair, Report, SYNC_SAMPLES
+from tcp_muscle_control.bag.regression import (FingerResult, hand_in_bag, input_topics, Pair,
+                                               Report, SYNC_SAMPLES)
 from tcp_muscle_control.bag.storage import BagError, BagReader
-from tcp_muscle_control.bag.topics import (COMMAND, command_topic, ESTOP_TOPIC, force_topic,
-                                           PARAMETER_EVENTS_TOPIC, setpoint_topic,
-                                           SETPOINTS_TOPIC)
-from tcp_muscle_control.core.config import controller_node_name, load_finger_config
+from tcp_muscle_control.bag.topics import (COMMAND, command_topic, force_topic, move_topic,
+                                           PARAMETER_EVENTS_TOPIC)
+from tcp_muscle_control.core.config import load_finger_config
+from tcp_muscle_control.core.names import check_namespace, controller_node
 from tcp_muscle_control.core.params import CONTROLLER_PARAMS, FINGERS
 
 _SETTABLE = frozenset(s.name for s in CONTROLLER_PARAMS if not s.read_only)
@@ -109,12 +111,13 @@ def compare_attributed(finger, tolerance, rec_samples, rec_cmds, live_samples, l
 class _Collector(Node):
     """Collects live commands and the sample publication times."""
 
-    def __init__(self, fingers, **kwargs):
+    def __init__(self, fingers, namespace, **kwargs):
         super().__init__('regress_live', **kwargs)
+        self.namespace = namespace
         self.lock = threading.Lock()
         self.commands = {f: [] for f in fingers}
         for finger in fingers:
-            self.create_subscription(Float64, command_topic(finger),
+            self.create_subscription(Float64, command_topic(finger, namespace),
                                      self._callback(finger), rclpy_qos(COMMAND))
 
     def _callback(self, finger):
@@ -124,25 +127,24 @@ class _Collector(Node):
         return callback
 
     def set_parameters(self, finger, values, executor, timeout_s):
-        client = self.create_client(SetParameters,
-                                    f'{controller_node_name(finger)}/set_parameters')
+        node = controller_node(self.namespace, finger)
+        client = self.create_client(SetParameters, f'{node}/set_parameters')
         deadline = time.monotonic() + timeout_s
         while not client.service_is_ready():
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
-                raise BagError(f'{controller_node_name(finger)} is not running')
+                raise BagError(f'{node} is not running')
         params = [Parameter(n, value=v).to_parameter_msg() for n, v in sorted(values.items())
                   if n in _SETTABLE and v is not None]
         future = client.call_async(SetParameters.Request(parameters=params))
         while not future.done():
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
-                raise BagError(f'{controller_node_name(finger)}: set_parameters timed out')
+                raise BagError(f'{node}: set_parameters timed out')
         refused = [r.reason for r in future.result().results if not r.successful]
         self.destroy_client(client)
         if refused:
-            raise BagError(f'{controller_node_name(finger)} refused the parameters: '
-                           + '; '.join(refused))
+            raise BagError(f'{node} refused the parameters: ' + '; '.join(refused))
 
 
 class _TimedPlayer(Player):
@@ -167,62 +169,81 @@ class _Noting:
         self.publisher.publish(data)
 
 
-def _recorded_runs(path, fingers):
+def _recorded_runs(path, fingers, namespace):
     with BagReader(path) as bag:
         present = set(bag.topics)
         fingers = [f for f in (fingers or FINGERS)
-                   if force_topic(f) in present and command_topic(f) in present]
+                   if force_topic(f, namespace) in present
+                   and command_topic(f, namespace) in present]
         runs = {f: ([], []) for f in fingers}
         params = {f: {} for f in fingers}
+        kinds = {}
+        for finger in fingers:
+            kinds[force_topic(finger, namespace)] = (finger, 'sample')
+            kinds[command_topic(finger, namespace)] = (finger, 'command')
+        nodes = {controller_node(namespace, f): f for f in fingers}
         started = set()
-        for item, msg in bag.decoded():
+        for item, msg in bag.decoded(set(kinds) | {PARAMETER_EVENTS_TOPIC}):
             t_s = item.timestamp_ns * 1e-9
-            for finger in fingers:
-                if item.topic == force_topic(finger):
-                    runs[finger][0].append(t_s)
-                    started.add(finger)
-                elif item.topic == command_topic(finger):
-                    runs[finger][1].append((t_s, float(msg.data)))
-                elif (item.topic == PARAMETER_EVENTS_TOPIC and finger not in started
-                      and msg.node == controller_node_name(finger)):
+            if item.topic == PARAMETER_EVENTS_TOPIC:
+                finger = nodes.get(msg.node)
+                if finger is not None and finger not in started:
                     params[finger].update(event_changes(msg)[1])
+                continue
+            finger, kind = kinds[item.topic]
+            if kind == 'sample':
+                runs[finger][0].append(t_s)
+                started.add(finger)
+            else:
+                runs[finger][1].append((t_s, float(msg.data)))
     return fingers, runs, params
 
 
 def regress_live(path, params_file=None, fingers=None, tolerance=1e-6, rate=1.0,
-                 context=None, timeout_s=10.0, settle_s=1.0):
+                 context=None, timeout_s=10.0, settle_s=1.0, namespace=None,
+                 bag_namespace=None):
     """
     Replay a bag into running force controllers and compare what they publish.
 
+    :param params_file: parameters to set instead of the recorded ones; the sections that
+        apply are those of the recorded controllers (``<bag_namespace>/<f>/...``).
     :param context: an rclpy Context (default: the global one, already initialised).
     :param settle_s: wait this long for discovery before, and for late commands after.
+    :param namespace: the running controllers' hand namespace (default: the bag's).
+    :param bag_namespace: the hand's namespace in the bag (default: detected).
     :return: a :class:`~tcp_muscle_control.bag.regression.Report`.
     :raises BagError: for an unreadable bag or a controller that is missing or refuses.
+    :raises NamespaceError: for an invalid namespace, or none found in the bag.
     """
-    fingers, runs, params = _recorded_runs(path, fingers)
+    with BagReader(path) as bag:
+        bag_namespace, note = hand_in_bag(bag, bag_namespace)
+    namespace = check_namespace(namespace) if namespace is not None else bag_namespace
+    fingers, runs, params = _recorded_runs(path, fingers, bag_namespace)
     if not fingers:
         raise BagError(f'{path}: no finger has recorded force samples and commands')
     kwargs = {} if context is None else {'context': context}
     executor = SingleThreadedExecutor(**kwargs)
-    collector = _Collector(fingers, **kwargs)
+    collector = _Collector(fingers, namespace, **kwargs)
     executor.add_node(collector)
-    inputs = {ESTOP_TOPIC, SETPOINTS_TOPIC}
+    inputs = set()
     for finger in fingers:
-        inputs |= {force_topic(finger), setpoint_topic(finger)}
+        inputs |= {t for t, kind in input_topics(finger, bag_namespace).items()
+                   if kind not in ('command', 'parameters')}
     player = None
     try:
         for finger in fingers:
-            values = (load_finger_config(params_file, finger).values if params_file
-                      else params[finger])
+            values = (load_finger_config(params_file, finger, bag_namespace).values
+                      if params_file else params[finger])
             if not values:
                 raise BagError(f'no recording-time parameters of '
-                               f'{controller_node_name(finger)} in the bag; give '
+                               f'{controller_node(bag_namespace, finger)} in the bag; give '
                                '--params-file')
             collector.set_parameters(finger, values, executor, timeout_s)
         with BagReader(path) as bag:
             topics = [t for t in bag.topics if t in inputs]
-        player = _TimedPlayer(path, rate, topics, delay_s=settle_s,
-                              sample_topics=[force_topic(f) for f in fingers],
+        remap = {t: move_topic(t, bag_namespace, namespace) for t in topics}
+        player = _TimedPlayer(path, rate, topics, remap=remap, delay_s=settle_s,
+                              sample_topics=[force_topic(f, bag_namespace) for f in fingers],
                               node_name='regress_live_player', **kwargs)
         executor.add_node(player)
         player.start()
@@ -235,13 +256,15 @@ def regress_live(path, params_file=None, fingers=None, tolerance=1e-6, rate=1.0,
         start_s = min((runs[f][0][0] for f in fingers if runs[f][0]), default=0.0)
         for finger in fingers:
             rec_samples, rec_cmds = runs[finger]
-            live_samples = player.sample_times[force_topic(finger)]
+            live_samples = player.sample_times[force_topic(finger, bag_namespace)]
             with collector.lock:
                 live_cmds = list(collector.commands[finger])
             result = compare_attributed(finger, tolerance, rec_samples, rec_cmds,
                                         live_samples, live_cmds)
             results.append(result)
-        return Report(f'{path} (live)', start_s, results)
+        notes = [f'bag {note}'] + ([f'replayed into {namespace}']
+                                   if namespace != bag_namespace else [])
+        return Report(f'{path} (live)', start_s, results, notes)
     finally:
         if player is not None:
             player.destroy_node()

@@ -5,6 +5,11 @@ Like ``ros2 bag play``: every selected topic gets a publisher offering the QoS i
 recorded with (the first offered profile; transient-local topics stay latched), and each
 message is published, still serialised, at ``start + (t_recorded - t_first) / rate``. A
 background thread does the timing, so the node can be spun (or not) by its owner.
+
+A robot's bag holds topics of any type. Messages are never decoded, but a publisher needs
+the type's rclpy message class: a topic whose type is not installed (its ``<pkg>.msg``
+module cannot be imported) is skipped, with one line per topic in :attr:`Player.skipped`
+(also logged), and the rest of the bag is played.
 """
 
 import threading
@@ -44,6 +49,8 @@ class Player(Node):
     :param delay_s: wait this long before the first message (discovery).
     :param node_name: the player's node name.
     :raises BagError: for an unreadable bag, or no topic left to play.
+
+    :attr:`skipped` lists one line per selected topic that cannot be published.
     """
 
     def __init__(self, path, rate=1.0, topics=None, exclude=(), remap=None, loop=False,
@@ -56,19 +63,30 @@ class Player(Node):
         self.loop = bool(loop)
         self.delay_s = float(delay_s)
         self.remap = dict(remap or {})
+        self.skipped = []
         with BagReader(path) as bag:
             infos = {n: t for n, t in bag.topics.items()
                      if (topics is None or n in topics) and n not in set(exclude)}
             if not infos:
                 raise BagError(f'{path}: no topic to play (selection matched none of '
                                f'{", ".join(sorted(bag.topics)) or "no topics"})')
+            classes = {}
+            for name, info in sorted(infos.items()):
+                try:
+                    classes[name] = import_message(info.msgtype)
+                except ValueError as exc:
+                    self.skipped.append(f'skipped {name} ({info.msgtype}): cannot publish '
+                                        f'it: {exc}')
+            if not classes:
+                raise BagError(f'{path}: no topic to play: ' + '; '.join(self.skipped))
             self._messages = [(m.topic, m.timestamp_ns, m.data)
-                              for m in bag.messages(set(infos))]
+                              for m in bag.messages(set(classes))]
+        for line in self.skipped:
+            self.get_logger().warning(line)
         self._bag_publishers = {}
-        for name, info in infos.items():
+        for name, msg_class in classes.items():
             self._bag_publishers[name] = self.create_publisher(
-                import_message(info.msgtype), self.remap.get(name, name),
-                rclpy_qos(info.qos()))
+                msg_class, self.remap.get(name, name), rclpy_qos(infos[name].qos()))
         self.published = 0
         self.done = threading.Event()
         self._stop = threading.Event()

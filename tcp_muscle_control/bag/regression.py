@@ -4,20 +4,20 @@ Offline regression: replay a bag's recorded inputs through FingerLoop and compar
 For each finger that has recorded force samples, the bag's messages are turned into one
 time-ordered event stream (receive time in the bag; ties keep the bag's order) and fed to
 :class:`~tcp_muscle_control.core.finger_loop.FingerLoop` exactly as ``force_controller``'s
-callbacks feed it:
+callbacks feed it (``<ns>`` is the hand's namespace, default ``/hand``):
 
 ========================================  ================================================
 recorded topic                            what the loop gets
 ========================================  ================================================
-``/hand/<f>/force`` (WrenchStamped)       ``on_sample(force.z, header.stamp, t)``: one step
+``<ns>/<f>/force`` (WrenchStamped)       ``on_sample(force.z, header.stamp, t)``: one step
                                           per sample, its command is due
-``/hand/<f>/force_setpoint`` (Float64)    ``set_setpoint`` (a refused one changes nothing)
-``/hand/force_setpoints`` (JointState)    the same, after the node's whole-message checks
-``/hand/estop`` (Bool)                    ``set_estop``; latching makes a 0 command due
+``<ns>/<f>/force_setpoint`` (Float64)    ``set_setpoint`` (a refused one changes nothing)
+``<ns>/force_setpoints`` (JointState)    the same, after the node's whole-message checks
+``<ns>/estop`` (Bool)                    ``set_estop``; latching makes a 0 command due
 ``/parameter_events`` for the node        ``reconfigure`` (effective at the next sample)
 ========================================  ================================================
 
-**Matching rule.** The loop's commands and the recorded ``/hand/<f>/voltage_squared``
+**Matching rule.** The loop's commands and the recorded ``<ns>/<f>/voltage_squared``
 messages are paired in order: the k-th command the loop produces with the k-th recorded one,
 each compared within ``tolerance`` (V**2). A recorded command for which the loop has nothing
 due is a watchdog zero when ``check_stale`` at its receive time (plus ``slack_s`` for the
@@ -38,14 +38,14 @@ sending start-up watchdog zeros. Earlier samples and commands are skipped (count
 setpoints, e-stop and parameters before it still apply.
 
 **Initial state.** The parameters in force are those of the bag's first
-``/parameter_events`` message(s) for ``/hand/<f>/force_controller`` (the recorder's
+``/parameter_events`` message(s) for ``<ns>/<f>/force_controller`` (the recorder's
 snapshot, or the node's own declarations when the recording began first), or a
 ``--params-file``. When a finger is already being driven at its first recorded sample (the
 bag began mid-run), the integral before the bag is unknown: the law is preset bumplessly
 so its first output equals the recorded one, and that first pair counts as *aligned*, not
 compared.
 
-Service calls (``~/enable``, ``~/reset_integral``, the ``/hand/estop`` service) are not in
+Service calls (``~/enable``, ``~/reset_integral``, the ``<ns>/estop`` service) are not in
 a bag; a run that used them shows up as divergences at those instants.
 """
 
@@ -55,12 +55,13 @@ from typing import List, Optional
 
 from tcp_muscle_control.bag.convert import event_changes, snapshot_yaml, stamp_ns
 from tcp_muscle_control.bag.storage import BagError, BagReader
-from tcp_muscle_control.bag.topics import (command_topic, ESTOP_TOPIC, force_topic,
-                                           PARAMETER_EVENTS_TOPIC, setpoint_topic,
-                                           SETPOINTS_TOPIC)
-from tcp_muscle_control.core.config import controller_node_name, load_finger_config
+from tcp_muscle_control.bag.topics import (command_topic, estop_topic, force_topic,
+                                           PARAMETER_EVENTS_TOPIC, resolve_namespace,
+                                           setpoint_topic, setpoints_topic)
+from tcp_muscle_control.core.config import load_finger_config
 from tcp_muscle_control.core.finger_loop import (FingerLoop, joint_setpoints_problem,
                                                  SetpointError)
+from tcp_muscle_control.core.names import controller_node, DEFAULT_NAMESPACE
 from tcp_muscle_control.core.params import CONTROLLER_PARAMS, FINGERS, ParameterError
 
 DEFAULT_TOLERANCE_V2 = 1e-6
@@ -146,13 +147,15 @@ class Report:
     path: str
     start_s: float
     results: List[FingerResult]
+    # Lines printed before the summary: the namespace used, topics skipped.
+    notes: List[str] = field(default_factory=list)
 
     @property
     def ok(self):
         return bool(self.results) and all(r.ok for r in self.results)
 
     def text(self):
-        lines = [f'regress {self.path}:']
+        lines = [f'regress {self.path}:'] + [f'  {note}' for note in self.notes]
         if not self.results:
             lines.append('  no finger has recorded force samples and commands')
         for result in self.results:
@@ -161,7 +164,7 @@ class Report:
         if firsts:
             first = min(firsts, key=lambda r: (r.divergences[0].time_s if r.divergences
                                                else -math.inf))
-            lines.insert(1, first.first_divergence_text(self.start_s))
+            lines.insert(1 + len(self.notes), first.first_divergence_text(self.start_s))
         lines.append('PASS' if self.ok else 'FAIL')
         return '\n'.join(lines)
 
@@ -174,12 +177,19 @@ class _Event:
     value: object = field(compare=False)
 
 
-def _finger_events(messages, finger):
+def input_topics(finger, namespace=DEFAULT_NAMESPACE):
+    """Return ``{topic: event kind}``: what regress reads of one finger of the hand."""
+    return {force_topic(finger, namespace): 'sample',
+            setpoint_topic(finger, namespace): 'setpoint',
+            command_topic(finger, namespace): 'command',
+            setpoints_topic(namespace): 'joint_setpoints', estop_topic(namespace): 'estop',
+            PARAMETER_EVENTS_TOPIC: 'parameters'}
+
+
+def _finger_events(messages, finger, namespace=DEFAULT_NAMESPACE):
     """Split decoded bag messages into one finger's ordered event list."""
-    node = controller_node_name(finger)
-    topics = {force_topic(finger): 'sample', setpoint_topic(finger): 'setpoint',
-              command_topic(finger): 'command', SETPOINTS_TOPIC: 'joint_setpoints',
-              ESTOP_TOPIC: 'estop', PARAMETER_EVENTS_TOPIC: 'parameters'}
+    node = controller_node(namespace, finger)
+    topics = input_topics(finger, namespace)
     events = []
     for order, (item, msg) in enumerate(messages):
         kind = topics.get(item.topic)
@@ -229,8 +239,9 @@ class _FingerReplay:
     """Runs one finger's events through a FingerLoop and pairs the commands."""
 
     def __init__(self, finger, base_values, params_file, tolerance, slack_s,
-                 apply_parameter_events):
+                 apply_parameter_events, namespace=DEFAULT_NAMESPACE):
         self.finger = finger
+        self.namespace = namespace
         self.result = FingerResult(finger, tolerance)
         self.values = dict(base_values)
         self.params_file = params_file
@@ -245,13 +256,13 @@ class _FingerReplay:
 
     def _make_loop(self):
         if self.params_file is not None:
-            config = load_finger_config(self.params_file, self.finger)
+            config = load_finger_config(self.params_file, self.finger, self.namespace)
             self.loop = FingerLoop(config)
         elif self.values:
             self.loop = FingerLoop.from_values(self.finger, self.values)
         else:
             raise BagError(f'no recording-time parameters of '
-                           f'{controller_node_name(self.finger)} in the bag; give '
+                           f'{controller_node(self.namespace, self.finger)} in the bag; give '
                            '--params-file')
 
     def run(self, events, end_s):
@@ -386,10 +397,24 @@ class _FingerReplay:
         self.result.pairs.append(Pair(t_s, source, expected, got))
 
 
+def hand_in_bag(bag, namespace=None):
+    """
+    Return ``(namespace, note)``: where the hand's topics are in an open bag.
+
+    :param namespace: the namespace asked for, or None to detect the bag's only hand.
+    :raises NamespaceError: see :func:`~tcp_muscle_control.bag.topics.resolve_namespace`.
+    """
+    return resolve_namespace({n: t.msgtype for n, t in bag.topics.items()}, namespace,
+                             str(bag.path))
+
+
 def regress_bag(path, params_file=None, fingers=None, tolerance=DEFAULT_TOLERANCE_V2,
-                slack_s=DEFAULT_SLACK_S, apply_parameter_events=True):
+                slack_s=DEFAULT_SLACK_S, apply_parameter_events=True, namespace=None):
     """
     Run the offline regression on a bag.
+
+    Only the hand's topics (and ``/parameter_events``) are read; a robot bag's other topics
+    are left alone, whatever their types.
 
     :param path: the bag.
     :param params_file: an rcl params file to use instead of the recording-time parameters.
@@ -397,26 +422,39 @@ def regress_bag(path, params_file=None, fingers=None, tolerance=DEFAULT_TOLERANC
     :param tolerance: largest accepted |recorded - regressed| per command, V**2.
     :param slack_s: transport allowance for the watchdog and the bag's end, s.
     :param apply_parameter_events: follow recorded run-time parameter changes.
-    :return: a :class:`Report`.
+    :param namespace: the hand's namespace in the bag (default: detected, when the bag
+        holds exactly one hand; ``/hand`` when it holds none).
+    :return: a :class:`Report`; its notes say which namespace was used.
     :raises BagError: for an unreadable bag or a finger without parameters.
+    :raises NamespaceError: for an invalid namespace, one without the hand's topics, or a
+        bag with several hands and no namespace given.
     :raises ConfigError: for a bad params file; ParameterError for bad recorded values.
     """
     with BagReader(path) as bag:
-        messages = list(bag.decoded())
+        namespace, note = hand_in_bag(bag, namespace)
+        present = set(bag.topics)
+        wanted = [f for f in (fingers or FINGERS)
+                  if force_topic(f, namespace) in present
+                  and (fingers or command_topic(f, namespace) in present)]
+        read = set()
+        for finger in wanted:
+            read |= set(input_topics(finger, namespace))
+        messages = list(bag.decoded(read))
         start_s = bag.start_ns * 1e-9
         end_s = bag.end_ns * 1e-9
-        present = set(bag.topics)
-    wanted = [f for f in (fingers or FINGERS)
-              if force_topic(f) in present and (fingers or command_topic(f) in present)]
+        notes = [note] + bag.skipped_lines()
+        others = len(present - read)
+    if others:
+        notes.append(f'{others} other topic(s) in the bag not read')
     results = []
     for finger in wanted:
         def run(events, finger=finger):
             replay = _FingerReplay(finger, {}, params_file, tolerance, slack_s,
-                                   apply_parameter_events)
+                                   apply_parameter_events, namespace)
             return replay.run(events, end_s)
-        results.append(_run_resolving_races(run, _finger_events(messages, finger),
-                                            int(slack_s * 1e9)))
-    return Report(str(path), start_s, results)
+        results.append(_run_resolving_races(
+            run, _finger_events(messages, finger, namespace), int(slack_s * 1e9)))
+    return Report(str(path), start_s, results, notes)
 
 
 _INPUTS = ('setpoint', 'joint_setpoints', 'estop', 'parameters')
@@ -467,23 +505,25 @@ def _run_resolving_races(run, events, slack_ns, max_swaps=MAX_REORDERS):
     return result
 
 
-def recorded_parameters(path):
+def recorded_parameters(path, namespace=None):
     """
     Return the recording-time controller parameters of a bag as params-file YAML text.
 
     Per controller: the values its ``/parameter_events`` announced before its finger's first
     recorded force sample (the recorder's snapshot, or the node's own declarations).
 
-    :raises BagError: for an unreadable bag.
+    :param namespace: the hand's namespace (default: detected, as :func:`regress_bag`).
+    :raises BagError: for an unreadable bag; NamespaceError as :func:`regress_bag`.
     """
-    nodes = {controller_node_name(f): f for f in FINGERS}
     values = {}
     started = set()
     with BagReader(path) as bag:
-        topics = {PARAMETER_EVENTS_TOPIC} | {force_topic(f) for f in FINGERS}
-        for item, msg in bag.decoded(topics):
+        namespace, _ = hand_in_bag(bag, namespace)
+        nodes = {controller_node(namespace, f): f for f in FINGERS}
+        forces = {force_topic(f, namespace): f for f in FINGERS}
+        for item, msg in bag.decoded({PARAMETER_EVENTS_TOPIC} | set(forces)):
             if item.topic != PARAMETER_EVENTS_TOPIC:
-                started.add(item.topic.split('/')[2])
+                started.add(forces[item.topic])
                 continue
             node, changes, _ = event_changes(msg)
             if node in nodes and nodes[node] not in started:

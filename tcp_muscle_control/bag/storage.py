@@ -28,8 +28,8 @@ import sqlite3
 import struct
 from typing import Optional
 
-from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
-                                QosTime)
+from rosbags.interfaces import (MessageDefinitionFormat, Qos, QosDurability, QosHistory,
+                                QosLiveliness, QosReliability, QosTime)
 from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2.metadata import dump_qos_v9
@@ -37,7 +37,8 @@ from rosbags.rosbag2.storage_mcap import (Channel, McapWriter, PendingChunk, wri
                                           write_record, write_string, zstd)
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.serde import SerdeError
-from rosbags.typesys import get_typestore, Stores
+from rosbags.typesys import (get_types_from_idl, get_types_from_msg, get_typestore, Stores,
+                             TypesysError)
 from ruamel.yaml import YAML
 
 ROS_DISTRO = 'jazzy'
@@ -59,6 +60,65 @@ def typestore():
     if _TYPESTORE is None:
         _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
     return _TYPESTORE
+
+
+class UndecodableType(Exception):
+    """A message type that neither the Jazzy typestore nor the bag's definitions describe."""
+
+
+def definition_types(msgdef, msgtype):
+    """
+    Parse a stored message definition (MCAP schema, sqlite3 ``message_definitions``).
+
+    :param msgdef: a rosbags ``MessageDefinition`` (``ros2msg`` or ``ros2idl``), or a
+        ``.msg`` text (the type's own fields, optionally followed by its dependencies in
+        rosbag2's ``====`` / ``MSG: pkg/msg/Name`` sections).
+    :return: rosbags' typesdict of ``msgtype`` and the types it defines alongside.
+    :raises UndecodableType: when there is no definition or it does not parse.
+    """
+    if isinstance(msgdef, str):
+        fmt, text = MessageDefinitionFormat.MSG, msgdef
+    elif msgdef is None:
+        fmt, text = MessageDefinitionFormat.NONE, ''
+    else:
+        fmt, text = msgdef.format, msgdef.data
+    if fmt == MessageDefinitionFormat.NONE or not text.strip():
+        raise UndecodableType('no message definition stored for it')
+    try:
+        if fmt == MessageDefinitionFormat.MSG:
+            return get_types_from_msg(text, msgtype)
+        sep = '=' * 80 + '\n'
+        if not text.startswith(f'{sep}IDL: '):
+            return get_types_from_idl(text)
+        types = {}
+        for part in text.split(sep)[1:]:
+            types.update(get_types_from_idl(part.split('\n', 1)[1]))
+        return types
+    except (TypesysError, ValueError, IndexError) as exc:
+        raise UndecodableType(f'its stored definition does not parse: {_reason(exc)}') \
+            from None
+
+
+def extend_typestore(store, msgtype, msgdef):
+    """
+    Register ``msgtype`` from ``msgdef`` in ``store`` (a typestore), if it lacks it.
+
+    Types ``store`` already has keep its definition. Afterwards ``msgtype`` and everything
+    it refers to are known, or :class:`UndecodableType` says what is missing.
+    """
+    if msgtype in store.types:
+        return store
+    types = definition_types(msgdef, msgtype)
+    if msgtype not in types:
+        raise UndecodableType(f'its stored definition does not define {msgtype}')
+    try:
+        store.register({k: v for k, v in types.items() if k not in store.fielddefs})
+        # Resolves every nested type: a definition without its dependencies fails here.
+        store.generate_msgdef(msgtype, ros_version=2)
+    except (TypesysError, KeyError, ValueError) as exc:
+        raise UndecodableType(f'its stored definition is incomplete: {_reason(exc)}') \
+            from None
+    return store
 
 
 @dataclass(frozen=True)
@@ -234,19 +294,41 @@ class BagWriter:
         except (WriterError, OSError) as exc:
             raise BagError(f'{self.path}: cannot create bag: {exc}') from None
         self._connections = {}
+        self._store = None
         self.closed = False
 
-    def add_topic(self, topic, msgtype, offered_qos=()):
+    def _typestore_for(self, topic, msgtype, msgdef):
+        if msgtype in typestore().types:
+            return typestore()
+        if self._store is None:
+            self._store = get_typestore(Stores.ROS2_JAZZY)
+        if msgtype in self._store.types:
+            return self._store
+        if msgdef is None:
+            raise BagError(f'{topic}: type {msgtype} is not in the Jazzy typestore; give its '
+                           'message definition')
+        try:
+            return extend_typestore(self._store, msgtype, msgdef)
+        except UndecodableType as exc:
+            raise BagError(f'{topic}: cannot store type {msgtype}: {exc}') from None
+
+    def add_topic(self, topic, msgtype, offered_qos=(), msgdef=None):
         """
         Register ``topic`` (idempotent) and return its connection.
 
         :param msgtype: ROS 2 type name, e.g. ``std_msgs/msg/Float64``.
         :param offered_qos: :class:`QosSpec` or rosbags ``Qos`` profiles of the publishers.
+        :param msgdef: for a type outside the Jazzy typestore: its definition (``.msg``
+            text or a rosbags ``MessageDefinition`` read from another bag). It is stored
+            with the topic (MCAP schema, sqlite3 ``message_definitions``) with its RIHS01
+            hash, so readers can decode it.
+        :raises BagError: for such a type without a usable definition.
         """
         conn = self._connections.get(topic)
         if conn is None:
+            store = self._typestore_for(topic, msgtype, msgdef)
             profiles = [q.to_rosbags() if isinstance(q, QosSpec) else q for q in offered_qos]
-            conn = self._writer.add_connection(topic, msgtype, typestore=typestore(),
+            conn = self._writer.add_connection(topic, msgtype, typestore=store,
                                                offered_qos_profiles=profiles)
             self._connections[topic] = conn
         elif conn.msgtype != msgtype:
@@ -257,22 +339,28 @@ class BagWriter:
     def has_topic(self, topic):
         return topic in self._connections
 
-    def write(self, topic, timestamp_ns, data, msgtype=None, offered_qos=()):
+    def write(self, topic, timestamp_ns, data, msgtype=None, offered_qos=(), msgdef=None):
         """
         Write one CDR-serialised message received at ``timestamp_ns`` (ns since the epoch).
 
-        :param msgtype: needed only the first time a topic is written.
+        :param msgtype: needed only the first time a topic is written (with ``msgdef`` for
+            a type outside the Jazzy typestore, see :meth:`add_topic`).
         """
         if topic not in self._connections:
             if msgtype is None:
                 raise BagError(f'{topic}: unknown topic; give its msgtype')
-            self.add_topic(topic, msgtype, offered_qos)
+            self.add_topic(topic, msgtype, offered_qos, msgdef)
         self._writer.write(self._connections[topic], int(timestamp_ns), bytes(data))
 
-    def write_message(self, topic, timestamp_ns, msg, msgtype, offered_qos=()):
+    def write_message(self, topic, timestamp_ns, msg, msgtype, offered_qos=(), msgdef=None):
         """Serialise a typestore message with the typestore and write it."""
-        data = typestore().serialize_cdr(msg, msgtype)
-        self.write(topic, timestamp_ns, data, msgtype, offered_qos)
+        store = self._typestore_for(topic, msgtype, msgdef)
+        data = store.serialize_cdr(msg, msgtype)
+        self.write(topic, timestamp_ns, data, msgtype, offered_qos, msgdef)
+
+    def types(self):
+        """Return the message classes the writer knows (Jazzy and the added definitions)."""
+        return (self._store or typestore()).types
 
     def set_custom_data(self, key, value):
         """Store ``key: value`` (strings) in the metadata's ``custom_data``."""
@@ -308,9 +396,9 @@ class BagMessage:
     timestamp_ns: int
     data: bytes
 
-    def decode(self):
-        """Deserialise with the Jazzy typestore (no ROS needed)."""
-        return typestore().deserialize_cdr(self.data, self.msgtype)
+    def decode(self, store=None):
+        """Deserialise with ``store`` (default the Jazzy typestore; no ROS needed)."""
+        return (store or typestore()).deserialize_cdr(self.data, self.msgtype)
 
 
 @dataclass(frozen=True)
@@ -340,6 +428,13 @@ class BagReader:
     """
     Read a rosbag2 bag directory (or a single ``.mcap``/``.db3`` file) without ROS.
 
+    A bag recorded on a robot holds topics of any type. Types of the Jazzy typestore decode
+    with it; any other type is decoded from the bag's own stored definition (MCAP schema,
+    sqlite3 ``message_definitions``) when one of its topics is decoded, and a topic whose
+    type cannot be decoded either way is left out of :meth:`decoded` and noted in
+    :attr:`skipped` (the rest of the bag still reads). Topics that are not asked for are
+    never decoded.
+
     :param path: the bag.
     :raises BagError: when the bag is missing, truncated, corrupt or of an unknown layout.
     """
@@ -352,6 +447,10 @@ class BagReader:
         except _reader_errors() as exc:
             raise BagError(f'{self.path}: cannot read bag: {_reason(exc)}') from None
         self.topics = {}
+        # Topic -> why decoded() left it out.
+        self.skipped = {}
+        self._store = None
+        self._undecodable = {}
         try:
             for conn in self._reader.connections:
                 known = self.topics.get(conn.topic)
@@ -393,11 +492,53 @@ class BagReader:
         except _reader_errors() as exc:
             raise BagError(f'{self.path}: damaged bag: {_reason(exc)}') from None
 
-    def decoded(self, topics=None):
-        """Yield ``(BagMessage, message)`` pairs, deserialised with the typestore."""
-        for item in self.messages(topics):
+    def typestore_for(self, msgtype):
+        """
+        Return a typestore that decodes ``msgtype``: Jazzy's, or one with the bag's types.
+
+        :raises UndecodableType: when the bag has no usable definition of it.
+        """
+        if msgtype in typestore().types:
+            return typestore()
+        if self._store is not None and msgtype in self._store.types:
+            return self._store
+        if msgtype not in self._undecodable:
+            msgdef = next((c.msgdef for c in self._reader.connections
+                           if c.msgtype == msgtype), None)
             try:
-                msg = item.decode()
+                self._store = extend_typestore(
+                    self._store or get_typestore(Stores.ROS2_JAZZY), msgtype, msgdef)
+                return self._store
+            except UndecodableType as exc:
+                self._undecodable[msgtype] = str(exc)
+        raise UndecodableType(self._undecodable[msgtype])
+
+    def skipped_lines(self):
+        """Return one line per topic :meth:`decoded` left out, saying why."""
+        return [f'skipped {topic} ({self.topics[topic].msgtype}): {reason}'
+                for topic, reason in sorted(self.skipped.items())]
+
+    def decoded(self, topics=None):
+        """
+        Yield ``(BagMessage, message)`` pairs of ``topics`` (default all), deserialised.
+
+        A topic of a type that cannot be decoded is skipped and noted in :attr:`skipped`.
+
+        :raises BagError: for a damaged message of a decodable type.
+        """
+        stores = {}
+        for name, info in self.topics.items():
+            if topics is not None and name not in topics:
+                continue
+            try:
+                stores[name] = self.typestore_for(info.msgtype)
+            except UndecodableType as exc:
+                self.skipped[name] = f'cannot decode it: {exc}'
+        if not stores:
+            return
+        for item in self.messages(set(stores)):
+            try:
+                msg = item.decode(stores[item.topic])
             except _reader_errors() as exc:
                 raise BagError(f'{self.path}: cannot decode a {item.msgtype} on {item.topic} '
                                f'at {item.timestamp_ns} ns: {_reason(exc)}') from None

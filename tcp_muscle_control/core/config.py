@@ -21,6 +21,7 @@ import yaml
 
 from tcp_muscle_control.core.controllers import make_controller, TskParams
 from tcp_muscle_control.core.model import MuscleModel
+from tcp_muscle_control.core.names import controller_node, DEFAULT_NAMESPACE
 from tcp_muscle_control.core.params import (check_controller_values, CONTROLLER_PARAMS,
                                             FINGERS, MODEL_PARAMS, ParameterError,
                                             validate_values)
@@ -164,14 +165,16 @@ def controller_values(raw, context=''):
     return values
 
 
-def load_finger_config(path, finger):
+def load_finger_config(path, finger, namespace=DEFAULT_NAMESPACE):
     """
     Read one finger's controller configuration from a params file.
 
+    :param namespace: the hand's namespace; the sections that apply are those matching
+        ``<namespace>/<finger>/force_controller``.
     :raises ConfigError: naming the file, the node and the offending parameter.
     """
     pfile = path if isinstance(path, ParamFile) else ParamFile(path)
-    node = controller_node_name(finger)
+    node = controller_node(namespace, finger)
     raw = dict(pfile.node_params(node))
     raw.setdefault('finger', finger)
     try:

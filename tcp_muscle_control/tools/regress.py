@@ -5,10 +5,12 @@ Check the controllers against recorded runs: replay a bag's inputs and compare V
     regress run1 --params-file config/hbs2_hand.yaml
     regress run1 --set index:tsk.kp=400           # what would this gain change do?
     regress run1 --live                           # into running force_controller nodes
+    regress robot_run --namespace /left_hand      # a robot's bag with two hands
 
 Exits 0 when every compared command is within --tolerance, 1 when one is not (printing the
-first divergence: time, expected, got, and a summary per finger), 2 for a bag or parameter
-file that cannot be used. See doc/bags.md for the matching rules.
+first divergence: time, expected, got, and a summary per finger), 2 for a bag, parameter
+file or namespace that cannot be used. Only the hand's topics are read: a robot's bag may
+hold any other topics and types. See doc/bags.md for the matching rules.
 """
 
 import argparse
@@ -20,9 +22,10 @@ import tempfile
 import yaml
 
 from tcp_muscle_control.bag.regression import (DEFAULT_SLACK_S, DEFAULT_TOLERANCE_V2,
-                                               regress_bag)
-from tcp_muscle_control.bag.storage import BagError
-from tcp_muscle_control.core.config import ConfigError, controller_node_name
+                                               hand_in_bag, regress_bag)
+from tcp_muscle_control.bag.storage import BagError, BagReader
+from tcp_muscle_control.core.config import ConfigError
+from tcp_muscle_control.core.names import check_namespace, controller_node, NamespaceError
 from tcp_muscle_control.core.params import FINGERS, ParameterError
 
 
@@ -42,6 +45,10 @@ def build_parser():
                         f'(default {DEFAULT_SLACK_S:g})')
     parser.add_argument('--ignore-parameter-events', action='store_true',
                         help='do not follow run-time parameter changes recorded in the bag')
+    parser.add_argument('--namespace', default=None, metavar='NS',
+                        help="the hand's namespace in the bag (default: detected when the bag "
+                        'holds one hand, e.g. /hand); with --live, that of the running '
+                        'controllers (default: the same as in the bag)')
     parser.add_argument('--live', action='store_true',
                         help='replay into running force_controller nodes over DDS')
     parser.add_argument('--rate', type=float, default=1.0, help='live replay speed')
@@ -76,12 +83,13 @@ def _deep_merge(into, values):
             into[key] = value
 
 
-def overlay_params(base_file, bag, sets, tmp_dir):
+def overlay_params(base_file, bag, sets, tmp_dir, namespace):
     """
     Write a params file: ``base_file`` (or the bag's recorded parameters) plus ``sets``.
 
-    Each change goes into the controller's own section (created last if missing, so it
-    overrides wildcard sections), with dotted names nested as the loader expects.
+    Each change goes into the controller's own section (``<namespace>/<f>/force_controller``,
+    created last if missing, so it overrides wildcard sections), with dotted names nested
+    as the loader expects.
 
     :return: the path, or ``base_file`` when there is nothing to add.
     """
@@ -89,7 +97,7 @@ def overlay_params(base_file, bag, sets, tmp_dir):
         return base_file
     if base_file is None:
         from tcp_muscle_control.bag.regression import recorded_parameters
-        text = recorded_parameters(bag)
+        text = recorded_parameters(bag, namespace)
     else:
         text = Path(base_file).read_text()
     tree = yaml.safe_load(text) or {}
@@ -101,23 +109,40 @@ def overlay_params(base_file, bag, sets, tmp_dir):
             for part in parts[:-1]:
                 where = where.setdefault(part, {})
             where[parts[-1]] = value
-        node = tree.pop(controller_node_name(finger), {})
+        name = controller_node(namespace, finger)
+        node = tree.pop(name, {})
         _deep_merge(node.setdefault('ros__parameters', {}), nested)
-        tree[controller_node_name(finger)] = node
+        tree[name] = node
     path = Path(tmp_dir) / 'params.yaml'
     path.write_text(yaml.safe_dump(tree, sort_keys=False))
     return str(path)
 
 
-def run_live(bag, params_file, opts):
+def run_live(bag, params_file, opts, bag_namespace):
     import rclpy
     from tcp_muscle_control.bag.live import regress_live
     rclpy.init()
     try:
         return regress_live(bag, params_file, opts.fingers, opts.tolerance, opts.rate,
-                            timeout_s=opts.wait)
+                            timeout_s=opts.wait, namespace=opts.namespace,
+                            bag_namespace=bag_namespace)
     finally:
         rclpy.try_shutdown()
+
+
+def bag_namespace(bag, namespace, live):
+    """
+    Return the hand's namespace in ``bag``: ``namespace`` or the bag's only hand.
+
+    Live, ``namespace`` names the running controllers; the bag may hold the hand elsewhere.
+    """
+    with BagReader(bag) as reader:
+        try:
+            return hand_in_bag(reader, namespace)[0]
+        except NamespaceError:
+            if not live or namespace is None:
+                raise
+            return hand_in_bag(reader)[0]
 
 
 def main(args=None):
@@ -127,20 +152,24 @@ def main(args=None):
     opts = build_parser().parse_args(argv)
     try:
         sets = parse_sets(opts.set)
+        if opts.namespace is not None:
+            opts.namespace = check_namespace(opts.namespace)
     except ValueError as exc:
         print(f'regress: {exc}', file=sys.stderr)
         return 2
     failed = False
     for bag in opts.bags:
         try:
+            namespace = bag_namespace(bag, opts.namespace, opts.live)
             with tempfile.TemporaryDirectory() as tmp:
-                params_file = overlay_params(opts.params_file, bag, sets, tmp)
+                params_file = overlay_params(opts.params_file, bag, sets, tmp, namespace)
                 if opts.live:
-                    report = run_live(bag, params_file, opts)
+                    report = run_live(bag, params_file, opts, namespace)
                 else:
                     report = regress_bag(bag, params_file, opts.fingers, opts.tolerance,
-                                         opts.slack, not opts.ignore_parameter_events)
-        except (BagError, ConfigError, ParameterError, OSError) as exc:
+                                         opts.slack, not opts.ignore_parameter_events,
+                                         opts.namespace)
+        except (BagError, ConfigError, ParameterError, NamespaceError, OSError) as exc:
             print(f'regress: {exc}', file=sys.stderr)
             return 2
         if opts.verbose:

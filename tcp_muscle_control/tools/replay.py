@@ -4,9 +4,11 @@ Publish a bag's topics with their recorded timing, like ``ros2 bag play``.
     replay run1                                   # every topic, real time
     replay run1 --rate 2 --topics /hand/index/force /hand/index/force_setpoint
     replay run1 --remap /hand/index/force:=/hand/middle/force --loop
+    replay run1 --namespace /left_hand            # the hand's topics under /left_hand
 
 Nodes can then run against a recorded sensor stream (replay only the forces and setpoints
-and let the controllers compute their own commands).
+and let the controllers compute their own commands). Every topic of a robot's bag whose type
+is installed is played; the others are skipped with one line each.
 """
 
 import argparse
@@ -16,7 +18,10 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 
 from tcp_muscle_control.bag.player import parse_remaps, Player
-from tcp_muscle_control.bag.storage import BagError
+from tcp_muscle_control.bag.regression import hand_in_bag
+from tcp_muscle_control.bag.storage import BagError, BagReader
+from tcp_muscle_control.bag.topics import move_topic
+from tcp_muscle_control.core.names import check_namespace, NamespaceError
 
 
 def build_parser():
@@ -30,11 +35,23 @@ def build_parser():
                         help='do not play these topics')
     parser.add_argument('--remap', nargs='+', default=(), metavar='OLD:=NEW',
                         help='publish a recorded topic under another name')
+    parser.add_argument('--namespace', default=None, metavar='NS',
+                        help="publish the hand's topics under NS (default: where they were "
+                        'recorded, e.g. /hand)')
     parser.add_argument('-l', '--loop', action='store_true', help='start over at the end')
     parser.add_argument('-d', '--delay', type=float, default=0.5, metavar='S',
                         help='wait S seconds before the first message, for discovery '
                              '(default 0.5)')
     return parser
+
+
+def namespace_remaps(bag_path, namespace):
+    """Return ``{recorded: published}`` moving the bag's hand topics into ``namespace``."""
+    with BagReader(bag_path) as bag:
+        recorded, _ = hand_in_bag(bag)
+        target = check_namespace(namespace)
+        return {t: move_topic(t, recorded, target) for t in bag.topics
+                if move_topic(t, recorded, target) != t}
 
 
 def main(args=None):
@@ -47,10 +64,18 @@ def main(args=None):
         print('replay: --rate must be > 0', file=sys.stderr)
         return 2
     try:
+        if opts.namespace is not None:
+            check_namespace(opts.namespace)
         remap = parse_remaps(opts.remap)
     except ValueError as exc:
         print(f'replay: {exc}', file=sys.stderr)
         return 2
+    if opts.namespace is not None:
+        try:
+            remap = dict(namespace_remaps(opts.bag, opts.namespace), **remap)
+        except (BagError, NamespaceError) as exc:
+            print(f'replay: {exc}', file=sys.stderr)
+            return 2 if isinstance(exc, NamespaceError) else 1
     rclpy.init(args=args)
     player = None
     code = 0
