@@ -443,50 +443,60 @@ def align_inputs(force_times_ns, input_times_ns, input_values):
     return first, iv[idx[first:]]
 
 
-def load_bag(path, finger, input_topic='applied'):
+def load_bag(path, finger, input_topic='applied', namespace=None):
     """
     Read one finger's V**2 and force from a rosbag2 (MCAP or sqlite3) without ROS.
 
-    :param finger: finger name; topics ``/hand/<finger>/force`` and
-        ``/hand/<finger>/applied_voltage_squared`` (or ``voltage_squared``).
+    Only those two topics are decoded: a robot's bag may hold any other topics and types.
+
+    :param finger: finger name; topics ``<ns>/<finger>/force`` and
+        ``<ns>/<finger>/applied_voltage_squared`` (or ``voltage_squared``).
     :param input_topic: ``'applied'`` (what the DAC applied, preferred), ``'command'``
         (what the controller asked for) or ``'auto'`` (applied if recorded, else command).
+    :param namespace: the hand's namespace ``<ns>`` (default: detected, when the bag holds
+        exactly one hand; ``/hand`` when it holds none).
     :raises IdentificationError: when the bag or a topic is missing.
+    :raises NamespaceError: for a namespace that is invalid, not in the bag or ambiguous.
     """
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import get_typestore, Stores
-
-    force_topic = f'/hand/{finger}/force'
-    applied = f'/hand/{finger}/applied_voltage_squared'
-    command = f'/hand/{finger}/voltage_squared'
-    typestore = get_typestore(Stores.ROS2_JAZZY)
+    from tcp_muscle_control.bag.storage import BagError, BagReader
+    from tcp_muscle_control.bag.topics import (applied_topic, command_topic, force_topic,
+                                               resolve_namespace)
     try:
-        reader = AnyReader([Path(path)], default_typestore=typestore)
-        reader.open()
-    except Exception as exc:  # rosbags raises several unrelated types for bad bags
+        reader = BagReader(path)
+    except BagError as exc:
         raise IdentificationError(f'{path}: cannot open bag: {exc}') from None
     try:
-        topics = {c.topic for c in reader.connections}
+        inputs = {'applied': ('applied_voltage_squared',),
+                  'command': ('voltage_squared',)}.get(input_topic)
+        namespace, _ = resolve_namespace({n: t.msgtype for n, t in reader.topics.items()},
+                                         namespace, str(path), inputs)
+        forces = force_topic(finger, namespace)
+        applied = applied_topic(finger, namespace)
+        command = command_topic(finger, namespace)
+        topics = set(reader.topics)
         if input_topic == 'auto':
             in_topic = applied if applied in topics else command
         else:
             in_topic = applied if input_topic == 'applied' else command
-        for topic in (force_topic, in_topic):
+        for topic in (forces, in_topic):
             if topic not in topics:
                 raise IdentificationError(f'{path}: topic {topic} not recorded (have '
                                           f'{", ".join(sorted(topics))})')
         ft, fy, it, iv = [], [], [], []
-        conns = [c for c in reader.connections if c.topic in (force_topic, in_topic)]
-        for conn, stamp, raw in reader.messages(connections=conns):
-            msg = reader.deserialize(raw, conn.msgtype)
-            if conn.topic == force_topic:
-                ft.append(stamp)
+        for item, msg in reader.decoded({forces, in_topic}):
+            if item.topic == forces:
+                ft.append(item.timestamp_ns)
                 fy.append(float(msg.wrench.force.z))
             else:
-                it.append(stamp)
+                it.append(item.timestamp_ns)
                 iv.append(float(msg.data))
+        skipped = reader.skipped_lines()
+    except BagError as exc:
+        raise IdentificationError(str(exc)) from None
     finally:
         reader.close()
+    if skipped:
+        raise IdentificationError(f'{path}: ' + '; '.join(skipped))
     if len(ft) < 3 or not iv:
         raise IdentificationError(f'{path}: too few messages ({len(ft)} forces, {len(iv)} '
                                   'inputs)')
@@ -495,16 +505,20 @@ def load_bag(path, finger, input_topic='applied'):
     ft, fy = ft[order], np.asarray(fy)[order]
     first, u = align_inputs(ft, it, iv)
     period_s = float(np.median(np.diff(ft))) * 1e-9
-    return IoData(u, fy[first:], period_s, f'{Path(path).name} ({force_topic}, {in_topic})')
+    return IoData(u, fy[first:], period_s, f'{Path(path).name} ({forces}, {in_topic})')
 
 
-def load_data(path, finger=None, input_topic='applied', period_s=None):
-    """Load a CSV (``.csv``) or a bag (anything else) into :class:`IoData`."""
+def load_data(path, finger=None, input_topic='applied', period_s=None, namespace=None):
+    """
+    Load a CSV (``.csv``) or a bag (anything else) into :class:`IoData`.
+
+    :param namespace: the hand's namespace in a bag (see :func:`load_bag`).
+    """
     if str(path).lower().endswith('.csv'):
         return load_csv(path, period_s)
     if finger is None:
         raise IdentificationError('a bag needs the finger whose topics to read')
-    data = load_bag(path, finger, input_topic)
+    data = load_bag(path, finger, input_topic, namespace)
     if period_s is not None:
         data.period_s = float(period_s)
     return data

@@ -2,13 +2,17 @@
 Command line: identify a finger's muscle model from a bag or a CSV.
 
     identify RECORDING [--finger index] [--input applied|command|auto] [--orders 1-5]
-             [--holdout 0.3] [--period-s T] [--output FILE]
+             [--holdout 0.3] [--period-s T] [--output FILE] [--namespace NS]
 
 Prints each order's fitness (MATLAB ``compare``) on the estimation and the held-out data,
 the recommended order, and the YAML fragment (also written to ``--output``).
 
-Exit codes: 0 done; 1 the data cannot give a model; 2 bad arguments; 3 the input does not
-excite the muscle (e.g. constant V^2).
+Only the finger's two topics are read from a bag, under the hand's namespace (``--namespace``,
+default: detected when the bag holds one hand, e.g. ``/hand``); a robot's bag may hold any
+other topics and types.
+
+Exit codes: 0 done; 1 the data cannot give a model; 2 bad arguments (an invalid namespace,
+or one the bag holds no hand in); 3 the input does not excite the muscle (e.g. constant V^2).
 """
 
 import argparse
@@ -16,6 +20,7 @@ import sys
 
 from tcp_muscle_control.core.identify import (IdentificationError, identify, load_data,
                                               MAX_ORDER, model_fragment, NotExcitingError)
+from tcp_muscle_control.core.names import check_namespace, NamespaceError
 from tcp_muscle_control.core.params import FINGERS
 
 EXIT_NO_MODEL = 1
@@ -58,6 +63,9 @@ def build_parser():
     parser.add_argument('--period-s', type=float, default=None,
                         help='sample period, s (default: from the time stamps)')
     parser.add_argument('--output', default=None, help='write the YAML fragment here')
+    parser.add_argument('--namespace', default=None, metavar='NS',
+                        help="the hand's namespace in the bag (default: detected when the bag "
+                        'holds one hand, e.g. /hand)')
     return parser
 
 
@@ -65,8 +73,14 @@ def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        data = load_data(args.recording, args.finger, args.input, args.period_s)
+        if args.namespace is not None:
+            check_namespace(args.namespace)
+        data = load_data(args.recording, args.finger, args.input, args.period_s,
+                         args.namespace)
         result = identify(data, args.orders, args.holdout, args.tolerance_pct)
+    except NamespaceError as exc:
+        print(f'identify: {exc}', file=sys.stderr)
+        return EXIT_USAGE
     except NotExcitingError as exc:
         print(f'identify: {exc}', file=sys.stderr)
         return EXIT_NOT_EXCITING
