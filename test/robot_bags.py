@@ -10,25 +10,21 @@ a custom message type (``acme_msgs/msg/GripperState``, stored with its own defin
 import dataclasses
 
 from tcp_muscle_control.bag.storage import BagReader, BagWriter
-from tcp_muscle_control.bag.topics import COMMAND, SENSOR_DATA
+from tcp_muscle_control.bag.topics import COMMAND, move_topic, SENSOR_DATA
+
+HAND = '/hand'
 
 GRIPPER_TYPE = 'acme_msgs/msg/GripperState'
 GRIPPER_TOPIC = '/acme/gripper/state'
-GRIPPER_MSG = """\
+GRIPPER_MSG = '''\
 # The state of an ACME parallel gripper.
 std_msgs/Header header
 float64 position_m
 float64 effort_n
 bool grasped
 string mode
-"""
+'''
 TF_TYPE = 'tf2_msgs/msg/TFMessage'
-
-
-def _moved(topic, namespace):
-    if namespace and topic.startswith('/hand/'):
-        return namespace + topic[len('/hand'):]
-    return topic
 
 
 def _gripper(types, stamp_ns, k):
@@ -52,7 +48,7 @@ def _tf(types, stamp_ns, k):
         header=header, child_frame_id='hand_base', transform=transform)])
 
 
-def write_robot_bag(source, target, storage='mcap', namespace=None, extra=True):
+def write_robot_bag(source, target, storage='mcap', namespace=HAND, extra=True):
     """
     Rewrite ``source`` as a robot's bag at ``target``.
 
@@ -63,20 +59,21 @@ def write_robot_bag(source, target, storage='mcap', namespace=None, extra=True):
     counts = [0, 0]
     with BagReader(source) as bag, BagWriter(target, storage) as writer:
         for name, info in bag.topics.items():
-            writer.add_topic(_moved(name, namespace), info.msgtype, info.offered_qos)
+            writer.add_topic(move_topic(name, HAND, namespace), info.msgtype,
+                             info.offered_qos)
         if extra:
             writer.add_topic(GRIPPER_TOPIC, GRIPPER_TYPE, [SENSOR_DATA], msgdef=GRIPPER_MSG)
             writer.add_topic('/tf', TF_TYPE, [COMMAND])
         types = writer.types()
         for item, msg in bag.decoded():
-            topic = _moved(item.topic, namespace)
-            if item.topic == '/parameter_events' and namespace:
-                msg = dataclasses.replace(msg, node=_moved(msg.node, namespace))
+            topic = move_topic(item.topic, HAND, namespace)
+            if item.topic == '/parameter_events' and namespace != HAND:
+                msg = dataclasses.replace(msg, node=move_topic(msg.node, HAND, namespace))
                 writer.write_message(topic, item.timestamp_ns, msg, item.msgtype)
             else:
                 writer.write(topic, item.timestamp_ns, item.data)
             if extra and item.topic.endswith('/force'):
-                k = sum(counts)
+                k = counts[0]
                 writer.write_message(GRIPPER_TOPIC, item.timestamp_ns + 1000,
                                      _gripper(types, item.timestamp_ns, k), GRIPPER_TYPE)
                 writer.write_message('/tf', item.timestamp_ns + 2000,

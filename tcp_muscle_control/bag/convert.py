@@ -6,6 +6,9 @@ names). Parameter values follow ``rcl_interfaces/msg/ParameterValue``'s type cod
 """
 
 import importlib
+import os
+from pathlib import Path
+import sys
 
 import yaml
 
@@ -175,3 +178,51 @@ def parameter_event(node, values, stamp_ns):
     return types['rcl_interfaces/msg/ParameterEvent'](
         stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), node=node,
         new_parameters=params, changed_parameters=[], deleted_parameters=[])
+
+
+def _share_dirs():
+    """``share/`` directories of the ament prefixes, then of this Python environment."""
+    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    prefixes.append(sys.prefix)
+    return [Path(p) / 'share' for p in prefixes]
+
+
+def installed_definition(msgtype):
+    """
+    Return the ``.msg`` definition of an installed message type, with its dependencies.
+
+    For a type outside the Jazzy typestore that is installed (``share/<pkg>/msg/<Name>.msg``
+    under ``AMENT_PREFIX_PATH`` or this environment), so the recorder can store it with its
+    topic. Types the typestore has are not repeated. The text is in rosbag2's layout: the
+    type's own fields, then each dependency after a ``====`` line and ``MSG: pkg/msg/Name``.
+
+    :raises ValueError: when the type or one of its dependencies has no ``.msg`` file.
+    """
+    from rosbags.typesys import get_types_from_msg
+    from rosbags.typesys.base import Nodetype
+
+    from tcp_muscle_control.bag.storage import typestore
+    known = typestore().fielddefs
+    sections = {}
+    pending = [msgtype]
+    while pending:
+        name = pending.pop()
+        if name in sections or (name in known and name != msgtype):
+            continue
+        pkg, _, short = name.partition('/msg/')
+        path = next((d / pkg / 'msg' / f'{short}.msg' for d in _share_dirs()
+                     if (d / pkg / 'msg' / f'{short}.msg').is_file()), None)
+        if path is None:
+            raise ValueError(f'no message definition of {name} installed '
+                             f'(share/{pkg}/msg/{short}.msg)')
+        sections[name] = path.read_text(encoding='utf-8')
+        for _, fields in get_types_from_msg(sections[name], name).values():
+            for _, (kind, detail) in fields:
+                # (NAME, type) or (ARRAY / SEQUENCE, ((NAME, type), size)).
+                ref = (kind, detail) if kind == Nodetype.NAME else detail[0] \
+                    if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE) else None
+                if ref is not None and ref[0] == Nodetype.NAME:
+                    pending.append(ref[1])
+    own = sections.pop(msgtype)
+    rule = '=' * 80
+    return own + ''.join(f'\n{rule}\nMSG: {name}\n{text}' for name, text in sections.items())

@@ -3,28 +3,37 @@ Record the hand's topics into a rosbag2 bag: the :class:`Recorder` node.
 
 Messages are taken serialised (``raw=True``) and written as received, stamped with the
 node clock's receive time, like ``ros2 bag record``. At start the recorder asks every
-``/hand/<finger>/force_controller`` for its parameters (ListParameters + GetParameters)
+``<ns>/<finger>/force_controller`` for its parameters (ListParameters + GetParameters)
 and stores them twice: as one synthetic ``/parameter_events`` message per controller at
 the bag's first instant (all parameters as ``new_parameters``), which is what regress
 replays, and as an rcl params-file YAML in the metadata's ``custom_data``
 (key ``tcp_muscle_control.parameters``). Until the snapshot is complete (or
 ``param_timeout_s`` passes) received messages are held in memory, so the snapshot comes
 first in the bag.
+
+Other topics (a robot's) can be recorded too, of any installed type: a type outside the
+Jazzy typestore is stored with the definition its package installs
+(``share/<pkg>/msg/<Name>.msg``). A topic that cannot be recorded (type not installed, no
+definition, invalid name) is refused on its own, with one line in :attr:`Recorder.refused`
+(also logged); the others are recorded.
 """
 
+from dataclasses import replace
 import threading
 import time
 
 from rcl_interfaces.srv import GetParameters, ListParameters
+from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
-from tcp_muscle_control.bag.convert import (import_message, parameter_event, python_value,
-                                            SNAPSHOT_KEY, snapshot_yaml)
-from tcp_muscle_control.bag.storage import BagWriter, QosSpec
+from tcp_muscle_control.bag.convert import (import_message, installed_definition,
+                                            parameter_event, python_value, SNAPSHOT_KEY,
+                                            snapshot_yaml)
+from tcp_muscle_control.bag.storage import BagError, BagWriter, QosSpec, typestore
 from tcp_muscle_control.bag.topics import (hand_topics, PARAMETER_EVENT, PARAMETER_EVENTS,
                                            PARAMETER_EVENTS_TOPIC)
-from tcp_muscle_control.core.config import controller_node_name
+from tcp_muscle_control.core.names import controller_node, DEFAULT_NAMESPACE
 from tcp_muscle_control.core.params import FINGERS
 
 
@@ -101,15 +110,18 @@ class Recorder(Node):
     :param param_timeout_s: give up waiting for controllers that do not answer after this.
     :param flush_period_s: how often buffered MCAP data is put on disk.
     :param node_name: the recorder's node name.
+    :param hand_namespace: the hand's namespace: where the default topics and the
+        controllers whose parameters are captured are.
     """
 
     def __init__(self, path, storage='mcap', topics=None, fingers=FINGERS, duration_s=None,
                  capture_parameters=True, param_timeout_s=3.0, flush_period_s=5.0,
-                 node_name='bag_recorder', **kwargs):
+                 node_name='bag_recorder', hand_namespace=DEFAULT_NAMESPACE, **kwargs):
         super().__init__(node_name, **kwargs)
         self.writer = BagWriter(path, storage)
         self.path = self.writer.path
-        self.topics = tuple(topics) if topics is not None else hand_topics(fingers)
+        topics = tuple(topics) if topics is not None else hand_topics(
+            fingers, namespace=hand_namespace)
         self.duration_s = duration_s
         self.param_timeout_s = float(param_timeout_s)
         self.flush_period_s = float(flush_period_s)
@@ -120,17 +132,41 @@ class Recorder(Node):
         self._start_ns = self.get_clock().now().nanoseconds
         self._start_mono = time.monotonic()
         self._last_flush = self._start_mono
-        self._captures = [_ParamCapture(self, controller_node_name(f))
+        self._captures = [_ParamCapture(self, controller_node(hand_namespace, f))
                           for f in fingers] if capture_parameters else []
         self._holding = bool(self._captures)
         self._subs = []
-        for spec in self.topics:
-            msg_class = import_message(spec.msgtype)
-            self._subs.append(self.create_subscription(
-                msg_class, spec.name, self._make_callback(spec), rclpy_qos(spec.qos),
-                raw=True))
+        self.refused = []
+        recorded = []
+        for spec in topics:
+            try:
+                spec, msg_class = self._recordable(spec)
+                self._subs.append(self.create_subscription(
+                    msg_class, spec.name, self._make_callback(spec), rclpy_qos(spec.qos),
+                    raw=True))
+            except (ValueError, BagError, NameValidationException) as exc:
+                self.refused.append(f'not recording {spec.name} ({spec.msgtype}): '
+                                    + str(exc).splitlines()[0])
+                self.get_logger().warning(self.refused[-1])
+                continue
+            recorded.append(spec)
+        self.topics = tuple(recorded)
         self._timer = self.create_timer(0.05, self._on_timer)
         self.get_logger().info(f'recording {len(self.topics)} topics to {self.path}')
+
+    def _recordable(self, spec):
+        """
+        Return ``(spec, message class)``, ``spec`` with the definition the bag needs.
+
+        :raises ValueError: for a type that is not installed or has no definition.
+        :raises BagError: for a definition that does not describe the type.
+        """
+        msg_class = import_message(spec.msgtype)
+        if spec.msgtype not in typestore().types:
+            if spec.msgdef is None:
+                spec = replace(spec, msgdef=installed_definition(spec.msgtype))
+            self.writer.check_type(spec.name, spec.msgtype, spec.msgdef)
+        return spec, msg_class
 
     def _make_callback(self, spec):
         def callback(data):
@@ -150,7 +186,8 @@ class Recorder(Node):
             if self.writer.closed:
                 return
             if not self.writer.has_topic(spec.name):
-                self.writer.add_topic(spec.name, spec.msgtype, self._offered(spec))
+                self.writer.add_topic(spec.name, spec.msgtype, self._offered(spec),
+                                      spec.msgdef)
             if self._holding:
                 self._pending.append((spec.name, stamp, data))
             else:

@@ -312,6 +312,14 @@ class BagWriter:
         except UndecodableType as exc:
             raise BagError(f'{topic}: cannot store type {msgtype}: {exc}') from None
 
+    def check_type(self, topic, msgtype, msgdef=None):
+        """
+        Check that ``msgtype`` can be stored (Jazzy's, or ``msgdef`` describes it).
+
+        :raises BagError: naming the topic and the type when it cannot.
+        """
+        self._typestore_for(topic, msgtype, msgdef)
+
     def add_topic(self, topic, msgtype, offered_qos=(), msgdef=None):
         """
         Register ``topic`` (idempotent) and return its connection.

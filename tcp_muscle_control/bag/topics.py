@@ -8,6 +8,7 @@ regression (which topic means what for a finger). Names are built with
 """
 
 from dataclasses import dataclass
+from typing import Optional
 
 from tcp_muscle_control.bag.storage import QosSpec
 from tcp_muscle_control.core.names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
@@ -33,11 +34,17 @@ PARAMETER_EVENTS_TOPIC = '/parameter_events'
 
 @dataclass(frozen=True)
 class TopicSpec:
-    """A topic the recorder subscribes to: name, ROS 2 type and subscription QoS."""
+    """
+    A topic the recorder subscribes to: name, ROS 2 type and subscription QoS.
+
+    ``msgdef`` is the ``.msg`` definition of a type outside the Jazzy typestore (None: the
+    typestore's, or the one its installed package provides).
+    """
 
     name: str
     msgtype: str
     qos: QosSpec
+    msgdef: Optional[str] = None
 
 
 def setpoints_topic(namespace=DEFAULT_NAMESPACE):

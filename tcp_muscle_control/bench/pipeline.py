@@ -2,8 +2,9 @@
 Pipeline benchmark: latency from an ADC sample to its DAC word, period jitter, CPU per process.
 
 Every case starts the real executables on the ``sim`` backend as child processes, on a sim
-bus of its own, with DDS on localhost only; the benchmark process publishes the setpoints
-(``/hand/force_setpoints``, transient-local), sleeps through the window, and then reads the
+bus of its own, with DDS on localhost only, the hand in ``PipelineSettings.namespace``
+(default ``/hand``); the benchmark process publishes the setpoints
+(``<ns>/force_setpoints``, transient-local), sleeps through the window, and then reads the
 emulators' timestamp hook (:mod:`tcp_muscle_control.hw.stamp_ring`: the exact
 CLOCK_MONOTONIC time of every conversion read and of every DAC update, each update tagged
 with the sample it answers), while :mod:`psutil` reads each process's CPU time over the same
@@ -29,6 +30,8 @@ import yaml
 from tcp_muscle_control.bench.bus_probe import (latency_stats, match_tagged, period_jitter,
                                                 read_stamps)
 from tcp_muscle_control.bench.report import fmt, table
+from tcp_muscle_control.core.names import (controller_node, DEFAULT_NAMESPACE, hand_topic,
+                                           join, node_name)
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.stamp_ring import StampRing
@@ -111,6 +114,7 @@ class PipelineSettings:
     :param start_timeout_s: how long to wait for the chain to come alive, s.
     :param profile: also run the composed 5-finger 80 sps case under cProfile.
     :param log_dir: where the processes' output goes.
+    :param namespace: the hand's namespace.
     """
 
     duration_s: float = 6.0
@@ -121,6 +125,7 @@ class PipelineSettings:
     profile: bool = False
     log_dir: str = 'bench_out/pipeline_logs'
     extra_env: dict = field(default_factory=dict)
+    namespace: str = DEFAULT_NAMESPACE
 
 
 def _ros_env(settings):
@@ -132,7 +137,7 @@ def _ros_env(settings):
     return env
 
 
-def overlay_params(case, bus_name):
+def overlay_params(case, bus_name, namespace=DEFAULT_NAMESPACE):
     """
     Return the case's parameters as an rcl params tree, one section per node.
 
@@ -145,22 +150,23 @@ def overlay_params(case, bus_name):
     sim = {'sim_bus': bus_name}
     tree = {
         '/**': {'ros__parameters': dict(timing)},
-        '/hand/load_cell_driver': {'ros__parameters': {
+        node_name(namespace, 'load_cell_driver'): {'ros__parameters': {
             **timing, **sim, 'rate_sps': case.rate_sps,
             # The driver refuses a data-ready wait longer than its period.
             'data_ready_timeout_s': min(0.12, period)}},
-        '/hand/dac_driver': {'ros__parameters': dict(sim)},
-        '/hand/muscle_sim': {'ros__parameters': {**timing, **sim}},
+        node_name(namespace, 'dac_driver'): {'ros__parameters': dict(sim)},
+        node_name(namespace, 'muscle_sim'): {'ros__parameters': {**timing, **sim}},
     }
     for finger in FINGERS:
-        tree[f'/hand/{finger}/force_controller'] = {'ros__parameters': dict(timing)}
+        tree[controller_node(namespace, finger)] = {'ros__parameters': dict(timing)}
     return tree
 
 
 def _common_args(case, settings, bus_name, overlay_path):
     """ROS arguments every process of the case takes."""
     with open(overlay_path, 'w', encoding='utf-8') as stream:
-        yaml.safe_dump(overlay_params(case, bus_name), stream, sort_keys=False)
+        yaml.safe_dump(overlay_params(case, bus_name, settings.namespace), stream,
+                       sort_keys=False)
     return ['--params-file', str(settings.config), '--params-file', str(overlay_path)]
 
 
@@ -174,25 +180,28 @@ def process_commands(case, settings, bus_name, profile_path=None):
     overlay = Path(settings.log_dir) / f'{_slug(case)}.params.yaml'
     common = _common_args(case, settings, bus_name, overlay)
     head = py + (['-m', 'cProfile', '-o', str(profile_path)] if profile_path else [])
+    ns = settings.namespace
     if case.composition == 'hand':
+        moved = [] if ns == DEFAULT_NAMESPACE else ['-r', f'__ns:={ns}']
         return [('hand', head + ['-m', 'tcp_muscle_control.nodes.hand', '--backend', 'sim',
                                  '--params-file', str(settings.config),
                                  '--executor', case.executor, '--sim-bus', bus_name,
                                  '--wiring', case.wiring, '--fingers', *case.fingers,
-                                 '--ros-args', *common[2:]])]
+                                 '--ros-args', *common[2:], *moved])]
+    in_hand = ['-r', f'__ns:={ns}']
     out = []
     if importlib.util.find_spec('tcp_muscle_control.nodes.muscle_sim') is not None:
         out.append(('muscle_sim', py + ['-m', 'tcp_muscle_control.nodes.muscle_sim',
-                                        '--ros-args', *common]))
+                                        '--ros-args', *common, *in_hand]))
     # The driver always samples all five load cells (one timer, one deadline).
     out.append(('load_cell_driver', py + ['-m', 'tcp_muscle_control.nodes.load_cell_driver',
-                                          '--ros-args', *common]))
+                                          '--ros-args', *common, *in_hand]))
     out.append(('dac_driver', py + ['-m', 'tcp_muscle_control.nodes.dac_driver',
-                                    '--ros-args', *common]))
+                                    '--ros-args', *common, *in_hand]))
     for finger in case.fingers:
         out.append((f'force_controller_{finger}', py + [
             '-m', 'tcp_muscle_control.nodes.force_controller', '--ros-args', *common,
-            '-r', f'__ns:=/hand/{finger}']))
+            '-r', f'__ns:={join(ns, finger)}']))
     return out
 
 
@@ -213,7 +222,7 @@ def channel_map(config):
 class _Setpoints:
     """A short-lived rclpy node in this process that latches the setpoints of a case."""
 
-    def __init__(self, fingers, setpoint_n, domain_id):
+    def __init__(self, fingers, setpoint_n, domain_id, namespace=DEFAULT_NAMESPACE):
         import rclpy
         from rclpy.context import Context
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -222,11 +231,12 @@ class _Setpoints:
         self._rclpy = rclpy
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node('bench_setpoints', namespace='/hand',
+        self.node = rclpy.create_node('bench_setpoints', namespace=namespace,
                                       context=self.context)
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        pub = self.node.create_publisher(JointState, '/hand/force_setpoints', qos)
+        pub = self.node.create_publisher(JointState, hand_topic(namespace, 'force_setpoints'),
+                                         qos)
         msg = JointState()
         msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.name = list(fingers)
@@ -306,7 +316,8 @@ def run_case(case, settings, profile_path=None):
             log = open(log_dir / f'{_slug(case)}.{name}.log', 'w+b')
             procs.append((name, subprocess.Popen(argv, env=env, stdout=log,
                                                  stderr=subprocess.STDOUT), log))
-        setpoints = _Setpoints(case.fingers, settings.setpoint_n, int(env['ROS_DOMAIN_ID']))
+        setpoints = _Setpoints(case.fingers, settings.setpoint_n, int(env['ROS_DOMAIN_ID']),
+                               settings.namespace)
         problem = _wait_live(bus, finger_idx, channels, procs, settings.start_timeout_s)
         if problem:
             row['error'] = problem

@@ -579,14 +579,15 @@ def model_fragment(result, finger):
     return '\n'.join(lines) + '\n'
 
 
-def load_identified_model(path, finger):
+def load_identified_model(path, finger, namespace='/hand'):
     """
-    Read a ``/hand/<finger>/identified_model`` section back as a MuscleModel.
+    Read a ``<ns>/<finger>/identified_model`` section back as a MuscleModel.
 
     :raises IdentificationError: when the section is missing or malformed.
     """
     from tcp_muscle_control.core.config import ParamFile
-    raw = ParamFile(path).node_params(f'/hand/{finger}/identified_model')
+    from tcp_muscle_control.core.names import finger_topic
+    raw = ParamFile(path).node_params(finger_topic(namespace, finger, 'identified_model'))
     try:
         n = int(raw['order'])
         a = np.asarray(raw['a_d'], dtype=float).reshape(n, n)

@@ -18,6 +18,7 @@ import time
 
 from tcp_muscle_control.bench.report import (machine_info, machine_line, update_doc,
                                              write_json)
+from tcp_muscle_control.core.names import check_namespace, DEFAULT_NAMESPACE, NamespaceError
 
 
 def default_config():
@@ -77,7 +78,8 @@ def run_pipeline_bench(args, out_dir, command):
 
     settings = PipelineSettings(duration_s=args.duration_s, warmup_s=args.warmup_s,
                                 config=str(args.config), profile=args.profile,
-                                log_dir=str(out_dir / 'pipeline_logs'))
+                                log_dir=str(out_dir / 'pipeline_logs'),
+                                namespace=args.namespace)
     cases = default_cases(smoke=args.smoke)
     if args.case:
         cases = [c for c in cases if any(sel in c.name for sel in args.case)]
@@ -121,6 +123,8 @@ def build_parser():
                         help='pipeline: also profile the composed hand with cProfile')
     parser.add_argument('--smoke', action='store_true',
                         help='a seconds-long version (few repetitions, short records)')
+    parser.add_argument('--namespace', default=DEFAULT_NAMESPACE, metavar='NS',
+                        help="pipeline: the hand's namespace (default /hand)")
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
     parser.add_argument('--doc', help='also rewrite the generated blocks of this Markdown '
                         'file (doc/performance.md)')
@@ -132,6 +136,11 @@ def build_parser():
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
+    try:
+        args.namespace = check_namespace(args.namespace)
+    except NamespaceError as exc:
+        print(f'bench: {exc}', file=sys.stderr)
+        return 2
     which = args.which or ['quality', 'pipeline']
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)

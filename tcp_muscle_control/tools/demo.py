@@ -38,6 +38,8 @@ import uuid
 
 import numpy as np
 
+from tcp_muscle_control.core.names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
+                                           hand_topic, NamespaceError)
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.core.simulation import PAPER_STEPS_N, step_metrics
 
@@ -99,9 +101,10 @@ class Planner:
     The demo's ROS side: a node that sends the grasp and records what the hand does.
 
     :param context: an initialised rclpy Context.
+    :param namespace: the hand's namespace.
     """
 
-    def __init__(self, context):
+    def __init__(self, context, namespace=DEFAULT_NAMESPACE):
         from geometry_msgs.msg import WrenchStamped
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
@@ -124,20 +127,20 @@ class Planner:
         self.setpoint_pubs = {}
         for f in FINGERS:
             self.setpoint_pubs[f] = self.node.create_publisher(
-                Float64, f'/hand/{f}/force_setpoint', LATCHED_QOS)
+                Float64, finger_topic(namespace, f, 'force_setpoint'), LATCHED_QOS)
             self.node.create_subscription(
-                WrenchStamped, f'/hand/{f}/force',
+                WrenchStamped, finger_topic(namespace, f, 'force'),
                 lambda m, f=f: self.forces[f].append(
                     (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.wrench.force.z)),
                 qos_profile_sensor_data)
             self.node.create_subscription(
-                Float64, f'/hand/{f}/applied_voltage_squared',
+                Float64, finger_topic(namespace, f, 'applied_voltage_squared'),
                 lambda m, f=f: self.applied[f].append((self.now_s(), m.data)), 50)
             self.node.create_subscription(
-                Float64, f'/hand/{f}/voltage_squared',
+                Float64, finger_topic(namespace, f, 'voltage_squared'),
                 lambda m, f=f: self.commands[f].append((self.now_s(), m.data)), 50)
-        self.joint_pub = self.node.create_publisher(JointState, '/hand/force_setpoints',
-                                                    LATCHED_QOS)
+        self.joint_pub = self.node.create_publisher(
+            JointState, hand_topic(namespace, 'force_setpoints'), LATCHED_QOS)
 
     def now_s(self):
         return self.node.get_clock().now().nanoseconds * 1e-9
@@ -278,7 +281,7 @@ def write_plots(planner, out_dir, t_start, end_s):
     return written
 
 
-def start_recorder(path, env, out_dir):
+def start_recorder(path, env, out_dir, namespace=DEFAULT_NAMESPACE):
     """Start the bag recorder as a child process (the ``--record`` hook), or say why not."""
     try:
         import importlib.util
@@ -288,8 +291,8 @@ def start_recorder(path, env, out_dir):
         print(f'--record: {RECORD} is not available; not recording', file=sys.stderr)
         return None
     log = open(out_dir / 'record.log', 'wb')
-    return subprocess.Popen([sys.executable, '-m', RECORD, '-o', str(path)], env=env,
-                            stdout=log, stderr=subprocess.STDOUT)
+    return subprocess.Popen([sys.executable, '-m', RECORD, '-o', str(path), '--namespace',
+                             namespace], env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
 def stop(proc, timeout_s=15.0):
@@ -318,11 +321,18 @@ def parse_args(argv):
     parser.add_argument('--tuned', action='store_true',
                         help='run the tuned TSK sets of config/tuned/ instead of Table 6')
     parser.add_argument('--startup-timeout-s', type=float, default=30.0)
+    parser.add_argument('--namespace', default=DEFAULT_NAMESPACE, metavar='NS',
+                        help="the hand's namespace (default /hand)")
     return parser.parse_args(argv)
 
 
 def main(args=None):
     opts = parse_args(sys.argv[1:] if args is None else args)
+    try:
+        namespace = check_namespace(opts.namespace)
+    except NamespaceError as exc:
+        print(f'demo: {exc}', file=sys.stderr)
+        return 2
     env = localhost_env()
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE',
                                            'ROS_LOCALHOST_ONLY', 'ROS_DOMAIN_ID')})
@@ -338,17 +348,20 @@ def main(args=None):
     hand_log = open(out_dir / 'hand.log', 'wb')
     cmd = [sys.executable, '-m', HAND, '--backend', 'sim', '--sim-bus', bus_name,
            '--params-file', str(opts.params_file)]
+    ros_args = [] if namespace == DEFAULT_NAMESPACE else ['-r', f'__ns:={namespace}']
     if opts.tuned:
         # Each fragment names its controller exactly, so rcl merges it over the hand config.
         fragments = sorted((REPO / 'config' / 'tuned').glob('*.yaml'))
-        cmd += ['--ros-args'] + [a for f in fragments for a in ('--params-file', str(f))]
+        ros_args += [a for f in fragments for a in ('--params-file', str(f))]
         print('demo: TSK gains from ' + ', '.join(f.name for f in fragments))
+    if ros_args:
+        cmd += ['--ros-args'] + ros_args
     hand = subprocess.Popen(cmd, env=env, stdout=hand_log, stderr=subprocess.STDOUT)
     import rclpy
     from rclpy.context import Context
     context = Context()
     rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
-    planner = Planner(context)
+    planner = Planner(context, namespace)
     recorder = None
     code = 0
     try:
@@ -357,7 +370,7 @@ def main(args=None):
                   file=sys.stderr)
             return 1
         if bag is not None:
-            recorder = start_recorder(bag, env, out_dir)
+            recorder = start_recorder(bag, env, out_dir, namespace)
             planner.spin_for(1.0)
         print('demo: hand up; grasping (force measured / setpoint, muscle voltage)')
         t_start = run_grasp(planner, schedule)

@@ -4,9 +4,12 @@ Record the hand's topics to a rosbag2 bag (MCAP by default), like ``ros2 bag rec
     record -o run1                      # until Ctrl-C / SIGTERM
     record -o run1 --duration 30 --storage sqlite3
     record --fingers index middle --no-diagnostics
+    record --namespace /left_hand --topic /tf:tf2_msgs/msg/TFMessage
 
 Records the setpoints, forces, V**2 commands, applied V**2, e-stop, /diagnostics and
-/parameter_events, plus a snapshot of every force controller's parameters at start.
+/parameter_events of the hand in --namespace (default /hand), plus a snapshot of every force
+controller's parameters at start. A --topic that cannot be recorded (its type is not
+installed, or has no definition) is refused with one line; the others are recorded.
 """
 
 import argparse
@@ -21,6 +24,7 @@ from rclpy.utilities import remove_ros_args
 from tcp_muscle_control.bag.recorder import Recorder
 from tcp_muscle_control.bag.storage import BagError, BagReader, STORAGE_IDS
 from tcp_muscle_control.bag.topics import COMMAND, hand_topics, spec_for, TopicSpec
+from tcp_muscle_control.core.names import check_namespace, DEFAULT_NAMESPACE, NamespaceError
 from tcp_muscle_control.core.params import FINGERS
 
 
@@ -36,6 +40,8 @@ def build_parser():
     parser.add_argument('-s', '--storage', choices=STORAGE_IDS, default='mcap')
     parser.add_argument('-d', '--duration', type=float, default=None, metavar='S',
                         help='stop after S seconds (default: until SIGINT/SIGTERM)')
+    parser.add_argument('--namespace', default=DEFAULT_NAMESPACE, metavar='NS',
+                        help="the hand's namespace (default /hand)")
     parser.add_argument('--fingers', nargs='+', choices=FINGERS, default=list(FINGERS))
     parser.add_argument('--no-diagnostics', action='store_true',
                         help='leave out /diagnostics')
@@ -48,11 +54,11 @@ def build_parser():
     return parser
 
 
-def extra_topics(items):
+def extra_topics(items, namespace=DEFAULT_NAMESPACE):
     out = []
     for item in items:
         name, _, msgtype = item.partition(':')
-        known = spec_for(name)
+        known = spec_for(name, namespace)
         if known and not msgtype:
             out.append(known)
         elif msgtype:
@@ -65,8 +71,15 @@ def extra_topics(items):
 def main(args=None):
     argv = remove_ros_args(sys.argv if args is None else args)[1:]
     opts = build_parser().parse_args(argv)
-    topics = list(hand_topics(opts.fingers, diagnostics=not opts.no_diagnostics))
-    topics += [t for t in extra_topics(opts.topic) if t.name not in {x.name for x in topics}]
+    try:
+        namespace = check_namespace(opts.namespace)
+    except NamespaceError as exc:
+        print(f'record: {exc}', file=sys.stderr)
+        return 2
+    topics = list(hand_topics(opts.fingers, diagnostics=not opts.no_diagnostics,
+                              namespace=namespace))
+    topics += [t for t in extra_topics(opts.topic, namespace)
+               if t.name not in {x.name for x in topics}]
     rclpy.init(args=args)
     # SIGTERM must close the bag like SIGINT does: a bag left open has no metadata.yaml.
     signal.signal(signal.SIGTERM, lambda *_: signal.raise_signal(signal.SIGINT))
@@ -74,7 +87,7 @@ def main(args=None):
     try:
         recorder = Recorder(opts.output or default_bag_name(), opts.storage, topics,
                             opts.fingers, opts.duration, not opts.no_parameters,
-                            opts.param_timeout)
+                            opts.param_timeout, hand_namespace=namespace)
         while rclpy.ok() and not recorder.done.is_set():
             rclpy.spin_once(recorder, timeout_sec=0.1)
     except BagError as exc:

@@ -17,6 +17,8 @@ import sys
 from tcp_muscle_control.core.config import ConfigError, load_finger_config, load_model
 from tcp_muscle_control.core.controllers import TABLE6
 from tcp_muscle_control.core.identify import IdentificationError, load_identified_model
+from tcp_muscle_control.core.names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
+                                           NamespaceError, node_name)
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.core.tuning import fragment, tune
 
@@ -29,14 +31,15 @@ def reference_set(config_tsk):
     return config_tsk, 'configured'
 
 
-def finger_model(model_file, finger):
+def finger_model(model_file, finger, namespace=DEFAULT_NAMESPACE):
     """Return the finger's model: an identified section if the file has one, else muscle_sim's."""
     try:
-        return load_identified_model(model_file, finger), f'{Path(model_file).name} ' \
-            f'(/hand/{finger}/identified_model)'
+        return load_identified_model(model_file, finger, namespace), \
+            f'{Path(model_file).name} ({finger_topic(namespace, finger, "identified_model")})'
     except IdentificationError:
-        model = load_model(model_file, finger=finger)
-        return model, f'{Path(model_file).name} (/hand/muscle_sim, A_D = ' \
+        sim = node_name(namespace, 'muscle_sim')
+        model = load_model(model_file, sim, finger=finger)
+        return model, f'{Path(model_file).name} ({sim}, A_D = ' \
             f'{model.a[0, 0]:.6g}, B_D = {model.b[0, 0]:.6g})'
 
 
@@ -58,6 +61,9 @@ def build_parser():
     parser.add_argument('--ki', type=float, default=None, help='given k_i (with --kp)')
     parser.add_argument('--output-dir', default='config/tuned')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
+    parser.add_argument('--namespace', default=DEFAULT_NAMESPACE, metavar='NS',
+                        help="the hand's namespace: whose sections of --config and "
+                        '--model-file apply (default /hand)')
     return parser
 
 
@@ -72,6 +78,11 @@ def main(argv=None):
     if (args.kp is None) != (args.ki is None):
         print('tune: give both --kp and --ki, or neither', file=sys.stderr)
         return 2
+    try:
+        namespace = check_namespace(args.namespace)
+    except NamespaceError as exc:
+        print(f'tune: {exc}', file=sys.stderr)
+        return 2
     fingers = FINGERS if args.finger == 'all' else (args.finger,)
     out_dir = Path(args.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -79,8 +90,8 @@ def main(argv=None):
     rows = []
     for finger in fingers:
         try:
-            cfg = load_finger_config(args.config, finger)
-            model, source = finger_model(args.model_file or args.config, finger)
+            cfg = load_finger_config(args.config, finger, namespace)
+            model, source = finger_model(args.model_file or args.config, finger, namespace)
         except ConfigError as exc:
             print(f'tune: {exc}', file=sys.stderr)
             return 1
