@@ -8,6 +8,8 @@ a custom message type (``acme_msgs/msg/GripperState``, stored with its own defin
 """
 
 import dataclasses
+from pathlib import Path
+import sqlite3
 
 from tcp_muscle_control.bag.storage import BagReader, BagWriter
 from tcp_muscle_control.bag.topics import COMMAND, move_topic, SENSOR_DATA
@@ -48,36 +50,44 @@ def _tf(types, stamp_ns, k):
         header=header, child_frame_id='hand_base', transform=transform)])
 
 
-def write_robot_bag(source, target, storage='mcap', namespace=HAND, extra=True):
+def write_robot_bag(source, target, storage='mcap', namespaces=(HAND,), extra=True):
     """
     Rewrite ``source`` as a robot's bag at ``target``.
 
-    :param namespace: move ``/hand/...`` topics and controller names there (``/left_hand``).
+    :param namespaces: the hands: a copy of ``source``'s ``/hand/...`` topics and controller
+        parameters is moved into each (``('/left_hand', '/right_hand')`` for two hands).
     :param extra: add the custom-type topic and ``/tf`` (one message per force sample).
-    :return: the number of custom-type and of ``/tf`` messages written.
+    :return: the number of custom-type messages written (as many ``/tf`` ones).
     """
-    counts = [0, 0]
+    count = 0
     with BagReader(source) as bag, BagWriter(target, storage) as writer:
         for name, info in bag.topics.items():
-            writer.add_topic(move_topic(name, HAND, namespace), info.msgtype,
-                             info.offered_qos)
+            for namespace in namespaces:
+                writer.add_topic(move_topic(name, HAND, namespace), info.msgtype,
+                                 info.offered_qos)
         if extra:
             writer.add_topic(GRIPPER_TOPIC, GRIPPER_TYPE, [SENSOR_DATA], msgdef=GRIPPER_MSG)
             writer.add_topic('/tf', TF_TYPE, [COMMAND])
         types = writer.types()
         for item, msg in bag.decoded():
-            topic = move_topic(item.topic, HAND, namespace)
-            if item.topic == '/parameter_events' and namespace != HAND:
-                msg = dataclasses.replace(msg, node=move_topic(msg.node, HAND, namespace))
-                writer.write_message(topic, item.timestamp_ns, msg, item.msgtype)
-            else:
-                writer.write(topic, item.timestamp_ns, item.data)
+            for namespace in namespaces:
+                topic = move_topic(item.topic, HAND, namespace)
+                if item.topic == '/parameter_events' and namespace != HAND:
+                    moved = dataclasses.replace(msg, node=move_topic(msg.node, HAND, namespace))
+                    writer.write_message(topic, item.timestamp_ns, moved, item.msgtype)
+                else:
+                    writer.write(topic, item.timestamp_ns, item.data)
             if extra and item.topic.endswith('/force'):
-                k = counts[0]
                 writer.write_message(GRIPPER_TOPIC, item.timestamp_ns + 1000,
-                                     _gripper(types, item.timestamp_ns, k), GRIPPER_TYPE)
+                                     _gripper(types, item.timestamp_ns, count), GRIPPER_TYPE)
                 writer.write_message('/tf', item.timestamp_ns + 2000,
-                                     _tf(types, item.timestamp_ns, k), TF_TYPE)
-                counts[0] += 1
-                counts[1] += 1
-    return tuple(counts)
+                                     _tf(types, item.timestamp_ns, count), TF_TYPE)
+                count += 1
+    return count
+
+
+def drop_definition(bag_dir, msgtype):
+    """Remove ``msgtype``'s stored definition from a sqlite3 bag (an older recorder's)."""
+    db = next(Path(bag_dir).glob('*.db3'))
+    with sqlite3.connect(db) as conn:
+        conn.execute('DELETE FROM message_definitions WHERE topic_type = ?', (msgtype,))
