@@ -6,6 +6,7 @@ it next to a running force_controller, whose parameters it must snapshot; the te
 subscribes to what replay publishes.
 """
 
+import importlib.util
 from pathlib import Path
 import signal
 import subprocess
@@ -229,3 +230,78 @@ def test_record_the_running_hand_then_regress_it(processes, rclpy_context, tmp_p
                              capture_output=True, text=True, timeout=120)
     assert changed.returncode == 1
     assert 'ring: first divergence' in changed.stdout
+
+
+def test_replay_of_a_robot_bag_publishes_the_hand_and_says_what_it_skipped(
+        rclpy_context, processes, tmp_path):
+    from robot_bags import GRIPPER_TOPIC, GRIPPER_TYPE, TF_TYPE, write_robot_bag
+    bag = tmp_path / 'robot'
+    write_robot_bag(SOURCE, bag, 'mcap')
+    node = rclpy.create_node('robot_replay_probe', context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    forces, old = [], []
+    node.create_subscription(WrenchStamped, '/left_hand/index/force',
+                             lambda m: forces.append(m.wrench.force.z),
+                             qos_profile_sensor_data)
+    node.create_subscription(WrenchStamped, FORCE, lambda m: old.append(m),
+                             qos_profile_sensor_data)
+    # Into another hand's namespace, as a second hand's controllers would take it.
+    replay = _cli(processes, 'replay', bag, '--rate', '4', '--delay', '2.0', '--namespace',
+                  '/left_hand', name='replay')
+    try:
+        assert spin_until(executor, lambda: replay.poll() is not None, timeout_s=40.0)
+        spin_until(executor, lambda: False, timeout_s=0.3)
+    finally:
+        node.destroy_node()
+        executor.shutdown()
+    output = processes.output(replay)
+    assert replay.returncode == 0, output
+    assert 'Traceback' not in output
+    assert f'skipped {GRIPPER_TOPIC} ({GRIPPER_TYPE}): cannot publish it' in output
+    tf_installed = importlib.util.find_spec('tf2_msgs') is not None
+    assert (f'skipped /tf ({TF_TYPE})' in output) != tf_installed
+    sent = [m.wrench.force.z for m in _recorded(SOURCE, FORCE)]
+    # Best effort: most samples arrive, each one a recorded value, none under /hand.
+    assert len(forces) >= len(sent) // 2 and set(forces) <= set(sent)
+    assert old == []
+
+
+def test_record_a_namespaced_hand_and_other_topics(processes, rclpy_context, tmp_path):
+    bag = tmp_path / 'left'
+    recorder = _cli(processes, 'record', '-o', bag, '--namespace', 'left_hand',
+                    '--fingers', 'index', '--param-timeout', '0.5', '--duration', '30',
+                    '--topic', '/acme/gripper:acme_msgs/msg/GripperState',
+                    '--topic', '/robot/speed:std_msgs/msg/Float64', name='record')
+    node = rclpy.create_node('namespaced_source', context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    setpoint = node.create_publisher(Float64, '/left_hand/index/force_setpoint', latched)
+    speed = node.create_publisher(Float64, '/robot/speed', 10)
+    try:
+        assert _wait_for_text(processes, recorder, 'recording')
+        setpoint.publish(Float64(data=0.07))
+        # Volatile: once the recorder has matched, what is published reaches it.
+        assert spin_until(executor, lambda: speed.get_subscription_count() > 0,
+                          timeout_s=20.0)
+        for k in range(20):
+            speed.publish(Float64(data=float(k)))
+            spin_until(executor, lambda: False, timeout_s=0.05)
+        spin_until(executor, lambda: False, timeout_s=1.0)
+        recorder.send_signal(signal.SIGINT)
+        assert _wait_exit(recorder, 15) == 0
+    finally:
+        node.destroy_node()
+        executor.shutdown()
+    output = processes.output(recorder)
+    assert 'Traceback' not in output, output
+    assert ('not recording /acme/gripper (acme_msgs/msg/GripperState): message type '
+            'acme_msgs/msg/GripperState is not installed') in output
+    assert 'no parameters from /left_hand/index/force_controller' in output
+    assert [m.data for m in _recorded(bag, '/left_hand/index/force_setpoint')] == [0.07]
+    speeds = [m.data for m in _recorded(bag, '/robot/speed')]
+    assert speeds and speeds == sorted(speeds) and set(speeds) <= set(map(float, range(20)))
+    with BagReader(bag) as reader:
+        assert '/acme/gripper' not in reader.topics

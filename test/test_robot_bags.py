@@ -86,7 +86,7 @@ def test_a_custom_type_decodes_from_the_bags_own_definition(bags, storage):
             f'with BagReader(sys.argv[1]) as bag:\n'
             f'    msgs = [m for _, m in bag.decoded({{{GRIPPER_TOPIC!r}}})]\n'
             '    assert not bag.skipped, bag.skipped\n'
-            "print(len(msgs), msgs[3].effort_n, msgs[3].grasped, msgs[3].mode,\n"
+            'print(len(msgs), msgs[3].effort_n, msgs[3].grasped, msgs[3].mode,\n'
             '      msgs[3].header.frame_id)\n')
     proc = subprocess.run([sys.executable, '-c', code, str(bags[storage, 'robot'])],
                           cwd=str(REPO), capture_output=True, text=True, timeout=60)
