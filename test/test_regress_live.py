@@ -7,13 +7,14 @@ what the node publishes with the recorded commands.
 """
 
 from pathlib import Path
+import signal
 import subprocess
 import sys
 import time
 
 import pytest
 
-from tcp_muscle_control.bag.live import attribute
+from tcp_muscle_control.bag.live import attribute, replay_gap
 
 DATA = Path(__file__).resolve().parent / 'data'
 REPO = DATA.parents[1]
@@ -35,15 +36,35 @@ def _regress_live(processes, *args):
         env=processes.env, cwd=str(REPO), capture_output=True, text=True, timeout=120)
 
 
+def _against_fresh_controller(processes, namespace, *args, attempts=3):
+    """
+    Start a controller in ``namespace``, run regress --live; return (process, controller).
+
+    A run in which the replay itself stalled past the stale timeout (the machine too busy:
+    regress says so) is no comparison; it is repeated against a fresh controller.
+    """
+    for attempt in range(attempts):
+        # Started with the file's law (tsk); regress sets the recorded one.
+        controller = processes.start('tcp_muscle_control.nodes.force_controller', '-r',
+                                     f'__ns:={namespace}', '--params-file', str(CONFIG),
+                                     name=f'controller_{attempt}')
+        assert _wait_for_text(processes, controller, 'max setpoint')
+        proc = _regress_live(processes, *args)
+        controller.send_signal(signal.SIGINT)
+        try:
+            controller.wait(10)
+        except subprocess.TimeoutExpired:
+            pass  # the process group stops it at the end of the test
+        if 'the replay fell behind' not in proc.stdout:
+            break
+    return proc, controller
+
+
 @pytest.mark.parametrize('name,change', [('tsk', None), ('pi', 'index:pi.ki=72.0')])
 def test_live_regress_against_a_running_controller(processes, name, change):
-    # Started with the file's law (tsk); regress sets the recorded one.
-    controller = processes.start('tcp_muscle_control.nodes.force_controller', '-r',
-                                 '__ns:=/hand/index', '--params-file', str(CONFIG),
-                                 name='controller')
-    assert _wait_for_text(processes, controller, 'max setpoint')
     extra = ('--set', change) if change else ()
-    proc = _regress_live(processes, DATA / name, '--rate', '2', *extra)
+    proc, _ = _against_fresh_controller(processes, '/hand/index', DATA / name, '--rate', '2',
+                                        *extra)
     assert 'Traceback' not in proc.stderr, proc.stderr
     if change is None:
         assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -64,3 +85,23 @@ def test_attribution_of_commands_to_samples():
     commands = [(0.9, 5.0), (1.01, 1.0), (1.05, 0.0), (1.21, 2.0), (1.45, 3.0), (1.5, 0.0)]
     assert attribute(samples, commands) == [
         [(1.01, 1.0), {0.0}], [(1.21, 2.0), set()], [(1.45, 3.0), {0.0}]]
+
+
+def test_live_regress_into_another_namespace(processes):
+    # The bag's hand was /hand; the running controller is the left hand's index.
+    proc, controller = _against_fresh_controller(processes, '/left_hand/index', DATA / 'pi',
+                                                 '--rate', '2', '--namespace', 'left_hand')
+    assert 'Traceback' not in proc.stderr, proc.stderr
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'bag namespace /hand (detected from' in proc.stdout
+    assert 'replayed into /left_hand' in proc.stdout and 'PASS' in proc.stdout
+    # The recorded parameters (pi) were set on the left hand's controller.
+    assert "controller='pi'" in processes.output(controller)
+
+
+def test_a_replay_that_stalls_is_told_apart():
+    recorded = [0.0, 0.2, 0.4, 0.6, 2.8, 3.0]
+    assert replay_gap(recorded, [10.0, 10.1, 10.2, 10.3, 11.4, 11.5], 2.0, 1.0) is None
+    # Live 1.3 s without a sample where the recording had 0.1 s (at rate 2).
+    assert replay_gap(recorded, [10.0, 10.1, 11.4, 11.5], 2.0, 1.0) == \
+        pytest.approx((0.4, 1.3, 0.1))

@@ -108,6 +108,26 @@ def compare_attributed(finger, tolerance, rec_samples, rec_cmds, live_samples, l
     return result
 
 
+def replay_gap(rec_samples, live_samples, rate, timeout_s):
+    """
+    Find where the live replay itself stalled longer than the stale timeout.
+
+    That is the first gap between published samples that exceeds the timeout where the
+    recorded gap (at ``rate``) did not. A node then sends a watchdog zero the recording does
+    not have: a finding about the machine (too busy to publish in time), not about the
+    controller.
+
+    :return: ``(recorded time of the sample after the gap, live gap s, recorded gap s)``,
+        or None.
+    """
+    for k in range(1, min(len(rec_samples), len(live_samples))):
+        live = live_samples[k] - live_samples[k - 1]
+        recorded = (rec_samples[k] - rec_samples[k - 1]) / rate
+        if live > timeout_s >= recorded:
+            return rec_samples[k], live, recorded
+    return None
+
+
 class _Collector(Node):
     """Collects live commands and the sample publication times."""
 
@@ -230,10 +250,13 @@ def regress_live(path, params_file=None, fingers=None, tolerance=1e-6, rate=1.0,
         inputs |= {t for t, kind in input_topics(finger, bag_namespace).items()
                    if kind not in ('command', 'parameters')}
     player = None
+    timeouts = {}
     try:
         for finger in fingers:
             values = (load_finger_config(params_file, finger, bag_namespace).values
                       if params_file else params[finger])
+            timeouts[finger] = (values.get('stale_timeout_periods', math.inf)
+                                * values.get('sample_period_s', math.inf))
             if not values:
                 raise BagError(f'no recording-time parameters of '
                                f'{controller_node(bag_namespace, finger)} in the bag; give '
@@ -261,6 +284,13 @@ def regress_live(path, params_file=None, fingers=None, tolerance=1e-6, rate=1.0,
                 live_cmds = list(collector.commands[finger])
             result = compare_attributed(finger, tolerance, rec_samples, rec_cmds,
                                         live_samples, live_cmds)
+            gap = replay_gap(rec_samples, live_samples, rate, timeouts[finger])
+            if gap is not None and not result.ok:
+                result.error = (
+                    f'the replay fell behind: {gap[1]:.2f} s without a published sample '
+                    f'before t = {gap[0] - start_s:.3f} s (recorded {gap[2]:.2f} s), longer '
+                    f'than the stale timeout of {timeouts[finger]:g} s; this machine was too '
+                    'busy for a live comparison, rerun it')
             results.append(result)
         notes = [f'bag {note}'] + ([f'replayed into {namespace}']
                                    if namespace != bag_namespace else [])

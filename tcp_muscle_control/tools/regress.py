@@ -164,7 +164,9 @@ def main(args=None):
             with tempfile.TemporaryDirectory() as tmp:
                 params_file = overlay_params(opts.params_file, bag, sets, tmp, namespace)
                 if opts.live:
-                    report = run_live(bag, params_file, opts, namespace)
+                    # Detected again (and said so) unless --namespace named the bag's hand.
+                    report = run_live(bag, params_file, opts,
+                                      namespace if namespace == opts.namespace else None)
                 else:
                     report = regress_bag(bag, params_file, opts.fingers, opts.tolerance,
                                          opts.slack, not opts.ignore_parameter_events,
