@@ -532,10 +532,13 @@ def model_fragment(result, finger):
     """
     Return the rcl ``--params-file`` YAML text for an identified model.
 
-    * ``/hand/muscle_sim``: ``<finger>.model.a_c`` and ``<finger>.model.b_c`` from the
+    Sections match the nodes in any hand namespace (``/**/...``), as the hand's own params
+    file does.
+
+    * ``/**/muscle_sim``: ``<finger>.model.a_c`` and ``<finger>.model.b_c`` from the
       first-order model (inverse ZOH), which the simulator and ``core.config.load_model``
       read.
-    * ``/hand/<finger>/identified_model``: the recommended model of any order, as discrete
+    * ``/**/<finger>/identified_model``: the recommended model of any order, as discrete
       matrices ``a_d`` (row-major, n*n), ``b_d`` (n), ``c_d`` (n), ``d_d``, with ``order``,
       ``period_s``, ``offset_n`` and the fitness values. No node runs under that name, so
       rcl ignores the section at run time; tools read it with ``core.config.ParamFile``.
@@ -558,14 +561,14 @@ def model_fragment(result, finger):
         except IdentificationError as exc:
             lines.append(f'# no first-order continuous model: {exc}')
         else:
-            lines += ['/hand/muscle_sim:', '  ros__parameters:', f'    {finger}:',
+            lines += ['/**/muscle_sim:', '  ros__parameters:', f'    {finger}:',
                       '      model:',
                       f'        a_c: {a_c:.10g}            # 1/s (A_D = '
                       f'{-first.a_coeffs[0]:.6g})',
                       f'        b_c: {b_c:.10g}            # N/(V^2 s) (B_D = '
                       f'{first.b_coeffs[0]:.6g})']
     a_d = rec.a_d.reshape(-1)
-    lines += [f'/hand/{finger}/identified_model:', '  ros__parameters:',
+    lines += [f'/**/{finger}/identified_model:', '  ros__parameters:',
               f'    order: {rec.order}',
               f'    period_s: {rec.period_s:.10g}',
               f'    a_d: {_fmt_list(a_d)}',
