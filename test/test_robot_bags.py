@@ -6,6 +6,7 @@ with its own definition, ``/tf``), in MCAP or sqlite3, and the hand may run in a
 namespace. The bags are made from the fixtures of test/data by robot_bags.py.
 """
 
+import dataclasses
 import os
 from pathlib import Path
 import subprocess
@@ -164,6 +165,22 @@ def test_a_bag_of_two_hands_needs_a_namespace(bags, capsys):
     assert 'several hands' in capsys.readouterr().err
     assert identify.main([str(bag), '--orders', '1', '--namespace', 'right_hand']) == 0
     assert '/right_hand/index/force' in capsys.readouterr().out
+
+
+def test_a_hand_topic_recorded_without_qos_replays_with_the_apis(tmp_path):
+    from tcp_muscle_control.bag.player import playback_qos
+    from tcp_muscle_control.bag.topics import COMMAND, LATCHED_SETPOINT, SENSOR_DATA
+    write_robot_bag(DATA / 'pi', tmp_path / 'left', 'mcap', ('/left_hand',))
+    with BagReader(tmp_path / 'left') as bag:
+        topics = bag.topics
+    setpoint = topics['/left_hand/index/force_setpoint']
+    # As recorded (the publisher's offered profile, latched).
+    assert playback_qos(setpoint).durability == 'transient_local'
+    bare = dataclasses.replace(setpoint, offered_qos=())
+    assert playback_qos(bare, ['/left_hand']) == LATCHED_SETPOINT
+    assert playback_qos(bare, ['/hand']) == COMMAND == playback_qos(bare)
+    force = dataclasses.replace(topics['/left_hand/index/force'], offered_qos=())
+    assert playback_qos(force, ['/right_hand', '/left_hand']) == SENSOR_DATA
 
 
 BAG = str(DATA / 'pi')

@@ -2,7 +2,8 @@
 Publish a bag's topics with their recorded timing: the :class:`Player` node.
 
 Like ``ros2 bag play``: every selected topic gets a publisher offering the QoS it was
-recorded with (the first offered profile; transient-local topics stay latched), and each
+recorded with (the first offered profile; transient-local topics stay latched; a hand topic
+recorded without QoS gets the public API's, from :mod:`.topics`), and each
 message is published, still serialised, at ``start + (t_recorded - t_first) / rate``. A
 background thread does the timing, so the node can be spun (or not) by its owner.
 
@@ -20,6 +21,23 @@ from rclpy.node import Node
 from tcp_muscle_control.bag.convert import import_message
 from tcp_muscle_control.bag.recorder import rclpy_qos
 from tcp_muscle_control.bag.storage import BagError, BagReader
+from tcp_muscle_control.bag.topics import hand_namespaces, spec_for
+from tcp_muscle_control.core.names import DEFAULT_NAMESPACE
+
+
+def playback_qos(info, hands=()):
+    """
+    Return the :class:`QosSpec` a replaying publisher of a bag topic offers.
+
+    :param info: the topic's :class:`~tcp_muscle_control.bag.storage.TopicInfo`.
+    :param hands: the namespaces of the hands in the bag: a hand topic recorded without QoS
+        gets the QoS of the public topic API (a latched setpoint stays latched).
+    """
+    if not info.offered_qos:
+        spec = next((s for s in (spec_for(info.name, ns) for ns in hands) if s), None)
+        if spec is not None:
+            return spec.qos
+    return info.qos()
 
 
 def parse_remaps(items):
@@ -81,12 +99,15 @@ class Player(Node):
                 raise BagError(f'{path}: no topic to play: ' + '; '.join(self.skipped))
             self._messages = [(m.topic, m.timestamp_ns, m.data)
                               for m in bag.messages(set(classes))]
+            hands = hand_namespaces({n: t.msgtype for n, t in bag.topics.items()}) or [
+                DEFAULT_NAMESPACE]
         for line in self.skipped:
             self.get_logger().warning(line)
         self._bag_publishers = {}
         for name, msg_class in classes.items():
             self._bag_publishers[name] = self.create_publisher(
-                msg_class, self.remap.get(name, name), rclpy_qos(infos[name].qos()))
+                msg_class, self.remap.get(name, name),
+                rclpy_qos(playback_qos(infos[name], hands)))
         self.published = 0
         self.done = threading.Event()
         self._stop = threading.Event()
