@@ -79,7 +79,7 @@ def test_a_robot_bag_identifies(bags, storage, capsys):
 
 
 @pytest.mark.parametrize('storage', STORAGES)
-def test_a_custom_type_decodes_from_the_bags_own_definition(bags, storage):
+def test_a_custom_type_decodes_from_the_bags_own_definition(bags, storage, tmp_path):
     # A fresh process: its Jazzy typestore has never seen acme_msgs.
     code = ('import sys\n'
             'from tcp_muscle_control.bag.storage import BagReader, typestore\n'
@@ -96,6 +96,17 @@ def test_a_custom_type_decodes_from_the_bags_own_definition(bags, storage):
     with BagReader(DATA / 'pi') as source:
         assert int(count) == source.topics['/hand/index/force'].count
     assert (float(effort), grasped, mode, frame) == (1.5, 'True', 'hold', 'gripper')
+    # A robot bag copies with its stored definitions (the other layout, too).
+    other = 'sqlite3' if storage == 'mcap' else 'mcap'
+    with BagReader(bags[storage, 'robot']) as bag, BagWriter(tmp_path / 'copy', other) as out:
+        for name, info in bag.topics.items():
+            out.add_topic(name, info.msgtype, info.offered_qos, info.msgdef)
+        for item in bag.messages():
+            out.write(item.topic, item.timestamp_ns, item.data)
+    proc = subprocess.run([sys.executable, '-c', code, str(tmp_path / 'copy')],
+                          cwd=str(REPO), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[1:] == [effort, grasped, mode, frame]
 
 
 def test_a_type_without_a_definition_is_skipped_with_one_line(tmp_path):

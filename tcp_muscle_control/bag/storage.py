@@ -411,13 +411,19 @@ class BagMessage:
 
 @dataclass(frozen=True)
 class TopicInfo:
-    """A topic of a bag: name, type, message count, offered QoS and type hash."""
+    """
+    A topic of a bag: name, type, message count, offered QoS and type hash.
+
+    ``msgdef`` is the stored message definition (a rosbags ``MessageDefinition``), which
+    :meth:`BagWriter.add_topic` takes to copy a topic of a type outside the Jazzy typestore.
+    """
 
     name: str
     msgtype: str
     count: int
     offered_qos: tuple
     type_hash: str
+    msgdef: object = None
 
     def qos(self):
         """Return the QoS a replaying publisher offers: the first recorded profile."""
@@ -466,7 +472,8 @@ class BagReader:
                 qos = tuple(conn.ext.offered_qos_profiles) if hasattr(
                     conn.ext, 'offered_qos_profiles') else ()
                 self.topics[conn.topic] = TopicInfo(conn.topic, conn.msgtype, count, qos,
-                                                    conn.digest or '')
+                                                    conn.digest or '',
+                                                    getattr(conn, 'msgdef', None))
             self.start_ns = self._reader.start_time if self._reader.message_count else 0
             self.end_ns = self._reader.end_time if self._reader.message_count else 0
             self.ros_distro = self._reader.ros_distro
