@@ -455,7 +455,7 @@ def test_stale_measurement_zeroes_the_finger_and_recovers(processes, bus, probe,
     assert f'(limit {limit_s:.2f} s)' in v['last_fault']
     # The controller's own zero, not the DAC's watchdog: it keeps commanding 0 while stale.
     assert probe.commands['index'][-1] == 0.0
-    dac = probe.wait_status('dac_driver: index', lambda s: True)
+    dac = probe.wait_status('/hand/dac_driver: index', lambda s: True)
     assert dac is not None and 'timeout' not in dac.message, dac
     assert values_of(dac)['applied_v2'] == '0.0000'
     assert chain.controllers['index'].poll() is None
@@ -505,12 +505,12 @@ def test_dac_watchdog_zeroes_the_channel_after_the_controller_is_sigkilled(
     assert probe.spin_until(lambda: probe.applied['index'][-1:] == [0.0], 5.0)
 
     timeout = hw.config.values['command_timeout_s']
-    st = probe.wait_status('dac_driver: index', lambda s: s.level == ERROR)
+    st = probe.wait_status('/hand/dac_driver: index', lambda s: s.level == ERROR)
     assert st is not None and 'command timeout' in st.message, st
     v = values_of(st)
     assert f'no V**2 command for {timeout:g} s' in v['last_fault']
     assert v['applied_v2'] == '0.0000' and v['code'] == '0'
-    assert probe.status('dac_driver').level == ERROR
+    assert probe.status('/hand/dac_driver').level == ERROR
     # The rest of the hand runs on: the load cell still reports the (relaxing) muscle.
     assert probe.spin_until(lambda: len(probe.forces['index']) > n_forces + 5, 5.0)
     assert chain.dac.poll() is None and chain.load_cells.poll() is None
@@ -629,9 +629,9 @@ def test_bad_input_on_topics_is_refused_logged_throttled_and_never_applied(
     assert st is not None, values_of(probe.status(ctl))
     assert st.message == 'regulating' and st.level == OK
     assert float(values_of(st)['setpoint_n']) == pytest.approx(SETPOINT_N, abs=1e-4)
-    dac = probe.wait_status('dac_driver: middle',
+    dac = probe.wait_status('/hand/dac_driver: middle',
                             lambda s: values_of(s)['rejected'] == str(len(bad_v2)))
-    assert dac is not None, values_of(probe.status('dac_driver: middle'))
+    assert dac is not None, values_of(probe.status('/hand/dac_driver: middle'))
     assert dac.level == WARN and 'bad V**2 command rejected' in dac.message
     assert values_of(dac)['applied_v2'] == f'{held.voltage_squared:.4f}'
     probe.destroy_timer(timer)
@@ -664,12 +664,12 @@ def test_thermal_guard_derates_a_sustained_high_command_below_the_ceiling(
     ceiling_v = hw.config.fingers['index'].ceiling_v
     assert cfg.tsk.v_max_v ** 2 > limit_v2 and math.sqrt(limit_v2) < ceiling_v
 
-    st = probe.wait_status('dac_driver: index', lambda s: values_of(s)['guard_state'] in (
+    st = probe.wait_status('/hand/dac_driver: index', lambda s: values_of(s)['guard_state'] in (
         'derating', 'limited'), 20.0)
     assert st is not None, chain.logs()
     assert st.level == WARN and 'thermal guard' in st.message
     probe.spin_for(2.0)
-    st = probe.wait_status('dac_driver: index', lambda s: True)
+    st = probe.wait_status('/hand/dac_driver: index', lambda s: True)
     v = values_of(st)
     # The estimate settles at the limit from below (the allowance tends to it), and the
     # 8-bit code sits under the allowance, so either state may show.
@@ -698,7 +698,7 @@ def test_estop_topic_and_service_latch_every_channel_until_release_and_new_setpo
             resp = probe.call(SetBool, '/hand/estop', SetBool.Request(data=True))
             assert resp.success, resp.message
         assert probe.spin_until(hw.all_zero, 10.0), (source, bus.dac_voltages())
-        st = probe.wait_status('dac_driver', lambda s: values_of(s)['estop'] == 'true')
+        st = probe.wait_status('/hand/dac_driver', lambda s: values_of(s)['estop'] == 'true')
         assert st is not None and st.message == 'e-stop latched', source
         assert source in values_of(st)['estop_source']
         st = probe.wait_status(ctl, lambda s: values_of(s)['estop'] == 'true')
@@ -715,7 +715,7 @@ def test_estop_topic_and_service_latch_every_channel_until_release_and_new_setpo
         else:
             resp = probe.call(SetBool, '/hand/estop', SetBool.Request(data=False))
             assert resp.success, resp.message
-        st = probe.wait_status('dac_driver', lambda s: values_of(s)['estop'] == 'false')
+        st = probe.wait_status('/hand/dac_driver', lambda s: values_of(s)['estop'] == 'false')
         assert st is not None, source
         st = probe.wait_status(ctl, lambda s: values_of(s)['estop'] == 'false')
         assert st is not None and st.message == 'idle: no setpoint', (source, st.message)
@@ -873,7 +873,7 @@ def test_bad_run_time_parameters_are_refused_with_a_reason_and_nothing_applied(
         'max_force_n': cfg.max_force_n}
     # What the nodes run on is unchanged: the DAC's timeout as it reports it, the finger
     # still regulated, every process alive.
-    dac = probe.wait_status('dac_driver', lambda s: True)
+    dac = probe.wait_status('/hand/dac_driver', lambda s: True)
     assert values_of(dac)['command_timeout_s'] == str(DAC_TIMEOUT_S)
     cell = probe.wait_status(cell_status_name('index'), lambda s: True)
     assert cell.level == OK

@@ -156,7 +156,7 @@ def test_hand_guard_and_estop_then_sigterm(processes, bus, probe, tmp_path):
     all_driven(probe, hw)
 
     # The little finger asks for more than its guard allows for long: derated.
-    st = probe.wait_status('dac_driver: little',
+    st = probe.wait_status('/hand/dac_driver: little',
                            lambda s: values_of(s)['guard_state'] in ('derating', 'limited'),
                            20.0)
     assert st is not None and st.level == WARN and 'thermal guard' in st.message
@@ -168,7 +168,7 @@ def test_hand_guard_and_estop_then_sigterm(processes, bus, probe, tmp_path):
     resp = probe.call(SetBool, '/hand/estop', SetBool.Request(data=True))
     assert resp.success, resp.message
     assert hw.all_zero(), hw.bus.dac_voltages()
-    st = probe.wait_status('dac_driver', lambda s: values_of(s)['estop'] == 'true')
+    st = probe.wait_status('/hand/dac_driver', lambda s: values_of(s)['estop'] == 'true')
     assert st is not None and st.message == 'e-stop latched'
     for finger in FINGERS:
         st = probe.wait_status(f'/hand/{finger}/force_controller',
@@ -179,7 +179,7 @@ def test_hand_guard_and_estop_then_sigterm(processes, bus, probe, tmp_path):
     probe.spin_for(1.0)
 
     probe.estop_pub.publish(Bool(data=False))
-    st = probe.wait_status('dac_driver', lambda s: values_of(s)['estop'] == 'false')
+    st = probe.wait_status('/hand/dac_driver', lambda s: values_of(s)['estop'] == 'false')
     assert st is not None
     probe.spin_for(1.0)
     probe.watch = None
