@@ -2,9 +2,15 @@
 Publish a bag's topics with their recorded timing: the :class:`Player` node.
 
 Like ``ros2 bag play``: every selected topic gets a publisher offering the QoS it was
-recorded with (the first offered profile; transient-local topics stay latched), and each
+recorded with (the first offered profile; transient-local topics stay latched; a hand topic
+recorded without QoS gets the public API's, from :mod:`.topics`), and each
 message is published, still serialised, at ``start + (t_recorded - t_first) / rate``. A
 background thread does the timing, so the node can be spun (or not) by its owner.
+
+A robot's bag holds topics of any type. Messages are never decoded, but a publisher needs
+the type's rclpy message class: a topic whose type is not installed (its ``<pkg>.msg``
+module cannot be imported) is skipped, with one line per topic in :attr:`Player.skipped`
+(also logged), and the rest of the bag is played.
 """
 
 import threading
@@ -15,6 +21,23 @@ from rclpy.node import Node
 from tcp_muscle_control.bag.convert import import_message
 from tcp_muscle_control.bag.recorder import rclpy_qos
 from tcp_muscle_control.bag.storage import BagError, BagReader
+from tcp_muscle_control.bag.topics import hand_namespaces, spec_for
+from tcp_muscle_control.core.names import DEFAULT_NAMESPACE
+
+
+def playback_qos(info, hands=()):
+    """
+    Return the :class:`QosSpec` a replaying publisher of a bag topic offers.
+
+    :param info: the topic's :class:`~tcp_muscle_control.bag.storage.TopicInfo`.
+    :param hands: the namespaces of the hands in the bag: a hand topic recorded without QoS
+        gets the QoS of the public topic API (a latched setpoint stays latched).
+    """
+    if not info.offered_qos:
+        spec = next((s for s in (spec_for(info.name, ns) for ns in hands) if s), None)
+        if spec is not None:
+            return spec.qos
+    return info.qos()
 
 
 def parse_remaps(items):
@@ -44,6 +67,8 @@ class Player(Node):
     :param delay_s: wait this long before the first message (discovery).
     :param node_name: the player's node name.
     :raises BagError: for an unreadable bag, or no topic left to play.
+
+    :attr:`skipped` lists one line per selected topic that cannot be published.
     """
 
     def __init__(self, path, rate=1.0, topics=None, exclude=(), remap=None, loop=False,
@@ -56,19 +81,33 @@ class Player(Node):
         self.loop = bool(loop)
         self.delay_s = float(delay_s)
         self.remap = dict(remap or {})
+        self.skipped = []
         with BagReader(path) as bag:
             infos = {n: t for n, t in bag.topics.items()
                      if (topics is None or n in topics) and n not in set(exclude)}
             if not infos:
                 raise BagError(f'{path}: no topic to play (selection matched none of '
                                f'{", ".join(sorted(bag.topics)) or "no topics"})')
+            classes = {}
+            for name, info in sorted(infos.items()):
+                try:
+                    classes[name] = import_message(info.msgtype)
+                except ValueError as exc:
+                    self.skipped.append(f'skipped {name} ({info.msgtype}): cannot publish '
+                                        f'it: {exc}')
+            if not classes:
+                raise BagError(f'{path}: no topic to play: ' + '; '.join(self.skipped))
             self._messages = [(m.topic, m.timestamp_ns, m.data)
-                              for m in bag.messages(set(infos))]
+                              for m in bag.messages(set(classes))]
+            hands = hand_namespaces({n: t.msgtype for n, t in bag.topics.items()}) or [
+                DEFAULT_NAMESPACE]
+        for line in self.skipped:
+            self.get_logger().warning(line)
         self._bag_publishers = {}
-        for name, info in infos.items():
+        for name, msg_class in classes.items():
             self._bag_publishers[name] = self.create_publisher(
-                import_message(info.msgtype), self.remap.get(name, name),
-                rclpy_qos(info.qos()))
+                msg_class, self.remap.get(name, name),
+                rclpy_qos(playback_qos(infos[name], hands)))
         self.published = 0
         self.done = threading.Event()
         self._stop = threading.Event()
