@@ -233,6 +233,8 @@ def test_preemption_is_per_finger(planner):
     thumb = planner.latest('thumb')
     assert thumb.target_stamp_s == pytest.approx(second, abs=1e-6)
     assert thumb.target_n == pytest.approx(0.004)
+    # Its latched setpoint would reach later recorders of the shared hand.
+    planner.node.destroy_publisher(pub)
 
 
 BAD = [
@@ -381,12 +383,15 @@ def test_trajectory_is_recorded_and_regressed(planner, tmp_path):
     from tcp_muscle_control.bag.regression import regress_bag
     from tcp_muscle_control.bag.storage import BagReader
     from tcp_muscle_control.bag.topics import TRAJECTORY_TOPIC
+    client = planner.client
+    # A recording started mid-run gets each live publisher's last latched command: make the
+    # planner's the one in force (an earlier test's grasp process, now gone, sent the last).
+    planner.wait_target('ring', client.follow([(0.0, {'ring': 0.006})]))
     recorder = Recorder(tmp_path / 'bag', fingers=['ring'], param_timeout_s=10.0,
                         context=planner.node.context)
     planner.exe.add_node(recorder)
     try:
         assert planner.spin_until(lambda: recorder.message_count > 10, 20.0)
-        client = planner.client
         stamp = client.follow(parse_profile(['ring'], [0.0, 2.0], [[0.004], [0.008]]),
                               start_s=client.now_s() + 0.5)
         planner.wait_target('ring', stamp)
