@@ -384,9 +384,14 @@ def test_trajectory_is_recorded_and_regressed(planner, tmp_path):
     from tcp_muscle_control.bag.storage import BagReader
     from tcp_muscle_control.bag.topics import TRAJECTORY_TOPIC
     client = planner.client
-    # A recording started mid-run gets each live publisher's last latched command: make the
-    # planner's the one in force (an earlier test's grasp process, now gone, sent the last).
-    planner.wait_target('ring', client.follow([(0.0, {'ring': 0.006})]))
+    # The replay must be able to know ring's state at the bag's start: idle (an e-stop
+    # forgets every target and zeroes the integral), and no latched command of a live
+    # publisher that would give it a target (the planner's last profile names thumb only).
+    planner.wait_target('thumb', client.follow([(0.0, {'thumb': 0.0})]))
+    client.estop(True)
+    assert planner.spin_until(lambda: planner.latest('ring').mode == 'estop')
+    client.estop(False)
+    assert planner.spin_until(lambda: planner.latest('ring').mode == 'idle')
     recorder = Recorder(tmp_path / 'bag', fingers=['ring'], param_timeout_s=10.0,
                         context=planner.node.context)
     planner.exe.add_node(recorder)

@@ -53,7 +53,9 @@ a bag; a run that used them shows up as divergences at those instants.
 **Trajectories.** A trajectory is evaluated at the sample stamps, so one with a stamp
 replays exactly. One with a zero stamp ("start now") started when the node received it,
 which the replay takes to be when the recorder received it: a ramp then replays within the
-transport delay of its start (HandClient and ``grasp`` always stamp theirs). The replay
+transport delay of its start (HandClient and ``grasp`` always stamp theirs). A trajectory
+stamped before the finger's first recorded sample but received later (a latched one the
+recorder discovered late) is applied before that sample, in stamp order. The replay
 checks hand-level messages against the finger's own ``max_force_n`` only; a message a node
 refused for another finger's limit shows up as a divergence.
 """
@@ -219,7 +221,30 @@ def _finger_events(messages, finger, namespace=DEFAULT_NAMESPACE):
             value = msg
         events.append(_Event(item.timestamp_ns, order, kind, value))
     events.sort()
+    _latched_trajectories_first(events)
     return events
+
+
+def _latched_trajectories_first(events, slack_ns=int(DEFAULT_SLACK_S * 1e9)):
+    """
+    Put trajectories sent before the first recorded sample before it, in stamp order.
+
+    A recording started mid-run receives the planners' latched trajectories when it
+    discovers them, which may be after the first samples; one whose stamp precedes the
+    first sample (by more than the transport slack) was with the node before it.
+    """
+    first = next((e.t_ns for e in events if e.kind == 'sample'), None)
+    if first is None:
+        return
+    moved = False
+    for ev in events:
+        if ev.kind == 'trajectory' and ev.t_ns > first:
+            stamp = stamp_ns(ev.value.header.stamp)
+            if 0 < stamp < first - slack_ns:
+                ev.t_ns = stamp
+                moved = True
+    if moved:
+        events.sort()
 
 
 def sync_index(events, run=SYNC_SAMPLES):
