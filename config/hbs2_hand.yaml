@@ -205,3 +205,20 @@
       amplifier_offset_v: 0.0
       v_ceiling_v: 8.0
       guard: {enabled: true, time_constant_s: 10.0, limit_v2: 30.0, derate_start: 0.8}
+
+# The PCA9685 PWM driver (doc/pwm_driver.md), used instead of the DAC driver with
+# `hand --muscle-driver pwm` or `ros2 launch ... muscle_driver:=pwm`: one low-side MOSFET per
+# muscle, duty = V^2 / supply_v^2 in 12-bit steps. backend (sim | i2c, default sim) and
+# sim_bus are left to the command line. Ceilings and guards as for the DAC driver.
+/hand/pwm_driver:
+  ros__parameters:
+    i2c_bus: 1                 # /dev/i2c-1
+    i2c_address: 64            # 0x40: A0-A5 open
+    pwm_frequency_hz: 200.0    # Hz, 24-1526
+    supply_v: 12.0             # V, the muscle rail the MOSFETs switch
+    command_timeout_s: 1.0     # watchdog: 0 V after this long without a command, s
+    thumb:  {channel: 0, v_ceiling_v: 8.0}
+    index:  {channel: 1, v_ceiling_v: 8.0}
+    middle: {channel: 2, v_ceiling_v: 8.0}
+    ring:   {channel: 3, v_ceiling_v: 8.0}
+    little: {channel: 4, v_ceiling_v: 8.0}

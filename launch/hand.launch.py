@@ -7,6 +7,10 @@ all given the same parameter file. See ``doc/bringup.md``.
 
     ros2 launch tcp_muscle_control hand.launch.py
     ros2 launch tcp_muscle_control hand.launch.py backend:=spidev params_file:=/path/x.yaml
+    ros2 launch tcp_muscle_control hand.launch.py muscle_driver:=pwm
+
+``muscle_driver`` chooses the muscle driver: ``dac`` (``dac_driver``, default) or ``pwm``
+(``pwm_driver``, a PCA9685; its backend is ``i2c`` when ``backend`` is ``spidev``).
 """
 
 import os
@@ -15,7 +19,7 @@ from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import LaunchConfigurationEquals
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
 PACKAGE = 'tcp_muscle_control'
@@ -39,12 +43,20 @@ def generate_launch_description():
                               description='rcl parameter file for every node.'),
         DeclareLaunchArgument('sim_bus', default_value='tcp_muscle_sim',
                               description='Name of the shared-memory sim bus (sim backend).'),
-        # The DAC first: it writes 0 to every channel before anything else runs.
+        DeclareLaunchArgument('muscle_driver', default_value='dac', choices=['dac', 'pwm'],
+                              description='Muscle driver: dac (TLV5628) or pwm (PCA9685).'),
+        # The muscle driver first: it writes 0 to every output before anything else runs.
         Node(package=PACKAGE, executable='dac_driver', name='dac_driver', namespace='/hand',
-             parameters=[config, wiring], output='screen'),
+             parameters=[config, wiring], output='screen',
+             condition=LaunchConfigurationEquals('muscle_driver', 'dac')),
+        Node(package=PACKAGE, executable='pwm_driver', name='pwm_driver', namespace='/hand',
+             parameters=[config, {'sim_bus': sim_bus, 'backend': PythonExpression(
+                 ["'i2c' if '", backend, "' == 'spidev' else '", backend, "'"])}],
+             output='screen', condition=LaunchConfigurationEquals('muscle_driver', 'pwm')),
         Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace='/hand',
-             parameters=[config, {'sim_bus': sim_bus}], output='screen',
-             condition=LaunchConfigurationEquals('backend', 'sim')),
+             parameters=[config, {'sim_bus': sim_bus,
+                                  'muscle_driver': LaunchConfiguration('muscle_driver')}],
+             output='screen', condition=LaunchConfigurationEquals('backend', 'sim')),
         Node(package=PACKAGE, executable='load_cell_driver', name='load_cell_driver',
              namespace='/hand', parameters=[config, wiring], output='screen'),
     ]

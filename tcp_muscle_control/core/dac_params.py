@@ -190,13 +190,29 @@ def build_config(values):
         try:
             amp = AmplifierCalibration(v['amplifier_gain'], v['amplifier_offset_v'])
             output = ChannelOutput(ch, ref, rng, amp)
-            guard = ThermalGuardParams(v['guard.time_constant_s'], v['guard.limit_v2'],
-                                       v['guard.derate_start'], v['v_ceiling_v'],
-                                       v['guard.enabled'])
         except ValueError as exc:
             raise ParameterError(f'{finger}: {exc}') from None
-        fingers[finger] = FingerDac(finger, output, v['v_ceiling_v'], guard)
+        fingers[finger] = FingerDac(finger, output, *finger_guard(values, finger))
     return DacConfig(dict(values), fingers)
+
+
+def finger_guard(values, finger):
+    """
+    Return ``(v_ceiling_v, ThermalGuardParams)`` of ``finger`` from ``<finger>.*`` values.
+
+    Shared by the DAC and the PWM driver, which declare the same ceiling and guard specs.
+
+    :raises ParameterError: when the guard settings are inconsistent.
+    """
+    ceiling = values[f'{finger}.v_ceiling_v']
+    try:
+        guard = ThermalGuardParams(values[f'{finger}.guard.time_constant_s'],
+                                   values[f'{finger}.guard.limit_v2'],
+                                   values[f'{finger}.guard.derate_start'], ceiling,
+                                   values[f'{finger}.guard.enabled'])
+    except ValueError as exc:
+        raise ParameterError(f'{finger}: {exc}') from None
+    return ceiling, guard
 
 
 def dac_values(raw, context=DAC_NODE_NAME):

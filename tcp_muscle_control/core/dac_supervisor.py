@@ -1,7 +1,10 @@
 """
-The DAC driver's logic without ROS: command checks, ceiling, thermal guard, watchdog, e-stop.
+The muscle drivers' logic without ROS: command checks, ceiling, thermal guard, watchdog, e-stop.
 
-:class:`DacSupervisor` owns the five muscle channels. The node feeds it V**2 commands, timer
+:class:`DacSupervisor` owns the five muscle channels of either driver: the TLV5628 DAC
+(``dac_driver``, 8-bit codes) or the PCA9685 PWM chip (``pwm_driver``, 12-bit duty counts);
+each finger's ``output`` is the chip's quantiser (``ChannelOutput`` or ``PwmOutput``), both
+returning a :class:`~tcp_muscle_control.hw.tlv5628.Quantised`. The node feeds it V**2 commands, timer
 ticks and e-stop requests with the time (injected, any monotonic clock, in seconds), and it
 calls the injected ``write({channel: code})`` for every change of output; ``write`` raises
 ``OSError`` (``SpiError``) when the hardware fails. Every method returns the writes it made,
@@ -11,8 +14,8 @@ Order of limits for one command ``u`` (V**2):
 
 1. rejected, never applied, when not finite or negative;
 2. ignored (output stays 0) while the e-stop is latched;
-3. capped at ``min(v_ceiling_v, guard allowance)`` and quantised to the 8-bit code nearest
-   in v**2 that does not exceed the cap (:meth:`ChannelOutput.quantise`).
+3. capped at ``min(v_ceiling_v, guard allowance)`` and quantised to the code nearest in
+   v**2 that does not exceed the cap (the output's ``quantise``).
 
 Diagnostics levels (:meth:`DacSupervisor.status`): ``ERROR`` for a failed write or a command
 timeout, ``WARN`` for a latched e-stop, an active derating, a clamped or a recently rejected
@@ -83,16 +86,21 @@ class _Channel:
 
 class DacSupervisor:
     """
-    The five muscle channels of one TLV5628.
+    The five muscle channels of one chip.
 
-    :param config: a :class:`~tcp_muscle_control.core.dac_params.DacConfig`.
+    :param config: a :class:`~tcp_muscle_control.core.dac_params.DacConfig` (or any config
+        with ``values`` and ``fingers`` of :class:`~tcp_muscle_control.core.dac_params.
+        FingerDac`, as :class:`~tcp_muscle_control.core.pwm_params.PwmConfig`).
     :param write: ``write({channel: code})``; raises ``OSError`` on a hardware failure.
     :param now_s: the current time, s (the outputs are assumed already at code 0).
+    :param zero: ``zero()`` sets every output of the chip to 0 at once (raises ``OSError``);
+        default: ``write`` code 0 to all eight TLV5628 channels.
     """
 
-    def __init__(self, config, write, now_s):
+    def __init__(self, config, write, now_s, zero=None):
         self.config = config
         self._write = write
+        self._zero = zero or (lambda: write({c: 0 for c in range(CHANNELS)}))
         self.channels = {f: _Channel(f, config.fingers[f], now_s) for f in FINGERS}
         self.estop = False
         self.estop_source = ''
@@ -121,7 +129,10 @@ class DacSupervisor:
 
     def _try_write(self, codes, channels, now_s):
         try:
-            self._write(codes)
+            if codes is None:
+                self._zero()
+            else:
+                self._write(codes)
         except OSError as exc:
             self.write_failures += 1
             for ch in channels:
@@ -224,7 +235,7 @@ class DacSupervisor:
         """
         Latch (true) or release (false) the e-stop.
 
-        Latching writes code 0 to all eight channels at once; releasing leaves them at 0
+        Latching writes code 0 to every output at once; releasing leaves them at 0
         until the next command.
 
         :return: the writes made.
@@ -246,12 +257,12 @@ class DacSupervisor:
 
     def zero_all(self, now_s, reason=''):
         """
-        Write code 0 to all eight channels (every finger and the unused ones).
+        Write code 0 to every output of the chip (every finger and the unused ones).
 
         :return: the writes made to the fingers' channels.
         """
         chans = list(self.channels.values())
-        if not self._try_write({c: 0 for c in range(CHANNELS)}, chans, now_s):
+        if not self._try_write(None, chans, now_s):
             return []
         out = []
         for finger, ch in self.channels.items():

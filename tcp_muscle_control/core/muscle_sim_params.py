@@ -28,6 +28,9 @@ def _f(name, default, description, lo=None, hi=None, positive=False, read_only=F
 MUSCLE_SIM_PARAMS = (
     ParamSpec('sim_bus', 'tcp_muscle_sim', 'Name of the shared-memory sim bus.',
               read_only=True),
+    ParamSpec('muscle_driver', 'dac', 'Which emulated driver the muscles are wired to: dac '
+              '(TLV5628 voltages through the amplifiers) or pwm (PCA9685 duties: the muscle '
+              'sees duty * supply_v**2).', choices=('dac', 'pwm'), read_only=True),
     _f('step_period_s', 0.01, 'Simulator step, s: the models are discretised exactly (ZOH) '
        'at it; the simulator catches up with wall time when a step is late.', 0.0005, 1.0,
        read_only=True),
@@ -74,6 +77,12 @@ def finger_specs(finger, model_defaults):
         'max(0, gain * DAC V + offset)).')))
     out.append(dataclasses.replace(offset, name=f'{finger}.amplifier_offset_v', description=(
         'Physical amplifier offset: muscle voltage at 0 V from the DAC, V.')))
+    out.append(ParamSpec(f'{finger}.pwm_channel', index, 'PCA9685 output 0..15 whose duty '
+                         'drives this muscle (muscle_driver pwm; the physical wiring).', 0, 15,
+                         read_only=True))
+    out.append(_f(f'{finger}.external_force_n', 0.0, 'External force on this finger\'s load '
+                  'cell, N, added to the muscle\'s (a known weight, for calibration tests).',
+                  -1000.0, 1000.0))
     return tuple(out)
 
 

@@ -3,7 +3,8 @@ The simulated hand the emulated chips are wired to: DAC volts -> amplifier -> mu
 
 Per finger: the DAC channel's output voltage (from the sim bus) goes through the physical
 amplifier, ``muscle V = min(supply_v, max(0, gain * dac V + offset_v))``, the muscle sees
-``u = v**2`` and its force follows the core model (:mod:`tcp_muscle_control.core.model`)
+``u = v**2``; or, with ``drive = 'pwm'`` (the PCA9685 and a low-side MOSFET), the muscle sees
+the mean power of its PWM output, ``u = duty * supply_v**2``; in both cases and its force follows the core model (:mod:`tcp_muscle_control.core.model`)
 discretised exactly (ZOH) at the simulator's own step, independent of the drivers' rates.
 
 Noise and disturbance are the paper's, as :mod:`tcp_muscle_control.core.model` defines them:
@@ -30,12 +31,13 @@ from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
 
 @dataclass(frozen=True)
 class FingerPlant:
-    """One finger's simulated hardware: DAC channel, amplifier and continuous muscle model."""
+    """One finger's simulated hardware: DAC channel, amplifier, PWM output, muscle model."""
 
     channel: int
     amplifier: AmplifierCalibration
     a_c: float
     b_c: float
+    pwm_channel: int = 0
 
 
 class HandPlant:
@@ -49,10 +51,16 @@ class HandPlant:
     :param disturbance_n: magnitude of the uniform force disturbance on ``[-d, 0]``, N.
     :param disturbance_hold_s: how long one disturbance draw is held, s.
     :param rng: ``numpy.random.Generator`` (seeded by the caller for repeatable runs).
+    :param drive: ``dac`` (the muscles see the DAC channels through the amplifiers) or
+        ``pwm`` (the muscles see the mean power of their PCA9685 outputs).
     """
 
     def __init__(self, fingers, step_s, supply_v=12.0, noise_n=0.0, disturbance_n=0.0,
-                 disturbance_hold_s=0.2, rng=None):
+                 disturbance_hold_s=0.2, rng=None, drive='dac'):
+        if drive not in ('dac', 'pwm'):
+            raise ValueError(f'drive must be dac or pwm, got {drive!r}')
+        self.drive = drive
+        self.external_force_n = {f: 0.0 for f in fingers}
         if not step_s > 0.0:
             raise ValueError(f'step_s must be > 0, got {step_s!r}')
         self.fingers = dict(fingers)
@@ -81,17 +89,22 @@ class HandPlant:
         v = self.fingers[finger].amplifier.muscle_volts(dac_v)
         return min(v, self.supply_v) if math.isfinite(v) else 0.0
 
-    def step(self, dac_volts):
+    def step(self, dac_volts, pwm_duties=None):
         """
-        Hold the DAC voltages for one step and advance every muscle.
+        Hold the DAC voltages (or PWM duties) for one step and advance every muscle.
 
-        :param dac_volts: sequence of the eight DAC channel voltages, V.
+        :param dac_volts: sequence of the eight DAC channel voltages, V (drive ``dac``).
+        :param pwm_duties: sequence of the sixteen PWM duties, 0..1 (drive ``pwm``).
         """
         if self.disturbance_n > 0.0 and self.steps % self.hold_steps == 0:
             for finger in self.fingers:
                 self.disturbance[finger] = self.rng.uniform(-self.disturbance_n, 0.0)
         for finger, plant in self.fingers.items():
-            v = self.muscle_volts(finger, dac_volts[plant.channel])
+            if self.drive == 'pwm':
+                duty = min(max(float(pwm_duties[plant.pwm_channel]), 0.0), 1.0)
+                v = self.supply_v * math.sqrt(duty)
+            else:
+                v = self.muscle_volts(finger, dac_volts[plant.channel])
             self.muscle_v[finger] = v
             model = self.models[finger]
             u = v * v + self.disturbance[finger] / model.dc_gain
@@ -99,8 +112,9 @@ class HandPlant:
         self.steps += 1
 
     def true_force(self, finger):
-        """Return the noise-free force of ``finger``, N."""
-        return float(self.models[finger].c[0] @ self.x[finger])
+        """Return the noise-free force of ``finger`` (with its external force), N."""
+        return (float(self.models[finger].c[0] @ self.x[finger])
+                + self.external_force_n.get(finger, 0.0))
 
     def measured_force(self, finger):
         """Return the force the load cell sees now: true force plus one noise draw, N."""

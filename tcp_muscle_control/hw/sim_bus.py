@@ -2,8 +2,8 @@
 The sim bus: a small named shared-memory segment through which the simulated parts talk.
 
 On the ``sim`` backend the HX711 emulator (inside ``load_cell_driver``), the TLV5628 emulator
-(inside ``dac_driver``) and the muscle simulator (``muscle_sim``) may run in one process or
-in three. They exchange state here, not over DDS, so the drivers run their real byte-level
+(inside ``dac_driver``) or the PCA9685 emulator (inside ``pwm_driver``) and the muscle
+simulator (``muscle_sim``) may run in one process or in three. They exchange state here, not over DDS, so the drivers run their real byte-level
 protocol code unchanged and the only thing that differs from the hardware is the chip on the
 other end of the SPI port.
 
@@ -17,7 +17,8 @@ processes, like the hardware it stands for; :meth:`SimBus.unlink` (or a bus from
 Layout, little-endian, version :data:`VERSION` (see ``doc/simulation.md``)::
 
     header   40 bytes: magic b'TCPB', u16 version, u16 n_fingers (5), u16 n_channels (8),
-             u16 + u32 padding, u64 sim_seq (offset 16), f64 sim_time_s (24), u64 reserved
+             u16 + u32 padding, u64 sim_seq (offset 16), f64 sim_time_s (24),
+             u64 i2c_writes (32): I2C write transactions the PCA9685 emulator has seen
     finger i (index in core.params.FINGERS order), 40 bytes each:
              f64 force_n       force at the load cell, N (the simulator's true force plus
                                its measurement noise, when enabled); read by the HX711 emulator
@@ -30,6 +31,11 @@ Layout, little-endian, version :data:`VERSION` (see ``doc/simulation.md``)::
              f64 voltage_v     DAC output voltage, V; written by the TLV5628 emulator
              u64 writes        DAC updates the emulator has applied to this channel
              u32 dac_fault     0 = none; other values are defined by the TLV5628 emulator
+             u32 pad
+    PWM channel p (0..15), 24 bytes each:
+             f64 duty          PCA9685 output duty in [0, 1]; written by the PCA9685 emulator
+             u64 writes        duty updates the emulator has applied to this output
+             u32 pwm_fault     0 = none; other values are defined by the PCA9685 emulator
              u32 pad
 
 Every 8-byte field sits at an 8-byte aligned offset, and each has one writer. Single fields
@@ -55,9 +61,10 @@ import uuid
 from tcp_muscle_control.core.params import FINGERS
 
 MAGIC = b'TCPB'
-VERSION = 2
+VERSION = 3
 N_FINGERS = len(FINGERS)
 N_CHANNELS = 8
+N_PWM_CHANNELS = 16
 DEFAULT_NAME = 'tcp_muscle_sim'
 
 #: ADC fault modes, in the order of their codes in the ``adc_fault`` slot.
@@ -69,11 +76,13 @@ _FINGER = struct.Struct('<ddIIdQ')
 _CHANNEL = struct.Struct('<dQII')
 _FINGER_BASE = _HEADER.size
 _CHANNEL_BASE = _FINGER_BASE + N_FINGERS * _FINGER.size
-SIZE = _CHANNEL_BASE + N_CHANNELS * _CHANNEL.size
+_PWM_BASE = _CHANNEL_BASE + N_CHANNELS * _CHANNEL.size
+SIZE = _PWM_BASE + N_PWM_CHANNELS * _CHANNEL.size
 
 # Byte offsets of single fields, so each writer touches only its own 8 or 4 bytes.
 _SEQ = 16
 _SIM_TIME = 24
+_I2C_WRITES = 32
 _F_FORCE, _F_TRUE, _F_FAULT, _F_EVERY, _F_VALUE, _F_CONV = 0, 8, 16, 20, 24, 32
 _C_VOLT, _C_WRITES, _C_FAULT = 0, 8, 16
 
@@ -249,11 +258,15 @@ class SimBus:
         return _FINGER_BASE + index * _FINGER.size + field
 
     @staticmethod
-    def _channel_offset(channel, field):
+    def _channel_offset(channel, field, base=_CHANNEL_BASE, count=N_CHANNELS, kind='DAC'):
         channel = int(channel)
-        if not 0 <= channel < N_CHANNELS:
-            raise IndexError(f'DAC channel {channel} out of range 0..{N_CHANNELS - 1}')
-        return _CHANNEL_BASE + channel * _CHANNEL.size + field
+        if not 0 <= channel < count:
+            raise IndexError(f'{kind} channel {channel} out of range 0..{count - 1}')
+        return base + channel * _CHANNEL.size + field
+
+    @classmethod
+    def _pwm_offset(cls, channel, field):
+        return cls._channel_offset(channel, field, _PWM_BASE, N_PWM_CHANNELS, 'PWM')
 
     # -- forces (simulator -> HX711 emulator) --------------------------------------------
 
@@ -339,6 +352,45 @@ class SimBus:
     def dac_fault(self, channel):
         """DAC ``channel``'s fault code."""
         return self._get('@I', self._channel_offset(channel, _C_FAULT))
+
+    # -- PWM outputs (PCA9685 emulator -> simulator) --------------------------------------
+
+    def set_pwm_duty(self, channel, duty):
+        """Write PWM output ``channel``'s duty (0..1) and count the update."""
+        self._put('@d', self._pwm_offset(channel, _C_VOLT), float(duty))
+        offset = self._pwm_offset(channel, _C_WRITES)
+        self._put('@Q', offset, self._get('@Q', offset) + 1)
+
+    def pwm_duty(self, channel):
+        """PWM output ``channel``'s duty, 0..1."""
+        return self._get('@d', self._pwm_offset(channel, _C_VOLT))
+
+    def pwm_duties(self):
+        """All sixteen PWM duties as a list."""
+        return [self.pwm_duty(c) for c in range(N_PWM_CHANNELS)]
+
+    def pwm_writes(self, channel):
+        """Return how many updates PWM output ``channel`` has received."""
+        return self._get('@Q', self._pwm_offset(channel, _C_WRITES))
+
+    def set_pwm_fault(self, channel, code):
+        """Set PWM output ``channel``'s fault code (0 = none; defined by the emulator)."""
+        self._put('@I', self._pwm_offset(channel, _C_FAULT), int(code))
+
+    def pwm_fault(self, channel):
+        """PWM output ``channel``'s fault code."""
+        return self._get('@I', self._pwm_offset(channel, _C_FAULT))
+
+    def count_i2c_write(self):
+        """Count one I2C write transaction seen by the PCA9685 emulator; return the count."""
+        count = self._get('@Q', _I2C_WRITES) + 1
+        self._put('@Q', _I2C_WRITES, count)
+        return count
+
+    @property
+    def i2c_writes(self):
+        """I2C write transactions the PCA9685 emulator has seen on this bus."""
+        return self._get('@Q', _I2C_WRITES)
 
     # -- simulator heartbeat -------------------------------------------------------------
 

@@ -28,6 +28,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control.core.params import ParameterError
+from tcp_muscle_control.hw.pwm_backend import I2cError
 from tcp_muscle_control.hw.sim_bus import SimBusError
 from tcp_muscle_control.hw.spi import SpiError
 
@@ -180,7 +181,7 @@ def run(make_node, args=None, executor=None):
     :param make_node: callable returning the node (its class, usually).
     :param args: command-line arguments for ``rclpy.init``.
     :param executor: optional callable returning the executor to spin with.
-    :return: 0 on a normal or signalled exit, 1 when its hardware (SPI device or sim bus)
+    :return: 0 on a normal or signalled exit, 1 when its hardware (SPI or I2C device, sim bus)
         cannot be opened, 2 when the node refused its parameters.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
@@ -193,7 +194,7 @@ def run(make_node, args=None, executor=None):
         rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
             f'refusing to start: {exc}')
         code = 2
-    except (SpiError, SimBusError) as exc:
+    except (SpiError, I2cError, SimBusError) as exc:
         rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
             f'cannot open the hardware: {exc}')
         code = 1

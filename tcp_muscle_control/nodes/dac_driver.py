@@ -1,47 +1,29 @@
 """
 The TLV5628 DAC / amplifier driver node: ``/hand/dac_driver``.
 
-A thin shell over :class:`~tcp_muscle_control.core.dac_supervisor.DacSupervisor` (checks,
-ceiling, thermal guard, watchdog, e-stop) and :class:`~tcp_muscle_control.hw.tlv5628.Tlv5628`
-(framing). It opens the backend (``spidev``: the chip on ``/dev/spidevB.D``; ``sim``: the
+The TLV5628 side of the shared muscle-driver shell (:class:`~tcp_muscle_control.nodes.
+muscle_driver.MuscleDriverNode`, over :class:`~tcp_muscle_control.core.dac_supervisor.
+DacSupervisor`: checks, ceiling, thermal guard, watchdog, e-stop) and
+:class:`~tcp_muscle_control.hw.tlv5628.Tlv5628` (framing). It opens the backend (``spidev``: the chip on ``/dev/spidevB.D``; ``sim``: the
 byte-level emulator writing to the sim bus), writes code 0 to all eight channels before
 anything else, and again in ``destroy_node()``, which ``main()`` reaches on SIGINT and SIGTERM
 alike. See ``doc/dac_driver.md``.
 
 Topics and services (``<finger>`` in thumb, index, middle, ring, little):
 
-* subscribes ``/hand/<finger>/voltage_squared`` (std_msgs/Float64, V**2, reliable, 10);
-* publishes ``/hand/<finger>/applied_voltage_squared`` (std_msgs/Float64, V**2) once per
+* subscribes ``<ns>/<finger>/voltage_squared`` (std_msgs/Float64, V**2, reliable, 10);
+* publishes ``<ns>/<finger>/applied_voltage_squared`` (std_msgs/Float64, V**2) once per
   write to that finger's channel: the v**2 actually applied after ceiling, guard and
-  quantisation (commands, watchdog and e-stop zeroing alike);
-* subscribes and publishes ``/hand/estop`` (std_msgs/Bool, reliable, transient-local);
-  serves ``/hand/estop`` (std_srvs/SetBool): true latches every channel at 0 V until false;
-* publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every
-  ``diagnostics_period_s`` (1 s).
-
-In the composed ``hand`` (``--wiring direct``) a controller hands its command to
-:meth:`DacDriverNode.direct_command` before publishing it; the copy that then arrives on the
-topic is recognised and dropped, so a command is applied once, while commands from any other
-publisher on the topic are still applied.
+  8-bit quantisation;
+* subscribes, publishes and serves ``<ns>/estop``; publishes ``/diagnostics``
+  (see :mod:`~tcp_muscle_control.nodes.muscle_driver`).
 
 Run it::
 
     dac_driver --ros-args --params-file config/hbs2_hand.yaml
 """
 
-import collections
-import functools
-import sys
-import threading
-import time
-
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.node import Node
-from std_msgs.msg import Bool, Float64
-from std_srvs.srv import SetBool
-
 from tcp_muscle_control.core.dac_params import all_specs, build_config, check_dac_values
-from tcp_muscle_control.core.dac_supervisor import DacSupervisor
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.spi import open_spidev
@@ -49,8 +31,8 @@ from tcp_muscle_control.hw.stamp_ring import StampRing
 from tcp_muscle_control.hw.tlv5628 import (CHANNEL_NAMES, CHANNELS, SysfsGpioLine, Tlv5628,
                                            UPDATE_SIMULTANEOUS)
 from tcp_muscle_control.hw.tlv5628_emulator import Tlv5628Emulator
-from tcp_muscle_control.nodes.common import (COMMAND_QOS, declare_parameters, LATCHED_QOS,
-                                             ParamGuard, QuietEvents, run)
+from tcp_muscle_control.nodes.common import run
+from tcp_muscle_control.nodes.muscle_driver import MuscleDriverNode
 
 
 def open_backend(values):
@@ -98,16 +80,7 @@ def open_backend(values):
         raise
 
 
-def _locked(method):
-    """Run a callback under the node's lock (direct calls arrive from other nodes' threads)."""
-    @functools.wraps(method)
-    def wrapper(self, *args, **kwargs):
-        with self._lock:
-            return method(self, *args, **kwargs)
-    return wrapper
-
-
-class DacDriverNode(QuietEvents, Node):
+class DacDriverNode(MuscleDriverNode):
     """
     ``/hand/dac_driver``: V**2 commands in, DAC codes out, safely.
 
@@ -117,248 +90,34 @@ class DacDriverNode(QuietEvents, Node):
     :raises SimBusError: when the sim bus cannot be opened.
     """
 
-    def __init__(self, **kwargs):
-        kwargs.setdefault('namespace', '/hand')
-        super().__init__('dac_driver', **kwargs)
-        self.device = None
-        self.bus = None
-        self.emulator = None
-        self._closed = False
-        # The hand's direct path calls direct_command from the controllers' callbacks.
-        self._lock = threading.RLock()
-        specs = all_specs()
-        values = declare_parameters(self, specs)
-        check_dac_values(values, self.get_fully_qualified_name())
-        self.config = build_config(values)
-        self.rng = self.config.rng
-        self.device, self.emulator, self.bus = open_backend(values)
-        try:
-            self._setup(specs, values)
-        except BaseException:
-            # A half-built node must still leave the hardware at 0 V and released.
-            self.make_safe()
-            self._close_hardware()
-            self._closed = True
-            raise
+    NODE_NAME = 'dac_driver'
+    HARDWARE_ID = 'tlv5628'
+    SAFE_TEXT = f'all {CHANNELS} channels at code 0'
 
-    def _setup(self, specs, values):
-        # Safe state before anything else: no subscription exists yet.
-        self.device.zero_all(self.rng)
-        self.get_logger().info(
-            f'backend {values["backend"]}: all {CHANNELS} channels at code 0; channels '
-            + ', '.join(f'{f}={CHANNEL_NAMES[self.config.fingers[f].channel]}'
-                        for f in FINGERS))
-        self.supervisor = DacSupervisor(self.config, self._write, time.monotonic())
-        self._guard = ParamGuard(self, specs, values, check=self._check_candidate,
-                                 on_change=self._on_params)
-        self._last_log = {}
-        self._suppressed = collections.Counter()
-        self._own_estop = collections.deque(maxlen=16)
-        # Per finger wired directly: values handed over directly whose topic copy is due.
-        self._echoes = {}
-        self.direct_commands = 0
-        self.dropped_echoes = 0
+    def all_specs(self):
+        return all_specs()
 
-        self._applied_pubs = {
-            f: self.create_publisher(Float64, f'/hand/{f}/applied_voltage_squared', COMMAND_QOS)
-            for f in FINGERS}
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._estop_pub = self.create_publisher(Bool, '/hand/estop', LATCHED_QOS)
-        for finger in FINGERS:
-            self.create_subscription(
-                Float64, f'/hand/{finger}/voltage_squared',
-                lambda msg, f=finger: self._on_topic_command(f, msg), COMMAND_QOS)
-        self.create_subscription(Bool, '/hand/estop', self._on_estop, LATCHED_QOS)
-        self.create_service(SetBool, '/hand/estop', self._on_estop_service)
-        self.create_timer(values['watchdog_period_s'], self._on_tick)
-        self.create_timer(values['diagnostics_period_s'], self._publish_diagnostics)
+    def check_values(self, values, context=''):
+        check_dac_values(values, context)
 
-    # -- hardware -----------------------------------------------------------------------
+    def build_config(self, values):
+        return build_config(values)
 
-    def _write(self, codes):
-        self.device.write(codes, self.rng)
+    def open_backend(self, values):
+        return open_backend(values)
 
-    def _close_hardware(self):
-        for item in (self.device, self.bus):
-            if item is not None:
-                try:
-                    item.close()
-                except (OSError, BufferError, ValueError):
-                    pass
-        self.device = None
-        self.bus = None
+    def write_codes(self, codes):
+        self.device.write(codes, self.config.rng)
 
-    @_locked
-    def make_safe(self):
-        """Write code 0 to every channel; return True when the write succeeded."""
-        if self.device is None:
-            return False
-        try:
-            self.device.zero_all(self.rng)
-            return True
-        except OSError as exc:
-            self.get_logger().error(f'could not write code 0 to the channels: {exc}')
-            return False
+    def zero_chip(self):
+        self.device.zero_all(self.config.rng)
 
-    def destroy_node(self):
-        """Zero every channel, release the hardware, then destroy the node."""
-        if not self._closed:
-            self._closed = True
-            if self.make_safe():
-                text = f'all {CHANNELS} channels at code 0; exiting'
-                if self.context.ok():
-                    self.get_logger().info(text)
-                else:
-                    # After a signal the context is gone and /rosout with it.
-                    print(f'[{self.get_fully_qualified_name()}] {text}', file=sys.stderr)
-            self._close_hardware()
-        return super().destroy_node()
+    def channel_label(self, channel):
+        return CHANNEL_NAMES[channel]
 
-    # -- parameters ---------------------------------------------------------------------
-
-    def _check_candidate(self, candidate):
-        check_dac_values(candidate, self.get_fully_qualified_name())
-        build_config(candidate)
-
-    @_locked
-    def _on_params(self, changed, values):
-        self.config = build_config(values)
-        writes = self.supervisor.reconfigure(self.config, time.monotonic())
-        self._publish_applied(writes)
-        self.get_logger().info('parameters changed: ' + ', '.join(sorted(changed)))
-
-    # -- inputs -------------------------------------------------------------------------
-
-    def _publish_applied(self, writes):
-        for finger, q in writes:
-            self._applied_pubs[finger].publish(Float64(data=q.voltage_squared))
-
-    def _log_throttled(self, key, text):
-        now = time.monotonic()
-        last = self._last_log.get(key)
-        if last is not None and now - last < self._guard.values['log_throttle_s']:
-            self._suppressed[key] += 1
-            return
-        more = self._suppressed.pop(key, 0)
-        self._last_log[key] = now
-        self.get_logger().warning(text + (f' ({more} more since the last report)'
-                                          if more else ''))
-
-    @_locked
-    def direct_command(self, finger, msg):
-        """
-        Apply a command handed over in-process; its copy on the topic will be dropped.
-
-        :param finger: the finger.
-        :param msg: the std_msgs/Float64 the controller is about to publish.
-        """
-        echoes = self._echoes.get(finger)
-        if echoes is None:
-            # Bounded: a copy lost on the way (KEEP_LAST 10) must not be waited for forever.
-            echoes = self._echoes[finger] = collections.deque(maxlen=32)
-        echoes.append(msg.data)
-        self.direct_commands += 1
-        self._on_command(finger, msg)
-
-    @_locked
-    def _on_topic_command(self, finger, msg):
-        echoes = self._echoes.get(finger)
-        if echoes and msg.data in echoes:
-            # One publisher's messages arrive in order: the copies before this one were lost.
-            while echoes.popleft() != msg.data:
-                pass
-            self.dropped_echoes += 1
-            return
-        self._on_command(finger, msg)
-
-    def _on_command(self, finger, msg):
-        result = self.supervisor.command(finger, msg.data, time.monotonic())
-        if result.rejected:
-            self._log_throttled(('reject', finger), f'{finger}: {result.rejected}')
-        elif result.applied is not None:
-            self._publish_applied([(finger, result.applied)])
-        elif result.ignored and result.ignored != 'e-stop latched':
-            self._log_throttled(('write', finger), f'{finger}: not applied: {result.ignored}')
-
-    @_locked
-    def _on_tick(self):
-        channels = self.supervisor.channels
-        before = {f for f, ch in channels.items() if ch.timed_out}
-        writes = self.supervisor.tick(time.monotonic())
-        self._publish_applied(writes)
-        for finger, ch in channels.items():
-            # Once per timeout, not once per tick while it lasts.
-            if ch.timed_out and finger not in before:
-                self._log_throttled(('timeout', finger), f'{finger}: {ch.last_fault}')
-
-    @_locked
-    def set_estop(self, latched, source):
-        """Latch or release the e-stop; publish the new state on ``/hand/estop``."""
-        was = self.supervisor.estop
-        writes = self.supervisor.set_estop(latched, time.monotonic(), source)
-        self._publish_applied(writes)
-        if was != self.supervisor.estop:
-            # rclpy fixes one severity per call site, hence two calls.
-            if latched:
-                self.get_logger().warning(f'e-stop latched: every channel at 0 V ({source})')
-            else:
-                self.get_logger().info(f'e-stop released ({source})')
-        return writes
-
-    def _on_estop(self, msg):
-        if self._own_estop and self._own_estop[0] == bool(msg.data):
-            # The echo of what this node published after a service call.
-            self._own_estop.popleft()
-            return
-        self.set_estop(bool(msg.data), 'topic /hand/estop')
-
-    def _on_estop_service(self, request, response):
-        latched = bool(request.data)
-        self.set_estop(latched, 'service /hand/estop')
-        # Tell every other node (the controllers) too, and late joiners.
-        self._own_estop.append(latched)
-        self._estop_pub.publish(Bool(data=latched))
-        response.success = self.supervisor.estop == latched and (
-            not latched or not any(ch.write_error for ch in self.supervisor.channels.values()))
-        response.message = ('e-stop latched: every channel at 0 V' if latched
-                            else 'e-stop released: channels stay at 0 V until new commands')
-        if not response.success:
-            response.message += '; a write failed, see /diagnostics'
-        return response
-
-    # -- diagnostics --------------------------------------------------------------------
-
-    @_locked
-    def diagnostic_statuses(self):
-        """Return the driver's and every finger's ``DiagnosticStatus`` now."""
-        now = time.monotonic()
-        sup = self.supervisor
-        statuses = []
-        for st in sup.status(now):
-            statuses.append(DiagnosticStatus(
-                level=bytes([st.level]), name=f'dac_driver: {st.finger}',
-                message=st.message, hardware_id=f'tlv5628/{CHANNEL_NAMES[st.channel]}',
-                values=[KeyValue(key=k, value=v) for k, v in st.values.items()]))
-        worst = max((s.level[0] for s in statuses), default=0)
-        v = self._guard.values
-        statuses.insert(0, DiagnosticStatus(
-            level=bytes([worst]), name='dac_driver',
-            message='e-stop latched' if sup.estop else ('ok' if worst == 0 else
-                                                        'see the finger entries'),
-            hardware_id='tlv5628',
-            values=[KeyValue(key=k, value=str(x)) for k, x in (
-                ('backend', v['backend']), ('update_mode', v['update_mode']),
-                ('load_mode', v['load_mode']), ('writes', sup.writes),
-                ('write_failures', sup.write_failures),
-                ('estop', 'true' if sup.estop else 'false'),
-                ('estop_source', sup.estop_source),
-                ('command_timeout_s', v['command_timeout_s']))]))
-        return statuses
-
-    def _publish_diagnostics(self):
-        msg = DiagnosticArray(status=self.diagnostic_statuses())
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+    def summary_values(self, values):
+        return [('backend', values['backend']), ('update_mode', values['update_mode']),
+                ('load_mode', values['load_mode'])]
 
 
 def main(args=None):

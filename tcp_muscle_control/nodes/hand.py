@@ -1,7 +1,8 @@
 """
 The ``hand`` executable: every node of the hand in one process and one executor.
 
-It composes the DAC driver (``/hand/dac_driver``), the muscle simulator (``/hand/muscle_sim``,
+It composes the muscle driver (the DAC driver ``/hand/dac_driver``, or with
+``--muscle-driver pwm`` the PCA9685 driver ``/hand/pwm_driver``), the muscle simulator (``/hand/muscle_sim``,
 sim backend only), the load-cell driver (``/hand/load_cell_driver``) and the five force
 controllers (``/hand/<finger>/force_controller``): the pip path, and the low-overhead
 deployment on the Jetson. ``launch/hand.launch.py`` builds the same graph as separate
@@ -23,6 +24,9 @@ setpoints, the e-stop and V**2 commands from other publishers still arrive over 
 ``--fingers`` composes the controllers of a subset of the fingers only (the load-cell and
 DAC drivers always serve all five).
 
+``--muscle-driver dac|pwm`` (default dac) chooses the muscle driver; with ``pwm`` and
+``--backend spidev`` the PWM driver's backend is ``i2c`` (the PCA9685 is an I2C chip), and
+the muscle simulator is told to read the PWM duties.
 ``--backend`` and ``--sim-bus`` override the drivers' and the simulator's ``backend`` and
 ``sim_bus`` parameters whatever the YAML says. Everything after ``--ros-args`` goes to rcl
 unchanged; note that ``-p name:=value`` applies to ``/**`` and so loses to a node's own
@@ -49,6 +53,7 @@ from tcp_muscle_control.core.params import FINGERS, ParameterError
 
 BACKENDS = ('sim', 'spidev')
 EXECUTORS = ('single', 'events', 'multi')
+MUSCLE_DRIVERS = ('dac', 'pwm')
 WIRINGS = ('direct', 'topics')
 # How long one spin_once of the events executor may wait, s: the loop looks at rclpy.ok()
 # at least this often, so a signal ends it within this time.
@@ -104,6 +109,9 @@ def parse_args(argv):
                         help='direct (default): force -> controller -> DAC driver by direct '
                              'calls in this process, topics still published; topics: every '
                              'hop over DDS')
+    parser.add_argument('--muscle-driver', choices=MUSCLE_DRIVERS, default='dac',
+                        help='dac (TLV5628 over SPI, default) or pwm (PCA9685 over I2C, '
+                             'one MOSFET per muscle)')
     parser.add_argument('--fingers', nargs='+', choices=FINGERS, default=list(FINGERS),
                         metavar='FINGER',
                         help='compose the controllers of these fingers only (default: all '
@@ -155,15 +163,21 @@ class Hand:
         published) or ``topics`` (every hop over DDS).
     :param executor: the executor kind the nodes will be spun by (``events`` cannot run
         the load-cell driver's coroutine tare service, which then refuses at once).
+    :param muscle_driver: ``dac`` (TLV5628, default) or ``pwm`` (PCA9685).
     :raises ParameterError: when a node refuses its parameters (the nodes already built are
         destroyed, the DAC zeroed).
     """
 
     def __init__(self, backend='sim', sim_bus=None, context=None, fingers=FINGERS,
-                 wiring='direct', executor='single'):
+                 wiring='direct', executor='single', muscle_driver='dac'):
         if wiring not in WIRINGS:
             raise ValueError(f'wiring {wiring!r}: expected one of {", ".join(WIRINGS)}')
-        from tcp_muscle_control.nodes.dac_driver import DacDriverNode
+        if muscle_driver not in MUSCLE_DRIVERS:
+            raise ValueError(f'muscle_driver {muscle_driver!r}: expected dac or pwm')
+        if muscle_driver == 'pwm':
+            from tcp_muscle_control.nodes.pwm_driver import PwmDriverNode as DriverNode
+        else:
+            from tcp_muscle_control.nodes.dac_driver import DacDriverNode as DriverNode
         from tcp_muscle_control.nodes.force_controller import ForceControllerNode
         from tcp_muscle_control.nodes.load_cell_driver import LoadCellDriver
         self.backend = backend
@@ -173,14 +187,18 @@ class Hand:
         self.dac = None
         self.controllers = {}
         backend_params = [Parameter('backend', value=backend)]
+        driver_backend = 'i2c' if muscle_driver == 'pwm' and backend == 'spidev' else backend
         bus = [Parameter('sim_bus', value=sim_bus)] if sim_bus else []
         common = {'context': context} if context is not None else {}
         try:
-            # The DAC first: its start-up zero precedes everything else.
-            self.dac = self._add(DacDriverNode(parameter_overrides=backend_params + bus, **common))
+            # The muscle driver first: its start-up zero precedes everything else.
+            self.dac = self._add(DriverNode(
+                parameter_overrides=[Parameter('backend', value=driver_backend)] + bus,
+                **common))
             if backend == 'sim':
                 from tcp_muscle_control.nodes.muscle_sim import MuscleSim
-                self._add(MuscleSim(parameter_overrides=bus, **common))
+                self._add(MuscleSim(parameter_overrides=bus + [
+                    Parameter('muscle_driver', value=muscle_driver)], **common))
             self.load_cell = self._add(LoadCellDriver(
                 parameter_overrides=backend_params + bus,
                 coroutine_services=executor != 'events', **common))
@@ -259,11 +277,12 @@ def main(args=None):
     code = 0
     try:
         hand = Hand(opts.backend, opts.sim_bus, fingers=opts.fingers, wiring=opts.wiring,
-                    executor=opts.executor)
+                    executor=opts.executor, muscle_driver=opts.muscle_driver)
         executor = make_executor(opts.executor)
         for node in hand.nodes:
             executor.add_node(node)
         logger.info(f'hand up: {len(hand.nodes)} nodes, backend {opts.backend}, '
+                    f'muscle driver {opts.muscle_driver}, '
                     f'{opts.executor} executor, {opts.wiring} wiring, parameters '
                     f'{opts.params_file}')
         spin(executor, opts.executor)

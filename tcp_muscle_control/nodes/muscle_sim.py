@@ -2,7 +2,8 @@
 ``/hand/muscle_sim``: the five simulated muscles between the emulated DAC and load cells.
 
 Every ``step_period_s`` it reads the eight DAC channel voltages the TLV5628 emulator wrote to
-the sim bus, steps :class:`~tcp_muscle_control.hw.muscle_plant.HandPlant` (amplifier, supply
+the sim bus (or, with ``muscle_driver`` ``pwm``, the sixteen duties of the PCA9685 emulator),
+steps :class:`~tcp_muscle_control.hw.muscle_plant.HandPlant` (amplifier, supply
 rail, Table 2 muscle discretised at the step, the paper's noise and disturbance when enabled)
 as many times as wall time requires, writes each finger's force for the HX711 emulator, and
 beats the bus heartbeat. It talks to the drivers only through the bus, so they run unchanged.
@@ -46,12 +47,9 @@ class MuscleSim(Node):
         check_muscle_sim_values(values, self.get_fully_qualified_name())
         self.values = values
         self.plant = HandPlant(
-            {f: FingerPlant(values[f'{f}.channel'],
-                            AmplifierCalibration(values[f'{f}.amplifier_gain'],
-                                                 values[f'{f}.amplifier_offset_v']),
-                            values[f'{f}.model.a_c'], values[f'{f}.model.b_c'])
-             for f in FINGERS},
-            values['step_period_s'], rng=np.random.default_rng(values['seed']))
+            {f: self._finger_plant(values, f) for f in FINGERS},
+            values['step_period_s'], rng=np.random.default_rng(values['seed']),
+            drive=values['muscle_driver'])
         self._apply(values)
         self.bus = SimBus(values['sim_bus'])
         for finger in FINGERS:
@@ -71,8 +69,17 @@ class MuscleSim(Node):
             f'{values["sim_bus"]!r} (noise {"on" if values["noise_enabled"] else "off"}, '
             f'disturbance {"on" if values["disturbance_enabled"] else "off"})')
 
+    @staticmethod
+    def _finger_plant(values, f):
+        return FingerPlant(values[f'{f}.channel'],
+                           AmplifierCalibration(values[f'{f}.amplifier_gain'],
+                                                values[f'{f}.amplifier_offset_v']),
+                           values[f'{f}.model.a_c'], values[f'{f}.model.b_c'],
+                           values[f'{f}.pwm_channel'])
+
     def _apply(self, values):
         plant = self.plant
+        plant.external_force_n = {f: values[f'{f}.external_force_n'] for f in FINGERS}
         plant.noise_n = values['noise_n'] if values['noise_enabled'] else 0.0
         plant.disturbance_n = values['disturbance_n'] if values['disturbance_enabled'] else 0.0
         if plant.disturbance_n == 0.0:
@@ -81,12 +88,7 @@ class MuscleSim(Node):
         plant.supply_v = values['supply_v']
         rebuilt = {}
         for finger in FINGERS:
-            old = plant.fingers[finger]
-            new = FingerPlant(old.channel,
-                              AmplifierCalibration(values[f'{finger}.amplifier_gain'],
-                                                   values[f'{finger}.amplifier_offset_v']),
-                              values[f'{finger}.model.a_c'], values[f'{finger}.model.b_c'])
-            rebuilt[finger] = new
+            rebuilt[finger] = self._finger_plant(values, finger)
         # A model change keeps the state (the force), as a muscle swapped mid-run would not,
         # but it is the least surprising choice for tuning a running simulation.
         if any((rebuilt[f].a_c, rebuilt[f].b_c) != (plant.fingers[f].a_c, plant.fingers[f].b_c)
@@ -109,8 +111,9 @@ class MuscleSim(Node):
             self._start += (due - MAX_CATCH_UP_STEPS) * self.plant.step_s
             due = MAX_CATCH_UP_STEPS
         volts = self.bus.dac_voltages()
+        duties = self.bus.pwm_duties() if self.plant.drive == 'pwm' else None
         for _ in range(due):
-            self.plant.step(volts)
+            self.plant.step(volts, duties)
         for finger in FINGERS:
             self.bus.set_force(finger, self.plant.measured_force(finger),
                                self.plant.true_force(finger))
