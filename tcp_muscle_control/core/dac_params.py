@@ -23,8 +23,9 @@ from dataclasses import dataclass
 import math
 
 from tcp_muscle_control.core.guard import ThermalGuardParams
-from tcp_muscle_control.core.params import (FINGERS, ParameterError, ParamSpec, per_finger,
-                                            spec_table, validate_values)
+from tcp_muscle_control.core.params import (check_own_per_finger, FINGERS, node_values,
+                                            ParameterError, ParamSpec, per_finger,
+                                            with_fingers)
 from tcp_muscle_control.hw.tlv5628 import (AmplifierCalibration, ChannelOutput, CHANNELS,
                                            UPDATE_INDIVIDUAL, UPDATE_SIMULTANEOUS)
 
@@ -107,10 +108,7 @@ def finger_specs(finger, index=None):
 
 def all_specs():
     """Every parameter the DAC driver declares."""
-    out = list(DAC_PARAMS)
-    for finger in FINGERS:
-        out.extend(finger_specs(finger))
-    return tuple(out)
+    return with_fingers(DAC_PARAMS, finger_specs)
 
 
 def check_dac_values(values, context=''):
@@ -123,14 +121,7 @@ def check_dac_values(values, context=''):
     if values['spi_bits_per_word'] not in (8, 12):
         raise ParameterError(f"{prefix}parameter 'spi_bits_per_word': got "
                              f'{values["spi_bits_per_word"]!r}, expected 8 or 12')
-    channels = {}
-    for finger in FINGERS:
-        ch = values[f'{finger}.channel']
-        if ch in channels:
-            raise ParameterError(f'{prefix}parameters {channels[ch]}.channel and '
-                                 f'{finger}.channel: both are {ch}; each finger needs its '
-                                 'own channel')
-        channels[ch] = finger
+    check_own_per_finger(values, 'channel', context)
     if values['backend'] == 'spidev':
         if values['load_mode'] == 'gpio' and values['load_gpio'] < 0:
             raise ParameterError(f"{prefix}parameter 'load_gpio': load_mode gpio needs a "
@@ -215,6 +206,10 @@ def finger_guard(values, finger):
     return ceiling, guard
 
 
+#: The name the shared driver shell calls the cross-field rule by.
+check_values = check_dac_values
+
+
 def dac_values(raw, context=DAC_NODE_NAME):
     """
     Validate the DAC driver's raw parameters and fill in defaults.
@@ -223,11 +218,7 @@ def dac_values(raw, context=DAC_NODE_NAME):
 
     :raises ParameterError: naming the parameter and its allowed range.
     """
-    specs = all_specs()
-    names = set(spec_table(specs))
-    values = validate_values(specs, {k: v for k, v in raw.items() if k in names}, context)
-    check_dac_values(values, context)
-    return values
+    return node_values(all_specs(), raw, context, check_dac_values)
 
 
 def load_dac_config(path, node_name=DAC_NODE_NAME):

@@ -4,9 +4,9 @@ The muscle drivers' logic without ROS: command checks, ceiling, thermal guard, w
 :class:`DacSupervisor` owns the five muscle channels of either driver: the TLV5628 DAC
 (``dac_driver``, 8-bit codes) or the PCA9685 PWM chip (``pwm_driver``, 12-bit duty counts);
 each finger's ``output`` is the chip's quantiser (``ChannelOutput`` or ``PwmOutput``), both
-returning a :class:`~tcp_muscle_control.hw.tlv5628.Quantised`. The node feeds it V**2 commands, timer
-ticks and e-stop requests with the time (injected, any monotonic clock, in seconds), and it
-calls the injected ``write({channel: code})`` for every change of output; ``write`` raises
+returning a :class:`~tcp_muscle_control.hw.tlv5628.Quantised`. The node feeds it V**2 commands,
+timer ticks and e-stop requests with the time (injected, any monotonic clock, in seconds), and
+it calls the injected ``write({channel: code})`` for every change of output; ``write`` raises
 ``OSError`` (``SpiError``) when the hardware fails. Every method returns the writes it made,
 ``[(finger, Quantised)]``, so the node can publish what was actually applied.
 

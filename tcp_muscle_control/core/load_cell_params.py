@@ -14,7 +14,8 @@ Default SPI wiring (placeholders, set them for the board): load cell i on
 ``/dev/spidev1.<i>`` at 1 MHz, away from the DAC on ``/dev/spidev0.0``.
 """
 
-from tcp_muscle_control.core.params import FINGERS, ParameterError, ParamSpec, per_finger
+from tcp_muscle_control.core.params import (FINGERS, ParameterError, ParamSpec, per_finger,
+                                            with_fingers)
 
 NODE_NAME = '/hand/load_cell_driver'
 GAINS = ('A128', 'A64', 'B32')
@@ -85,10 +86,7 @@ def cell_specs(finger):
 
 def all_specs():
     """Every parameter the load-cell driver declares."""
-    out = list(LOAD_CELL_PARAMS)
-    for finger in FINGERS:
-        out.extend(cell_specs(finger))
-    return tuple(out)
+    return with_fingers(LOAD_CELL_PARAMS, cell_specs)
 
 
 def check_load_cell_values(values, context=''):

@@ -14,8 +14,8 @@ import dataclasses
 
 from tcp_muscle_control.core.dac_params import FINGER_DAC_PARAMS
 from tcp_muscle_control.core.model import PAPER_DISTURBANCE_N, PAPER_NOISE_N
-from tcp_muscle_control.core.params import (FINGERS, MODEL_PARAMS, ParameterError, ParamSpec,
-                                            spec_table)
+from tcp_muscle_control.core.params import (check_own_per_finger, FINGERS, MODEL_PARAMS,
+                                            ParameterError, ParamSpec, spec_table)
 
 NODE_NAME = '/hand/muscle_sim'
 _DAC = spec_table(FINGER_DAC_PARAMS)
@@ -80,8 +80,8 @@ def finger_specs(finger, model_defaults):
     out.append(ParamSpec(f'{finger}.pwm_channel', index, 'PCA9685 output 0..15 whose duty '
                          'drives this muscle (muscle_driver pwm; the physical wiring).', 0, 15,
                          read_only=True))
-    out.append(_f(f'{finger}.external_force_n', 0.0, 'External force on this finger\'s load '
-                  'cell, N, added to the muscle\'s (a known weight, for calibration tests).',
+    out.append(_f(f'{finger}.external_force_n', 0.0, "External force on this finger's load "
+                  "cell, N, added to the muscle's (a known weight, for calibration tests).",
                   -1000.0, 1000.0))
     return tuple(out)
 
@@ -93,13 +93,9 @@ def check_muscle_sim_values(values, context=''):
     :raises ParameterError: naming the parameters involved.
     """
     prefix = f'{context}: ' if context else ''
-    seen = {}
+    check_own_per_finger(values, 'channel', context)
+    check_own_per_finger(values, 'pwm_channel', context, 'PWM output')
     for finger in FINGERS:
-        ch = values[f'{finger}.channel']
-        if ch in seen:
-            raise ParameterError(f'{prefix}parameters {seen[ch]}.channel and {finger}.channel: '
-                                 f'both are {ch}; each muscle needs its own channel')
-        seen[ch] = finger
         if not values[f'{finger}.model.a_c'] < 0.0:
             raise ParameterError(f"{prefix}parameter '{finger}.model.a_c': got "
                                  f'{values[f"{finger}.model.a_c"]!r}, expected < 0 (a stable '

@@ -164,6 +164,46 @@ def per_finger(specs, finger, defaults=None):
                                      default=defaults.get(s.name, s.default)) for s in specs)
 
 
+def with_fingers(node_specs, finger_specs):
+    """Return ``node_specs`` followed by ``finger_specs(finger)`` for every finger."""
+    out = list(node_specs)
+    for finger in FINGERS:
+        out.extend(finger_specs(finger))
+    return tuple(out)
+
+
+def check_own_per_finger(values, name, context='', what='channel'):
+    """
+    Refuse two fingers with the same ``<finger>.<name>`` (wiring each finger needs alone).
+
+    :raises ParameterError: naming both parameters.
+    """
+    prefix = f'{context}: ' if context else ''
+    seen = {}
+    for finger in FINGERS:
+        value = values[f'{finger}.{name}']
+        if value in seen:
+            raise ParameterError(f'{prefix}parameters {seen[value]}.{name} and '
+                                 f'{finger}.{name}: both are {value}; each finger needs its '
+                                 f'own {what}')
+        seen[value] = finger
+
+
+def node_values(specs, raw, context, check):
+    """
+    Validate a node's raw parameters against ``specs``, fill in defaults, apply ``check``.
+
+    Unrelated keys (``sample_period_s`` from a ``/**`` section) are ignored.
+
+    :param check: the node's cross-field rule ``check(values, context)``.
+    :raises ParameterError: naming the parameter and its allowed range.
+    """
+    names = {s.name for s in specs}
+    values = validate_values(specs, {k: v for k, v in raw.items() if k in names}, context)
+    check(values, context)
+    return values
+
+
 def spec_table(specs):
     """Return ``{name: spec}`` for a tuple of specs."""
     return {s.name: s for s in specs}

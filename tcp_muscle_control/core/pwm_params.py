@@ -21,10 +21,11 @@ Defaults and why:
 
 from dataclasses import dataclass
 
-from tcp_muscle_control.core.dac_params import (DAC_PARAMS, FINGER_DAC_PARAMS, FingerDac,
-                                                finger_guard)
-from tcp_muscle_control.core.params import (FINGERS, ParameterError, ParamSpec, per_finger,
-                                            spec_table, validate_values)
+from tcp_muscle_control.core.dac_params import (DAC_PARAMS, FINGER_DAC_PARAMS, finger_guard,
+                                                FingerDac)
+from tcp_muscle_control.core.params import (check_own_per_finger, FINGERS, node_values,
+                                            ParameterError, ParamSpec, per_finger, spec_table,
+                                            with_fingers)
 from tcp_muscle_control.hw.pca9685 import (ADDRESS_RANGE, CHANNELS, FREQ_RANGE_HZ,
                                            PwmOutput)
 
@@ -43,9 +44,9 @@ PWM_PARAMS = (
     ParamSpec('sim_bus', 'tcp_muscle_sim', 'Name of the shared-memory sim bus (sim backend).',
               read_only=True),
     ParamSpec('i2c_bus', 1, 'I2C bus number N of /dev/i2c-N.', 0, 255, read_only=True),
-    ParamSpec('i2c_address', 0x40, 'The PCA9685\'s 7-bit I2C address, 0x40-0x7F (64-127; '
+    ParamSpec('i2c_address', 0x40, "The PCA9685's 7-bit I2C address, 0x40-0x7F (64-127; "
               'A0-A5 strapping).', ADDRESS_RANGE[0], ADDRESS_RANGE[1], read_only=True),
-    ParamSpec('pwm_frequency_hz', 200.0, 'PWM frequency, Hz: the chip\'s range with its '
+    ParamSpec('pwm_frequency_hz', 200.0, "PWM frequency, Hz: the chip's range with its "
               '25 MHz oscillator (prescale 3-255).', FREQ_RANGE_HZ[0], FREQ_RANGE_HZ[1],
               read_only=True),
     ParamSpec('supply_v', 12.0, 'Muscle supply switched by the MOSFETs, V: duty = V**2 / '
@@ -53,7 +54,7 @@ PWM_PARAMS = (
 ) + tuple(_DAC[name] for name in SHARED_NODE_PARAMS)
 
 FINGER_PWM_PARAMS = (
-    ParamSpec('channel', 0, 'PCA9685 output 0..15 (LED0..LED15) driving this finger\'s '
+    ParamSpec('channel', 0, "PCA9685 output 0..15 (LED0..LED15) driving this finger's "
               'MOSFET.', 0, CHANNELS - 1, read_only=True),
 ) + tuple(_FINGER_DAC[name] for name in SHARED_FINGER_PARAMS)
 
@@ -65,10 +66,7 @@ def finger_specs(finger):
 
 def all_specs():
     """Every parameter the PWM driver declares."""
-    out = list(PWM_PARAMS)
-    for finger in FINGERS:
-        out.extend(finger_specs(finger))
-    return tuple(out)
+    return with_fingers(PWM_PARAMS, finger_specs)
 
 
 def check_pwm_values(values, context=''):
@@ -87,14 +85,7 @@ def check_pwm_values(values, context=''):
                 spec.check(values[spec.name])
             except ParameterError as exc:
                 raise ParameterError(f'{prefix}{exc}') from None
-    channels = {}
-    for finger in FINGERS:
-        ch = values[f'{finger}.channel']
-        if ch in channels:
-            raise ParameterError(f'{prefix}parameters {channels[ch]}.channel and '
-                                 f'{finger}.channel: both are {ch}; each finger needs its '
-                                 'own PCA9685 output')
-        channels[ch] = finger
+    check_own_per_finger(values, 'channel', context, 'PCA9685 output')
 
 
 @dataclass(frozen=True)
@@ -119,14 +110,14 @@ def build_config(values):
     return PwmConfig(dict(values), fingers)
 
 
+#: The name the shared driver shell calls the cross-field rule by.
+check_values = check_pwm_values
+
+
 def pwm_values(raw, context=PWM_NODE_NAME):
     """
     Validate the PWM driver's raw parameters and fill in defaults (other keys are ignored).
 
     :raises ParameterError: naming the parameter and its allowed range.
     """
-    specs = all_specs()
-    names = set(spec_table(specs))
-    values = validate_values(specs, {k: v for k, v in raw.items() if k in names}, context)
-    check_pwm_values(values, context)
-    return values
+    return node_values(all_specs(), raw, context, check_pwm_values)

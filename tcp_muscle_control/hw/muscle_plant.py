@@ -4,8 +4,9 @@ The simulated hand the emulated chips are wired to: DAC volts -> amplifier -> mu
 Per finger: the DAC channel's output voltage (from the sim bus) goes through the physical
 amplifier, ``muscle V = min(supply_v, max(0, gain * dac V + offset_v))``, the muscle sees
 ``u = v**2``; or, with ``drive = 'pwm'`` (the PCA9685 and a low-side MOSFET), the muscle sees
-the mean power of its PWM output, ``u = duty * supply_v**2``; in both cases and its force follows the core model (:mod:`tcp_muscle_control.core.model`)
-discretised exactly (ZOH) at the simulator's own step, independent of the drivers' rates.
+the mean power of its PWM output, ``u = duty * supply_v**2``. In both cases its force
+follows the core model (:mod:`tcp_muscle_control.core.model`) discretised exactly (ZOH) at
+the simulator's own step, independent of the drivers' rates.
 
 Noise and disturbance are the paper's, as :mod:`tcp_muscle_control.core.model` defines them:
 

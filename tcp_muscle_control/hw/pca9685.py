@@ -96,7 +96,7 @@ def prescale_for(freq_hz, osc_hz=OSC_HZ):
     if not (math.isfinite(freq_hz) and freq_hz > 0.0):
         raise ValueError(f'PWM frequency must be > 0 Hz, got {freq_hz!r}')
     if osc_hz == OSC_HZ and not FREQ_RANGE_HZ[0] <= freq_hz <= FREQ_RANGE_HZ[1]:
-        raise ValueError(f'PWM frequency {freq_hz:g} Hz outside the chip\'s '
+        raise ValueError(f"PWM frequency {freq_hz:g} Hz outside the chip's "
                          f'{FREQ_RANGE_HZ[0]:g}-{FREQ_RANGE_HZ[1]:g} Hz')
     prescale = round(osc_hz / (COUNTS * freq_hz)) - 1
     if not PRESCALE_MIN <= prescale <= PRESCALE_MAX:

@@ -102,7 +102,7 @@ class Pca9685Emulator:
         return chip.frequency_of(self.prescale)
 
     def counts(self, channel):
-        """Return the on counts (of 4096) the LED registers of ``channel`` hold."""
+        """Return how many of 4096 counts ``channel`` is on, from its LED registers."""
         base = chip.led_register(channel)
         return chip.counts_of(self.registers[base:base + 4])
 

@@ -3,9 +3,9 @@ The sim bus: a small named shared-memory segment through which the simulated par
 
 On the ``sim`` backend the HX711 emulator (inside ``load_cell_driver``), the TLV5628 emulator
 (inside ``dac_driver``) or the PCA9685 emulator (inside ``pwm_driver``) and the muscle
-simulator (``muscle_sim``) may run in one process or in three. They exchange state here, not over DDS, so the drivers run their real byte-level
-protocol code unchanged and the only thing that differs from the hardware is the chip on the
-other end of the SPI port.
+simulator (``muscle_sim``) may run in one process or in three. They exchange state here, not
+over DDS, so the drivers run their real protocol code unchanged and the only thing that
+differs from the hardware is the chip on the other end of the SPI or I2C port.
 
 The segment is a file ``/dev/shm/tcp_muscle_bus.<name>`` (the system temporary directory
 where ``/dev/shm`` does not exist) mapped with ``mmap``. Whoever opens a name first creates
@@ -327,11 +327,14 @@ class SimBus:
 
     # -- DAC channels (TLV5628 emulator -> simulator) -------------------------------------
 
+    def _set_output(self, offset_of, channel, value):
+        self._put('@d', offset_of(channel, _C_VOLT), float(value))
+        offset = offset_of(channel, _C_WRITES)
+        self._put('@Q', offset, self._get('@Q', offset) + 1)
+
     def set_dac_voltage(self, channel, voltage_v):
         """Write DAC ``channel``'s output voltage, V, and count the update."""
-        self._put('@d', self._channel_offset(channel, _C_VOLT), float(voltage_v))
-        offset = self._channel_offset(channel, _C_WRITES)
-        self._put('@Q', offset, self._get('@Q', offset) + 1)
+        self._set_output(self._channel_offset, channel, voltage_v)
 
     def dac_voltage(self, channel):
         """DAC ``channel``'s output voltage, V."""
@@ -357,9 +360,7 @@ class SimBus:
 
     def set_pwm_duty(self, channel, duty):
         """Write PWM output ``channel``'s duty (0..1) and count the update."""
-        self._put('@d', self._pwm_offset(channel, _C_VOLT), float(duty))
-        offset = self._pwm_offset(channel, _C_WRITES)
-        self._put('@Q', offset, self._get('@Q', offset) + 1)
+        self._set_output(self._pwm_offset, channel, duty)
 
     def pwm_duty(self, channel):
         """PWM output ``channel``'s duty, 0..1."""

@@ -17,6 +17,7 @@ Small helpers shared by the nodes: parameters from ParamSpec tables, run-time ch
   ``finally`` branch runs ``destroy_node()``, where a hardware node makes its hardware safe.
 """
 
+import functools
 import sys
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -211,6 +212,15 @@ def run(make_node, args=None, executor=None):
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def locked(method):
+    """Run a callback under the node's ``_lock`` (direct calls come from other threads)."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        with self._lock:
+            return method(self, *args, **kwargs)
+    return wrapper
 
 
 # The hand's QoS for commands and latched topics, shared by every node (samples use rclpy's

@@ -4,10 +4,10 @@ The TLV5628 DAC / amplifier driver node: ``/hand/dac_driver``.
 The TLV5628 side of the shared muscle-driver shell (:class:`~tcp_muscle_control.nodes.
 muscle_driver.MuscleDriverNode`, over :class:`~tcp_muscle_control.core.dac_supervisor.
 DacSupervisor`: checks, ceiling, thermal guard, watchdog, e-stop) and
-:class:`~tcp_muscle_control.hw.tlv5628.Tlv5628` (framing). It opens the backend (``spidev``: the chip on ``/dev/spidevB.D``; ``sim``: the
-byte-level emulator writing to the sim bus), writes code 0 to all eight channels before
-anything else, and again in ``destroy_node()``, which ``main()`` reaches on SIGINT and SIGTERM
-alike. See ``doc/dac_driver.md``.
+:class:`~tcp_muscle_control.hw.tlv5628.Tlv5628` (framing). It opens the backend (``spidev``:
+the chip on ``/dev/spidevB.D``; ``sim``: the byte-level emulator writing to the sim bus),
+writes code 0 to all eight channels before anything else, and again in ``destroy_node()``,
+which ``main()`` reaches on SIGINT and SIGTERM alike. See ``doc/dac_driver.md``.
 
 Topics and services (``<finger>`` in thumb, index, middle, ring, little):
 
@@ -23,7 +23,7 @@ Run it::
     dac_driver --ros-args --params-file config/hbs2_hand.yaml
 """
 
-from tcp_muscle_control.core.dac_params import all_specs, build_config, check_dac_values
+from tcp_muscle_control.core import dac_params
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.spi import open_spidev
@@ -32,7 +32,7 @@ from tcp_muscle_control.hw.tlv5628 import (CHANNEL_NAMES, CHANNELS, SysfsGpioLin
                                            UPDATE_SIMULTANEOUS)
 from tcp_muscle_control.hw.tlv5628_emulator import Tlv5628Emulator
 from tcp_muscle_control.nodes.common import run
-from tcp_muscle_control.nodes.muscle_driver import MuscleDriverNode
+from tcp_muscle_control.nodes.muscle_driver import Chip, MuscleDriverNode
 
 
 def open_backend(values):
@@ -50,7 +50,7 @@ def open_backend(values):
         bus = SimBus(values['sim_bus'])
         # The timestamp hook is on only when someone (a benchmark) made the segment.
         stamps = StampRing.attach(values['sim_bus'])
-        answers = {spec.channel: FINGERS.index(f) for f, spec in build_config(
+        answers = {spec.channel: FINGERS.index(f) for f, spec in dac_params.build_config(
             values).fingers.items()}
         emu = Tlv5628Emulator(bus, values['ref1_v'], values['ref2_v'], bits,
                               load_on_chip_select=not gpio_load, stamps=stamps,
@@ -90,21 +90,8 @@ class DacDriverNode(MuscleDriverNode):
     :raises SimBusError: when the sim bus cannot be opened.
     """
 
-    NODE_NAME = 'dac_driver'
-    HARDWARE_ID = 'tlv5628'
-    SAFE_TEXT = f'all {CHANNELS} channels at code 0'
-
-    def all_specs(self):
-        return all_specs()
-
-    def check_values(self, values, context=''):
-        check_dac_values(values, context)
-
-    def build_config(self, values):
-        return build_config(values)
-
-    def open_backend(self, values):
-        return open_backend(values)
+    CHIP = Chip('dac_driver', 'tlv5628', f'all {CHANNELS} channels at code 0', dac_params,
+                open_backend)
 
     def write_codes(self, codes):
         self.device.write(codes, self.config.rng)

@@ -13,7 +13,6 @@ Run one finger on its own::
 """
 
 import argparse
-import functools
 import signal
 import sys
 import threading
@@ -35,7 +34,8 @@ from tcp_muscle_control.core.finger_loop import (FingerLoop, joint_setpoints_pro
                                                  SetpointError)
 from tcp_muscle_control.core.params import (CONTROLLER_PARAMS, FINGERS, ParameterError,
                                             spec_table)
-from tcp_muscle_control.nodes.common import COMMAND_QOS, descriptor, LATCHED_QOS, QuietEvents
+from tcp_muscle_control.nodes.common import (COMMAND_QOS, descriptor, LATCHED_QOS, locked,
+                                             QuietEvents)
 
 DIAGNOSTICS_PERIOD_S = 1.0
 # Bad input is logged at most this often per kind, s.
@@ -44,15 +44,6 @@ LOG_THROTTLE_S = 2.0
 # within (1 + 1/WATCHDOG_CHECKS) of the timeout: 1.5 timeouts at most, which the timeout's
 # own resolution (whole sample periods) allows, at half the wake-ups of a finer check.
 WATCHDOG_CHECKS = 2
-
-
-def _locked(method):
-    """Run a callback under the node's lock (direct calls arrive from other nodes' threads)."""
-    @functools.wraps(method)
-    def wrapper(self, *args, **kwargs):
-        with self._lock:
-            return method(self, *args, **kwargs)
-    return wrapper
 
 
 def stamp_to_s(stamp):
@@ -155,7 +146,7 @@ class ForceControllerNode(QuietEvents, Node):
             out.append(param)
         return out
 
-    @_locked
+    @locked
     def _on_set_parameters(self, params):
         changes = {}
         for param in params:
@@ -184,7 +175,7 @@ class ForceControllerNode(QuietEvents, Node):
     def _now_s(self):
         return self.get_clock().now().nanoseconds * 1e-9
 
-    @_locked
+    @locked
     def _on_force(self, msg):
         now = self._now_s()
         stamp = stamp_to_s(msg.header.stamp)
@@ -206,11 +197,11 @@ class ForceControllerNode(QuietEvents, Node):
             return False
         return True
 
-    @_locked
+    @locked
     def _on_setpoint(self, msg):
         self._apply_setpoint(msg.data, 'force_setpoint')
 
-    @_locked
+    @locked
     def _on_joint_setpoints(self, msg):
         reason = joint_setpoints_problem(msg.name, msg.effort)
         if reason:
@@ -226,7 +217,7 @@ class ForceControllerNode(QuietEvents, Node):
     def _on_estop(self, msg):
         self._set_estop(bool(msg.data))
 
-    @_locked
+    @locked
     def _set_estop(self, engaged):
         was = self.loop.estopped
         command = self.loop.set_estop(engaged)
@@ -237,14 +228,14 @@ class ForceControllerNode(QuietEvents, Node):
         elif was != engaged:
             self.get_logger().info(f'{self.finger}: e-stop released; send a new setpoint')
 
-    @_locked
+    @locked
     def _on_reset_integral(self, request, response):
         self.loop.reset_integral()
         response.success = True
         response.message = f'{self.finger}: integral reset'
         return response
 
-    @_locked
+    @locked
     def _on_enable(self, request, response):
         command = self.loop.set_enabled(request.data)
         if command is not None:
@@ -288,7 +279,7 @@ class ForceControllerNode(QuietEvents, Node):
             finger = self.finger
             self._command_sink = lambda msg: dac_driver.direct_command(finger, msg)
 
-    @_locked
+    @locked
     def publish_zero(self):
         """Command 0 V**2 (at shutdown, so the DAC channel is not left on)."""
         self.loop.set_enabled(False)
@@ -328,7 +319,7 @@ class ForceControllerNode(QuietEvents, Node):
             self._watchdog = None
         self._watchdog_rearm = rearm
 
-    @_locked
+    @locked
     def check_stale(self):
         """Run the stale watchdog once: output 0 while no fresh sample has arrived."""
         was = self.loop.stale
@@ -342,7 +333,7 @@ class ForceControllerNode(QuietEvents, Node):
         if not was:
             self.get_logger().error(f'{self.finger}: {reason}')
 
-    @_locked
+    @locked
     def diagnostic_status(self):
         """Return this finger's ``DiagnosticStatus`` now."""
         st = self.loop.status(self._now_s())

@@ -1,12 +1,12 @@
 """
 The ``hand`` executable: every node of the hand in one process and one executor.
 
-It composes the muscle driver (the DAC driver ``/hand/dac_driver``, or with
-``--muscle-driver pwm`` the PCA9685 driver ``/hand/pwm_driver``), the muscle simulator (``/hand/muscle_sim``,
-sim backend only), the load-cell driver (``/hand/load_cell_driver``) and the five force
-controllers (``/hand/<finger>/force_controller``): the pip path, and the low-overhead
-deployment on the Jetson. ``launch/hand.launch.py`` builds the same graph as separate
-processes from the same YAML. See ``doc/bringup.md``.
+It composes the muscle driver (the DAC driver ``/hand/dac_driver``, or with ``--muscle-driver
+pwm`` the PCA9685 driver ``/hand/pwm_driver``), the muscle simulator (``/hand/muscle_sim``, sim
+backend only), the load-cell driver (``/hand/load_cell_driver``) and the five force controllers
+(``/hand/<finger>/force_controller``): the pip path, and the low-overhead deployment on the
+Jetson. ``launch/hand.launch.py`` builds the same graph as separate processes from the same
+YAML. See ``doc/bringup.md``.
 
 Usage::
 

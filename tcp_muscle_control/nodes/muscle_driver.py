@@ -27,7 +27,7 @@ other publisher on the topic are still applied.
 """
 
 import collections
-import functools
+from dataclasses import dataclass
 import sys
 import threading
 import time
@@ -40,24 +40,35 @@ from std_srvs.srv import SetBool
 from tcp_muscle_control.core.dac_supervisor import DacSupervisor
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.nodes.common import (COMMAND_QOS, declare_parameters, LATCHED_QOS,
-                                             ParamGuard, QuietEvents)
+                                             locked, ParamGuard, QuietEvents)
 
 
-def _locked(method):
-    """Run a callback under the node's lock (direct calls arrive from other nodes' threads)."""
-    @functools.wraps(method)
-    def wrapper(self, *args, **kwargs):
-        with self._lock:
-            return method(self, *args, **kwargs)
-    return wrapper
+@dataclass(frozen=True)
+class Chip:
+    """
+    What a muscle driver is made of, besides the shell.
+
+    :param node_name: the node's name (``dac_driver``, ``pwm_driver``).
+    :param hardware_id: the diagnostics' hardware id.
+    :param safe_text: the safe state, for log lines ('all 8 channels at code 0').
+    :param params: the parameter module: ``all_specs()``, ``check_values(values, context)``
+        (raises ParameterError) and ``build_config(values)`` (the supervisor's config).
+    :param open_backend: ``open_backend(values)`` returns ``(device, emulator, bus)`` and
+        writes nothing.
+    """
+
+    node_name: str
+    hardware_id: str
+    safe_text: str
+    params: object
+    open_backend: object
 
 
 class MuscleDriverNode(QuietEvents, Node):
     """
     V**2 commands in, chip outputs out, safely: the shell of a muscle driver.
 
-    Subclasses set :attr:`NODE_NAME`, :attr:`HARDWARE_ID` and :attr:`SAFE_TEXT` and
-    implement the hooks below.
+    Subclasses set :attr:`CHIP` (a :class:`Chip`) and implement the hooks below.
 
     :param kwargs: passed to ``Node`` (``context``, ``parameter_overrides``, ``cli_args``).
     :raises ParameterError: on a bad parameter, naming it and its range (nothing written).
@@ -65,28 +76,9 @@ class MuscleDriverNode(QuietEvents, Node):
     :raises SimBusError: when the sim bus cannot be opened.
     """
 
-    NODE_NAME = ''
-    HARDWARE_ID = ''
-    #: The safe state, for log lines: '<all outputs> at <zero>'.
-    SAFE_TEXT = ''
+    CHIP = None
 
     # -- hooks of the chip ------------------------------------------------------------
-
-    def all_specs(self):
-        """Return the ParamSpec table the driver declares."""
-        raise NotImplementedError
-
-    def check_values(self, values, context=''):
-        """Raise ParameterError when ``values`` break a cross-field rule."""
-        raise NotImplementedError
-
-    def build_config(self, values):
-        """Return the supervisor's configuration for ``values``."""
-        raise NotImplementedError
-
-    def open_backend(self, values):
-        """Open the chip; return ``(device, emulator, bus)``; write nothing."""
-        raise NotImplementedError
 
     def start_chip(self, values):
         """Bring the chip up in its safe state (every output at 0)."""
@@ -112,18 +104,19 @@ class MuscleDriverNode(QuietEvents, Node):
 
     def __init__(self, **kwargs):
         kwargs.setdefault('namespace', '/hand')
-        super().__init__(self.NODE_NAME, **kwargs)
+        chip = self.CHIP
+        super().__init__(chip.node_name, **kwargs)
         self.device = None
         self.bus = None
         self.emulator = None
         self._closed = False
         # The hand's direct path calls direct_command from the controllers' callbacks.
         self._lock = threading.RLock()
-        specs = self.all_specs()
+        specs = chip.params.all_specs()
         values = declare_parameters(self, specs)
-        self.check_values(values, self.get_fully_qualified_name())
-        self.config = self.build_config(values)
-        self.device, self.emulator, self.bus = self.open_backend(values)
+        chip.params.check_values(values, self.get_fully_qualified_name())
+        self.config = chip.params.build_config(values)
+        self.device, self.emulator, self.bus = chip.open_backend(values)
         try:
             self._setup(specs, values)
         except BaseException:
@@ -137,7 +130,7 @@ class MuscleDriverNode(QuietEvents, Node):
         # Safe state before anything else: no subscription exists yet.
         self.start_chip(values)
         self.get_logger().info(
-            f'backend {values["backend"]}: {self.SAFE_TEXT}; channels '
+            f'backend {values["backend"]}: {self.CHIP.safe_text}; channels '
             + ', '.join(f'{f}={self.channel_label(self.config.fingers[f].channel)}'
                         for f in FINGERS))
         self.supervisor = DacSupervisor(self.config, self.write_codes, time.monotonic(),
@@ -178,7 +171,7 @@ class MuscleDriverNode(QuietEvents, Node):
         self.device = None
         self.bus = None
 
-    @_locked
+    @locked
     def make_safe(self):
         """Set every output to 0; return True when the write succeeded."""
         if self.device is None:
@@ -195,7 +188,7 @@ class MuscleDriverNode(QuietEvents, Node):
         if not self._closed:
             self._closed = True
             if self.make_safe():
-                text = f'{self.SAFE_TEXT}; exiting'
+                text = f'{self.CHIP.safe_text}; exiting'
                 if self.context.ok():
                     self.get_logger().info(text)
                 else:
@@ -207,12 +200,12 @@ class MuscleDriverNode(QuietEvents, Node):
     # -- parameters ---------------------------------------------------------------------
 
     def _check_candidate(self, candidate):
-        self.check_values(candidate, self.get_fully_qualified_name())
-        self.build_config(candidate)
+        self.CHIP.params.check_values(candidate, self.get_fully_qualified_name())
+        self.CHIP.params.build_config(candidate)
 
-    @_locked
+    @locked
     def _on_params(self, changed, values):
-        self.config = self.build_config(values)
+        self.config = self.CHIP.params.build_config(values)
         writes = self.supervisor.reconfigure(self.config, time.monotonic())
         self._publish_applied(writes)
         self.get_logger().info('parameters changed: ' + ', '.join(sorted(changed)))
@@ -234,7 +227,7 @@ class MuscleDriverNode(QuietEvents, Node):
         self.get_logger().warning(text + (f' ({more} more since the last report)'
                                           if more else ''))
 
-    @_locked
+    @locked
     def direct_command(self, finger, msg):
         """
         Apply a command handed over in-process; its copy on the topic will be dropped.
@@ -250,7 +243,7 @@ class MuscleDriverNode(QuietEvents, Node):
         self.direct_commands += 1
         self._on_command(finger, msg)
 
-    @_locked
+    @locked
     def _on_topic_command(self, finger, msg):
         echoes = self._echoes.get(finger)
         if echoes and msg.data in echoes:
@@ -270,7 +263,7 @@ class MuscleDriverNode(QuietEvents, Node):
         elif result.ignored and result.ignored != 'e-stop latched':
             self._log_throttled(('write', finger), f'{finger}: not applied: {result.ignored}')
 
-    @_locked
+    @locked
     def _on_tick(self):
         channels = self.supervisor.channels
         before = {f for f, ch in channels.items() if ch.timed_out}
@@ -281,7 +274,7 @@ class MuscleDriverNode(QuietEvents, Node):
             if ch.timed_out and finger not in before:
                 self._log_throttled(('timeout', finger), f'{finger}: {ch.last_fault}')
 
-    @_locked
+    @locked
     def set_estop(self, latched, source):
         """Latch or release the e-stop; publish the new state on ``estop``."""
         was = self.supervisor.estop
@@ -318,7 +311,7 @@ class MuscleDriverNode(QuietEvents, Node):
 
     # -- diagnostics --------------------------------------------------------------------
 
-    @_locked
+    @locked
     def diagnostic_statuses(self):
         """Return the driver's and every finger's ``DiagnosticStatus`` now."""
         now = time.monotonic()
@@ -326,17 +319,17 @@ class MuscleDriverNode(QuietEvents, Node):
         statuses = []
         for st in sup.status(now):
             statuses.append(DiagnosticStatus(
-                level=bytes([st.level]), name=f'{self.NODE_NAME}: {st.finger}',
+                level=bytes([st.level]), name=f'{self.CHIP.node_name}: {st.finger}',
                 message=st.message,
-                hardware_id=f'{self.HARDWARE_ID}/{self.channel_label(st.channel)}',
+                hardware_id=f'{self.CHIP.hardware_id}/{self.channel_label(st.channel)}',
                 values=[KeyValue(key=k, value=v) for k, v in st.values.items()]))
         worst = max((s.level[0] for s in statuses), default=0)
         v = self._guard.values
         statuses.insert(0, DiagnosticStatus(
-            level=bytes([worst]), name=self.NODE_NAME,
+            level=bytes([worst]), name=self.CHIP.node_name,
             message='e-stop latched' if sup.estop else ('ok' if worst == 0 else
                                                         'see the finger entries'),
-            hardware_id=self.HARDWARE_ID,
+            hardware_id=self.CHIP.hardware_id,
             values=[KeyValue(key=k, value=str(x)) for k, x in self.summary_values(v) + [
                 ('writes', sup.writes), ('write_failures', sup.write_failures),
                 ('estop', 'true' if sup.estop else 'false'),
@@ -348,5 +341,3 @@ class MuscleDriverNode(QuietEvents, Node):
         msg = DiagnosticArray(status=self.diagnostic_statuses())
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
-
-

@@ -28,11 +28,11 @@ Run it::
     pwm_driver --ros-args --params-file config/hbs2_hand.yaml -p backend:=i2c
 """
 
-from tcp_muscle_control.core.pwm_params import all_specs, build_config, check_pwm_values
+from tcp_muscle_control.core import pwm_params
 from tcp_muscle_control.hw.pca9685 import CHANNELS
 from tcp_muscle_control.hw.pwm_backend import open_pwm_backend, write_all_off
 from tcp_muscle_control.nodes.common import run
-from tcp_muscle_control.nodes.muscle_driver import MuscleDriverNode
+from tcp_muscle_control.nodes.muscle_driver import Chip, MuscleDriverNode
 
 __all__ = ['PwmDriverNode', 'main', 'write_all_off']
 
@@ -48,33 +48,20 @@ class PwmDriverNode(MuscleDriverNode):
     :raises SimBusError: when the sim bus cannot be opened.
     """
 
-    NODE_NAME = 'pwm_driver'
-    HARDWARE_ID = 'pca9685'
-    SAFE_TEXT = f'all {CHANNELS} outputs full off'
+    CHIP = Chip('pwm_driver', 'pca9685', f'all {CHANNELS} outputs full off', pwm_params,
+                open_pwm_backend)
 
-    def all_specs(self):
-        return all_specs()
-
-    def check_values(self, values, context=''):
-        check_pwm_values(values, context)
-
-    def build_config(self, values):
-        return build_config(values)
-
-    def open_backend(self, values):
-        return open_pwm_backend(values)
-
-    def start_chip(self, values):
-        self.device.start(values['pwm_frequency_hz'])
+    def channel_label(self, channel):
+        return f'LED{channel}'
 
     def write_codes(self, codes):
         self.device.write(codes)
 
+    def start_chip(self, values):
+        self.device.start(values['pwm_frequency_hz'])
+
     def zero_chip(self):
         self.device.all_off()
-
-    def channel_label(self, channel):
-        return f'LED{channel}'
 
     def summary_values(self, values):
         prescale = self.device.prescale if self.device is not None else None
