@@ -51,6 +51,20 @@ LOAD_CELL_PARAMS = (
     _i('clear_threshold', 3, 'Consecutive valid samples that clear the fault state.', 1,
        1000),
     _i('tare_samples', 10, 'Samples the tare service averages.', 1, 1000),
+    _f('calibration.force_n', 0.0, 'Reference force of calibrate_scale, N (0: use '
+       'calibration.mass_kg).', 0.0, 1000.0),
+    _f('calibration.mass_kg', 0.0, 'Reference mass of calibrate_scale, kg, times standard '
+       'gravity 9.80665 m/s**2 (0: use calibration.force_n).', 0.0, 100.0),
+    _i('calibration.samples', 10, 'Clean samples calibrate_scale averages with the reference '
+       'on.', 1, 1000),
+    _f('calibration.max_spread', 0.02, 'calibrate_scale refuses as unsettled when the samples '
+       "spread (max - min) over more than this fraction of the reading's change.", 0.0, 1.0,
+       positive=True),
+    _f('calibration.min_counts', 1000.0, 'calibrate_scale refuses as too small to resolve '
+       'when the reference changes the reading by fewer counts.', 1.0, 8388607.0),
+    ParamSpec('calibration_file', '', 'Where ~/save_calibration writes the load-cell section '
+              '(offset and scale of every cell) as a params-file fragment; relative to the '
+              "node's working directory ('': saving refused)."),
     _f('diagnostics_period_s', 1.0, 'Period of /diagnostics, s.', 0.1, 10.0, read_only=True),
     _f('sim_noise_counts', 0.0, 'sim backend: standard deviation of the emulated ADC noise, '
        'counts.', 0.0, 1.0e6, read_only=True),
@@ -76,6 +90,9 @@ CELL_PARAMS = (
     _f('sim_offset_error_counts', 0.0, 'sim backend: the emulated chip reads this many counts '
        'more than offset_counts at zero force (an error the tare service finds).',
        -1.0e6, 1.0e6, read_only=True),
+    _f('sim_scale_factor', 1.0, "sim backend: the emulated load cell's true N per count is "
+       'scale_n_per_count times this at start-up (an error calibrate_scale finds).', 0.0,
+       100.0, positive=True, read_only=True),
 )
 
 
@@ -104,6 +121,9 @@ def check_load_cell_values(values, context=''):
         raise ParameterError(f"{prefix}parameter 'sample_period_s': got {period!r}, expected "
                              f'at least one conversion period (1 / rate_sps = '
                              f'{1.0 / rate:g} s)')
+    if values['calibration.force_n'] > 0.0 and values['calibration.mass_kg'] > 0.0:
+        raise ParameterError(f"{prefix}parameters 'calibration.force_n' and "
+                             "'calibration.mass_kg': both are set; give the reference one way")
     if values['data_ready_timeout_s'] > period:
         raise ParameterError(f"{prefix}parameter 'data_ready_timeout_s': got "
                              f'{values["data_ready_timeout_s"]!r}, expected at most '

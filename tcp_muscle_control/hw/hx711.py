@@ -39,6 +39,7 @@ The data rate (10 or 80 SPS) is set by the chip's RATE pin, not over the wire; t
 told which it is. This module never imports rclpy; time and sleep are injected.
 """
 
+import collections
 from dataclasses import dataclass, field
 import math
 import time
@@ -338,6 +339,8 @@ class LoadCell:
     consecutive_faults: int = 0
     consecutive_ok: int = 0
     fault_count: int = 0
+    #: Faults by kind (``saturated_high``, ``clock_stretched``, ...), for diagnostics.
+    fault_kinds: collections.Counter = field(default_factory=collections.Counter)
     sample_count: int = 0
     last_fault: Optional[Hx711Fault] = None
     last_fault_time_s: Optional[float] = None
@@ -379,6 +382,7 @@ class LoadCell:
 
     def _fault(self, time_s, fault):
         self.fault_count += 1
+        self.fault_kinds[fault.kind] += 1
         self.consecutive_faults += 1
         self.consecutive_ok = 0
         self.last_fault = fault

@@ -18,6 +18,15 @@ at ``diagnostics_period_s``.
 finger and makes their mean the new ``<finger>.offset_counts`` (the parameter is updated, so
 ``ros2 param get`` shows it; put it in the YAML to keep it).
 
+``/hand/<finger>/calibrate_scale`` (std_srvs/Trigger), after a tare and with a known weight
+on the finger (``calibration.force_n``, or ``calibration.mass_kg`` times standard gravity):
+averages ``calibration.samples`` clean samples and sets ``<finger>.scale_n_per_count`` to
+the reference force over the change of the reading, or refuses with the reason (saturated,
+too few samples, too small to resolve, wrong sign, unsettled; see
+:mod:`~tcp_muscle_control.core.calibration`). ``~/save_calibration`` (std_srvs/Trigger)
+writes every cell's offset and scale to ``calibration_file`` as a params-file fragment
+under the node's full name, to be given after the hand config.
+
 Backends: ``spidev`` opens ``/dev/spidev<bus>.<device>`` per cell; ``sim`` puts an
 :class:`~tcp_muscle_control.hw.hx711_emulator.Hx711Emulator` behind the same protocol code,
 reading forces from the sim bus. See ``doc/load_cell_driver.md``.
@@ -41,8 +50,10 @@ from rclpy.qos import qos_profile_sensor_data
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
+from tcp_muscle_control.core.calibration import (calibrate_scale, fragment_text,
+                                                 reference_force_n, write_fragment)
 from tcp_muscle_control.core.load_cell_params import all_specs, check_load_cell_values
-from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.core.params import FINGERS, ParameterError
 from tcp_muscle_control.hw.hx711 import (Calibration, CellPoller, Hx711, Hx711Fault,
                                          LoadCell, SpiFault)
 from tcp_muscle_control.hw.spi import open_spidev, SpiError
@@ -132,9 +143,14 @@ class LoadCellDriver(QuietEvents, Node):
         self.create_timer(values['diagnostics_period_s'], self._publish_diagnostics,
                           callback_group=self._sample_group)
         for finger in FINGERS:
-            serve = self._make_tare(finger) if coroutine_services else self._no_tare
-            self.create_service(Trigger, f'{finger}/tare', serve,
+            tare = self._make_tare(finger) if coroutine_services else self._no_tare
+            self.create_service(Trigger, f'{finger}/tare', tare,
                                 callback_group=self._service_group)
+            calibrate = self._make_calibrate(finger) if coroutine_services else self._no_tare
+            self.create_service(Trigger, f'{finger}/calibrate_scale', calibrate,
+                                callback_group=self._service_group)
+        self.create_service(Trigger, '~/save_calibration', self._save_calibration,
+                            callback_group=self._service_group)
         self.get_logger().info(
             f'sampling 5 load cells every {values["sample_period_s"]:g} s '
             f'({values["backend"]} backend, {values["rate_sps"]} SPS)')
@@ -154,7 +170,8 @@ class LoadCellDriver(QuietEvents, Node):
                           + values[f'{finger}.sim_offset_error_counts'])
                 self.ports[finger] = Hx711Emulator(
                     self._bus, finger, offset_counts=offset,
-                    scale_n_per_count=values[f'{finger}.scale_n_per_count'],
+                    scale_n_per_count=(values[f'{finger}.scale_n_per_count']
+                                       * values[f'{finger}.sim_scale_factor']),
                     calibration_gain=values[f'{finger}.gain'], rate_sps=values['rate_sps'],
                     spi_hz=values[f'{finger}.spi_hz'],
                     noise_counts=values['sim_noise_counts'],
@@ -276,8 +293,30 @@ class LoadCellDriver(QuietEvents, Node):
 
     def _no_tare(self, request, response):
         response.success = False
-        response.message = ('tare waits for samples in a coroutine, which this executor '
-                            '(events) cannot run; tare with the single or multi executor')
+        response.message = ('tare and calibrate_scale wait for samples in a coroutine, which '
+                            'this executor (events) cannot run; use the single or multi '
+                            'executor')
+        return response
+
+    async def _collect(self, finger, n):
+        """
+        Await ``n`` clean readings of ``finger`` (or the deadline).
+
+        :return: ``(counts, saturated, wait_s)``: the readings, the saturation codes seen
+            meanwhile, and the time allowed.
+        """
+        wait_s = 2.0 * n * self.values['sample_period_s'] + 1.0
+        kinds = self.cells[finger].fault_kinds
+        before = kinds['saturated_high'] + kinds['saturated_low']
+        future = Future(executor=self.executor)
+        self._tare[finger] = {'n': n, 'counts': [], 'future': future,
+                              'deadline': time.monotonic() + wait_s}
+        counts = await future
+        return counts, kinds['saturated_high'] + kinds['saturated_low'] - before, wait_s
+
+    def _busy(self, finger, response):
+        response.success = False
+        response.message = f'{finger}: a tare or calibration is already running'
         return response
 
     def _make_tare(self, finger):
@@ -285,15 +324,9 @@ class LoadCellDriver(QuietEvents, Node):
         # executor thread, and works in the single-threaded executor of the hand process.
         async def serve(request, response):
             if finger in self._tare:
-                response.success = False
-                response.message = f'{finger}: a tare is already running'
-                return response
+                return self._busy(finger, response)
             n = self.values['tare_samples']
-            wait_s = 2.0 * n * self.values['sample_period_s'] + 1.0
-            future = Future(executor=self.executor)
-            self._tare[finger] = {'n': n, 'counts': [], 'future': future,
-                                  'deadline': time.monotonic() + wait_s}
-            counts = await future
+            counts, _, wait_s = await self._collect(finger, n)
             if len(counts) < n:
                 response.success = False
                 response.message = (f'{finger}: only {len(counts)} of {n} clean samples in '
@@ -311,6 +344,53 @@ class LoadCellDriver(QuietEvents, Node):
                 response.message = f'{finger}: tare refused: {result.reason}'
             return response
         return serve
+
+    def _make_calibrate(self, finger):
+        async def serve(request, response):
+            if finger in self._tare:
+                return self._busy(finger, response)
+            response.success = False
+            v = self.values
+            try:
+                reference = reference_force_n(v['calibration.force_n'], v['calibration.mass_kg'])
+            except ParameterError as exc:
+                response.message = f'{finger}: no reference: {exc}'
+                return response
+            n = v['calibration.samples']
+            counts, saturated, _ = await self._collect(finger, n)
+            result = calibrate_scale(counts, self.cells[finger].calibration.offset_counts,
+                                     reference, n, v['calibration.max_spread'],
+                                     v['calibration.min_counts'], saturated)
+            if not result.ok:
+                response.message = f'{finger}: {result.message}'
+                self.get_logger().warning(f'calibrate_scale {response.message}')
+                return response
+            name = f'{finger}.scale_n_per_count'
+            outcome = self.set_parameters([Parameter(name, value=result.scale_n_per_count)])[0]
+            response.success = outcome.successful
+            response.message = (f'{finger}: {result.message}' if outcome.successful
+                                else f'{finger}: calibration refused: {outcome.reason}')
+            self.get_logger().info(f'calibrate_scale {response.message}')
+            return response
+        return serve
+
+    def _save_calibration(self, request, response):
+        path = self.values['calibration_file']
+        response.success = False
+        if not path:
+            response.message = 'calibration_file is not set; nothing saved'
+            return response
+        cells = {f: (self.values[f'{f}.offset_counts'], self.values[f'{f}.scale_n_per_count'])
+                 for f in FINGERS}
+        try:
+            write_fragment(path, fragment_text(self.get_fully_qualified_name(), cells))
+        except (OSError, ValueError) as exc:
+            response.message = f'cannot write {path}: {exc}'
+            return response
+        response.success = True
+        response.message = f'load-cell calibration of 5 cells written to {path}'
+        self.get_logger().info(response.message)
+        return response
 
     # -- diagnostics ------------------------------------------------------------------
 
@@ -344,6 +424,9 @@ class LoadCellDriver(QuietEvents, Node):
             'last_fault': fault_text,
             'last_fault_age_s': age,
             'faults_total': str(cell.fault_count),
+            'faults_by_kind': ', '.join(f'{k}={n}' for k, n in sorted(cell.fault_kinds.items()))
+                              or 'none',
+            'discarded_clock_stretched': str(cell.fault_kinds['clock_stretched']),
             'consecutive_faults': str(cell.consecutive_faults),
             'samples_total': str(cell.sample_count),
             'last_force_n': ('none' if self._last_force[finger] is None
