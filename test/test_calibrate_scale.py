@@ -10,9 +10,9 @@ the simulator's ``thumb.external_force_n``, set through its parameter service.
 from pathlib import Path
 
 import pytest
-import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
@@ -116,8 +116,8 @@ def set_sim(executor, client, **values):
     assert all(r.successful for r in results), results
 
 
-def test_calibrate_scale_over_dds_finds_the_scale_and_refuses(processes, bus, ros, tmp_path,
-                                                             rclpy_context):
+def test_calibrate_scale_over_dds_finds_the_scale_and_refuses(
+        processes, bus, ros, tmp_path, rclpy_context):
     node, executor = ros
     fragment = tmp_path / 'calibration' / 'hand.yaml'
     sim, driver = start_nodes(processes, bus, fragment)
