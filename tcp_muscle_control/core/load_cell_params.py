@@ -12,12 +12,21 @@ with the tare service and put it in the YAML.
 
 Default SPI wiring (placeholders, set them for the board): load cell i on
 ``/dev/spidev1.<i>`` at 1 MHz, away from the DAC on ``/dev/spidev0.0``.
+
+Default GPIO wiring (backend ``gpiod``): ``/dev/gpiochip0`` with the Raspberry Pi's BCM
+numbers as line offsets (:data:`GPIO_LINES`), pins clear of SPI0/SPI1, I2C1 and UART0; see
+``doc/load_cell_driver.md`` for a Jetson.
 """
 
 from tcp_muscle_control.core.params import (FINGERS, ParameterError, ParamSpec, per_finger,
                                             with_fingers)
 
 NODE_NAME = '/hand/load_cell_driver'
+BACKENDS = ('spidev', 'gpiod', 'sim', 'sim_gpiod')
+#: Default (PD_SCK, DOUT) line offsets per finger: Raspberry Pi BCM numbers on gpiochip0
+#: (header pins 29/31, 33/35, 11/13, 15/16, 18/22).
+GPIO_LINES = {'thumb': (5, 6), 'index': (13, 19), 'middle': (17, 27), 'ring': (22, 23),
+              'little': (24, 25)}
 GAINS = ('A128', 'A64', 'B32')
 DEFAULT_SCALE_N_PER_COUNT = 3.45e-6
 
@@ -31,9 +40,13 @@ def _i(name, default, description, lo, hi, read_only=False):
 
 
 LOAD_CELL_PARAMS = (
-    ParamSpec('backend', 'sim', 'Hardware backend: spidev (HX711s on /dev/spidevB.D) or sim '
-              '(byte-level HX711 emulators reading forces from the sim bus).',
-              choices=('spidev', 'sim'), read_only=True),
+    ParamSpec('backend', 'sim', 'Hardware backend: spidev (HX711s on /dev/spidevB.D), gpiod '
+              '(HX711s on two GPIO lines each, bit-banged through libgpiod v2), sim '
+              '(byte-level HX711 emulators behind the SPI protocol) or sim_gpiod (line-level '
+              'emulators behind the GPIO protocol), both reading forces from the sim bus.',
+              choices=BACKENDS, read_only=True),
+    ParamSpec('gpio_chip', '/dev/gpiochip0', 'gpiod backend: the GPIO chip device whose '
+              'lines the HX711s are on.', read_only=True),
     ParamSpec('sim_bus', 'tcp_muscle_sim', 'Name of the shared-memory sim bus (sim backend).',
               read_only=True),
     _f('sample_period_s', 0.2, 'Sampling period of all five load cells, s (paper: T = '
@@ -81,6 +94,10 @@ CELL_PARAMS = (
        read_only=True),
     _i('spi_hz', 1_000_000, 'SPI clock, Hz: one PD_SCK level per bit, so 20 kHz - 5 MHz '
        '(PD_SCK high 0.2-50 us).', 20_000, 5_000_000, read_only=True),
+    _i('pd_sck_line', 0, "gpiod backend: line offset of this HX711's PD_SCK (an output) "
+       'on gpio_chip.', 0, 1023, read_only=True),
+    _i('dout_line', 0, "gpiod backend: line offset of this HX711's DOUT (an input) on "
+       'gpio_chip.', 0, 1023, read_only=True),
     ParamSpec('gain', 'A128', 'HX711 input and gain: A128, A64 or B32 (the calibration '
               'holds for this one).', choices=GAINS, read_only=True),
     _f('offset_counts', 0.0, 'Tare offset: the signed reading at zero force, counts.',
@@ -98,7 +115,9 @@ CELL_PARAMS = (
 
 def cell_specs(finger):
     """Return the per-cell table for ``finger`` (``<finger>.<name>``; device = its index)."""
-    return per_finger(CELL_PARAMS, finger, {'spi_device': FINGERS.index(finger)})
+    pd_sck, dout = GPIO_LINES[finger]
+    return per_finger(CELL_PARAMS, finger, {'spi_device': FINGERS.index(finger),
+                                            'pd_sck_line': pd_sck, 'dout_line': dout})
 
 
 def all_specs():
@@ -128,6 +147,17 @@ def check_load_cell_values(values, context=''):
         raise ParameterError(f"{prefix}parameter 'data_ready_timeout_s': got "
                              f'{values["data_ready_timeout_s"]!r}, expected at most '
                              f'sample_period_s ({period:g} s)')
+    if values['backend'] == 'gpiod':
+        lines = {}
+        for finger in FINGERS:
+            for role in ('pd_sck_line', 'dout_line'):
+                name = f'{finger}.{role}'
+                line = values[name]
+                if line in lines:
+                    raise ParameterError(f'{prefix}parameters {lines[line]} and {name}: both '
+                                         f'are line {line}; every PD_SCK and DOUT needs its '
+                                         'own line')
+                lines[line] = name
     if values['backend'] == 'spidev':
         seen = {}
         for finger in FINGERS:

@@ -270,6 +270,14 @@ class Hx711:
         """Probe DOUT without clocking PD_SCK; return True when a conversion is ready."""
         return is_ready(self._xfer(PROBE))
 
+    def _clock_frame(self):
+        """Send the read's pulses; return what :meth:`_decode` needs (the MISO bytes)."""
+        return self._xfer(self._frame)
+
+    def _decode(self, raw):
+        """Return the 24-bit code of a read, or raise ProtocolBreak."""
+        return decode_frame(raw, self.gain)
+
     def read(self):
         """
         Clock out the ready conversion and select the configured gain for the next one.
@@ -282,13 +290,13 @@ class Hx711:
         :raises SpiFault: when the port fails.
         """
         made_at = self.pending_gain
-        miso = self._xfer(self._frame)
+        raw = self._clock_frame()
         # The pulses were sent whatever the frame holds, so the next conversion uses them.
         self.pending_gain = self.gain
         if made_at != self.gain:
             self.settle_until = max(self.settle_until,
                                     self.clock() + SETTLING_S[self.rate_sps])
-        code = decode_frame(miso, self.gain)
+        code = self._decode(raw)
         if code in (CODE_MAX, CODE_MIN):
             raise Saturated(code)
         settled = made_at == self.gain and self.clock() >= self.settle_until

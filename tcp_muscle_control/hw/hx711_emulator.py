@@ -193,3 +193,91 @@ class Hx711Emulator:
     def close(self) -> None:
         """Close the port."""
         self.closed = True
+
+
+class Hx711LineEmulator(Hx711Emulator):
+    """
+    The same emulated HX711 on two lines: :class:`~tcp_muscle_control.hw.hx711_gpio.
+    Hx711Lines` (``set_clock``, ``read_data``, ``now_s``), for the bit-banged driver.
+
+    Time is the injected clock plus :attr:`skew_s`, and the driver times its pulses with
+    :meth:`now_s`, so a pre-emption can be injected exactly: :meth:`stretch` makes the
+    high phase of a given pulse of the next read last ``extra_s`` longer, as if the process
+    had been descheduled between the two edges. The chip then behaves as the real one:
+    past 60 us high it powers down, DOUT reads high, and the falling edge powers it up
+    again (A x128, conversions restart, nothing ready until the next one ends).
+
+    A read ends (the pulse count selects the next gain) when the next conversion finishes,
+    as on the chip, which counts pulses until then.
+
+    The emulator's own work inside each call is taken out of the emulated time (a real line
+    access is an ioctl of a microsecond or two), so only the driver's own delays, and real
+    pre-emptions of its process, lengthen a measured high phase.
+
+    :param bus: the :class:`~tcp_muscle_control.hw.sim_bus.SimBus`.
+    :param finger: finger name or index.
+    :param clock: monotonic time source, s.
+    :param kwargs: the calibration and noise arguments of :class:`Hx711Emulator`.
+    """
+
+    def __init__(self, bus, finger, clock=time.monotonic, **kwargs):
+        self._base_clock = clock
+        self.skew_s = 0.0
+        self._stretches = {}
+        self._rise_s = None
+        super().__init__(bus, finger, clock=self.now_s, **kwargs)
+
+    def now_s(self):
+        """Return the emulated time, s."""
+        return self._base_clock() + self.skew_s
+
+    def stretch(self, pulse, extra_s):
+        """Hold PD_SCK high ``extra_s`` longer at pulse ``pulse`` (1..27) of the next read."""
+        self._stretches[int(pulse)] = float(extra_s)
+
+    def _check_open(self):
+        if self.closed:
+            raise OSError(f'emulated HX711 {FINGERS[self.finger]}: lines are released')
+
+    def _settle_read(self):
+        # The chip takes the pulse count when its next conversion ends.
+        if self.pulses > 24 and self.level == 0 and self.latest_index() > self._reading:
+            self._finish_read()
+
+    def set_clock(self, high: bool) -> None:
+        """Drive PD_SCK."""
+        start = self._base_clock()
+        try:
+            self._set_clock(bool(high))
+        finally:
+            self.skew_s -= self._base_clock() - start
+
+    def _set_clock(self, high):
+        self._check_open()
+        if high == bool(self.level):
+            return
+        fault = self.bus.adc_fault(self.finger)[0]
+        if high:
+            self._settle_read()
+            self._rising(fault)
+            self.level = 1
+            self._rise_s = self.now_s()
+            if self.pulses in self._stretches and self.powered:
+                self.skew_s += self._stretches.pop(self.pulses)
+            return
+        if self.powered and self.now_s() - self._rise_s > _POWER_DOWN_S:
+            self.powered = False
+            self.power_downs += 1
+        self.level = 0
+        if not self.powered:
+            self._power_up()
+
+    def read_data(self) -> int:
+        """Return DOUT as it is now."""
+        start = self._base_clock()
+        try:
+            self._check_open()
+            self._settle_read()
+            return self._dout(self.bus.adc_fault(self.finger)[0])
+        finally:
+            self.skew_s -= self._base_clock() - start

@@ -56,6 +56,7 @@ from tcp_muscle_control.core.load_cell_params import all_specs, check_load_cell_
 from tcp_muscle_control.core.params import FINGERS, ParameterError
 from tcp_muscle_control.hw.hx711 import (Calibration, CellPoller, Hx711, Hx711Fault,
                                          LoadCell, SpiFault)
+from tcp_muscle_control.hw.hx711_gpio import GpiodLines, GpioError, Hx711Gpio
 from tcp_muscle_control.hw.spi import open_spidev, SpiError
 from tcp_muscle_control.nodes.common import declare_parameters, ParamGuard, QuietEvents, run
 
@@ -67,13 +68,19 @@ RETRY_PERIOD_S = 0.001
 
 
 class _DeadPort:
-    """Port of a load cell whose device could not be opened: every transfer fails."""
+    """Port or lines of a load cell whose device could not be opened: every access fails."""
 
     def __init__(self, reason):
         self.reason = reason
+        self.now_s = time.monotonic
 
     def xfer(self, data):
         raise SpiError(self.reason)
+
+    def set_clock(self, high):
+        raise SpiError(self.reason)
+
+    read_data = xfer
 
     def close(self):
         pass
@@ -104,9 +111,14 @@ class LoadCellDriver(QuietEvents, Node):
         self.hardware_ids = {}
         self._open_backend(values)
         self.cells = {}
+        gpio = values['backend'] in ('gpiod', 'sim_gpiod')
         for finger in FINGERS:
-            chip = Hx711(self.ports[finger], gain=values[f'{finger}.gain'],
-                         rate_sps=values['rate_sps'], spi_hz=values[f'{finger}.spi_hz'])
+            if gpio:
+                chip = Hx711Gpio(self.ports[finger], gain=values[f'{finger}.gain'],
+                                 rate_sps=values['rate_sps'])
+            else:
+                chip = Hx711(self.ports[finger], gain=values[f'{finger}.gain'],
+                             rate_sps=values['rate_sps'], spi_hz=values[f'{finger}.spi_hz'])
             try:
                 chip.reset()
             except Hx711Fault as exc:
@@ -158,8 +170,9 @@ class LoadCellDriver(QuietEvents, Node):
     # -- set-up -----------------------------------------------------------------------
 
     def _open_backend(self, values):
-        if values['backend'] == 'sim':
-            from tcp_muscle_control.hw.hx711_emulator import Hx711Emulator
+        if values['backend'] in ('sim', 'sim_gpiod'):
+            from tcp_muscle_control.hw.hx711_emulator import Hx711Emulator, Hx711LineEmulator
+            emulator = Hx711LineEmulator if values['backend'] == 'sim_gpiod' else Hx711Emulator
             from tcp_muscle_control.hw.sim_bus import SimBus
             from tcp_muscle_control.hw.stamp_ring import StampRing
             self._bus = SimBus(values['sim_bus'])
@@ -168,15 +181,29 @@ class LoadCellDriver(QuietEvents, Node):
             for i, finger in enumerate(FINGERS):
                 offset = (values[f'{finger}.offset_counts']
                           + values[f'{finger}.sim_offset_error_counts'])
-                self.ports[finger] = Hx711Emulator(
+                self.ports[finger] = emulator(
                     self._bus, finger, offset_counts=offset,
                     scale_n_per_count=(values[f'{finger}.scale_n_per_count']
                                        * values[f'{finger}.sim_scale_factor']),
                     calibration_gain=values[f'{finger}.gain'], rate_sps=values['rate_sps'],
-                    spi_hz=values[f'{finger}.spi_hz'],
+                    **({} if emulator is Hx711LineEmulator else {
+                        'spi_hz': values[f'{finger}.spi_hz']}),
                     noise_counts=values['sim_noise_counts'],
                     rng=np.random.default_rng([values['sim_seed'], i]), stamps=self._stamps)
-                self.hardware_ids[finger] = f'hx711 sim:{values["sim_bus"]}/{finger}'
+                self.hardware_ids[finger] = (f'hx711 {values["backend"]}:{values["sim_bus"]}/'
+                                             f'{finger}')
+            return
+        if values['backend'] == 'gpiod':
+            for finger in FINGERS:
+                chip, pd_sck, dout = (values['gpio_chip'], values[f'{finger}.pd_sck_line'],
+                                      values[f'{finger}.dout_line'])
+                self.hardware_ids[finger] = f'hx711 {chip} PD_SCK {pd_sck} DOUT {dout}'
+                try:
+                    self.ports[finger] = GpiodLines(chip, pd_sck, dout,
+                                                    consumer=f'hx711 {finger}')
+                except GpioError as exc:
+                    self.get_logger().error(f'{finger}: {exc}')
+                    self.ports[finger] = _DeadPort(str(exc))
             return
         for finger in FINGERS:
             bus, dev = values[f'{finger}.spi_bus'], values[f'{finger}.spi_device']
@@ -477,7 +504,7 @@ class LoadCellDriver(QuietEvents, Node):
         for port in self.ports.values():
             try:
                 port.close()
-            except SpiError:
+            except OSError:
                 pass
         if self._bus is not None:
             self._bus.close()
