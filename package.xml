@@ -5,7 +5,8 @@
   <version>0.1.0</version>
   <description>
     Force control of twisted-and-coiled polymer (TCP) artificial muscles in the five fingers of
-    the HBS 2.0 humanoid hand: HX711 load-cell and TLV5628 DAC drivers over spidev, open-loop,
+    the HBS 2.0 humanoid hand: HX711 load-cell drivers over spidev or GPIO lines (libgpiod), TLV5628 DAC (spidev) and
+    PCA9685 PWM (I2C) muscle drivers, open-loop,
     P, feedforward-P, PI and Takagi-Sugeno-Kang fuzzy force controllers, a muscle simulator
     behind byte-level chip emulators, bag record/replay/regression tools and a TSK tuner.
   </description>
@@ -24,6 +25,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-spidev</exec_depend>
+  <exec_depend>python3-smbus2-pip</exec_depend>
+  <exec_depend>python3-gpiod-pip</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-psutil</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
