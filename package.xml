@@ -5,10 +5,10 @@
   <version>0.1.0</version>
   <description>
     Force control of twisted-and-coiled polymer (TCP) artificial muscles in the five fingers of
-    the HBS 2.0 humanoid hand: HX711 load-cell drivers over spidev or GPIO lines (libgpiod), TLV5628 DAC (spidev) and
-    PCA9685 PWM (I2C) muscle drivers, open-loop,
-    P, feedforward-P, PI and Takagi-Sugeno-Kang fuzzy force controllers, a muscle simulator
-    behind byte-level chip emulators, bag record/replay/regression tools and a TSK tuner.
+    the HBS 2.0 humanoid hand: HX711 load-cell driver over spidev or GPIO lines (libgpiod),
+    TLV5628 DAC (spidev) and PCA9685 PWM (I2C) muscle drivers, open-loop, P, feedforward-P, PI
+    and Takagi-Sugeno-Kang fuzzy force controllers, a muscle simulator behind chip emulators,
+    bag record/replay/regression tools and a TSK tuner.
   </description>
   <maintainer email="maintainers@tcp-muscle-control.invalid">tcp_muscle_control maintainers</maintainer>
   <license>Apache-2.0</license>
