@@ -9,10 +9,12 @@ from tcp_muscle_control.core.dac_params import DAC_PARAMS, FINGER_DAC_PARAMS
 from tcp_muscle_control.core.load_cell_params import CELL_PARAMS, LOAD_CELL_PARAMS
 from tcp_muscle_control.core.muscle_sim_params import MUSCLE_SIM_PARAMS
 from tcp_muscle_control.core.params import CONTROLLER_PARAMS, MODEL_PARAMS
+from tcp_muscle_control.core.pwm_params import FINGER_PWM_PARAMS, PWM_PARAMS
 
 PAGES = [
     ('doc/force_controller.md', CONTROLLER_PARAMS),
     ('doc/dac_driver.md', DAC_PARAMS + FINGER_DAC_PARAMS),
+    ('doc/pwm_driver.md', PWM_PARAMS + FINGER_PWM_PARAMS),
     ('doc/load_cell_driver.md', LOAD_CELL_PARAMS + CELL_PARAMS),
     ('doc/simulation.md', MUSCLE_SIM_PARAMS + MODEL_PARAMS),
 ]

@@ -14,7 +14,7 @@ Default SPI wiring (placeholders, set them for the board): load cell i on
 ``/dev/spidev1.<i>`` at 1 MHz, away from the DAC on ``/dev/spidev0.0``.
 
 Default GPIO wiring (backend ``gpiod``): ``/dev/gpiochip0`` with the Raspberry Pi's BCM
-numbers as line offsets (:data:`GPIO_LINES`), pins clear of SPI0/SPI1, I2C1 and UART0; see
+numbers as line offsets (:data:`GPIO_LINES`), pins clear of SPI0, SPI1, I2C1 and UART0; see
 ``doc/load_cell_driver.md`` for a Jetson.
 """
 
@@ -24,9 +24,9 @@ from tcp_muscle_control.core.params import (FINGERS, ParameterError, ParamSpec, 
 NODE_NAME = '/hand/load_cell_driver'
 BACKENDS = ('spidev', 'gpiod', 'sim', 'sim_gpiod')
 #: Default (PD_SCK, DOUT) line offsets per finger: Raspberry Pi BCM numbers on gpiochip0
-#: (header pins 29/31, 33/35, 11/13, 15/16, 18/22).
-GPIO_LINES = {'thumb': (5, 6), 'index': (13, 19), 'middle': (17, 27), 'ring': (22, 23),
-              'little': (24, 25)}
+#: (header pins 29/31, 32/33, 15/16, 18/22, 37/13), clear of SPI0, SPI1, I2C and UART.
+GPIO_LINES = {'thumb': (5, 6), 'index': (12, 13), 'middle': (22, 23), 'ring': (24, 25),
+              'little': (26, 27)}
 GAINS = ('A128', 'A64', 'B32')
 DEFAULT_SCALE_N_PER_COUNT = 3.45e-6
 

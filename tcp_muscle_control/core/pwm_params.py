@@ -15,8 +15,8 @@ Defaults and why:
   switch cleanly (a few microseconds per edge is about 0.1 % of the period).
 * ``supply_v`` 12 V: the muscle rail of the sim (``muscle_sim`` ``supply_v``). The full-scale
   V**2 is ``supply_v**2`` = 144 V**2 in 4096 steps of 0.035 V**2.
-* ``i2c_address`` 0x40 (A0-A5 open), bus 1 (the 40-pin header's I2C on a Raspberry Pi and on
-  a Jetson Orin/Xavier developer kit).
+* ``i2c_address`` 0x40 (A0-A5 open), bus 1 (the 40-pin header's I2C on a Raspberry Pi; a
+  Jetson's header pins 3/5 are another bus number, see ``doc/pwm_driver.md``).
 """
 
 from dataclasses import dataclass

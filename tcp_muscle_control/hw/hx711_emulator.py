@@ -1,5 +1,6 @@
 """
-A byte-level HX711 emulator that implements the SPI port the driver talks to.
+A byte-level HX711 emulator that implements the SPI port the driver talks to, and the same
+chip behind two GPIO lines (:class:`Hx711LineEmulator`).
 
 It is written from the datasheet, not from the driver's framing code: it walks the MOSI bits
 of every transfer as PD_SCK levels (one bit = one SCLK period), counts rising edges, shifts
@@ -197,8 +198,10 @@ class Hx711Emulator:
 
 class Hx711LineEmulator(Hx711Emulator):
     """
-    The same emulated HX711 on two lines: :class:`~tcp_muscle_control.hw.hx711_gpio.
-    Hx711Lines` (``set_clock``, ``read_data``, ``now_s``), for the bit-banged driver.
+    The same emulated HX711 behind two lines, for the bit-banged driver.
+
+    It implements :class:`~tcp_muscle_control.hw.hx711_gpio.Hx711Lines` (``set_clock``,
+    ``read_data``, ``now_s``).
 
     Time is the injected clock plus :attr:`skew_s`, and the driver times its pulses with
     :meth:`now_s`, so a pre-emption can be injected exactly: :meth:`stretch` makes the
