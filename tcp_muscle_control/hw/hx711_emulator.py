@@ -1,6 +1,8 @@
 """
-A byte-level HX711 emulator that implements the SPI port the driver talks to, and the same
-chip behind two GPIO lines (:class:`Hx711LineEmulator`).
+HX711 emulators: behind the SPI port the driver talks to, and behind two GPIO lines.
+
+:class:`Hx711Emulator` is byte-level (an SPI port); :class:`Hx711LineEmulator` is the same
+chip driven line by line, for the bit-banged GPIO backend.
 
 It is written from the datasheet, not from the driver's framing code: it walks the MOSI bits
 of every transfer as PD_SCK levels (one bit = one SCLK period), counts rising edges, shifts
