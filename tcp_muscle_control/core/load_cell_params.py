@@ -19,9 +19,9 @@ numbers as line offsets (:data:`GPIO_LINES`), pins clear of SPI0, SPI1, I2C1 and
 """
 
 from tcp_muscle_control.core.params import (FINGERS, ParameterError, ParamSpec, per_finger,
-                                            with_fingers)
+                                            SIM_BUS_PARAM, with_fingers)
 
-NODE_NAME = '/hand/load_cell_driver'
+NODE_NAME = '/hand/load_cell_driver'  # in the default namespace
 BACKENDS = ('spidev', 'gpiod', 'sim', 'sim_gpiod')
 #: Default (PD_SCK, DOUT) line offsets per finger: Raspberry Pi BCM numbers on gpiochip0
 #: (header pins 29/31, 32/33, 15/16, 18/22, 37/13), clear of SPI0, SPI1, I2C and UART.
@@ -47,8 +47,10 @@ LOAD_CELL_PARAMS = (
               choices=BACKENDS, read_only=True),
     ParamSpec('gpio_chip', '/dev/gpiochip0', 'gpiod backend: the GPIO chip device whose '
               'lines the HX711s are on.', read_only=True),
-    ParamSpec('sim_bus', 'tcp_muscle_sim', 'Name of the shared-memory sim bus (sim backend).',
-              read_only=True),
+    SIM_BUS_PARAM,
+    ParamSpec('frame_prefix', '', 'Prefix of every header.frame_id (<frame_prefix><finger>'
+              '_load_cell), so the frames of two hands differ, as the frame_prefix of '
+              'robot_state_publisher does (e.g. left_).', read_only=True),
     _f('sample_period_s', 0.2, 'Sampling period of all five load cells, s (paper: T = '
        '0.2 s); at least one conversion period (1 / rate_sps).', 0.0125, 10.0),
     _i('rate_sps', 10, 'HX711 output data rate as the RATE pin is wired: 10 or 80 SPS.', 10,

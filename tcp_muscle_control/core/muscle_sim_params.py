@@ -15,7 +15,8 @@ import dataclasses
 from tcp_muscle_control.core.dac_params import FINGER_DAC_PARAMS
 from tcp_muscle_control.core.model import PAPER_DISTURBANCE_N, PAPER_NOISE_N
 from tcp_muscle_control.core.params import (check_own_per_finger, FINGERS, MODEL_PARAMS,
-                                            ParameterError, ParamSpec, spec_table)
+                                            ParameterError, ParamSpec, SIM_BUS_PARAM,
+                                            spec_table)
 
 NODE_NAME = '/hand/muscle_sim'
 _DAC = spec_table(FINGER_DAC_PARAMS)
@@ -26,8 +27,7 @@ def _f(name, default, description, lo=None, hi=None, positive=False, read_only=F
 
 
 MUSCLE_SIM_PARAMS = (
-    ParamSpec('sim_bus', 'tcp_muscle_sim', 'Name of the shared-memory sim bus.',
-              read_only=True),
+    SIM_BUS_PARAM,
     ParamSpec('muscle_driver', 'dac', 'Which emulated driver the muscles are wired to: dac '
               '(TLV5628 voltages through the amplifiers) or pwm (PCA9685 duties: the muscle '
               'sees duty * supply_v**2).', choices=('dac', 'pwm'), read_only=True),

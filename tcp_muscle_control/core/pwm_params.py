@@ -24,8 +24,8 @@ from dataclasses import dataclass
 from tcp_muscle_control.core.dac_params import (DAC_PARAMS, FINGER_DAC_PARAMS, finger_guard,
                                                 FingerDac)
 from tcp_muscle_control.core.params import (check_own_per_finger, FINGERS, node_values,
-                                            ParameterError, ParamSpec, per_finger, spec_table,
-                                            with_fingers)
+                                            ParameterError, ParamSpec, per_finger,
+                                            SIM_BUS_PARAM, spec_table, with_fingers)
 from tcp_muscle_control.hw.pca9685 import (ADDRESS_RANGE, CHANNELS, FREQ_RANGE_HZ,
                                            PwmOutput)
 
@@ -41,8 +41,7 @@ PWM_PARAMS = (
     ParamSpec('backend', 'sim', 'Hardware backend: i2c (a PCA9685 on /dev/i2c-<i2c_bus> '
               'through smbus2) or sim (the register-level PCA9685 emulator writing to the sim '
               'bus).', choices=('i2c', 'sim'), read_only=True),
-    ParamSpec('sim_bus', 'tcp_muscle_sim', 'Name of the shared-memory sim bus (sim backend).',
-              read_only=True),
+    SIM_BUS_PARAM,
     ParamSpec('i2c_bus', 1, 'I2C bus number N of /dev/i2c-N.', 0, 255, read_only=True),
     ParamSpec('i2c_address', 0x40, "The PCA9685's 7-bit I2C address, 0x40-0x7F (64-127; "
               'A0-A5 strapping).', ADDRESS_RANGE[0], ADDRESS_RANGE[1], read_only=True),

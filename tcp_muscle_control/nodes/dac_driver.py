@@ -1,5 +1,5 @@
 """
-The TLV5628 DAC / amplifier driver node: ``/hand/dac_driver``.
+The TLV5628 DAC / amplifier driver node: ``<ns>/dac_driver`` (``<ns>`` default ``/hand``).
 
 The TLV5628 side of the shared muscle-driver shell (:class:`~tcp_muscle_control.nodes.
 muscle_driver.MuscleDriverNode`, over :class:`~tcp_muscle_control.core.dac_supervisor.
@@ -21,6 +21,9 @@ Topics and services (``<finger>`` in thumb, index, middle, ring, little):
 Run it::
 
     dac_driver --ros-args --params-file config/hbs2_hand.yaml
+    dac_driver --ros-args -r __ns:=/left_hand --params-file config/hbs2_hand.yaml
+
+The sim backend's bus defaults to the namespace's own (``core.names.default_sim_bus``).
 """
 
 from tcp_muscle_control.core import dac_params
@@ -82,7 +85,7 @@ def open_backend(values):
 
 class DacDriverNode(MuscleDriverNode):
     """
-    ``/hand/dac_driver``: V**2 commands in, DAC codes out, safely.
+    ``<ns>/dac_driver``: V**2 commands in, DAC codes out, safely.
 
     :param kwargs: passed to ``Node`` (``context``, ``parameter_overrides``, ``cli_args``).
     :raises ParameterError: on a bad parameter, naming it and its range.

@@ -8,8 +8,9 @@ subclass names its node, its parameter tables and its chip (:meth:`open_backend`
 shell opens the chip, puts it in its safe state before anything else, and again in
 ``destroy_node()``, which ``main()`` reaches on SIGINT and SIGTERM alike.
 
-Topics and services, relative to the node's namespace (the hand's, ``/hand`` by default;
-``<finger>`` in thumb, index, middle, ring, little):
+Topics and services, all relative to the node's namespace ``<ns>`` (the hand's, ``/hand`` by
+default; ``<finger>`` in thumb, index, middle, ring, little); the sim backend's bus defaults
+to the namespace's own (``core.names.default_sim_bus``):
 
 * subscribes ``<finger>/voltage_squared`` (std_msgs/Float64, V**2, reliable, 10);
 * publishes ``<finger>/applied_voltage_squared`` (std_msgs/Float64, V**2) once per write to
@@ -40,7 +41,8 @@ from std_srvs.srv import SetBool
 from tcp_muscle_control.core.dac_supervisor import DacSupervisor
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.nodes.common import (COMMAND_QOS, declare_parameters, LATCHED_QOS,
-                                             locked, ParamGuard, QuietEvents)
+                                             locked, ParamGuard, QuietEvents, resolve_sim_bus,
+                                             sim_bus_default)
 
 
 @dataclass(frozen=True)
@@ -113,7 +115,7 @@ class MuscleDriverNode(QuietEvents, Node):
         # The hand's direct path calls direct_command from the controllers' callbacks.
         self._lock = threading.RLock()
         specs = chip.params.all_specs()
-        values = declare_parameters(self, specs)
+        values = resolve_sim_bus(self, declare_parameters(self, specs, sim_bus_default(self)))
         chip.params.check_values(values, self.get_fully_qualified_name())
         self.config = chip.params.build_config(values)
         self.device, self.emulator, self.bus = chip.open_backend(values)
@@ -155,7 +157,7 @@ class MuscleDriverNode(QuietEvents, Node):
                 Float64, f'{finger}/voltage_squared',
                 lambda msg, f=finger: self._on_topic_command(f, msg), COMMAND_QOS)
         self.create_subscription(Bool, 'estop', self._on_estop, LATCHED_QOS)
-        self.create_service(SetBool, 'estop', self._on_estop_service)
+        self._estop_srv = self.create_service(SetBool, 'estop', self._on_estop_service)
         self.create_timer(values['watchdog_period_s'], self._on_tick)
         self.create_timer(values['diagnostics_period_s'], self._publish_diagnostics)
 
@@ -293,11 +295,11 @@ class MuscleDriverNode(QuietEvents, Node):
             # The echo of what this node published after a service call.
             self._own_estop.popleft()
             return
-        self.set_estop(bool(msg.data), 'topic estop')
+        self.set_estop(bool(msg.data), f'topic {self._estop_pub.topic_name}')
 
     def _on_estop_service(self, request, response):
         latched = bool(request.data)
-        self.set_estop(latched, 'service estop')
+        self.set_estop(latched, f'service {self._estop_srv.service_name}')
         # Tell every other node (the controllers) too, and late joiners.
         self._own_estop.append(latched)
         self._estop_pub.publish(Bool(data=latched))
@@ -319,14 +321,14 @@ class MuscleDriverNode(QuietEvents, Node):
         statuses = []
         for st in sup.status(now):
             statuses.append(DiagnosticStatus(
-                level=bytes([st.level]), name=f'{self.CHIP.node_name}: {st.finger}',
+                level=bytes([st.level]), name=f'{self.get_fully_qualified_name()}: {st.finger}',
                 message=st.message,
                 hardware_id=f'{self.CHIP.hardware_id}/{self.channel_label(st.channel)}',
                 values=[KeyValue(key=k, value=v) for k, v in st.values.items()]))
         worst = max((s.level[0] for s in statuses), default=0)
         v = self._guard.values
         statuses.insert(0, DiagnosticStatus(
-            level=bytes([worst]), name=self.CHIP.node_name,
+            level=bytes([worst]), name=self.get_fully_qualified_name(),
             message='e-stop latched' if sup.estop else ('ok' if worst == 0 else
                                                         'see the finger entries'),
             hardware_id=self.CHIP.hardware_id,
