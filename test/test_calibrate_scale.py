@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
+# A test node and its executor.
+from test_dac_driver import ros  # noqa: F401
 import yaml
 
 from conftest import CONFIG, spin_until
@@ -72,16 +72,6 @@ def bus(domain_id):
         yield handle
 
 
-@pytest.fixture
-def ros(rclpy_context):
-    node = rclpy.create_node('calibration_test', context=rclpy_context)
-    executor = SingleThreadedExecutor(context=rclpy_context)
-    executor.add_node(node)
-    yield node, executor
-    executor.shutdown()
-    node.destroy_node()
-
-
 def start_nodes(processes, bus, fragment):
     extra = processes.log_dir / 'calibration_params.yaml'
     extra.write_text(yaml.safe_dump({
@@ -117,7 +107,7 @@ def set_sim(executor, client, **values):
 
 
 def test_calibrate_scale_over_dds_finds_the_scale_and_refuses(
-        processes, bus, ros, tmp_path, rclpy_context):
+        processes, bus, ros, tmp_path, rclpy_context):  # noqa: F811
     node, executor = ros
     fragment = tmp_path / 'calibration' / 'hand.yaml'
     sim, driver = start_nodes(processes, bus, fragment)

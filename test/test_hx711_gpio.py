@@ -11,6 +11,8 @@ import time
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+# Emulated time that stands still unless the test (or a sleep) moves it.
+from test_hx711 import FakeClock
 
 from conftest import spin_until
 from tcp_muscle_control.core.load_cell_params import all_specs, check_load_cell_values
@@ -27,23 +29,10 @@ SCALE = 3.45e-6
 OFFSET = 1000.0
 
 
-class Clock:
-    """Emulated time: stands still unless the test (or a sleep) moves it."""
-
-    def __init__(self):
-        self.t = 50.0
-
-    def __call__(self):
-        return self.t
-
-    def sleep(self, s):
-        self.t += s
-
-
 @pytest.fixture
 def rig():
     with SimBus.for_test('hx711gpio') as bus:
-        clock = Clock()
+        clock = FakeClock()
         emu = Hx711LineEmulator(bus, 'index', offset_counts=OFFSET, scale_n_per_count=SCALE,
                                 rate_sps=80, clock=clock)
         chip = Hx711Gpio(emu, rate_sps=80, sleep=clock.sleep)

@@ -21,7 +21,7 @@ from tcp_muscle_control.core.params import ParameterError
 from tcp_muscle_control.core.pwm_params import build_config, PWM_NODE_NAME, pwm_values
 from tcp_muscle_control.hw.pca9685 import CHANNELS, COUNTS, prescale_for
 from tcp_muscle_control.hw.sim_bus import SimBus
-from tcp_muscle_control.nodes.hand import Hand
+from tcp_muscle_control.nodes.hand import Hand, parse_args
 from tcp_muscle_control.nodes.pwm_driver import PwmDriverNode
 
 MODULE = 'tcp_muscle_control.nodes.pwm_driver'
@@ -156,3 +156,10 @@ def test_hand_with_the_pwm_driver_drives_the_simulated_muscle(rclpy_context, dom
             executor.shutdown()
             hand.shutdown()
         assert bus.pwm_duties() == [0.0] * CHANNELS
+
+
+def test_hand_option_chooses_the_muscle_driver():
+    assert parse_args([])[0].muscle_driver == 'dac'
+    assert parse_args(['--muscle-driver', 'pwm'])[0].muscle_driver == 'pwm'
+    with pytest.raises(SystemExit):
+        parse_args(['--muscle-driver', 'relay'])
