@@ -165,5 +165,8 @@ def test_calibrate_scale_over_dds_finds_the_scale_and_refuses(
             assert loaded.cells['thumb'].calibration.scale_n_per_count == scale
             assert loaded.cells['thumb'].calibration.offset_counts == (
                 cells['thumb']['offset_counts'])
+            # Without a calibration_file there is nowhere to save: refused, with the reason.
+            refused = loaded._save_calibration(Trigger.Request(), Trigger.Response())
+            assert not refused.success and 'calibration_file' in refused.message
         finally:
             loaded.destroy_node()

@@ -439,7 +439,8 @@ def finger_config_from(overlay, finger):
 def test_stale_measurement_zeroes_the_finger_and_recovers(processes, bus, probe, tmp_path):
     chain, hw = start(processes, bus, probe, tmp_path)
     probe.send_setpoint('index', SETPOINT_N)
-    regulating(probe, hw, 'index')
+    # A start-up gap on a loaded machine (discovery) may already have counted one.
+    before = int(values_of(regulating(probe, hw, 'index'))['stale_events'])
 
     # The ADC side dies without a word: no sample reaches the controller any more.
     chain.load_cells.kill()
@@ -463,7 +464,9 @@ def test_stale_measurement_zeroes_the_finger_and_recovers(processes, bus, probe,
     # A new ADC driver: samples resume and the kept setpoint is regulated again.
     chain.start_load_cells()
     st = regulating(probe, hw, 'index', 30.0)
-    assert values_of(st)['stale'] == 'false' and values_of(st)['stale_events'] == '1'
+    # The kill made exactly one stale event, and it is over.
+    assert values_of(st)['stale'] == 'false'
+    assert values_of(st)['stale_events'] == str(before + 1)
 
 
 @pytest.mark.timeout(120)

@@ -185,7 +185,11 @@ def test_hand_guard_and_estop_then_sigterm(processes, bus, probe, tmp_path):
     probe.watch = None
     for finger in FINGERS:
         st = probe.wait_status(f'/hand/{finger}/force_controller', lambda s: True)
-        assert st.message == 'idle: no setpoint', (finger, st.message)
+        # Released and idle: the e-stop dropped the setpoint. The message is the idle one
+        # unless a sample gap on a loaded machine (WARN 'samples missed') outranks it.
+        v = values_of(st)
+        assert v['estop'] == 'false' and v['setpoint_n'] == 'none', (finger, st.message, v)
+        assert st.message in ('idle: no setpoint', 'samples missed'), (finger, st.message)
     send_joint_setpoints(probe, setpoints)
     all_driven(probe, hw)
 

@@ -165,6 +165,7 @@ def test_driver_on_the_line_emulators_publishes_and_counts_a_stretch(rclpy_conte
             status = node._cell_status('thumb', time.monotonic(), 1.0)
             values = {kv.key: kv.value for kv in status.values}
             assert int(values['discarded_clock_stretched']) >= 1
+            assert float(values['longest_pd_sck_high_us']) >= 300.0
             assert 'clock_stretched' in values['faults_by_kind']
             count = len(sent)
             assert spin_until(executor, lambda: len(sent) > count + 2, 20.0)

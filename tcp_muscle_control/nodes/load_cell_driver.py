@@ -460,6 +460,8 @@ class LoadCellDriver(QuietEvents, Node):
             'faults_by_kind': ', '.join(f'{k}={n}' for k, n in sorted(cell.fault_kinds.items()))
                               or 'none',
             'discarded_clock_stretched': str(cell.fault_kinds['clock_stretched']),
+            'longest_pd_sck_high_us': (f'{cell.chip.longest_high_s * 1e6:.1f}'
+                                       if hasattr(cell.chip, 'longest_high_s') else 'n/a'),
             'consecutive_faults': str(cell.consecutive_faults),
             'samples_total': str(cell.sample_count),
             'last_force_n': ('none' if self._last_force[finger] is None
