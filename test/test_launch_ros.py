@@ -132,3 +132,20 @@ def test_the_hand_config_is_the_default_params_file(share_prefix, started):
         files = param_files(node)
         assert files[0] == str(share_prefix / 'share' / 'tcp_muscle_control' / 'config'
                                / CONFIG.name)
+
+
+def test_muscle_driver_pwm_starts_the_pwm_driver_instead(share_prefix, started):
+    evaluate(LaunchDescription([include(muscle_driver='pwm', namespace='left_hand')]))
+    by_name = {n.node_name: n for n in started}
+    assert '/left_hand/pwm_driver' in by_name and '/left_hand/dac_driver' not in by_name
+    driver = by_name['/left_hand/pwm_driver']
+    values = ParamFile(param_files(driver)).node_params(driver.node_name)
+    sim = by_name['/left_hand/muscle_sim']
+    assert ParamFile(param_files(sim)).node_params(sim.node_name)['muscle_driver'] == 'pwm'
+    assert values['backend'] == 'sim'
+
+
+def test_backend_spidev_means_i2c_for_the_pwm_driver(share_prefix, started):
+    evaluate(LaunchDescription([include(muscle_driver='pwm', backend='spidev')]))
+    driver = {n.node_name: n for n in started}['/hand/pwm_driver']
+    assert ParamFile(param_files(driver)).node_params(driver.node_name)['backend'] == 'i2c'
