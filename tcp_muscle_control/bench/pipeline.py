@@ -298,7 +298,8 @@ class _StateProbe:
                                       self._on_status, STATUS_SUB_QOS)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
-        # Set by the first force_states message: discovery is done.
+        # Set by the first message of either topic (force_status is transient-local, so it
+        # comes at discovery even when force_states is off): discovery is done.
         self.heard = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -316,6 +317,7 @@ class _StateProbe:
             self.delays_ms.append((now_ns - stamp_ns) * 1e-6)
 
     def _on_status(self, msg):
+        self.heard.set()
         if self.counting:
             self.status_count += 1
 
@@ -401,7 +403,7 @@ def run_case(case, settings, profile_path=None):
         problem = _wait_live(bus, finger_idx, channels, procs, settings.start_timeout_s)
         if problem is None and probe is not None and not probe.heard.wait(
                 settings.start_timeout_s):
-            problem = 'the planner probe heard no force_states within the start timeout'
+            problem = 'the planner probe heard no state topic within the start timeout'
         if problem:
             row['error'] = problem
             return row
