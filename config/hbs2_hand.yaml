@@ -13,7 +13,7 @@
 # Shared by the five force controllers: section 5's classical gains (Fig. 7 and 8).
 /hand/*/force_controller:
   ros__parameters:
-    controller: tsk            # open_loop | p | fp | pi | tsk
+    controller: tsk            # open_loop | p | fp | pi | tsk | mpc
     max_force_n: 0.2           # largest setpoint accepted, N
     output_limit_v: 12.0       # ceiling of the open_loop, p, fp and pi laws, V
     anti_windup: none          # none (paper) | conditional | back_calculation
@@ -33,6 +33,8 @@
 /hand/thumb/force_controller:
   ros__parameters:
     finger: thumb
+    mpc:
+      v_max_v: 4.5           # the finger's V_max, as tsk.v_max_v
     tsk:
       v_max_v: 4.5
       m_nb_n: -0.1
@@ -47,6 +49,8 @@
 /hand/index/force_controller:
   ros__parameters:
     finger: index
+    mpc:
+      v_max_v: 5.0           # the finger's V_max, as tsk.v_max_v
     tsk:
       v_max_v: 5.0
       m_nb_n: -0.1
@@ -61,6 +65,8 @@
 /hand/middle/force_controller:
   ros__parameters:
     finger: middle
+    mpc:
+      v_max_v: 5.5           # the finger's V_max, as tsk.v_max_v
     tsk:
       v_max_v: 5.5
       m_nb_n: -0.1
@@ -75,6 +81,8 @@
 /hand/ring/force_controller:
   ros__parameters:
     finger: ring
+    mpc:
+      v_max_v: 6.0           # the finger's V_max, as tsk.v_max_v
     tsk:
       v_max_v: 6.0
       m_nb_n: -0.1
@@ -89,6 +97,8 @@
 /hand/little/force_controller:
   ros__parameters:
     finger: little
+    mpc:
+      v_max_v: 6.5           # the finger's V_max, as tsk.v_max_v
     tsk:
       v_max_v: 6.5
       m_nb_n: -0.1

@@ -17,10 +17,12 @@ applies before an exact-name section of the first. ``-p name:=value`` is filed u
 from dataclasses import dataclass
 import re
 
+import numpy as np
 import yaml
 
 from tcp_muscle_control.core.controllers import make_controller, TskParams
 from tcp_muscle_control.core.model import MuscleModel
+from tcp_muscle_control.core.mpc import MpcParams, resample
 from tcp_muscle_control.core.params import (check_controller_values, CONTROLLER_PARAMS,
                                             FINGERS, MODEL_PARAMS, ParameterError,
                                             validate_values)
@@ -136,9 +138,24 @@ class FingerConfig:
                          v['tsk.sigma_s_n'], v['tsk.m_pb_n'], v['tsk.sigma_pb_n'],
                          v['tsk.kp'], v['tsk.ki'])
 
+    @property
+    def mpc(self):
+        v = self.values
+        return MpcParams(v['mpc.v_max_v'], v['mpc.horizon'], v['mpc.control_moves'],
+                         v['mpc.move_weight'], v['mpc.rate_limit_v2_per_s'],
+                         v['mpc.measurement_noise_n'], v['mpc.process_noise_n'],
+                         v['mpc.disturbance_drift_n'], v['mpc.gain_uncertainty'],
+                         v['mpc.gain_drift'])
+
+    @property
+    def mpc_model(self):
+        """The MPC's prediction model (``mpc.model.*``), at its own period."""
+        return mpc_model_of(self.values)
+
     def controller_gains(self):
         v = self.values
-        return {'open_loop_gain': v['open_loop.gain_v2_per_n'], 'p_kp': v['p.kp'],
+        return {'mpc': self.mpc, 'mpc_model': self.mpc_model,
+                'open_loop_gain': v['open_loop.gain_v2_per_n'], 'p_kp': v['p.kp'],
                 'fp_kf': v['fp.kf'], 'fp_kp': v['fp.kp'], 'pi_kp': v['pi.kp'],
                 'pi_ki': v['pi.ki'], 'tsk': self.tsk, 'output_limit_v': v['output_limit_v'],
                 'anti_windup': v['anti_windup'], 'tracking_time_s': v['tracking_time_s']}
@@ -146,6 +163,35 @@ class FingerConfig:
     def make_controller(self, kind=None):
         """Build the configured controller (or another ``kind`` with the same gains)."""
         return make_controller(kind or self.kind, self.controller_gains(), self.period_s)
+
+
+def mpc_model_of(values):
+    """Return the MuscleModel of the ``mpc.model.*`` values (shapes already checked)."""
+    n = len(values['mpc.model.b_d'])
+    return MuscleModel(np.asarray(values['mpc.model.a_d'], dtype=float).reshape(n, n),
+                       values['mpc.model.b_d'], values['mpc.model.c_d'], 0.0,
+                       values['mpc.model.period_s'])
+
+
+def mpc_model_values(model):
+    """Return the ``mpc.model.*`` parameter values that name ``model`` (D must be 0)."""
+    return {'mpc.model.a_d': [float(x) for x in model.a.reshape(-1)],
+            'mpc.model.b_d': [float(x) for x in model.b.reshape(-1)],
+            'mpc.model.c_d': [float(x) for x in model.c.reshape(-1)],
+            'mpc.model.period_s': float(model.period_s)}
+
+
+def _check_mpc_model_dynamics(values, context):
+    prefix = f'{context}: ' if context else ''
+    try:
+        model = resample(mpc_model_of(values), values['sample_period_s'])
+    except ValueError as exc:
+        raise ParameterError(f'{prefix}parameters mpc.model.*: {exc}') from None
+    cb = float(model.c[0] @ model.b[:, 0])
+    if not (np.max(np.abs(model.poles)) < 1.0 and model.dc_gain > 0.0 and cb > 0.0):
+        raise ParameterError(f'{prefix}parameters mpc.model.*: the model must be stable with '
+                             f'a positive DC gain and C B > 0 (poles {model.poles}, DC gain '
+                             f'{model.dc_gain:.6g}, C B {cb:.6g})')
 
 
 def controller_values(raw, context=''):
@@ -161,6 +207,7 @@ def controller_values(raw, context=''):
     values = validate_values(CONTROLLER_PARAMS, {k: v for k, v in raw.items() if k in names},
                              context)
     check_controller_values(values, context)
+    _check_mpc_model_dynamics(values, context)
     return values
 
 

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 ANTI_WINDUP_MODES = ('none', 'conditional', 'back_calculation')
-CONTROLLER_TYPES = ('open_loop', 'p', 'fp', 'pi', 'tsk')
+CONTROLLER_TYPES = ('open_loop', 'p', 'fp', 'pi', 'tsk', 'mpc')
 
 
 def gaussian(x, mean, sigma):
@@ -293,7 +293,8 @@ def make_controller(kind, gains, period_s=0.2):
     :param gains: mapping with the keys of :class:`~tcp_muscle_control.core.config.FingerConfig`
         ``controller_gains()``: ``open_loop_gain``, ``p_kp``, ``fp_kf``, ``fp_kp``, ``pi_kp``,
         ``pi_ki``, ``tsk`` (a :class:`TskParams`), ``output_limit_v``, ``anti_windup``,
-        ``tracking_time_s``.
+        ``tracking_time_s``, ``mpc`` (a :class:`~tcp_muscle_control.core.mpc.MpcParams`),
+        ``mpc_model`` (a MuscleModel, or None for Table 2).
     :raises ValueError: for an unknown kind or invalid gains.
     """
     limit = gains.get('output_limit_v')
@@ -309,4 +310,7 @@ def make_controller(kind, gains, period_s=0.2):
         return PIController(gains['pi_kp'], gains['pi_ki'], period_s, limit, aw, tt)
     if kind == 'tsk':
         return TskController(gains['tsk'], period_s, aw, tt)
+    if kind == 'mpc':
+        from tcp_muscle_control.core.mpc import MpcController
+        return MpcController(gains['mpc'], gains.get('mpc_model'), period_s)
     raise ValueError(f'controller must be one of {CONTROLLER_TYPES}, got {kind!r}')

@@ -525,6 +525,9 @@ def model_fragment(result, finger):
       matrices ``a_d`` (row-major, n*n), ``b_d`` (n), ``c_d`` (n), ``d_d``, with ``order``,
       ``period_s``, ``offset_n`` and the fitness values. No node runs under that name, so
       rcl ignores the section at run time; tools read it with ``core.config.ParamFile``.
+    * ``/hand/<finger>/force_controller``: ``mpc.model.a_d``, ``b_d``, ``c_d`` and
+      ``period_s``, the same model for the ``mpc`` controller, so the fragment given after
+      the hand's config makes the MPC predict with it.
     """
     rec = result.recommended
     first = next((m for m in result.models if m.order == 1), None)
@@ -561,7 +564,14 @@ def model_fragment(result, finger):
               f'    offset_n: {rec.offset_n:.10g}',
               f'    dc_gain_n_per_v2: {rec.dc_gain:.10g}',
               f'    fitness_estimation_pct: {rec.fitness_estimation_pct:.4f}',
-              f'    fitness_validation_pct: {rec.fitness_validation_pct:.4f}']
+              f'    fitness_validation_pct: {rec.fitness_validation_pct:.4f}',
+              '# The MPC predicts with the recommended model (controller: mpc).',
+              f'/hand/{finger}/force_controller:', '  ros__parameters:', '    mpc:',
+              '      model:',
+              f'        a_d: {_fmt_list(a_d)}',
+              f'        b_d: {_fmt_list(rec.b_d.reshape(-1))}',
+              f'        c_d: {_fmt_list(rec.c_d.reshape(-1))}',
+              f'        period_s: {rec.period_s:.10g}']
     return '\n'.join(lines) + '\n'
 
 

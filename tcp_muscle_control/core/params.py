@@ -103,12 +103,22 @@ def _f(name, default, description, lo=None, hi=None, positive=False, read_only=F
 # Table 2 of the paper: 1 / DC gain of the nominal muscle, about 42.6 V**2/N.
 OPEN_LOOP_GAIN_DEFAULT = 1.0 / (0.004313 / 0.1837)
 
+# The MPC observer's defaults: the paper's noise (4 mN uniform) and disturbance (50 mN
+# uniform) as standard deviations.
+MPC_MEASUREMENT_NOISE_N = 0.004 / math.sqrt(12.0)
+MPC_PROCESS_NOISE_N = 0.05 / math.sqrt(12.0)
+# Table 2 discretised (ZOH) at T = 0.2 s, the MPC's default prediction model.
+MPC_MODEL_DEFAULT = {'a_d': (0.9639267237193206,), 'b_d': (0.0008469463287891665,),
+                     'c_d': (1.0,), 'period_s': 0.2}
+MPC_MAX_ORDER = 5
+
 CONTROLLER_PARAMS = (
     ParamSpec('finger', 'index', 'Finger this controller drives.', choices=FINGERS,
               read_only=True),
-    ParamSpec('controller', 'tsk', 'Control law: open_loop, p, fp, pi or tsk. Switching '
-              'resets the integral bumplessly (the first output of the new law equals the '
-              'last output of the old one).', choices=('open_loop', 'p', 'fp', 'pi', 'tsk')),
+    ParamSpec('controller', 'tsk', 'Control law: open_loop, p, fp, pi, tsk or mpc. Switching '
+              'resets the integral (the MPC estimate) bumplessly (the first output of the new '
+              'law equals the last output of the old one).',
+              choices=('open_loop', 'p', 'fp', 'pi', 'tsk', 'mpc')),
     _f('sample_period_s', 0.2, 'Nominal sample period T, s: the integral advances e*T per '
        'received sample.', 0.001, 10.0, positive=True),
     _f('max_force_n', 0.2, 'Largest setpoint accepted, N; larger setpoints are rejected.',
@@ -139,6 +149,39 @@ CONTROLLER_PARAMS = (
        positive=True),
     _f('tsk.kp', 375.0, 'TSK Rule 2 proportional gain k_p, V**2/N.', 0.0, 10000.0),
     _f('tsk.ki', 75.0, 'TSK Rule 2 integral gain k_i, V**2/(N s).', 0.0, 10000.0),
+    _f('mpc.v_max_v', 5.5, 'MPC voltage ceiling V_max, V: the input constraint is 0 <= u <= '
+       'V_max**2.', 0.0, 30.0, positive=True),
+    ParamSpec('mpc.horizon', 20, 'MPC prediction horizon N_p, samples.', 1, 200),
+    ParamSpec('mpc.control_moves', 3, 'MPC free moves N_c (the last one held to the end of '
+              'the horizon); the solver enumerates 3**N_c active sets.', 1, 6),
+    _f('mpc.move_weight', 0.0, 'MPC weight of a V**2 move relative to the squared force it '
+       'makes in one sample, (C B du)**2; 0 for none (time-optimal).', 0.0, 1.0e6),
+    _f('mpc.rate_limit_v2_per_s', 0.0, 'MPC limit on the change of V**2, V**2/s (for muscle '
+       'life); 0 for none.', 0.0, 1.0e6),
+    _f('mpc.measurement_noise_n', MPC_MEASUREMENT_NOISE_N, 'MPC observer: standard deviation '
+       'of the force measurement noise, N (paper: 4 mN peak to peak uniform).', 0.0, 1.0,
+       positive=True),
+    _f('mpc.process_noise_n', MPC_PROCESS_NOISE_N, 'MPC observer: standard deviation of the '
+       'white force disturbance entering through the input path, N (paper: uniform on '
+       '[-50 mN, 0]).', 0.0, 10.0),
+    _f('mpc.disturbance_drift_n', 0.0003, 'MPC observer: standard deviation of the '
+       'per-sample change of the slow (offset) disturbance, N; larger is faster and noisier.',
+       0.0, 10.0, positive=True),
+    _f('mpc.gain_uncertainty', 0.15, 'MPC observer: prior standard deviation of the '
+       "muscle's relative gain error at start, dimensionless; 0 trusts the model's gain.",
+       0.0, 2.0),
+    _f('mpc.gain_drift', 0.03, 'MPC observer: standard deviation of the per-sample change of '
+       'the relative gain error, dimensionless.', 0.0, 1.0),
+    ParamSpec('mpc.model.a_d', list(MPC_MODEL_DEFAULT['a_d']), 'MPC prediction model A_D, '
+              'row-major n*n (n <= 5; default Table 2 at 0.2 s; identify writes an identified '
+              'model here).'),
+    ParamSpec('mpc.model.b_d', list(MPC_MODEL_DEFAULT['b_d']), 'MPC prediction model B_D, '
+              'N/V**2, n values.'),
+    ParamSpec('mpc.model.c_d', list(MPC_MODEL_DEFAULT['c_d']), 'MPC prediction model C_D, '
+              'n values (D_D = 0).'),
+    _f('mpc.model.period_s', MPC_MODEL_DEFAULT['period_s'], 'Sample period of the MPC model, '
+       's; resampled (through its continuous equivalent) when it differs from '
+       'sample_period_s.', 0.0, 10.0, positive=True),
     ParamSpec('stale_timeout_periods', 5, 'Stale-measurement watchdog k: when no force sample '
               'has arrived for k * sample_period_s, the controller outputs 0 V**2, resets '
               'its integral and reports an ERROR until samples resume.', 1, 1000),
@@ -203,3 +246,30 @@ def check_controller_values(values, context=''):
         raise ParameterError(
             f'{prefix}parameters tsk.m_nb_n and tsk.m_pb_n: need tsk.m_nb_n < 0 < tsk.m_pb_n, '
             f'got {values["tsk.m_nb_n"]!r} and {values["tsk.m_pb_n"]!r}')
+    if values['mpc.horizon'] < values['mpc.control_moves']:
+        raise ParameterError(
+            f'{prefix}parameters mpc.horizon and mpc.control_moves: need mpc.horizon >= '
+            f'mpc.control_moves, got {values["mpc.horizon"]!r} and '
+            f'{values["mpc.control_moves"]!r}')
+    check_mpc_model(values, prefix)
+
+
+def check_mpc_model(values, prefix=''):
+    """
+    Check the shapes of ``mpc.model.*``: n*n, n and n finite numbers, 1 <= n <= 5.
+
+    :raises ParameterError: naming the parameters.
+    """
+    names = ('mpc.model.a_d', 'mpc.model.b_d', 'mpc.model.c_d')
+    try:
+        a, b, c = ([float(x) for x in values[name]] for name in names)
+    except (TypeError, ValueError):
+        raise ParameterError(f'{prefix}parameters {", ".join(names)} must be lists of '
+                             'numbers') from None
+    n = len(b)
+    if not (1 <= n <= MPC_MAX_ORDER and len(a) == n * n and len(c) == n):
+        raise ParameterError(
+            f'{prefix}parameters {", ".join(names)}: need n*n, n and n values with 1 <= n <= '
+            f'{MPC_MAX_ORDER}, got {len(a)}, {n} and {len(c)}')
+    if not all(math.isfinite(x) for x in a + b + c):
+        raise ParameterError(f'{prefix}parameters {", ".join(names)} must be finite')

@@ -45,7 +45,7 @@ class SimResult:
 
 
 def simulate(model, controller, reference_n, trajectories=1, noise_n=0.0, disturbance_n=0.0,
-             rng=None, initial_force_n=0.0):
+             rng=None, initial_force_n=0.0, noise_samples_n=None, disturbance_samples_n=None):
     """
     Run ``controller`` against ``model`` in closed loop, one step per sample.
 
@@ -56,6 +56,10 @@ def simulate(model, controller, reference_n, trajectories=1, noise_n=0.0, distur
     :param reference_n: setpoints, shape (N,) shared by all trajectories or (M, N).
     :param trajectories: M, the number of Monte-Carlo trajectories run at once.
     :param rng: ``numpy.random.Generator``; pass a seeded one for repeatable results.
+    :param noise_samples_n: measurement noise drawn beforehand, shape (M, N), N; replaces
+        ``noise_n`` (common random numbers across controllers).
+    :param disturbance_samples_n: force disturbance drawn beforehand, shape (M, N), N;
+        replaces ``disturbance_n``.
     :return: :class:`SimResult`.
     """
     rng = np.random.default_rng() if rng is None else rng
@@ -72,7 +76,12 @@ def simulate(model, controller, reference_n, trajectories=1, noise_n=0.0, distur
     gain = model.dc_gain
     for k in range(n):
         y = x @ c if order > 1 else x[:, 0] * c[0]
-        noise = rng.uniform(-0.5 * noise_n, 0.5 * noise_n, m) if noise_n > 0.0 else 0.0
+        if noise_samples_n is not None:
+            noise = noise_samples_n[:, k]
+        elif noise_n > 0.0:
+            noise = rng.uniform(-0.5 * noise_n, 0.5 * noise_n, m)
+        else:
+            noise = 0.0
         y_meas = y + noise
         u = controller.step(ref[:, k], y_meas)
         u = np.broadcast_to(u, (m,))
@@ -80,7 +89,9 @@ def simulate(model, controller, reference_n, trajectories=1, noise_n=0.0, distur
         meas[:, k] = y_meas
         u_out[:, k] = u
         u_eff = u
-        if disturbance_n > 0.0:
+        if disturbance_samples_n is not None:
+            u_eff = u + disturbance_samples_n[:, k] / gain
+        elif disturbance_n > 0.0:
             u_eff = u + rng.uniform(-disturbance_n, 0.0, m) / gain
         x = x @ a.T + np.outer(u_eff, b)
     t = np.arange(n) * model.period_s

@@ -1,0 +1,267 @@
+"""
+The MPC's targets beside TSK and PI: time-optimal steps, the Delta family, Monte Carlo, cost.
+
+Pure core. For each finger at its V_max (``mpc.v_max_v`` of the hand config) and on the
+nominal model of the config:
+
+* **plain steps** from rest to 40 ... 100 mN, noise-free: settling (+-2 mN, from the step)
+  against the minimum-time bound, and overshoot (targets: ratio <= 1.1, overshoot <= 1 mN);
+* **the Delta family** (DC gain and pole x {0.75, 1, 1.25}, ``MuscleModel.perturbed``): the
+  same steps with the controller tuned for the nominal model; settling over the nominal
+  settling (target <= 1.5), next to the same ratio of the minimum-time bounds, which no
+  controller limited to V_max can beat;
+* **Monte Carlo**: Eq. 11 and the mean absolute error on the tuner's draw
+  (:func:`~tcp_muscle_control.core.tuning.make_scenario`: physically possible references,
+  the paper's noise and disturbance), the same draw for every controller;
+* **cost a sample**: wall time of one ``step`` on scalars, averaged over many steps, and its
+  ratio to TSK's in the same run.
+
+Controllers: ``mpc`` (the config's ``mpc.*``), ``tsk_tuned`` (``config/tuned/<finger>.yaml``
+when present), ``tsk_table6`` (the config's set) and ``pi`` (the config's gains, capped at
+the finger's V_max).
+"""
+
+from dataclasses import dataclass
+import math
+from pathlib import Path
+import time
+
+import numpy as np
+
+from tcp_muscle_control.core.config import (controller_values, FingerConfig, load_model,
+                                            ParamFile)
+from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.core.robust_pi import family
+from tcp_muscle_control.core.simulation import (minimum_settling_time_s, PAPER_STEPS_N,
+                                                simulate)
+from tcp_muscle_control.core.tuning import make_scenario, settling_times
+
+SETTLING_TARGET = 1.1
+OVERSHOOT_TARGET_N = 0.001
+DELTA_TARGET = 1.5
+STEP_SAMPLES = 150
+
+
+@dataclass(frozen=True)
+class MpcBenchSettings:
+    """What the MPC-targets benchmark runs (``smoke``: a short version for tests)."""
+
+    seed: int = 20240607
+    trajectories: int = 24
+    duration_s: float = 60.0
+    timing_steps: int = 3000
+    smoke: bool = False
+
+
+def finger_configs(config_path, finger, tuned_dir=None):
+    """
+    Return ``{label: FingerConfig}`` of the controllers compared for one finger.
+
+    The tuned fragment ``<tuned_dir>/<finger>.yaml`` is applied over the hand config when it
+    exists.
+    """
+    base = ParamFile(config_path)
+    node = f'/hand/{finger}/force_controller'
+    raw = dict(base.node_params(node))
+    raw.setdefault('finger', finger)
+    cfg = FingerConfig(finger, controller_values(raw, node))
+    v_max = cfg.values['mpc.v_max_v']
+    out = {'mpc': FingerConfig(finger, {**cfg.values, 'controller': 'mpc'})}
+    path = Path(tuned_dir) / f'{finger}.yaml' if tuned_dir else None
+    if path is not None and path.is_file():
+        extra = ParamFile(path).node_params(node)
+        tuned = controller_values({**raw, **extra}, f'{path.name}: {node}')
+        out['tsk_tuned'] = FingerConfig(finger, tuned)
+    out['tsk_table6'] = FingerConfig(finger, {**cfg.values, 'controller': 'tsk'})
+    out['pi'] = FingerConfig(finger, {**cfg.values, 'controller': 'pi',
+                                      'output_limit_v': v_max})
+    return out
+
+
+def ceiling_v(cfg):
+    """The voltage ceiling of a configured controller, V."""
+    kind = cfg.kind
+    if kind == 'mpc':
+        return cfg.values['mpc.v_max_v']
+    if kind == 'tsk':
+        return cfg.values['tsk.v_max_v']
+    return cfg.values['output_limit_v']
+
+
+def plain_steps(model, cfg, samples=STEP_SAMPLES):
+    """Run the five plain steps at once on ``model``; return the result."""
+    steps = np.asarray(PAPER_STEPS_N)
+    refs = np.repeat(steps[:, None], samples, axis=1)
+    return simulate(model, cfg.make_controller(), refs, steps.size)
+
+
+def time_per_sample_s(cfg, steps, seed):
+    """Mean wall time of one scalar ``step`` against a simulated muscle, s."""
+    ctrl = cfg.make_controller()
+    model = load_model_for(cfg)
+    rng = np.random.default_rng(seed)
+    x = model.state_for_force(0.0)
+    noise = rng.uniform(-0.002, 0.002, steps)
+    setpoints = np.where((np.arange(steps) // 50) % 2 == 0, 0.05, 0.09)
+    elapsed = 0.0
+    for k in range(steps):
+        y = float(model.c[0] @ x) + noise[k]
+        start = time.perf_counter()
+        u = ctrl.step(float(setpoints[k]), y)
+        elapsed += time.perf_counter() - start
+        x = model.a @ x + model.b[:, 0] * float(u)
+    return elapsed / steps
+
+
+def load_model_for(cfg):
+    """The nominal Table 2 model at the finger's period (the bench's plant)."""
+    from tcp_muscle_control.core.model import MuscleModel
+    return MuscleModel.table2(cfg.period_s)
+
+
+def finger_rows(model, finger, configs, settings):
+    """Every measurement of one finger: ``{label: row}`` and the step traces."""
+    steps = np.asarray(PAPER_STEPS_N)
+    v_max = ceiling_v(configs['mpc'])
+    bounds = np.array([minimum_settling_time_s(model, s, v_max) for s in steps])
+    fam = family(model)
+    phys = []
+    for _, _, pm in fam:
+        pb = np.array([minimum_settling_time_s(pm, s, v_max) for s in steps])
+        phys.append(pb / np.maximum(bounds, model.period_s))
+    phys = np.array(phys)
+    scenario = make_scenario(model, v_max, settings.seed + FINGERS.index(finger),
+                             settings.trajectories, settings.duration_s)
+    rows, traces = {}, {}
+    for label, cfg in configs.items():
+        res = plain_steps(model, cfg)
+        settle = settling_times(res.force_n, steps, model.period_s)
+        overshoot = np.maximum(np.max(res.force_n, axis=1) - steps, 0.0)
+        ratio = settle / np.maximum(bounds, model.period_s)
+        robust = []
+        for _, _, pm in fam:
+            pres = plain_steps(pm, cfg)
+            psettle = settling_times(pres.force_n, steps, model.period_s)
+            robust.append(psettle / np.maximum(settle, model.period_s))
+        robust = np.array(robust)
+        mc = simulate(model, cfg.make_controller(), scenario.refs, scenario.refs.shape[0],
+                      noise_samples_n=scenario.noise, disturbance_samples_n=scenario.disturbance)
+        err = scenario.refs[:, 1:] - mc.force_n[:, 1:]
+        rows[label] = {
+            'finger': finger, 'controller': label, 'kind': cfg.kind, 'v_max_v': v_max,
+            'ceiling_v': ceiling_v(cfg),
+            'settling_s': settle.tolist(), 'bound_s': bounds.tolist(),
+            'settling_ratio': ratio.tolist(), 'overshoot_n': overshoot.tolist(),
+            'delta_ratio': robust.tolist(), 'delta_bound_ratio': phys.tolist(),
+            'delta_max': float(np.max(robust)),
+            'delta_within_target': int(np.sum(robust <= DELTA_TARGET + 1e-9)),
+            'delta_cases': int(robust.size),
+            'delta_stable': bool(np.all(np.isfinite(robust))),
+            'eq11_n2': float(np.mean(np.square(err))),
+            'mean_abs_error_n': float(np.mean(np.abs(err))),
+            'time_per_sample_s': time_per_sample_s(cfg, settings.timing_steps,
+                                                   settings.seed),
+        }
+        traces[label] = {'t_s': res.t_s[0], 'force_n': res.force_n, 'u_v2': res.u_v2}
+    return rows, traces
+
+
+def run_mpc_targets(config_path, tuned_dir=None, settings=None):
+    """
+    Run the MPC-targets benchmark for the five fingers.
+
+    :return: ``(result, traces)``: ``result`` is JSON-ready (rows per finger and
+        controller, the targets, and a summary of which hold); ``traces`` the step responses
+        for the plot.
+    """
+    settings = settings or MpcBenchSettings()
+    model = load_model(config_path)
+    fingers = FINGERS[:2] if settings.smoke else FINGERS
+    rows, traces = [], {}
+    for finger in fingers:
+        frows, ftraces = finger_rows(model, finger, finger_configs(config_path, finger,
+                                                                   tuned_dir), settings)
+        rows.extend(frows.values())
+        traces[finger] = ftraces
+    return {'settings': settings.__dict__, 'targets': {
+        'settling_ratio': SETTLING_TARGET, 'overshoot_n': OVERSHOOT_TARGET_N,
+        'delta_ratio': DELTA_TARGET}, 'rows': rows, 'summary': summary(rows)}, traces
+
+
+def summary(rows):
+    """Which targets the MPC meets, over all fingers, with the worst values."""
+    mpc = [r for r in rows if r['controller'] == 'mpc']
+    ratios = np.array([r['settling_ratio'] for r in mpc])
+    over = np.array([r['overshoot_n'] for r in mpc])
+    out = {'step_cases': int(ratios.size),
+           'steps_within_settling_target': int(np.sum(ratios <= SETTLING_TARGET + 1e-9)),
+           'steps_within_overshoot_target': int(np.sum(over <= OVERSHOOT_TARGET_N + 1e-12)),
+           'worst_settling_ratio': float(np.max(ratios)),
+           'worst_overshoot_n': float(np.max(over)),
+           'delta_cases': int(sum(r['delta_cases'] for r in mpc)),
+           'delta_within_target': int(sum(r['delta_within_target'] for r in mpc)),
+           'delta_worst': float(max(r['delta_max'] for r in mpc)),
+           'delta_stable': bool(all(r['delta_stable'] for r in mpc))}
+    versus = []
+    for r in mpc:
+        tsk = next((t for t in rows if t['finger'] == r['finger']
+                    and t['controller'] == 'tsk_tuned'), None)
+        if tsk is not None:
+            versus.append({'finger': r['finger'],
+                           'eq11_ratio': r['eq11_n2'] / tsk['eq11_n2'],
+                           'mean_abs_error_ratio': r['mean_abs_error_n']
+                           / tsk['mean_abs_error_n']})
+    out['versus_tuned_tsk'] = versus
+    out['max_time_per_sample_s'] = float(max(r['time_per_sample_s'] for r in mpc))
+    return out
+
+
+def _ratio_text(values):
+    return ' '.join('inf' if not math.isfinite(v) else f'{v:.2f}' for v in values)
+
+
+def mpc_report(result):
+    """Markdown tables of the MPC-targets benchmark."""
+    from tcp_muscle_control.bench.report import table
+
+    rows = result['rows']
+    tsk_time = {r['finger']: r['time_per_sample_s'] for r in rows
+                if r['controller'] == 'tsk_table6'}
+    tuned = {(r['finger']): r for r in rows if r['controller'] == 'tsk_tuned'}
+    body = []
+    for r in rows:
+        ref = tuned.get(r['finger'])
+        body.append([
+            r['finger'], r['controller'], f'{r["ceiling_v"]:g}',
+            _ratio_text(r['settling_ratio']),
+            f'{1000 * max(r["overshoot_n"]):.2f}',
+            f'{r["delta_max"]:.2f}' if math.isfinite(r['delta_max']) else 'unstable',
+            f'{r["delta_within_target"]}/{r["delta_cases"]}',
+            f'{1e6 * r["eq11_n2"]:.3f}',
+            '' if ref is None else f'{r["eq11_n2"] / ref["eq11_n2"]:.3f}',
+            f'{1000 * r["mean_abs_error_n"]:.3f}',
+            '' if ref is None else f'{r["mean_abs_error_n"] / ref["mean_abs_error_n"]:.3f}',
+            f'{1e6 * r["time_per_sample_s"]:.1f}',
+            f'{r["time_per_sample_s"] / tsk_time[r["finger"]]:.2f}'])
+    headers = ['finger', 'controller', 'V_max', 'settling / bound (40 55 70 85 100 mN)',
+               'max os mN', 'Delta max', 'Delta <= 1.5', 'Eq. 11 1e-6 N2',
+               'vs tuned TSK', 'mean|e| mN', 'vs tuned TSK', 'us/sample', 'vs TSK']
+    mpc = [r for r in rows if r['controller'] == 'mpc']
+    phys = [[r['finger'], _ratio_text(np.max(np.array(r['delta_bound_ratio']), axis=0)),
+             _ratio_text(np.max(np.array(r['delta_ratio']), axis=0))] for r in mpc]
+    s = result['summary']
+    lines = [
+        '### MPC beside TSK and PI: plain steps, the Delta family, Monte Carlo, cost',
+        table(headers, body),
+        f'MPC: {s["steps_within_settling_target"]}/{s["step_cases"]} steps within '
+        f'{SETTLING_TARGET}x the bound (worst {s["worst_settling_ratio"]:.2f}), '
+        f'{s["steps_within_overshoot_target"]}/{s["step_cases"]} with overshoot <= 1 mN '
+        f'(worst {1000 * s["worst_overshoot_n"]:.2f} mN); Delta family '
+        f'{"stable" if s["delta_stable"] else "NOT stable"}, {s["delta_within_target"]}/'
+        f'{s["delta_cases"]} cases within {DELTA_TARGET}x nominal (worst '
+        f'{s["delta_worst"]:.2f}); slowest step {1e6 * s["max_time_per_sample_s"]:.1f} us '
+        'a sample.',
+        '### Delta family: the best possible (ratio of minimum-time bounds) against the MPC, '
+        'worst member per step',
+        table(['finger', 'bound ratio (40 55 70 85 100 mN)', 'MPC settling ratio'], phys)]
+    return '\n\n'.join(lines) + '\n'
