@@ -123,6 +123,16 @@ def test_command_writes_outputs(tmp_path, capsys):
     assert data['machine']['nproc'] >= 1
     assert data['settings']['repetitions'] == 3
     for name in ('fig7_steps.png', 'fig7_sweeps.png', 'fig8_tracking.png',
-                 'fig9_sensitivity.png', 'bound_ratio.png'):
+                 'fig9_sensitivity.png', 'bound_ratio.png', 'mpc_targets.png'):
         assert (tmp_path / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
-    assert 'Fig. 7' in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert 'Fig. 7' in out and 'MPC beside TSK and PI' in out
+    mpc = data['mpc_targets']
+    labels = {(r['finger'], r['controller']) for r in mpc['rows']}
+    assert {('thumb', 'mpc'), ('thumb', 'tsk_tuned'), ('thumb', 'pi'), ('index', 'mpc')} <= labels
+    for row in mpc['rows']:
+        # No law beats the minimum-time bound; each stays under its ceiling.
+        assert min(row['settling_ratio']) >= 1.0 - 1e-9
+        assert row['time_per_sample_s'] > 0.0 and row['eq11_n2'] > 0.0
+    # Noise-free nominal steps: the MPC lands within the target on these two fingers.
+    assert mpc['summary']['steps_within_settling_target'] == mpc['summary']['step_cases']

@@ -167,3 +167,54 @@ def plot_latency(rows, out_dir):
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     return _save(fig, out_dir, 'pipeline_latency.png')
+
+
+def plot_mpc_targets(result, traces, out_dir, finger='middle'):
+    """MPC beside TSK and PI: one finger's plain steps, settling ratios, Delta family."""
+    rows = result['rows']
+    fingers = [f for f in ('thumb', 'index', 'middle', 'ring', 'little') if f in traces]
+    finger = finger if finger in traces else fingers[0]
+    labels = [lab for lab in ('mpc', 'tsk_tuned', 'pi') if lab in traces[finger]]
+    fig, axes = plt.subplots(1, 3, figsize=(14.0, 3.8))
+    ax = axes[0]
+    for lab, style in zip(labels, ('-', '--', ':')):
+        tr = traces[finger][lab]
+        keep = tr['t_s'] <= 6.0
+        for i, force in enumerate(tr['force_n']):
+            ax.plot(tr['t_s'][keep], force[keep] * MN, style, color=f'C{labels.index(lab)}',
+                    lw=1.0, label=lab if i == 0 else None)
+    ax.set_xlabel('t (s)')
+    ax.set_ylabel('force (mN)')
+    ax.set_title(f'{finger}: plain steps, nominal model', fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax = axes[1]
+    width = 0.8 / max(len(labels), 1)
+    for j, lab in enumerate(labels):
+        vals = [r['settling_ratio'] for f in fingers for r in rows
+                if r['finger'] == f and r['controller'] == lab]
+        flat = np.minimum(np.ravel(vals), 6.0)
+        ax.bar(np.arange(flat.size) + j * width, flat, width, label=lab)
+    ax.axhline(result['targets']['settling_ratio'], color='k', lw=0.8, ls='--')
+    ax.set_xticks(np.arange(0, 5 * len(fingers), 5) + 2)
+    ax.set_xticklabels(fingers, fontsize=8)
+    ax.set_ylabel('settling / minimum-time bound (capped at 6)')
+    ax.set_title('five steps per finger; target 1.1 (dashed)', fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis='y')
+    ax = axes[2]
+    mpc = {r['finger']: r for r in rows if r['controller'] == 'mpc'}
+    best = [float(np.max(mpc[f]['delta_bound_ratio'])) for f in fingers]
+    for j, lab in enumerate(labels):
+        vals = [min(next(r['delta_max'] for r in rows
+                         if r['finger'] == f and r['controller'] == lab), 6.0) for f in fingers]
+        ax.bar(np.arange(len(fingers)) + j * width, vals, width, label=lab)
+    ax.plot(np.arange(len(fingers)) + 0.4, best, 'kx', label='bound ratio (best possible)')
+    ax.axhline(result['targets']['delta_ratio'], color='k', lw=0.8, ls='--')
+    ax.set_xticks(np.arange(len(fingers)) + 0.4)
+    ax.set_xticklabels(fingers, fontsize=8)
+    ax.set_ylabel('worst settling on the Delta family / nominal')
+    ax.set_title('Delta family (9 models x 5 steps); target 1.5', fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis='y')
+    return _save(fig, out_dir, 'mpc_targets.png')

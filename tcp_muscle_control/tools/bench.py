@@ -37,6 +37,8 @@ def run_quality_bench(args, out_dir, command):
     """Run the control-quality benchmark and write its outputs; return the result."""
     from tcp_muscle_control.bench import plots
     from tcp_muscle_control.bench.control_quality import QualitySettings, run_quality
+    from tcp_muscle_control.bench.mpc_targets import (MpcBenchSettings, mpc_report,
+                                                      run_mpc_targets)
     from tcp_muscle_control.bench.quality_tables import quality_report
 
     kwargs = {'repetitions': args.repetitions, 'seed': args.seed}
@@ -47,13 +49,18 @@ def run_quality_bench(args, out_dir, command):
     start = time.perf_counter()
     tuned = Path(args.config).parent / 'tuned'
     result = run_quality(args.config, settings, tuned_dir=tuned)
+    mpc_settings = MpcBenchSettings(seed=args.seed, smoke=args.smoke,
+                                    **({'trajectories': 4, 'duration_s': 20.0,
+                                        'timing_steps': 200} if args.smoke else {}))
+    mpc_result, mpc_traces = run_mpc_targets(args.config, tuned, mpc_settings)
     elapsed = time.perf_counter() - start
     info = machine_info()
     data = result.as_json()
-    data.update({'machine': info, 'command': command, 'elapsed_s': elapsed})
+    data.update({'machine': info, 'command': command, 'elapsed_s': elapsed,
+                 'mpc_targets': mpc_result})
     write_json(out_dir / 'control_quality.json', data)
     text = (f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n'
-            + quality_report(result))
+            + quality_report(result) + '\n' + mpc_report(mpc_result))
     (out_dir / 'control_quality.md').write_text(text, encoding='utf-8')
     if not args.no_plots:
         plot_dir = Path(args.plots_dir) if args.plots_dir else out_dir
@@ -62,6 +69,7 @@ def run_quality_bench(args, out_dir, command):
         plots.plot_fig8(result.traces['fig8'], plot_dir)
         plots.plot_fig9(result.traces['fig9'], plot_dir)
         plots.plot_bound_ratio(result.fig7_steps, plot_dir)
+        plots.plot_mpc_targets(mpc_result, mpc_traces, plot_dir)
     if args.doc:
         update_doc(args.doc, 'quality', text)
     print(text)
