@@ -195,3 +195,12 @@ def test_bad_models_and_horizons_are_refused(tmp_path):
         loop.reconfigure({'mpc.horizon': 2, 'mpc.control_moves': 3})
     with pytest.raises(ValueError, match='control_moves'):
         make_controller('mpc', {'mpc': MpcParams(control_moves=9)})
+
+
+def test_the_simulators_deltas_are_the_models():
+    from tcp_muscle_control.core.muscle_sim_params import simulated_continuous
+    values = {'ring.model.a_c': -0.1837, 'ring.model.b_c': 0.004313,
+              'ring.dc_gain_factor': 1.25, 'ring.pole_factor': 0.75}
+    sim = MuscleModel.from_continuous(*simulated_continuous(values, 'ring'), 1.0, 0.0, 0.2)
+    ref = MODEL.perturbed(dc_gain_factor=1.25, pole_factor=0.75)
+    assert sim.a == pytest.approx(ref.a) and sim.b == pytest.approx(ref.b)

@@ -66,6 +66,12 @@ def finger_specs(finger, model_defaults):
                                description=f'{spec.description} Overrides {spec.name} for '
                                f'the {finger}.')
            for spec in MODEL_PARAMS]
+    out.append(_f(f'{finger}.dc_gain_factor', 1.0, 'Delta on the DC gain of this muscle '
+                  '(MuscleModel.perturbed): B scaled by it, pole kept. A perturbed muscle for '
+                  'robustness and live-tuning tests.', 0.0, 10.0, positive=True))
+    out.append(_f(f'{finger}.pole_factor', 1.0, 'Delta on the time constant of this muscle '
+                  '(MuscleModel.perturbed): A_C -> A_C / Delta with B_C kept, so Delta > 1 is '
+                  'slower and has a larger DC gain.', 0.0, 10.0, positive=True))
     out.append(ParamSpec(f'{finger}.channel', index, 'DAC channel 0..7 whose voltage drives '
                          'this muscle (the physical wiring).', 0, 7, read_only=True))
     gain, offset = _DAC['amplifier_gain'], _DAC['amplifier_offset_v']
@@ -75,6 +81,17 @@ def finger_specs(finger, model_defaults):
     out.append(dataclasses.replace(offset, name=f'{finger}.amplifier_offset_v', description=(
         'Physical amplifier offset: muscle voltage at 0 V from the DAC, V.')))
     return tuple(out)
+
+
+def simulated_continuous(values, finger):
+    """
+    Return the ``(A_C, B_C)`` the simulator runs for ``finger``: its model with its Deltas.
+
+    The same perturbation as :meth:`~tcp_muscle_control.core.model.MuscleModel.perturbed`
+    for a first-order model: ``A_C / pole_factor`` and ``B_C * dc_gain_factor``.
+    """
+    return (values[f'{finger}.model.a_c'] / values[f'{finger}.pole_factor'],
+            values[f'{finger}.model.b_c'] * values[f'{finger}.dc_gain_factor'])
 
 
 def check_muscle_sim_values(values, context=''):

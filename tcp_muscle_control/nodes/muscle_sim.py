@@ -19,7 +19,8 @@ from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from tcp_muscle_control.core.muscle_sim_params import (check_muscle_sim_values, finger_specs,
-                                                       MUSCLE_SIM_PARAMS)
+                                                       MUSCLE_SIM_PARAMS,
+                                                       simulated_continuous)
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.hw.muscle_plant import FingerPlant, HandPlant
 from tcp_muscle_control.hw.sim_bus import SimBus
@@ -49,7 +50,7 @@ class MuscleSim(Node):
             {f: FingerPlant(values[f'{f}.channel'],
                             AmplifierCalibration(values[f'{f}.amplifier_gain'],
                                                  values[f'{f}.amplifier_offset_v']),
-                            values[f'{f}.model.a_c'], values[f'{f}.model.b_c'])
+                            *simulated_continuous(values, f))
              for f in FINGERS},
             values['step_period_s'], rng=np.random.default_rng(values['seed']))
         self._apply(values)
@@ -85,7 +86,7 @@ class MuscleSim(Node):
             new = FingerPlant(old.channel,
                               AmplifierCalibration(values[f'{finger}.amplifier_gain'],
                                                    values[f'{finger}.amplifier_offset_v']),
-                              values[f'{finger}.model.a_c'], values[f'{finger}.model.b_c'])
+                              *simulated_continuous(values, finger))
             rebuilt[finger] = new
         # A model change keeps the state (the force), as a muscle swapped mid-run would not,
         # but it is the least surprising choice for tuning a running simulation.
