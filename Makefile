@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint colcon-check clean
+.PHONY: demo test bench lint colcon-check tune-live clean
 
 $(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -30,6 +30,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m tcp_muscle_control.tools.bench $(BENCH_ARGS)
+
+# Live CMA-ES fine-tuning against the sim hand with a perturbed muscle (about 13 minutes).
+tune-live: $(STAMP)
+	$(PY) -m pytest test/test_tune_live.py -m slow -s $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(PY) -m pytest test/test_lint.py

@@ -79,7 +79,7 @@ def finger_configs(config_path, finger, tuned_dir=None):
 
 
 def ceiling_v(cfg):
-    """The voltage ceiling of a configured controller, V."""
+    """Return the voltage ceiling of a configured controller, V."""
     kind = cfg.kind
     if kind == 'mpc':
         return cfg.values['mpc.v_max_v']
@@ -95,10 +95,9 @@ def plain_steps(model, cfg, samples=STEP_SAMPLES):
     return simulate(model, cfg.make_controller(), refs, steps.size)
 
 
-def time_per_sample_s(cfg, steps, seed):
-    """Mean wall time of one scalar ``step`` against a simulated muscle, s."""
+def time_per_sample_s(cfg, model, steps, seed):
+    """Return the mean wall time of one scalar ``step`` against ``model``, s."""
     ctrl = cfg.make_controller()
-    model = load_model_for(cfg)
     rng = np.random.default_rng(seed)
     x = model.state_for_force(0.0)
     noise = rng.uniform(-0.002, 0.002, steps)
@@ -111,12 +110,6 @@ def time_per_sample_s(cfg, steps, seed):
         elapsed += time.perf_counter() - start
         x = model.a @ x + model.b[:, 0] * float(u)
     return elapsed / steps
-
-
-def load_model_for(cfg):
-    """The nominal Table 2 model at the finger's period (the bench's plant)."""
-    from tcp_muscle_control.core.model import MuscleModel
-    return MuscleModel.table2(cfg.period_s)
 
 
 def finger_rows(model, finger, configs, settings):
@@ -159,7 +152,7 @@ def finger_rows(model, finger, configs, settings):
             'delta_stable': bool(np.all(np.isfinite(robust))),
             'eq11_n2': float(np.mean(np.square(err))),
             'mean_abs_error_n': float(np.mean(np.abs(err))),
-            'time_per_sample_s': time_per_sample_s(cfg, settings.timing_steps,
+            'time_per_sample_s': time_per_sample_s(cfg, model, settings.timing_steps,
                                                    settings.seed),
         }
         traces[label] = {'t_s': res.t_s[0], 'force_n': res.force_n, 'u_v2': res.u_v2}

@@ -518,11 +518,16 @@ def fragment(result, finger, model_source, command=''):
         f'{t["max_robust_ratio"]:.3g}']
     if command:
         lines.append(f'# reproduce: {command}')
-    lines += [f'/hand/{finger}/force_controller:', '  ros__parameters:', f'    finger: {finger}',
-              '    controller: tsk', f'    anti_windup: {result.anti_windup}',
-              f'    tracking_time_s: {result.tracking_time_s:.6g}', '    tsk:',
-              f'      v_max_v: {p.v_max_v:.6g}', f'      m_nb_n: {p.m_nb_n:.6g}',
-              f'      sigma_nb_n: {p.sigma_nb_n:.6g}', f'      sigma_s_n: {p.sigma_s_n:.6g}',
-              f'      m_pb_n: {p.m_pb_n:.6g}', f'      sigma_pb_n: {p.sigma_pb_n:.6g}',
-              f'      kp: {p.kp:.6g}', f'      ki: {p.ki:.6g}']
+    lines += fragment_lines(finger, p, result.anti_windup, result.tracking_time_s)
     return '\n'.join(lines) + '\n'
+
+
+def fragment_lines(finger, p, anti_windup, tracking_time_s):
+    """Return the ``/hand/<finger>/force_controller`` section of a TSK set as YAML lines."""
+    return [f'/hand/{finger}/force_controller:', '  ros__parameters:', f'    finger: {finger}',
+            '    controller: tsk', f'    anti_windup: {anti_windup}',
+            f'    tracking_time_s: {tracking_time_s:.6g}', '    tsk:',
+            f'      v_max_v: {p.v_max_v:.6g}', f'      m_nb_n: {p.m_nb_n:.6g}',
+            f'      sigma_nb_n: {p.sigma_nb_n:.6g}', f'      sigma_s_n: {p.sigma_s_n:.6g}',
+            f'      m_pb_n: {p.m_pb_n:.6g}', f'      sigma_pb_n: {p.sigma_pb_n:.6g}',
+            f'      kp: {p.kp:.6g}', f'      ki: {p.ki:.6g}']

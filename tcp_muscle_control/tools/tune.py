@@ -3,6 +3,11 @@ Command line: tune the TSK controller of one finger (or all five) on its muscle 
 
     tune [--finger index|all] [--config config/hbs2_hand.yaml] [--model-file FILE]
          [--seed 1] [--budget-s 100] [--output-dir config/tuned] [--kp K --ki K]
+    tune --live --finger index [--namespace /hand] [--log FILE] [--budget-s 100]
+         [--steps 0.04,0.07,0.1,0.05] [--hold-s 3] [--cooldown-s 3] [--repeat-best 0]
+
+``--live`` fine-tunes one finger on the running hand instead
+(:mod:`tcp_muscle_control.tools.tune_live`).
 
 Progress goes to stderr while the search runs; the table of the tuned set against Table 6
 (Eq. 11 cost, settling ratio to the minimum-time bound, overshoot, Delta-family settling)
@@ -14,6 +19,7 @@ import math
 from pathlib import Path
 import sys
 
+from tcp_muscle_control.core import names
 from tcp_muscle_control.core.config import ConfigError, load_finger_config, load_model
 from tcp_muscle_control.core.controllers import TABLE6
 from tcp_muscle_control.core.identify import IdentificationError, load_identified_model
@@ -58,6 +64,31 @@ def build_parser():
     parser.add_argument('--ki', type=float, default=None, help='given k_i (with --kp)')
     parser.add_argument('--output-dir', default='config/tuned')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
+    live = parser.add_argument_group('live fine-tuning on the running hand (--live)')
+    live.add_argument('--live', action='store_true',
+                      help='CMA-ES on one finger of the running hand, from the simulation '
+                      'optimum (--start, default <output-dir>/<finger>.yaml)')
+    live.add_argument('--namespace', default=names.DEFAULT_NAMESPACE,
+                      help='namespace of the hand (default /hand)')
+    live.add_argument('--start', default=None, help='params fragment of the start set')
+    live.add_argument('--log', default=None,
+                      help='JSON-lines log; an existing one is resumed '
+                      '(default tune_live_<finger>.jsonl)')
+    live.add_argument('--steps', default='0.04,0.07,0.1,0.05',
+                      help='setpoints of an episode, N, comma-separated; the first is the '
+                      'unscored start level')
+    live.add_argument('--hold-s', type=float, default=3.0, help='hold of each setpoint, s')
+    live.add_argument('--cooldown-s', type=float, default=3.0,
+                      help='setpoint 0 before each candidate, s')
+    live.add_argument('--popsize', type=int, default=6, help='CMA-ES population')
+    live.add_argument('--sigma0', type=float, default=0.1,
+                      help='CMA-ES initial step (log scale)')
+    live.add_argument('--repeat-best', type=int, default=0,
+                      help='re-measure the start and the best set this many times each')
+    live.add_argument('--stale-s', type=float, default=2.0,
+                      help='abort when no force sample arrives for this long, s')
+    live.add_argument('--wait-s', type=float, default=20.0,
+                      help='wait for the hand this long, s')
     return parser
 
 
@@ -68,7 +99,14 @@ def _row(name, s):
 
 
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    if args.live:
+        if args.finger == 'all':
+            print('tune: --live tunes one finger at a time', file=sys.stderr)
+            return 2
+        from tcp_muscle_control.tools.tune_live import run
+        return run(args, argv)
     if (args.kp is None) != (args.ki is None):
         print('tune: give both --kp and --ki, or neither', file=sys.stderr)
         return 2

@@ -1,0 +1,187 @@
+"""
+``tune --live`` against the simulated hand (the composed ``hand`` executable) over DDS.
+
+The index muscle is perturbed in the simulator (``index.dc_gain_factor`` and
+``index.pole_factor``), so the simulation-tuned set is no longer optimal for it.
+
+* The smoke test (in ``make test``): a budget of a few short candidates; the log is written
+  and resumable, no command exceeds V_max**2, the YAML fragment is written with the live
+  scores, and a latched e-stop aborts a run with setpoint 0.
+* The full test (``make tune-live``, marked ``slow``): a 10-minute CMA-ES run, then the start
+  and the best set re-measured alternately; the live-tuned set must score lower.
+"""
+
+import json
+from pathlib import Path
+import subprocess
+import sys
+import time
+import uuid
+
+from diagnostic_msgs.msg import DiagnosticArray
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Bool, Float64
+import yaml
+
+from tcp_muscle_control.core.config import load_finger_config, ParamFile
+from tcp_muscle_control.hw.sim_bus import SimBus
+from tcp_muscle_control.nodes.common import LATCHED_QOS
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / 'config' / 'hbs2_hand.yaml'
+START = REPO / 'config' / 'tuned' / 'index.yaml'
+V_MAX_V = 5.0
+EXIT_ABORTED = 3
+
+
+@pytest.fixture
+def bus_name(domain_id):
+    name = f'test_tune_live_{domain_id}_{uuid.uuid4().hex[:8]}'
+    yield name
+    SimBus.unlink(name)
+
+
+def start_hand(processes, bus_name, dc_gain_factor, pole_factor):
+    """Start the composed sim hand with the index muscle perturbed."""
+    overrides = processes.log_dir / 'perturbed.yaml'
+    overrides.write_text(yaml.safe_dump({'/hand/muscle_sim': {'ros__parameters': {
+        'index': {'dc_gain_factor': dc_gain_factor, 'pole_factor': pole_factor}}}}))
+    log = open(processes.log_dir / 'hand.log', 'w+b')
+    cmd = [sys.executable, '-m', 'tcp_muscle_control.nodes.hand', '--backend', 'sim',
+           '--sim-bus', bus_name, '--params-file', str(CONFIG), '--ros-args',
+           '--params-file', str(overrides)]
+    proc = subprocess.Popen(cmd, env=processes.env, stdout=log, stderr=subprocess.STDOUT,
+                            cwd=str(REPO))
+    proc.log = log
+    proc.name = 'hand'
+    processes.procs.append(proc)
+    return proc
+
+
+def tune_live(processes, tmp_path, *args, timeout_s=120.0, wait=True):
+    """Run ``tune --live`` on the index finger; return the CompletedProcess or Popen."""
+    cmd = [sys.executable, '-m', 'tcp_muscle_control.tools.tune', '--live', '--finger',
+           'index', '--config', str(CONFIG), '--start', str(START), '--output-dir',
+           str(tmp_path / 'tuned'), '--log', str(tmp_path / 'live.jsonl'), '--wait-s', '60',
+           *args]
+    if not wait:
+        return subprocess.Popen(cmd, env=processes.env, cwd=str(REPO),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.run(cmd, env=processes.env, cwd=str(REPO), capture_output=True,
+                          text=True, timeout=timeout_s)
+
+
+def records(tmp_path):
+    path = tmp_path / 'live.jsonl'
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+class Watcher(Node):
+    """Publishes the e-stop; remembers the index setpoint and the controller's status."""
+
+    def __init__(self, context):
+        super().__init__('tune_live_watcher', context=context)
+        self.estop_pub = self.create_publisher(Bool, '/hand/estop', LATCHED_QOS)
+        self.setpoints = []
+        self.create_subscription(Float64, '/hand/index/force_setpoint',
+                                 lambda m: self.setpoints.append(m.data), LATCHED_QOS)
+        self.status = None
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
+        self.exe = SingleThreadedExecutor(context=context)
+        self.exe.add_node(self)
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            if st.name == '/hand/index/force_controller':
+                self.status = {kv.key: kv.value for kv in st.values}
+
+    def spin_until(self, predicate, timeout_s):
+        end = time.monotonic() + timeout_s
+        while not predicate() and time.monotonic() < end:
+            self.exe.spin_once(timeout_sec=0.05)
+        return bool(predicate())
+
+
+SMOKE = ('--steps', '0.04,0.06', '--hold-s', '1.0', '--cooldown-s', '0.2', '--popsize', '2',
+         '--quiet')
+
+
+@pytest.mark.timeout(240)
+def test_live_tuning_smoke_log_resume_vmax_yaml_and_estop(processes, bus_name, tmp_path,
+                                                          rclpy_context):
+    start_hand(processes, bus_name, 1.25, 1.25)
+    first = tune_live(processes, tmp_path, '--budget-s', '4', *SMOKE)
+    assert first.returncode == 0, first.stderr
+    recs = records(tmp_path)
+    assert recs[0]['type'] == 'start' and recs[0]['v_max_v'] == V_MAX_V
+    cands = [r for r in recs if r['type'] == 'candidate']
+    assert cands[0]['generation'] == -1 and len(cands) >= 2
+    for rec in cands:
+        # Every candidate is set at the finger's V_max and no command went above it.
+        assert rec['params']['tsk.v_max_v'] <= V_MAX_V
+        assert 0.0 < rec['max_command_v2'] <= V_MAX_V ** 2 + 1e-9
+        assert rec['samples'] >= 4 and rec['score'] > 0.0
+    fragment = tmp_path / 'tuned' / 'index.yaml'
+    text = fragment.read_text()
+    assert 'live Eq. 11' in text
+    cfg = load_finger_config(ParamFile(fragment), 'index')
+    best = min(r['score'] for r in cands)
+    assert cfg.tsk.v_max_v == V_MAX_V
+    assert f'this set {best:.6g}' in text
+
+    # Resume with no budget left: the log is read back, nothing is scored again, and the
+    # fragment is written from the log alone.
+    fragment.unlink()
+    again = tune_live(processes, tmp_path, '--budget-s', '0', *SMOKE)
+    assert again.returncode == 0, again.stderr
+    assert [r for r in records(tmp_path) if r['type'] == 'candidate'] == cands
+    assert f'this set {best:.6g}' in fragment.read_text()
+
+    # An e-stop during a run aborts it: exit 3, an abort record, setpoint 0.
+    watcher = Watcher(rclpy_context)
+    try:
+        run = tune_live(processes, tmp_path, '--budget-s', '60', *SMOKE, wait=False)
+        count = len(cands)
+        assert watcher.spin_until(
+            lambda: len([r for r in records(tmp_path) if r['type'] == 'candidate']) > count,
+            60.0), 'the resumed run scored nothing'
+        watcher.estop_pub.publish(Bool(data=True))
+        out, err = run.communicate(timeout=60)
+        assert run.returncode == EXIT_ABORTED, err
+        assert records(tmp_path)[-1] == {'type': 'abort', 'reason': 'e-stop latched'}
+        assert watcher.spin_until(lambda: watcher.setpoints and watcher.setpoints[-1] == 0.0,
+                                  10.0)
+        assert watcher.spin_until(lambda: watcher.status is not None
+                                  and watcher.status['estop'] == 'true'
+                                  and float(watcher.status['voltage_squared']) == 0.0, 10.0)
+    finally:
+        watcher.estop_pub.publish(Bool(data=False))
+        watcher.spin_until(lambda: False, 0.3)
+        watcher.destroy_node()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+def test_live_tuned_set_beats_the_simulation_tuned_set_on_a_perturbed_muscle(
+        processes, bus_name, tmp_path):
+    start_hand(processes, bus_name, 1.25, 1.25)
+    run = tune_live(processes, tmp_path, '--budget-s', '600', '--repeat-best', '3',
+                    timeout_s=1500.0)
+    assert run.returncode == 0, run.stderr
+    print(run.stdout)
+    recs = records(tmp_path)
+    finals = {name: [r['score'] for r in recs if r['type'] == 'final' and r['set'] == name]
+              for name in ('start set', 'this set')}
+    assert len(finals['start set']) == len(finals['this set']) == 3
+    assert all(r['max_command_v2'] <= V_MAX_V ** 2 + 1e-9 for r in recs
+               if r['type'] in ('candidate', 'final'))
+    mean = {k: sum(v) / len(v) for k, v in finals.items()}
+    print(f'live Eq. 11, re-measured: start {mean["start set"]:.4g}, tuned '
+          f'{mean["this set"]:.4g} N^2')
+    # Measured over DDS on the perturbed muscle: the live-tuned set is better.
+    assert mean['this set'] < mean['start set']
+    assert max(finals['this set']) < min(finals['start set'])
