@@ -246,6 +246,11 @@ class MpcController(ForceController):
         self._violation_t = violation_map(sol, grad, lower, upper)
         self._zeros = np.zeros((1, n_c))
         self._ones = np.ones(n_c)
+        self._f_map = np.vstack((self._f_r, self._f_x, self._f_d, self._f_u))
+        self._p_violation = self._f_map @ self._violation_t[:n_c]
+        self._hi_violation = self.u_max_v2 * self._violation_t[2 * n_c:].sum(axis=0)
+        self._p_first = self._f_map @ self._first_t[:n_c]
+        self._hi_first = self.u_max_v2 * self._first_t[2 * n_c:].sum(axis=0)
         self._rate = params.rate_limit_v2_per_s * period_s * np.arange(1, n_c + 1)
         # Kalman filter on z = [x, g, d], linearised in the gain g (extended).
         n = model.order
@@ -350,9 +355,19 @@ class MpcController(ForceController):
         """
         scale = 1.0 + z[:, self._n]
         v_prev = u_prev * scale
-        f = (setpoint_n[:, None] * self._f_r + z[:, :self._n] @ self._f_x
-             + z[:, -1:] * self._f_d + v_prev[:, None] * self._f_u)
-        rows = f.shape[0]
+        rows = scale.shape[0]
+        # f, the QP's linear term, is linear in p = [r, x, d, v_prev].
+        p = np.concatenate((setpoint_n[:, None], z[:, :self._n], z[:, -1:], v_prev[:, None]),
+                           axis=1)
+        if self._rate[0] == 0.0 and not full:
+            # Bounds [0, (1 + g) V_max**2]: their part of every map folds into one vector.
+            bad = np.maximum(p @ self._p_violation + scale[:, None] * self._hi_violation, 0.0)
+            best = np.argmin(bad.reshape(rows, self._k, -1).sum(axis=2), axis=1)
+            index = np.arange(rows)
+            v = (p @ self._p_first)[index, best] + scale * self._hi_first[best]
+            v = np.minimum(np.maximum(v, 0.0), self.u_max_v2 * scale)
+            return np.minimum(np.maximum(v / scale, 0.0), self.u_max_v2)
+        f = p @ self._f_map
         if self._rate[0] > 0.0:
             lo = np.maximum(u_prev[:, None] - self._rate, 0.0) * scale[:, None]
             hi = np.minimum(u_prev[:, None] + self._rate, self.u_max_v2) * scale[:, None]
