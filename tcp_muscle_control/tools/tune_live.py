@@ -85,6 +85,7 @@ class LiveFinger(Node):
         self.samples = []
         self.recording = False
         self.last_force_s = None
+        self.sample_count = 0
         self.max_command_v2 = 0.0
         self.u_limit_v2 = math.inf
         self.estop = False
@@ -97,6 +98,7 @@ class LiveFinger(Node):
 
     def _on_force(self, msg):
         self.last_force_s = time.monotonic()
+        self.sample_count += 1
         if self.recording:
             self.samples.append((self.setpoint_n, msg.wrench.force.z))
 
@@ -174,6 +176,19 @@ class LiveFinger(Node):
         if bad:
             raise Aborted('parameters refused: ' + '; '.join(bad))
 
+    def next_sample(self):
+        """
+        Wait for the next force sample.
+
+        A setpoint sent just after a sample is in place for the next one, so every episode
+        changes its setpoints at the same phase of the sample clock and the scores of
+        candidates are comparable.
+        """
+        count = self.sample_count
+        if not self.spin_until(lambda: self.sample_count > count, self.stale_s):
+            raise Aborted(f'stale: no force sample for {self.stale_s:g} s')
+        self.check_safety()
+
     def send_setpoint(self, force_n):
         self.setpoint_n = float(force_n)
         self.setpoint_pub.publish(Float64(data=self.setpoint_n))
@@ -206,6 +221,7 @@ class LiveFinger(Node):
         self.recording = True
         try:
             for level in steps_n[1:]:
+                self.next_sample()
                 self.send_setpoint(level)
                 self.spin_for(hold_s)
         finally:
