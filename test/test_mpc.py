@@ -163,7 +163,7 @@ def second_order_model():
 def test_an_identified_model_of_any_order_is_used_from_the_config(tmp_path):
     model = second_order_model()
     values = mpc_model_values(model)
-    lines = ['/hand/ring/force_controller:', '  ros__parameters:', '    controller: mpc',
+    lines = ['/**/ring/force_controller:', '  ros__parameters:', '    controller: mpc',
              '    mpc:', '      model:']
     for key in ('a_d', 'b_d', 'c_d', 'period_s'):
         lines.append(f'        {key}: {values["mpc.model." + key]}')

@@ -28,8 +28,8 @@ import time
 
 import numpy as np
 
-from tcp_muscle_control.core.config import (controller_values, FingerConfig, load_model,
-                                            ParamFile)
+from tcp_muscle_control.core.config import (controller_node_name, controller_values,
+                                            FingerConfig, load_model, ParamFile)
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.core.robust_pi import family
 from tcp_muscle_control.core.simulation import (minimum_settling_time_s, PAPER_STEPS_N,
@@ -61,7 +61,7 @@ def finger_configs(config_path, finger, tuned_dir=None):
     exists.
     """
     base = ParamFile(config_path)
-    node = f'/hand/{finger}/force_controller'
+    node = controller_node_name(finger)
     raw = dict(base.node_params(node))
     raw.setdefault('finger', finger)
     cfg = FingerConfig(finger, controller_values(raw, node))

@@ -525,7 +525,7 @@ def model_fragment(result, finger):
       matrices ``a_d`` (row-major, n*n), ``b_d`` (n), ``c_d`` (n), ``d_d``, with ``order``,
       ``period_s``, ``offset_n`` and the fitness values. No node runs under that name, so
       rcl ignores the section at run time; tools read it with ``core.config.ParamFile``.
-    * ``/hand/<finger>/force_controller``: ``mpc.model.a_d``, ``b_d``, ``c_d`` and
+    * ``/**/<finger>/force_controller``: ``mpc.model.a_d``, ``b_d``, ``c_d`` and
       ``period_s``, the same model for the ``mpc`` controller, so the fragment given after
       the hand's config makes the MPC predict with it.
     """
@@ -566,7 +566,7 @@ def model_fragment(result, finger):
               f'    fitness_estimation_pct: {rec.fitness_estimation_pct:.4f}',
               f'    fitness_validation_pct: {rec.fitness_validation_pct:.4f}',
               '# The MPC predicts with the recommended model (controller: mpc).',
-              f'/hand/{finger}/force_controller:', '  ros__parameters:', '    mpc:',
+              f'/**/{finger}/force_controller:', '  ros__parameters:', '    mpc:',
               '      model:',
               f'        a_d: {_fmt_list(a_d)}',
               f'        b_d: {_fmt_list(rec.b_d.reshape(-1))}',

@@ -523,8 +523,8 @@ def fragment(result, finger, model_source, command=''):
 
 
 def fragment_lines(finger, p, anti_windup, tracking_time_s):
-    """Return the ``/hand/<finger>/force_controller`` section of a TSK set as YAML lines."""
-    return [f'/hand/{finger}/force_controller:', '  ros__parameters:', f'    finger: {finger}',
+    """Return the ``/**/<finger>/force_controller`` section of a TSK set as YAML lines."""
+    return [f'/**/{finger}/force_controller:', '  ros__parameters:', f'    finger: {finger}',
             '    controller: tsk', f'    anti_windup: {anti_windup}',
             f'    tracking_time_s: {tracking_time_s:.6g}', '    tsk:',
             f'      v_max_v: {p.v_max_v:.6g}', f'      m_nb_n: {p.m_nb_n:.6g}',

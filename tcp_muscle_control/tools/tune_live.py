@@ -236,7 +236,7 @@ def start_set(args, cfg):
     path = Path(args.start) if args.start else Path(args.output_dir) / f'{args.finger}.yaml'
     if not path.is_file():
         return cfg, f'{args.config} (configured set)'
-    node = f'/hand/{args.finger}/force_controller'
+    node = names.controller_node(args.namespace, args.finger)
     raw = dict(ParamFile(args.config).node_params(node))
     raw.update(ParamFile(path).node_params(node))
     raw.setdefault('finger', args.finger)
