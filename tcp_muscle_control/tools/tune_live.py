@@ -8,8 +8,9 @@ Only the hand's public interface is used: the controller's parameters
 ``/diagnostics``. Works the same on the sim backend and on hardware.
 
 Each candidate: a cool-down at setpoint 0, then the parameters are set, and the finger is
-driven through ``--steps`` (each held ``--hold-s``); the first level only brings the muscle
-to a common starting force, and the score is Eq. 11 on the measured force over the others
+driven through ``--steps`` (each held ``--hold-s``, the scored ones for exactly
+``round(hold_s / T)`` samples); the first level only brings the muscle to a common starting
+force, and the score is Eq. 11 on the measured force over the others
 (:mod:`tcp_muscle_control.core.live_tuning`). The first candidate of a new run is the start
 set itself (the simulation optimum), so its live score is the reference.
 
@@ -60,8 +61,9 @@ class Aborted(RuntimeError):
 class LiveFinger(Node):
     """The tuner's side of one finger of a running hand."""
 
-    def __init__(self, namespace, finger, stale_s, **kwargs):
+    def __init__(self, namespace, finger, stale_s, period_s=0.2, **kwargs):
         super().__init__('tune_live', **kwargs)
+        self.period_s = float(period_s)
         self.ns = namespace
         self.finger = finger
         self.stale_s = float(stale_s)
@@ -136,6 +138,13 @@ class LiveFinger(Node):
         while not predicate() and time.monotonic() < end:
             self.exe.spin_once(timeout_sec=0.02)
         return bool(predicate())
+
+    def _unsafe(self):
+        try:
+            self.check_safety()
+        except Aborted:
+            return True
+        return False
 
     def check_safety(self):
         if self.estop:
@@ -223,7 +232,12 @@ class LiveFinger(Node):
             for level in steps_n[1:]:
                 self.next_sample()
                 self.send_setpoint(level)
-                self.spin_for(hold_s)
+                # The same number of samples per level, so every score averages alike.
+                count = len(self.samples) + max(1, int(round(hold_s / self.period_s)))
+                if not self.spin_until(lambda: len(self.samples) >= count or self._unsafe(),
+                                       hold_s + 5.0 * self.stale_s):
+                    raise Aborted(f'stale: fewer samples than expected in {hold_s:g} s')
+                self.check_safety()
         finally:
             self.recording = False
         setpoints = [r for r, _ in self.samples]
@@ -279,7 +293,7 @@ def run(args, argv):
     say = (lambda line: None) if args.quiet else (
         lambda line: print(line, file=sys.stderr, flush=True))
     rclpy.init(args=['--ros-args'])
-    node = LiveFinger(ns, args.finger, args.stale_s)
+    node = LiveFinger(ns, args.finger, args.stale_s, cfg.period_s)
     try:
         return _tune(node, args, argv, cfg, start_cfg, source, log, steps, say)
     finally:
