@@ -103,6 +103,8 @@ class ControllerCase:
         """The voltage ceiling of this controller (its V_max), V."""
         if self.kind == 'tsk':
             return self.gains['tsk'].v_max_v
+        if self.kind == 'mpc':
+            return self.gains['mpc'].v_max_v
         return self.gains['output_limit_v']
 
     def build(self, period_s):
@@ -131,6 +133,9 @@ def _describe(kind, gains):
         return f'Kf={gains["fp_kf"]:g} Kp={gains["fp_kp"]:g}'
     if kind == 'pi':
         return f'Kp={gains["pi_kp"]:g} Ki={gains["pi_ki"]:g}'
+    if kind == 'mpc':
+        m = gains['mpc']
+        return f'Vmax={m.v_max_v:g} Np={m.horizon} Nc={m.control_moves} w={m.move_weight:g}'
     t = gains['tsk']
     return (f'Vmax={t.v_max_v:g} sS={t.sigma_s_n:g} mPB={t.m_pb_n:g} kp={t.kp:g} '
             f'ki={t.ki:g}')

@@ -42,7 +42,7 @@ Rules the loop enforces (the node documents them to users):
   controller_values`, plus: ``finger`` is read-only and ``max_force_n`` may not drop below the
   active setpoint) and refused as a whole or accepted as a whole; an accepted change takes
   effect at the next sample. The controller is then rebuilt, which resets the integral, and
-  preset bumplessly (``ForceController.bumpless_transfer``): an integrating law (pi, tsk) starts
+  preset bumplessly (``ForceController.bumpless_transfer``): a law with state (pi, tsk, mpc) starts
   where, given the last sample's setpoint and measurement, it reproduces the last output.
   A law without state (open_loop, p, fp) cannot be preset and may step. When the finger was
   not being driven at the last sample the new law simply starts from zero.
@@ -292,7 +292,7 @@ class FingerLoop:
         A pending reconfiguration is applied first, so the preset survives the next sample.
         Used when a recording starts mid-run and the integral before it is unknown.
 
-        :return: True when the law has state to preset (pi, tsk), else False.
+        :return: True when the law has state to preset (pi, tsk, mpc), else False.
         """
         self._apply_pending()
         if not self.controller.integrates:

@@ -14,6 +14,7 @@ import sys
 import numpy as np
 
 from tcp_muscle_control.core.config import ConfigError, load_hand_config, load_model
+from tcp_muscle_control.core.controllers import CONTROLLER_TYPES
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.core.simulation import (minimum_settling_time_s, ramped_step, simulate,
                                                 step_metrics)
@@ -63,7 +64,7 @@ def main(argv=None):
     parser.add_argument('--params-file', default=str(DEFAULT_CONFIG))
     parser.add_argument('--setpoint-n', type=float, default=0.1)
     parser.add_argument('--duration-s', type=float, default=30.0)
-    parser.add_argument('--controller', choices=('open_loop', 'p', 'fp', 'pi', 'tsk'))
+    parser.add_argument('--controller', choices=CONTROLLER_TYPES)
     parser.add_argument('--noise-n', type=float, default=0.0)
     parser.add_argument('--disturbance-n', type=float, default=0.0)
     parser.add_argument('--seed', type=int, default=0)
