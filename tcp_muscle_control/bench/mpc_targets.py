@@ -13,8 +13,8 @@ nominal model of the config:
 * **Monte Carlo**: Eq. 11 and the mean absolute error on the tuner's draw
   (:func:`~tcp_muscle_control.core.tuning.make_scenario`: physically possible references,
   the paper's noise and disturbance), the same draw for every controller;
-* **cost a sample**: wall time of one ``step`` on scalars, averaged over many steps, and its
-  ratio to TSK's in the same run.
+* **cost a sample**: wall time of one ``step`` on scalars, the mean of the fastest of five
+  blocks of steps (and the median block), and its ratio to TSK's in the same run.
 
 Controllers: ``mpc`` (the config's ``mpc.*``), ``tsk_tuned`` (``config/tuned/<finger>.yaml``
 when present), ``tsk_table6`` (the config's set) and ``pi`` (the config's gains, capped at
@@ -95,21 +95,30 @@ def plain_steps(model, cfg, samples=STEP_SAMPLES):
     return simulate(model, cfg.make_controller(), refs, steps.size)
 
 
-def time_per_sample_s(cfg, model, steps, seed):
-    """Return the mean wall time of one scalar ``step`` against ``model``, s."""
+def time_per_sample_s(cfg, model, steps, seed, blocks=5):
+    """
+    Return the wall time of one scalar ``step`` against ``model``, s: ``(best, median)``.
+
+    The steps run in ``blocks`` blocks; ``best`` is the mean of the fastest block (the cost
+    when the process is not preempted, on a machine shared with other work), ``median`` the
+    median of the block means.
+    """
     ctrl = cfg.make_controller()
     rng = np.random.default_rng(seed)
     x = model.state_for_force(0.0)
     noise = rng.uniform(-0.002, 0.002, steps)
     setpoints = np.where((np.arange(steps) // 50) % 2 == 0, 0.05, 0.09)
-    elapsed = 0.0
-    for k in range(steps):
-        y = float(model.c[0] @ x) + noise[k]
-        start = time.perf_counter()
-        u = ctrl.step(float(setpoints[k]), y)
-        elapsed += time.perf_counter() - start
-        x = model.a @ x + model.b[:, 0] * float(u)
-    return elapsed / steps
+    means = []
+    for block in np.array_split(np.arange(steps), blocks):
+        elapsed = 0.0
+        for k in block:
+            y = float(model.c[0] @ x) + noise[k]
+            start = time.perf_counter()
+            u = ctrl.step(float(setpoints[k]), y)
+            elapsed += time.perf_counter() - start
+            x = model.a @ x + model.b[:, 0] * float(u)
+        means.append(elapsed / max(block.size, 1))
+    return float(min(means)), float(np.median(means))
 
 
 def finger_rows(model, finger, configs, settings):
@@ -152,9 +161,9 @@ def finger_rows(model, finger, configs, settings):
             'delta_stable': bool(np.all(np.isfinite(robust))),
             'eq11_n2': float(np.mean(np.square(err))),
             'mean_abs_error_n': float(np.mean(np.abs(err))),
-            'time_per_sample_s': time_per_sample_s(cfg, model, settings.timing_steps,
-                                                   settings.seed),
         }
+        rows[label]['time_per_sample_s'], rows[label]['time_per_sample_median_s'] = \
+            time_per_sample_s(cfg, model, settings.timing_steps, settings.seed)
         traces[label] = {'t_s': res.t_s[0], 'force_n': res.force_n, 'u_v2': res.u_v2}
     return rows, traces
 
@@ -206,6 +215,8 @@ def summary(rows):
                            / tsk['mean_abs_error_n']})
     out['versus_tuned_tsk'] = versus
     out['max_time_per_sample_s'] = float(max(r['time_per_sample_s'] for r in mpc))
+    out['max_time_per_sample_median_s'] = float(max(r['time_per_sample_median_s']
+                                                    for r in mpc))
     return out
 
 
@@ -234,11 +245,11 @@ def mpc_report(result):
             '' if ref is None else f'{r["eq11_n2"] / ref["eq11_n2"]:.3f}',
             f'{1000 * r["mean_abs_error_n"]:.3f}',
             '' if ref is None else f'{r["mean_abs_error_n"] / ref["mean_abs_error_n"]:.3f}',
-            f'{1e6 * r["time_per_sample_s"]:.1f}',
+            f'{1e6 * r["time_per_sample_s"]:.1f} ({1e6 * r["time_per_sample_median_s"]:.0f})',
             f'{r["time_per_sample_s"] / tsk_time[r["finger"]]:.2f}'])
     headers = ['finger', 'controller', 'V_max', 'settling / bound (40 55 70 85 100 mN)',
                'max os mN', 'Delta max', 'Delta <= 1.5', 'Eq. 11 1e-6 N2',
-               'vs tuned TSK', 'mean|e| mN', 'vs tuned TSK', 'us/sample', 'vs TSK']
+               'vs tuned TSK', 'mean|e| mN', 'vs tuned TSK', 'us/sample (median)', 'vs TSK']
     mpc = [r for r in rows if r['controller'] == 'mpc']
     phys = [[r['finger'], _ratio_text(np.max(np.array(r['delta_bound_ratio']), axis=0)),
              _ratio_text(np.max(np.array(r['delta_ratio']), axis=0))] for r in mpc]
@@ -252,8 +263,8 @@ def mpc_report(result):
         f'(worst {1000 * s["worst_overshoot_n"]:.2f} mN); Delta family '
         f'{"stable" if s["delta_stable"] else "NOT stable"}, {s["delta_within_target"]}/'
         f'{s["delta_cases"]} cases within {DELTA_TARGET}x nominal (worst '
-        f'{s["delta_worst"]:.2f}); slowest step {1e6 * s["max_time_per_sample_s"]:.1f} us '
-        'a sample.',
+        f'{s["delta_worst"]:.2f}); cost a sample at most {1e6 * s["max_time_per_sample_s"]:.1f} '
+        f'us (fastest block), {1e6 * s["max_time_per_sample_median_s"]:.1f} us (median block).',
         '### Delta family: the best possible (ratio of minimum-time bounds) against the MPC, '
         'worst member per step',
         table(['finger', 'bound ratio (40 55 70 85 100 mN)', 'MPC settling ratio'], phys)]
