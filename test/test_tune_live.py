@@ -2,7 +2,8 @@
 ``tune --live`` against the simulated hand (the composed ``hand`` executable) over DDS.
 
 The index muscle is perturbed in the simulator (``index.dc_gain_factor`` and
-``index.pole_factor``), so the simulation-tuned set is no longer optimal for it.
+``index.pole_factor``), so the simulation-tuned set is no longer optimal for it: Delta = 1.25
+on both in the smoke test, a DC gain 2.5 times the model's in the full test.
 
 * The smoke test (in ``make test``): a budget of a few short candidates; the log is written
   and resumable, no command exceeds V_max**2, the YAML fragment is written with the live
@@ -33,6 +34,7 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'hbs2_hand.yaml'
 START = REPO / 'config' / 'tuned' / 'index.yaml'
 V_MAX_V = 5.0
+FULL_DC_GAIN_FACTOR = 2.5
 EXIT_ABORTED = 3
 
 
@@ -168,7 +170,10 @@ def test_live_tuning_smoke_log_resume_vmax_yaml_and_estop(processes, bus_name, t
 @pytest.mark.timeout(1800)
 def test_live_tuned_set_beats_the_simulation_tuned_set_on_a_perturbed_muscle(
         processes, bus_name, tmp_path):
-    start_hand(processes, bus_name, 1.25, 1.25)
+    # Within the Delta family (0.75 ... 1.25) the simulation-tuned set is within about 1 % of
+    # the best these episodes allow (a noise-free CMA-ES on the perturbed model finds no more),
+    # so the full test uses a muscle 2.5 times as strong as the model, where it is 15 % off.
+    start_hand(processes, bus_name, FULL_DC_GAIN_FACTOR, 1.0)
     run = tune_live(processes, tmp_path, '--budget-s', '600', '--repeat-best', '3',
                     timeout_s=1500.0)
     assert run.returncode == 0, run.stderr
