@@ -29,6 +29,7 @@ import yaml
 from tcp_muscle_control.core.config import load_finger_config, ParamFile
 from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.nodes.common import LATCHED_QOS
+from tcp_muscle_control.tools.tune_live import LiveFinger
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'hbs2_hand.yaml'
@@ -113,8 +114,8 @@ SMOKE = ('--steps', '0.04,0.06', '--hold-s', '1.0', '--cooldown-s', '0.2', '--po
 
 
 @pytest.mark.timeout(240)
-def test_live_tuning_smoke_log_resume_vmax_yaml_and_estop(processes, bus_name, tmp_path,
-                                                          rclpy_context):
+def test_live_tuning_smoke_log_resume_vmax_yaml_estop_and_mpc_switch(
+        processes, bus_name, tmp_path, rclpy_context):
     start_hand(processes, bus_name, 1.25, 1.25)
     first = tune_live(processes, tmp_path, '--budget-s', '4', *SMOKE)
     assert first.returncode == 0, first.stderr
@@ -164,6 +165,24 @@ def test_live_tuning_smoke_log_resume_vmax_yaml_and_estop(processes, bus_name, t
         watcher.estop_pub.publish(Bool(data=False))
         watcher.spin_until(lambda: False, 0.3)
         watcher.destroy_node()
+
+    # The same running controller switched to mpc over its parameters: it settles a step on
+    # this muscle (gain and pole 1.25 times the model's) without overshoot and stays in V_max.
+    finger = LiveFinger('/hand', 'index', 5.0, context=rclpy_context)
+    try:
+        finger.wait_ready(30.0)
+        assert finger.spin_until(lambda: not finger.estop, 5.0)
+        finger.set_parameters({'controller': 'mpc'})
+        finger.recording = True
+        finger.send_setpoint(0.07)
+        assert finger.spin_until(lambda: len(finger.samples) >= 25, 30.0)
+        forces = [y for _, y in finger.samples]
+        assert max(forces) < 0.07 + 0.004
+        assert all(abs(y - 0.07) < 0.002 for y in forces[-10:])
+        assert 0.0 < finger.max_command_v2 <= V_MAX_V ** 2 + 1e-9
+    finally:
+        finger.send_setpoint(0.0)
+        finger.destroy_node()
 
 
 @pytest.mark.slow
