@@ -13,6 +13,10 @@ given the same parameter file, whose sections match any namespace. See ``doc/bri
 
 Two hands: include this file twice, with ``namespace:=left_hand`` and
 ``namespace:=right_hand``; each gets its own topics, parameters and (sim) bus.
+    ros2 launch tcp_muscle_control hand.launch.py muscle_driver:=pwm
+
+``muscle_driver`` chooses the muscle driver: ``dac`` (``dac_driver``, default) or ``pwm``
+(``pwm_driver``, a PCA9685; its backend is ``i2c`` when ``backend`` is ``spidev``).
 """
 
 import os
@@ -22,7 +26,7 @@ from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.conditions import IfCondition
-from launch.substitutions import EqualsSubstitution, LaunchConfiguration
+from launch.substitutions import EqualsSubstitution, LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
 PACKAGE = 'tcp_muscle_control'
@@ -49,6 +53,7 @@ def generate_launch_description():
     backend = LaunchConfiguration('backend')
     sim_bus = LaunchConfiguration('sim_bus')
     namespace = LaunchConfiguration('namespace')
+    muscle_driver = LaunchConfiguration('muscle_driver')
     # A dict after the file is written under the node's full name, so it overrides the
     # file's own section for that node (a -p argument would not: it applies to /**).
     wiring = {'backend': backend, 'sim_bus': sim_bus}
@@ -69,13 +74,20 @@ def generate_launch_description():
         DeclareLaunchArgument('frame_prefix', default_value='',
                               description='Prefix of the frame ids of the load cells (e.g. '
                                           'left_), so that the frames of two hands differ.'),
+        DeclareLaunchArgument('muscle_driver', default_value='dac', choices=['dac', 'pwm'],
+                              description='Muscle driver: dac (TLV5628) or pwm (PCA9685).'),
         OpaqueFunction(function=check_namespace),
-        # The DAC first: it writes 0 to every channel before anything else runs.
+        # The muscle driver first: it writes 0 to every output before anything else runs.
         Node(package=PACKAGE, executable='dac_driver', name='dac_driver', namespace=namespace,
-             parameters=[config, wiring], output='screen'),
+             parameters=[config, wiring], output='screen',
+             condition=IfCondition(EqualsSubstitution(muscle_driver, 'dac'))),
+        Node(package=PACKAGE, executable='pwm_driver', name='pwm_driver', namespace=namespace,
+             parameters=[config, {'sim_bus': sim_bus, 'backend': PythonExpression(
+                 ["'i2c' if '", backend, "' == 'spidev' else '", backend, "'"])}],
+             output='screen', condition=IfCondition(EqualsSubstitution(muscle_driver, 'pwm'))),
         Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace=namespace,
-             parameters=[config, {'sim_bus': sim_bus}], output='screen',
-             condition=IfCondition(EqualsSubstitution(backend, 'sim'))),
+             parameters=[config, {'sim_bus': sim_bus, 'muscle_driver': muscle_driver}],
+             output='screen', condition=IfCondition(EqualsSubstitution(backend, 'sim'))),
         Node(package=PACKAGE, executable='load_cell_driver', name='load_cell_driver',
              namespace=namespace,
              parameters=[config, wiring, {'frame_prefix': LaunchConfiguration('frame_prefix')}],

@@ -14,8 +14,9 @@ import dataclasses
 
 from tcp_muscle_control.core.dac_params import FINGER_DAC_PARAMS
 from tcp_muscle_control.core.model import PAPER_DISTURBANCE_N, PAPER_NOISE_N
-from tcp_muscle_control.core.params import (FINGERS, MODEL_PARAMS, ParameterError, ParamSpec,
-                                            SIM_BUS_PARAM, spec_table)
+from tcp_muscle_control.core.params import (check_own_per_finger, FINGERS, MODEL_PARAMS,
+                                            ParameterError, ParamSpec, SIM_BUS_PARAM,
+                                            spec_table)
 
 NODE_NAME = '/hand/muscle_sim'
 _DAC = spec_table(FINGER_DAC_PARAMS)
@@ -27,6 +28,9 @@ def _f(name, default, description, lo=None, hi=None, positive=False, read_only=F
 
 MUSCLE_SIM_PARAMS = (
     SIM_BUS_PARAM,
+    ParamSpec('muscle_driver', 'dac', 'Which emulated driver the muscles are wired to: dac '
+              '(TLV5628 voltages through the amplifiers) or pwm (PCA9685 duties: the muscle '
+              'sees duty * supply_v**2).', choices=('dac', 'pwm'), read_only=True),
     _f('step_period_s', 0.01, 'Simulator step, s: the models are discretised exactly (ZOH) '
        'at it; the simulator catches up with wall time when a step is late.', 0.0005, 1.0,
        read_only=True),
@@ -79,6 +83,12 @@ def finger_specs(finger, model_defaults):
         'max(0, gain * DAC V + offset)).')))
     out.append(dataclasses.replace(offset, name=f'{finger}.amplifier_offset_v', description=(
         'Physical amplifier offset: muscle voltage at 0 V from the DAC, V.')))
+    out.append(ParamSpec(f'{finger}.pwm_channel', index, 'PCA9685 output 0..15 whose duty '
+                         'drives this muscle (muscle_driver pwm; the physical wiring).', 0, 15,
+                         read_only=True))
+    out.append(_f(f'{finger}.external_force_n', 0.0, "External force on this finger's load "
+                  "cell, N, added to the muscle's (a known weight, for calibration tests).",
+                  -1000.0, 1000.0))
     return tuple(out)
 
 
@@ -100,13 +110,9 @@ def check_muscle_sim_values(values, context=''):
     :raises ParameterError: naming the parameters involved.
     """
     prefix = f'{context}: ' if context else ''
-    seen = {}
+    check_own_per_finger(values, 'channel', context)
+    check_own_per_finger(values, 'pwm_channel', context, 'PWM output')
     for finger in FINGERS:
-        ch = values[f'{finger}.channel']
-        if ch in seen:
-            raise ParameterError(f'{prefix}parameters {seen[ch]}.channel and {finger}.channel: '
-                                 f'both are {ch}; each muscle needs its own channel')
-        seen[ch] = finger
         if not values[f'{finger}.model.a_c'] < 0.0:
             raise ParameterError(f"{prefix}parameter '{finger}.model.a_c': got "
                                  f'{values[f"{finger}.model.a_c"]!r}, expected < 0 (a stable '

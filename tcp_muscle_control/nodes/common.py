@@ -17,6 +17,7 @@ Small helpers shared by the nodes: parameters from ParamSpec tables, run-time ch
   ``finally`` branch runs ``destroy_node()``, where a hardware node makes its hardware safe.
 """
 
+import functools
 import sys
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -29,6 +30,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control.core.names import default_sim_bus
 from tcp_muscle_control.core.params import ParameterError
+from tcp_muscle_control.hw.pwm_backend import I2cError
 from tcp_muscle_control.hw.sim_bus import SimBusError
 from tcp_muscle_control.hw.spi import SpiError
 
@@ -200,7 +202,7 @@ def run(make_node, args=None, executor=None):
     :param make_node: callable returning the node (its class, usually).
     :param args: command-line arguments for ``rclpy.init``.
     :param executor: optional callable returning the executor to spin with.
-    :return: 0 on a normal or signalled exit, 1 when its hardware (SPI device or sim bus)
+    :return: 0 on a normal or signalled exit, 1 when its hardware (SPI or I2C device, sim bus)
         cannot be opened, 2 when the node refused its parameters.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
@@ -213,7 +215,7 @@ def run(make_node, args=None, executor=None):
         rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
             f'refusing to start: {exc}')
         code = 2
-    except (SpiError, SimBusError) as exc:
+    except (SpiError, I2cError, SimBusError) as exc:
         rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
             f'cannot open the hardware: {exc}')
         code = 1
@@ -230,6 +232,15 @@ def run(make_node, args=None, executor=None):
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def locked(method):
+    """Run a callback under the node's ``_lock`` (direct calls come from other threads)."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        with self._lock:
+            return method(self, *args, **kwargs)
+    return wrapper
 
 
 # The hand's QoS for commands and latched topics, shared by every node (samples use rclpy's

@@ -276,7 +276,7 @@ def run(args, argv):
     """Run ``tune --live``; return the exit code."""
     ns = names.check_namespace(args.namespace, relative_ok=False)
     try:
-        cfg = load_finger_config(args.config, args.finger)
+        cfg = load_finger_config(args.config, args.finger, ns)
         start_cfg, source = start_set(args, cfg)
         log = LiveLog.open(args.log or f'tune_live_{args.finger}.jsonl')
     except (ConfigError, LogError) as exc:
