@@ -394,7 +394,7 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
     out.write_text(live_fragment(args.finger, source, params, anti_windup, tt,
                                  start_rec['score'], best_score, len(log.candidates()),
                                  finals, command), encoding='utf-8')
-    load_finger_config(out, args.finger)
+    load_finger_config(out, args.finger, node.ns)
     print(f'{args.finger}: live Eq. 11 start {start_rec["score"] * 1e6:.3f}e-6 N^2, best '
           f'{best_score * 1e6:.3f}e-6 N^2 after {len(log.candidates())} candidates; '
           f'wrote {out}')
