@@ -119,9 +119,11 @@ SMOKE = ('--steps', '0.04,0.06', '--hold-s', '1.0', '--cooldown-s', '0.2', '--po
 def test_live_tuning_smoke_log_resume_vmax_yaml_estop_and_mpc_switch(
         processes, bus_name, tmp_path, rclpy_context):
     start_hand(processes, bus_name, 1.25, 1.25)
-    first = tune_live(processes, tmp_path, '--budget-s', '4', *SMOKE)
+    first = tune_live(processes, tmp_path, '--budget-s', '4', '--repeat-best', '1', *SMOKE)
     assert first.returncode == 0, first.stderr
     recs = records(tmp_path)
+    finals = {r['set']: r for r in recs if r['type'] == 'final'}
+    assert set(finals) == {'start set', 'this set'}
     assert recs[0]['type'] == 'start' and recs[0]['v_max_v'] == V_MAX_V
     cands = [r for r in recs if r['type'] == 'candidate']
     assert cands[0]['generation'] == -1 and len(cands) >= 2
@@ -134,17 +136,23 @@ def test_live_tuning_smoke_log_resume_vmax_yaml_estop_and_mpc_switch(
     text = fragment.read_text()
     assert 'live Eq. 11' in text
     cfg = load_finger_config(ParamFile(fragment), 'index')
-    best = min(r['score'] for r in cands)
     assert cfg.tsk.v_max_v == V_MAX_V
+    # The written set is the best candidate only if it also won when re-measured.
+    won = finals['this set']['score'] < finals['start set']['score']
+    written = (finals['this set'] if won else cands[0])['params']
+    assert cfg.tsk.kp == pytest.approx(written['tsk.kp'], rel=1e-5)
+    assert ('the start set is kept' in text) == (not won and finals['this set']['params']
+                                                 != cands[0]['params'])
+    best = min(r['score'] for r in cands) if won else cands[0]['score']
     assert f'this set {best:.6g}' in text
 
-    # Resume with no budget left: the log is read back, nothing is scored again, and the
-    # fragment is written from the log alone.
+    # Resume with no budget left and no re-measuring: the log is read back, nothing is scored
+    # again, and the fragment is written from the log alone (the best single score).
     fragment.unlink()
     again = tune_live(processes, tmp_path, '--budget-s', '0', *SMOKE)
     assert again.returncode == 0, again.stderr
     assert [r for r in records(tmp_path) if r['type'] == 'candidate'] == cands
-    assert f'this set {best:.6g}' in fragment.read_text()
+    assert f'this set {min(r["score"] for r in cands):.6g}' in fragment.read_text()
 
     # An e-stop during a run aborts it: exit 3, an abort record, setpoint 0.
     watcher = Watcher(rclpy_context)

@@ -258,7 +258,7 @@ def start_set(args, cfg):
 
 
 def live_fragment(finger, start_source, params, anti_windup, tt, start_score, best_score,
-                  candidates, finals, command):
+                  candidates, finals, command, note=''):
     """Return the ``config/tuned/<finger>.yaml`` text of a live-tuned set, with its live scores."""
     lines = [f'# Live-tuned TSK set of the {finger} finger (CMA-ES on the running hand, '
              'Eq. 11 on the measured force).',
@@ -268,6 +268,8 @@ def live_fragment(finger, start_source, params, anti_windup, tt, start_score, be
         if scores:
             lines.append(f'# re-measured, {name}: mean {sum(scores) / len(scores):.6g} over '
                          f'{len(scores)} episodes ({", ".join(f"{s:.4g}" for s in scores)})')
+    if note:
+        lines.append(f'# {note}')
     lines.append(f'# reproduce: {command}')
     return '\n'.join(lines + fragment_lines(finger, params, anti_windup, tt)) + '\n'
 
@@ -367,6 +369,7 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
             params, tt = search.decode(search.best[1])
             best_score, best_values = search.best[0], parameter_values(params, start[1], tt)
         finals = {'start set': [], 'this set': []}
+        kept_start = False
         for _ in range(args.repeat_best):
             for name, values in (('start set', start_rec['params']), ('this set', best_values)):
                 began = time.monotonic()
@@ -375,6 +378,11 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
                             'samples': count, 'max_command_v2': u_max,
                             'duration_s': time.monotonic() - began})
                 finals[name].append(score)
+        if finals['this set'] and (sum(finals['this set']) / len(finals['this set'])
+                                   >= sum(finals['start set']) / len(finals['start set'])):
+            # Re-measured, the best single score did not hold up: keep the start set.
+            kept_start = best_values is not start_rec['params']
+            best_score, best_values = start_rec['score'], start_rec['params']
         node.send_setpoint(0.0)
         node.set_parameters(best_values)
         node.spin_for(0.2, check=False)
@@ -393,7 +401,10 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
     command = 'tune ' + ' '.join(argv)
     out.write_text(live_fragment(args.finger, source, params, anti_windup, tt,
                                  start_rec['score'], best_score, len(log.candidates()),
-                                 finals, command), encoding='utf-8')
+                                 finals, command,
+                                 'the best candidate ("this set" above) did not beat the start '
+                                 'set when re-measured: the start set is kept'
+                                 if kept_start else ''), encoding='utf-8')
     load_finger_config(out, args.finger, node.ns)
     print(f'{args.finger}: live Eq. 11 start {start_rec["score"] * 1e6:.3f}e-6 N^2, best '
           f'{best_score * 1e6:.3f}e-6 N^2 after {len(log.candidates())} candidates; '
@@ -402,4 +413,7 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
         if scores:
             print(f'  re-measured {name}: mean {sum(scores) / len(scores) * 1e6:.3f}e-6 N^2 '
                   f'over {len(scores)} episodes')
+    if kept_start:
+        print('  the best candidate did not beat the start set when re-measured: the start '
+              'set is kept')
     return 0
