@@ -20,7 +20,8 @@ from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from tcp_muscle_control.core.muscle_sim_params import (check_muscle_sim_values, finger_specs,
-                                                       MUSCLE_SIM_PARAMS)
+                                                       MUSCLE_SIM_PARAMS,
+                                                       simulated_continuous)
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.hw.muscle_plant import FingerPlant, HandPlant
 from tcp_muscle_control.hw.sim_bus import SimBus
@@ -76,8 +77,7 @@ class MuscleSim(Node):
         return FingerPlant(values[f'{f}.channel'],
                            AmplifierCalibration(values[f'{f}.amplifier_gain'],
                                                 values[f'{f}.amplifier_offset_v']),
-                           values[f'{f}.model.a_c'], values[f'{f}.model.b_c'],
-                           values[f'{f}.pwm_channel'])
+                           *simulated_continuous(values, f), values[f'{f}.pwm_channel'])
 
     def _apply(self, values):
         plant = self.plant
