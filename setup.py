@@ -31,6 +31,7 @@ setup(
             'muscle_sim = tcp_muscle_control.nodes.muscle_sim:main',
             'force_controller = tcp_muscle_control.nodes.force_controller:main',
             'hand = tcp_muscle_control.nodes.hand:main',
+            'zero_outputs = tcp_muscle_control.nodes.zero_outputs:main',
             # tools
             'demo = tcp_muscle_control.tools.demo:main',
             'step_table = tcp_muscle_control.tools.step_table:main',

@@ -130,6 +130,52 @@ def test_stale_measurement_outputs_zero_and_recovers(cfg):
     assert loop.counts['missed_samples'] > 0
 
 
+@pytest.mark.parametrize('kind', ['pi', 'tsk'])
+def test_resume_after_stale_is_bumpless(cfg, kind):
+    """The first step after an outage outputs the last command that drove the finger."""
+    loop = FingerLoop.from_values('index', dict(cfg.values, controller=kind))
+    loop.set_setpoint(0.05)
+    period = loop.config.period_s
+    # Close to the setpoint, so TSK's small-error rule carries weight at the resume.
+    measured = [0.0, 0.02, 0.035, 0.044, 0.048]
+    for k, y in enumerate(measured):
+        u_before = loop.on_sample(y, 10.0 + k * period)
+    assert u_before > 0.0
+    last = 10.0 + (len(measured) - 1) * period
+    assert loop.check_stale(last + 2.0 * loop.stale_timeout_s)
+    assert loop.controller.integral_n_s == 0.0
+    # The force fell during the outage; a zero integral would not give u_before.
+    fresh = 0.045
+    zero_integral = FingerLoop.from_values('index', dict(cfg.values, controller=kind))
+    zero_integral.set_setpoint(0.05)
+    u_cold = zero_integral.on_sample(fresh, 0.0)
+    u_resumed = loop.on_sample(fresh, last + 3.0 * loop.stale_timeout_s)
+    assert u_resumed == pytest.approx(u_before, rel=1e-9)
+    assert abs(u_cold - u_before) > 0.1 * u_before
+    assert loop.counts['bumpless_resumes'] == 1
+
+
+def test_resume_after_stale_starts_cold_after_an_estop_or_disable(cfg):
+    for action in ('estop', 'disable', 'reset'):
+        loop = FingerLoop.from_values('index', dict(cfg.values, controller='pi'))
+        loop.set_setpoint(0.05)
+        for k in range(5):
+            loop.on_sample(0.02, 1.0 + k * 0.2)
+        assert loop.check_stale(100.0)
+        if action == 'estop':
+            loop.set_estop(True)
+            loop.set_estop(False)
+            loop.set_setpoint(0.05)
+        elif action == 'disable':
+            loop.set_enabled(False)
+            loop.set_enabled(True)
+        else:
+            loop.reset_integral()
+        pi = loop.controller
+        assert loop.on_sample(0.02, 200.0) == pytest.approx(pi.kp * 0.03)
+        assert loop.counts['bumpless_resumes'] == 0
+
+
 def test_gaps_and_out_of_order(cfg):
     loop = FingerLoop(cfg)
     period = cfg.period_s

@@ -37,7 +37,12 @@ Rules the loop enforces (the node documents them to users):
 * **Stale measurement.** :meth:`check_stale` reports a fault when no sample was received for
   ``stale_timeout_periods * sample_period_s`` (counted from the first call when no sample has
   arrived yet); the loop then outputs 0 and resets its integral. The setpoint is kept; control
-  resumes, from a zero integral, with the next sample.
+  resumes with the next sample, bumplessly: an integrating law (pi, tsk) is preset
+  (``bumpless_transfer``) so that its first output, for the setpoint and the fresh
+  measurement, is the last command that drove the finger before the samples stopped. An
+  e-stop, a disable or an integral reset during the outage cancels that (the law starts from
+  zero); a law without state (open_loop, p, fp) and a TSK law whose small-error rule has no
+  weight at the fresh error cannot be preset.
 * **Reconfiguration** is validated in full (:func:`~tcp_muscle_control.core.config.
   controller_values`, plus: ``finger`` is read-only and ``max_force_n`` may not drop below the
   active setpoint) and refused as a whole or accepted as a whole; an accepted change takes
@@ -148,6 +153,8 @@ class FingerLoop:
         # (setpoint, measured, u) of the last step that drove the muscle, for bumpless
         # transfer; None when the last step output 0 for a reason other than the law.
         self._active: Optional[tuple] = None
+        # The last _active before a stale measurement: where control resumes from.
+        self._resume: Optional[tuple] = None
         self._received = collections.deque()
 
     @classmethod
@@ -276,6 +283,7 @@ class FingerLoop:
         """Clear the controller's integral (and any other state of the law)."""
         self.controller.reset()
         self._active = None
+        self._resume = None
         self.counts['integral_resets'] += 1
 
     def preset(self, u_v2, setpoint_n, measured_n):
@@ -296,6 +304,7 @@ class FingerLoop:
     def _zero(self):
         self.controller.reset()
         self._active = None
+        self._resume = None
         self.last_u_v2 = 0.0
 
     # ----------------------------------------------------------------- the step
@@ -329,13 +338,36 @@ class FingerLoop:
         self.last_received_s = received
         self._received.append(received)
         self.counts['samples'] += 1
+        resume = None
         if self.stale:
             self.stale = False
             self.counts['stale_recoveries'] += 1
+            resume, self._resume = self._resume, None
         self._apply_pending()
+        if resume is not None:
+            self._preset_resume(resume[2], measured_n)
         u = self._step(measured_n, received)
         self.last_u_v2 = u
         return u
+
+    def _preset_resume(self, u_v2, measured_n):
+        """
+        Preset the law so the first step after a stale period outputs ``u_v2`` (bumpless).
+
+        ``u_v2`` is the last command that drove the finger before the samples stopped; the
+        preset is made for the setpoint and the first fresh measurement, so the output
+        resumes at that command, without the step a zero integral or the error that grew
+        during the outage would give.
+        """
+        try:
+            measured = float(measured_n)
+        except (TypeError, ValueError):
+            return
+        if (not math.isfinite(measured) or self.setpoint_n is None or self.estopped
+                or not self.enabled or not self.controller.integrates):
+            return
+        self.controller.bumpless_transfer(float(u_v2), self.setpoint_n, measured)
+        self.counts['bumpless_resumes'] += 1
 
     def _step(self, measured_n, now_s):
         try:
@@ -394,7 +426,9 @@ class FingerLoop:
             self.stale = True
             self.counts['stale_events'] += 1
             self._fault(reason, now)
+            resume = self._active
             self._zero()
+            self._resume = resume
         return reason
 
     # ----------------------------------------------------------------- diagnostics

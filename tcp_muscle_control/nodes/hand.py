@@ -46,6 +46,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control.core.params import FINGERS, ParameterError
+from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
 
 BACKENDS = ('sim', 'spidev')
 EXECUTORS = ('single', 'events', 'multi')
@@ -254,6 +255,7 @@ def main(args=None):
     # rclpy's handlers turn SIGINT and SIGTERM alike into the end of spin().
     rclpy.init(args=rcl_args, signal_handler_options=SignalHandlerOptions.ALL)
     logger = rclpy.logging.get_logger('hand')
+    notifier = ServiceNotifier()
     hand = None
     executor = None
     code = 0
@@ -263,9 +265,15 @@ def main(args=None):
         executor = make_executor(opts.executor)
         for node in hand.nodes:
             executor.add_node(node)
-        logger.info(f'hand up: {len(hand.nodes)} nodes, backend {opts.backend}, '
-                    f'{opts.executor} executor, {opts.wiring} wiring, parameters '
-                    f'{opts.params_file}')
+        if notifier.period_s is not None:
+            # From the executor: a hung executor stops the notifications, and systemd
+            # kills the hand (ExecStopPost then zeroes the outputs).
+            hand.nodes[0].create_timer(notifier.period_s, notifier.watchdog)
+        text = (f'hand up: {len(hand.nodes)} nodes, backend {opts.backend}, '
+                f'{opts.executor} executor, {opts.wiring} wiring, parameters '
+                f'{opts.params_file}')
+        logger.info(text)
+        notifier.ready(text)
         spin(executor, opts.executor)
     except ParameterError as exc:
         logger.fatal(f'refusing to start: {exc}')
@@ -273,9 +281,10 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
-        if hand is not None and executor is not None and not rclpy.ok():
-            # A signal shut the context down while the executor was between waits: rclpy
-            # then raises RCLError instead of ExternalShutdownException. A normal exit.
+        if not rclpy.ok():
+            # A signal shut the context down while the executor was between waits (rclpy
+            # then raises RCLError instead of ExternalShutdownException), or while the nodes
+            # were being built (NotInitializedException): a normal exit.
             pass
         else:
             # A backend that cannot be opened (SPI device, sim bus) stops the hand cleanly.
@@ -285,6 +294,7 @@ def main(args=None):
         # A second signal must not interrupt the zeroing below.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        notifier.stopping('zeroing the outputs')
         if hand is not None:
             hand.make_safe()
         if executor is not None:
