@@ -1,0 +1,130 @@
+"""
+Recovery after a node dies, over DDS with every node in its own process (sim backend).
+
+* A SIGKILL of the DAC driver leaves the TLV5628 at its last code; the zeroing step
+  (``zero_outputs``, what the launch file's OnProcessExit handler and the systemd unit's
+  ExecStopPost run) brings every channel to 0, and a respawned driver writes 0 first and
+  applies the controllers' commands again only once a fresh force sample produced them.
+* A restarted load-cell driver: the controller resumes from stale bumplessly, at the last
+  command that drove the finger before the samples stopped.
+
+The launch file's own handler is exercised in ``test_launch_recovery.py`` (needs launch_ros).
+"""
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import CONFIG, REPO
+from test_fault_injection import (ERROR, Probe, recorded_writes, regulating, SETPOINT_N, start,
+                                  start_recorded, values_of)
+from tcp_muscle_control.hw.sim_bus import SimBus
+from tcp_muscle_control.hw.tlv5628 import CHANNELS
+
+ZERO = 'tcp_muscle_control.nodes.zero_outputs'
+
+
+@pytest.fixture
+def bus(domain_id):
+    with SimBus.for_test(f'rec{domain_id}') as handle:
+        yield handle
+
+
+@pytest.fixture
+def probe(rclpy_context):
+    node = Probe(rclpy_context)
+    yield node
+    node.exe.shutdown()
+    node.destroy_node()
+
+
+def run_zero_outputs(env, *args, timeout_s=60.0):
+    """Run the zeroing step as the launch file and the unit do; return the CompletedProcess."""
+    return subprocess.run([sys.executable, '-m', ZERO, *args], env=env, cwd=str(REPO),
+                          capture_output=True, text=True, timeout=timeout_s)
+
+
+@pytest.mark.timeout(240)
+def test_dac_sigkill_is_zeroed_and_the_respawned_driver_starts_at_0_then_resumes(
+        processes, bus, probe, tmp_path, ros_env):
+    record = tmp_path / 'writes_first.txt'
+    chain, hw = start(processes, bus, probe, tmp_path, record=record)
+    probe.send_setpoint('index', SETPOINT_N)
+    regulating(probe, hw, 'index')
+
+    chain.dac.kill()
+    killed = time.monotonic()
+    chain.dac.wait(10.0)
+    assert hw.muscle_v('index') > 0.0, 'the killed driver left the channel at 0'
+    files = ('--params-file', str(CONFIG), '--params-file', chain.overlay)
+    result = run_zero_outputs(ros_env, *files)
+    assert result.returncode == 0, result.stderr
+    assert hw.all_zero(), bus.dac_voltages()
+    bound_s = time.monotonic() - killed
+    assert f'all {CHANNELS} channels at code 0' in result.stderr
+    print(f'SIGKILL of the DAC driver -> every channel at 0 V in {bound_s:.2f} s '
+          '(zero_outputs run right after the kill)')
+
+    # Freeze the samples: the controller goes stale and commands 0 only.
+    bus.set_adc_fault('index', 'no_data_ready')
+    st = probe.wait_status('/hand/index/force_controller', lambda s: s.level == ERROR, 20.0)
+    assert st is not None and values_of(st)['stale'] == 'true', chain.logs()
+
+    # The respawn: its first write is 0 on all eight channels, and with no fresh sample
+    # nothing but 0 is applied, though the controller is alive and commanding.
+    second = tmp_path / 'writes_respawned.txt'
+    chain.dac = start_recorded(processes, second, 'tcp_muscle_control.nodes.dac_driver',
+                               '--ros-args', *files, name='dac_driver_respawned')
+    applied_from = len(probe.applied['index'])
+    assert probe.spin_until(lambda: len(probe.applied['index']) > applied_from + 3, 30.0), \
+        'the respawned driver applied nothing\n' + chain.logs()
+    writes = recorded_writes(second)
+    assert writes[:CHANNELS] == [(c, 0.0) for c in range(CHANNELS)], writes[:CHANNELS]
+    probe.spin_for(1.0)
+    assert probe.applied['index'][applied_from:] and \
+        set(probe.applied['index'][applied_from:]) == {0.0}
+    assert all(v == 0.0 for _, v in recorded_writes(second)), recorded_writes(second)
+    assert hw.all_zero()
+
+    # Fresh samples: the controller's commands apply again.
+    conversions = bus.conversions('index')
+    bus.set_adc_fault('index', 'none')
+    regulating(probe, hw, 'index', 30.0)
+    assert bus.conversions('index') > conversions
+    first_driven = next(i for i, v in enumerate(probe.applied['index'][applied_from:]) if v)
+    assert first_driven > 0
+
+
+@pytest.mark.timeout(180)
+def test_load_cell_restart_resumes_bumplessly_from_the_last_command(
+        processes, bus, probe, tmp_path):
+    chain, hw = start(processes, bus, probe, tmp_path, index={'controller': 'pi'})
+    probe.send_setpoint('index', SETPOINT_N)
+    regulating(probe, hw, 'index')
+    probe.spin_for(1.0)
+
+    chain.load_cells.kill()
+    chain.load_cells.wait(10.0)
+    assert probe.spin_until(lambda: hw.muscle_v('index') == 0.0, 10.0), chain.logs()
+    st = probe.wait_status('/hand/index/force_controller', lambda s: s.level == ERROR, 20.0)
+    assert st is not None and values_of(st)['stale'] == 'true'
+    commands = list(probe.commands['index'])
+    # The stale zeros follow the last command of the regulated run.
+    last_driven = max(i for i, v in enumerate(commands) if v > 0.0)
+    u_before = commands[last_driven]
+    assert set(commands[last_driven + 1:]) == {0.0}
+    resumed_from = len(commands)
+
+    chain.start_load_cells()
+    assert probe.spin_until(
+        lambda: any(v > 0.0 for v in probe.commands['index'][resumed_from:]), 30.0), \
+        chain.logs()
+    after = probe.commands['index'][resumed_from:]
+    u_first = next(v for v in after if v > 0.0)
+    # Bumpless: the first command after the outage is the last one before it, although the
+    # force fell while the muscle was at 0 V (a zero integral would give K_p e instead).
+    assert u_first == pytest.approx(u_before, rel=1e-9), (u_before, after[:10])
+    st = regulating(probe, hw, 'index', 30.0)
+    assert values_of(st)['stale'] == 'false'
