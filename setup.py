@@ -14,6 +14,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         (os.path.join('share', package_name, 'config'), glob('config/*.yaml')),
         (os.path.join('share', package_name, 'launch'), glob('launch/*.launch.py')),
+        (os.path.join('share', package_name, 'systemd'), glob('systemd/*')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -32,6 +33,8 @@ setup(
             'force_controller = tcp_muscle_control.nodes.force_controller:main',
             'hand = tcp_muscle_control.nodes.hand:main',
             'zero_outputs = tcp_muscle_control.nodes.zero_outputs:main',
+            'hand_service_check = tcp_muscle_control.tools.service:check_main',
+            'install_service = tcp_muscle_control.tools.service:install_main',
             # tools
             'demo = tcp_muscle_control.tools.demo:main',
             'step_table = tcp_muscle_control.tools.step_table:main',
@@ -41,6 +44,7 @@ setup(
             'identify = tcp_muscle_control.tools.identify:main',
             'tune = tcp_muscle_control.tools.tune:main',
             'bench = tcp_muscle_control.tools.bench:main',
+            'stress_sigint = tcp_muscle_control.tools.stress_sigint:main',
         ],
     },
 )

@@ -7,7 +7,9 @@ run for a random time, sends SIGINT and waits for the exit. It counts the exit c
 (-11 is a SIGSEGV, -6 a SIGABRT), checks on the sim bus that every DAC channel ended at
 0 V (it marks every channel, the unused ones too, at 1 V on the bus before the signal,
 so only the hand's exit zero can clear them), keeps the log of every cycle that did not exit 0, and, when a cycle dumped a core,
-the gdb backtrace of all its threads next to that log.
+the gdb backtrace of all its threads next to that log. A hand that has not exited
+30 s after the SIGINT is counted as hung and sent SIGABRT, so its log and core show where
+every thread was.
 
     python -m tcp_muscle_control.tools.stress_sigint --cycles 300 --out stress_out
     make stress-sigint CYCLES=300
@@ -40,6 +42,8 @@ UP_TEXT = b'hand up'
 # Bounds of one cycle, s; generous: two shared cores.
 STARTUP_TIMEOUT_S = 60.0
 EXIT_TIMEOUT_S = 30.0
+# A hung hand gets a SIGABRT (stack dumps), then this long before a SIGKILL, s.
+HUNG_DUMP_S = 20.0
 # Written onto every channel of the sim bus before the signal; the exit zero must clear it.
 MARK_V = 1.0
 
@@ -109,8 +113,14 @@ def one_cycle(index, opts, rng, work):
                 proc.wait(EXIT_TIMEOUT_S)
             except subprocess.TimeoutExpired:
                 result['hung'] = True
-                proc.kill()
-                proc.wait(10.0)
+                # faulthandler prints every thread's Python stack on SIGABRT, and the
+                # core it leaves gives the native one.
+                proc.send_signal(signal.SIGABRT)
+                try:
+                    proc.wait(HUNG_DUMP_S)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(10.0)
         result['code'] = proc.returncode
         result['volts_at_exit'] = max(abs(v) for v in bus.dac_voltages())
     finally:
