@@ -35,6 +35,7 @@ any node is destroyed, and again when the DAC node itself is destroyed.
 """
 
 import argparse
+import gc
 from pathlib import Path
 import signal
 import sys
@@ -55,6 +56,8 @@ WIRINGS = ('direct', 'topics')
 # at least this often, so a signal ends it within this time.
 EVENTS_SPIN_S = 0.1
 CONFIG_NAME = 'hbs2_hand.yaml'
+# How long the executor's threads get to finish their callbacks at shutdown, s.
+EXECUTOR_JOIN_S = 5.0
 
 
 def default_params_file():
@@ -258,6 +261,7 @@ def main(args=None):
     notifier = ServiceNotifier()
     hand = None
     executor = None
+    node = None
     code = 0
     try:
         hand = Hand(opts.backend, opts.sim_bus, fingers=opts.fingers, wiring=opts.wiring,
@@ -297,13 +301,36 @@ def main(args=None):
         notifier.stopping('zeroing the outputs')
         if hand is not None:
             hand.make_safe()
-        if executor is not None:
-            executor.shutdown(timeout_sec=2.0)
-        if hand is not None:
-            hand.shutdown()
-            print('[hand] DAC channels at 0; exiting', file=sys.stderr)
-        rclpy.try_shutdown()
+        # close_down() must hold the last references, so that it decides when they go.
+        parts = [executor, hand]
+        executor = hand = node = None
+        close_down(parts, logger)
     return code
+
+
+def close_down(parts, logger):
+    """
+    Tear down in the one order that is safe: executor, then nodes, then the context.
+
+    No node is destroyed while an executor thread may still run one of its callbacks (a
+    multi-threaded executor gets :data:`EXECUTOR_JOIN_S` to finish them), and the executor's
+    own handles (wait set, guard conditions; a C++ object for the events executor) are
+    released before ``rclpy.try_shutdown()``, not by the garbage collector after it, when
+    the context they belong to is gone.
+
+    :param parts: ``[executor, hand]`` (either may be None); emptied, as this drops them.
+    """
+    executor, hand = parts
+    parts.clear()
+    if executor is not None:
+        if not executor.shutdown(timeout_sec=EXECUTOR_JOIN_S):
+            logger.warning(f'executor threads still busy after {EXECUTOR_JOIN_S:g} s')
+    if hand is not None:
+        hand.shutdown()
+        print('[hand] DAC channels at 0; exiting', file=sys.stderr)
+    del executor, hand
+    gc.collect()
+    rclpy.try_shutdown()
 
 
 if __name__ == '__main__':
