@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint colcon-check clean
+.PHONY: demo test bench lint colcon-check stress-sigint clean
 
 $(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -38,5 +38,10 @@ lint: $(STAMP)
 colcon-check: $(STAMP)
 	$(PY) -m pytest test/test_colcon.py
 
+# Start/SIGINT cycles of the composed hand (sim backend); not part of `make test`.
+CYCLES ?= 300
+stress-sigint: $(STAMP)
+	$(PY) -m tcp_muscle_control.tools.stress_sigint --cycles $(CYCLES) --out stress_out $(STRESS_ARGS)
+
 clean:
-	rm -rf build install log bench_out demo_out .pytest_cache
+	rm -rf build install log bench_out demo_out stress_out .pytest_cache

@@ -38,7 +38,7 @@ ZERO_TIMEOUT_S = 20.0
 
 
 def _muscle_driver(config, wiring):
-    """The DAC driver, and the handler that zeroes its outputs whenever it exits."""
+    """Return the DAC driver and the handler that zeroes its outputs whenever it exits."""
     driver = Node(package=PACKAGE, executable='dac_driver', name='dac_driver',
                   namespace='/hand', parameters=[config, wiring], output='screen')
     return [driver, RegisterEventHandler(OnProcessExit(
@@ -68,7 +68,7 @@ def _on_driver_exit(event, context, config, wiring):
 
 
 def _respawned_nodes(context, config, wiring):
-    """The load-cell driver and the controllers, respawned after ``respawn_delay``."""
+    """Return the load-cell driver and the controllers, respawned after ``respawn_delay``."""
     again = {'respawn': True,
              'respawn_delay': float(LaunchConfiguration('respawn_delay').perform(context))}
     nodes = [Node(package=PACKAGE, executable='load_cell_driver', name='load_cell_driver',

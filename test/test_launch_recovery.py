@@ -15,10 +15,10 @@ import sys
 import time
 
 import pytest
-
-from conftest import CONFIG, REPO
 from test_fault_injection import Hand, Probe, SETPOINT_N
 from test_launch_static import console_scripts
+
+from conftest import CONFIG, REPO
 from tcp_muscle_control.core.config import ParamFile
 from tcp_muscle_control.core.dac_params import build_config, DAC_NODE_NAME, dac_values
 from tcp_muscle_control.hw.sim_bus import SimBus

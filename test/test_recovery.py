@@ -16,10 +16,10 @@ import sys
 import time
 
 import pytest
-
-from conftest import CONFIG, REPO
 from test_fault_injection import (ERROR, Probe, recorded_writes, regulating, SETPOINT_N, start,
                                   start_recorded, values_of)
+
+from conftest import CONFIG, REPO
 from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
 

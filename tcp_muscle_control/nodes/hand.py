@@ -52,9 +52,9 @@ from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
 BACKENDS = ('sim', 'spidev')
 EXECUTORS = ('single', 'events', 'multi')
 WIRINGS = ('direct', 'topics')
-# How long one spin_once of the events executor may wait, s: the loop looks at rclpy.ok()
-# at least this often, so a signal ends it within this time.
-EVENTS_SPIN_S = 0.1
+# How long one spin_once may wait, s: the loop looks at rclpy.ok() at least this often, so
+# a signal ends it within this time.
+SPIN_ONCE_S = 0.1
 CONFIG_NAME = 'hbs2_hand.yaml'
 # How long the executor's threads get to finish their callbacks at shutdown, s.
 EXECUTOR_JOIN_S = 5.0
@@ -136,15 +136,17 @@ def spin(executor, kind, context=None):
     """
     Spin ``executor`` until the context shuts down (a signal, with rclpy's handlers).
 
-    The events executor is spun as a ``spin_once`` loop: in this rclpy build its ``spin()``
-    busy-loops and never returns on shutdown, while ``spin_once(timeout_sec=...)`` fires
-    timers and subscriptions and returns, so the loop can look at ``rclpy.ok()``.
+    Every executor is spun as a loop of ``spin_once(timeout_sec=SPIN_ONCE_S)`` that looks at
+    ``rclpy.ok()`` between waits, never as one ``spin()``: a SIGINT that lands just as
+    ``spin()`` starts its first wait can be missed by that wait, which then blocks for
+    ever (seen as a hung hand in the SIGINT stress loop, doc/safety.md); and the events
+    executor's ``spin()`` in this rclpy build busy-loops and never returns on shutdown.
+    A signal thus ends the loop within :data:`SPIN_ONCE_S`.
+
+    :param kind: the executor kind (one of :data:`EXECUTORS`; kept for the callers).
     """
-    if kind != 'events':
-        executor.spin()
-        return
     while rclpy.ok(context=context):
-        executor.spin_once(timeout_sec=EVENTS_SPIN_S)
+        executor.spin_once(timeout_sec=SPIN_ONCE_S)
 
 
 class Hand:

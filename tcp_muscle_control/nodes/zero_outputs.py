@@ -22,7 +22,7 @@ Usage::
 Exit status: 0 when every channel was written to 0; 1 when the device cannot be opened or
 the write fails (the message names the device); 2 when the parameters are refused (the
 driver would refuse them too, see ``doc/safety.md``); 3 when ``--driver`` names a muscle
-driver this build cannot zero.
+driver this build cannot zero. SIGINT and SIGTERM are ignored while it runs.
 
 Other muscle drivers: ``--driver`` picks the zeroing function from :data:`ZEROERS`. ``dac``
 (the TLV5628) is implemented; ``pwm`` (a PCA9685 driver) plugs in by adding its function,
@@ -32,6 +32,7 @@ module's all-off function.
 
 import argparse
 from pathlib import Path
+import signal
 import sys
 
 import rclpy
@@ -147,15 +148,17 @@ def main(args=None):
     if opts.sim_bus is not None:
         overrides.append(Parameter('sim_bus', value=opts.sim_bus))
     context = Context()
-    # No signal handlers: a SIGINT or SIGTERM must not cut the write short.
+    # A SIGINT or SIGTERM (a second Ctrl-C, systemd stopping) must not cut the write short.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     rclpy.init(args=rcl_args, context=context,
                signal_handler_options=SignalHandlerOptions.NO)
     node = None
     fqn = names.node_name(opts.namespace, node_name)
     try:
         node = Node(node_name, namespace=opts.namespace, context=context,
-                               parameter_overrides=overrides, start_parameter_services=False,
-                               enable_rosout=False)
+                    parameter_overrides=overrides, start_parameter_services=False,
+                    enable_rosout=False)
         text = zero(node)
     except ParameterError as exc:
         print(f'[zero_outputs] {fqn}: refusing: {exc}; nothing was written', file=sys.stderr)

@@ -6,10 +6,10 @@ Each cycle starts ``hand --backend sim`` on a sim bus of its own, waits until it
 run for a random time, sends SIGINT and waits for the exit. It counts the exit codes
 (-11 is a SIGSEGV, -6 a SIGABRT), checks on the sim bus that every DAC channel ended at
 0 V (it marks every channel, the unused ones too, at 1 V on the bus before the signal,
-so only the hand's exit zero can clear them), keeps the log of every cycle that did not exit 0, and, when a cycle dumped a core,
-the gdb backtrace of all its threads next to that log. A hand that has not exited
-30 s after the SIGINT is counted as hung and sent SIGABRT, so its log and core show where
-every thread was.
+so only the hand's exit zero can clear them), keeps the log of every cycle that did not
+exit 0, and, when a cycle dumped a core, the gdb backtrace of all its threads next to that
+log. A hand that has not exited 30 s after the SIGINT is counted as hung and sent SIGABRT,
+so its log and core show where every thread was.
 
     python -m tcp_muscle_control.tools.stress_sigint --cycles 300 --out stress_out
     make stress-sigint CYCLES=300
