@@ -12,18 +12,24 @@ Small helpers shared by the nodes: parameters from ParamSpec tables, run-time ch
   configuration; a change is applied entirely or refused entirely.
 * :class:`QuietEvents` makes a node's publishers and subscriptions skip rclpy's default QoS
   event handlers (see there for why).
-* :func:`run` is Jazzy's ``main()`` body. rclpy is initialised with its signal handlers for
-  SIGINT *and* SIGTERM, so both end ``spin`` with ``ExternalShutdownException`` and the
-  ``finally`` branch runs ``destroy_node()``, where a hardware node makes its hardware safe.
+* :func:`run` is Jazzy's ``main()`` body, with the signal handling of :class:`StopSignals`:
+  SIGINT and SIGTERM end the spin loop, and the ``finally`` branch runs ``destroy_node()``,
+  where a hardware node makes its hardware safe.
+* :class:`StopSignals` and :func:`spin_until_stopped`: SIGINT and SIGTERM only set a flag
+  that a loop of bounded ``spin_once`` waits looks at; the context is shut down afterwards,
+  by the program. rclpy's own handlers shut the context down from the signal, concurrently
+  with the executor: a wait that starts just then never returns (a hung process at SIGINT,
+  doc/safety.md), and a callback in flight fails on its next publish.
 """
 
+import signal
 import sys
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
@@ -173,6 +179,41 @@ class QuietEvents:
         return super().create_subscription(*args, **kwargs)
 
 
+#: Longest wait of one ``spin_once`` in :func:`spin_until_stopped`, s: a signal ends the loop
+#: within this time.
+SPIN_ONCE_S = 0.1
+
+
+class StopSignals:
+    """
+    SIGINT and SIGTERM set :attr:`received` (the signal number) instead of raising.
+
+    Python runs the handler in the main thread between two bytecodes, so it never interrupts
+    a callback or a hardware write; :func:`spin_until_stopped` sees the flag within
+    :data:`SPIN_ONCE_S`. Use with ``rclpy.init(signal_handler_options=SignalHandlerOptions.NO)``.
+    """
+
+    def __init__(self):
+        self.received = None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum, frame):
+        self.received = signum
+
+    @staticmethod
+    def ignore():
+        """Ignore SIGINT and SIGTERM from now on (while the outputs are being zeroed)."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+
+
+def spin_until_stopped(executor, stop, context=None):
+    """Spin ``executor`` in bounded waits until ``stop`` has a signal or the context ends."""
+    while stop.received is None and rclpy.ok(context=context):
+        executor.spin_once(timeout_sec=SPIN_ONCE_S)
+
+
 def run(make_node, args=None, executor=None):
     """
     Run a node in Jazzy's ``main()`` form; return the process exit code.
@@ -183,12 +224,16 @@ def run(make_node, args=None, executor=None):
     :return: 0 on a normal or signalled exit, 1 when its hardware (SPI device or sim bus)
         cannot be opened, 2 when the node refused its parameters.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopSignals()
     node = None
+    spinner = None
     code = 0
     try:
         node = make_node()
-        rclpy.spin(node, executor=executor() if executor is not None else None)
+        spinner = executor() if executor is not None else SingleThreadedExecutor()
+        spinner.add_node(node)
+        spin_until_stopped(spinner, stop)
     except ParameterError as exc:
         rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
             f'refusing to start: {exc}')
@@ -206,8 +251,12 @@ def run(make_node, args=None, executor=None):
         if rclpy.ok():
             raise
     finally:
+        StopSignals.ignore()
+        if spinner is not None:
+            spinner.shutdown(timeout_sec=5.0)
         if node is not None:
             node.destroy_node()
+        del spinner
         rclpy.try_shutdown()
     return code
 

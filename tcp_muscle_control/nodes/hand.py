@@ -30,14 +30,15 @@ section of the YAML (rcl's precedence): override per-node values with a second
 ``--params-file``.
 
 Safety: the DAC driver is created first, so its start-up zero is written before anything
-else runs; on SIGINT or SIGTERM (rclpy ends ``spin``) every channel is written to 0 before
-any node is destroyed, and again when the DAC node itself is destroyed.
+else runs; on SIGINT or SIGTERM (which end the spin loop within 0.1 s, see
+:class:`~tcp_muscle_control.nodes.common.StopSignals`) every channel is written to 0 before
+any node is destroyed, and again when the DAC node itself is destroyed. Under systemd it
+sends READY, WATCHDOG and STOPPING notifications (:mod:`.systemd_notify`).
 """
 
 import argparse
 import gc
 from pathlib import Path
-import signal
 import sys
 
 import rclpy
@@ -47,14 +48,12 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control.core.params import FINGERS, ParameterError
+from tcp_muscle_control.nodes.common import spin_until_stopped, StopSignals
 from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
 
 BACKENDS = ('sim', 'spidev')
 EXECUTORS = ('single', 'events', 'multi')
 WIRINGS = ('direct', 'topics')
-# How long one spin_once may wait, s: the loop looks at rclpy.ok() at least this often, so
-# a signal ends it within this time.
-SPIN_ONCE_S = 0.1
 CONFIG_NAME = 'hbs2_hand.yaml'
 # How long the executor's threads get to finish their callbacks at shutdown, s.
 EXECUTOR_JOIN_S = 5.0
@@ -130,23 +129,6 @@ def make_executor(kind, context=None):
     if kind == 'multi':
         return MultiThreadedExecutor(num_threads=2, context=context)
     return SingleThreadedExecutor(context=context)
-
-
-def spin(executor, kind, context=None):
-    """
-    Spin ``executor`` until the context shuts down (a signal, with rclpy's handlers).
-
-    Every executor is spun as a loop of ``spin_once(timeout_sec=SPIN_ONCE_S)`` that looks at
-    ``rclpy.ok()`` between waits, never as one ``spin()``: a SIGINT that lands just as
-    ``spin()`` starts its first wait can be missed by that wait, which then blocks for
-    ever (seen as a hung hand in the SIGINT stress loop, doc/safety.md); and the events
-    executor's ``spin()`` in this rclpy build busy-loops and never returns on shutdown.
-    A signal thus ends the loop within :data:`SPIN_ONCE_S`.
-
-    :param kind: the executor kind (one of :data:`EXECUTORS`; kept for the callers).
-    """
-    while rclpy.ok(context=context):
-        executor.spin_once(timeout_sec=SPIN_ONCE_S)
 
 
 class Hand:
@@ -257,8 +239,10 @@ def main(args=None):
     argv = list(sys.argv[1:] if args is None else args[1:])
     opts, ros_args = parse_args(argv)
     rcl_args = ['hand', '--ros-args', '--params-file', str(opts.params_file), *ros_args]
-    # rclpy's handlers turn SIGINT and SIGTERM alike into the end of spin().
-    rclpy.init(args=rcl_args, signal_handler_options=SignalHandlerOptions.ALL)
+    # SIGINT and SIGTERM alike end the spin loop; the context is shut down after it, not by
+    # the signal (nodes.common.StopSignals says why).
+    stop = StopSignals()
+    rclpy.init(args=rcl_args, signal_handler_options=SignalHandlerOptions.NO)
     logger = rclpy.logging.get_logger('hand')
     notifier = ServiceNotifier()
     hand = None
@@ -280,7 +264,9 @@ def main(args=None):
                 f'{opts.params_file}')
         logger.info(text)
         notifier.ready(text)
-        spin(executor, opts.executor)
+        # Bounded waits for every executor: the events executor's spin() in this rclpy
+        # build busy-loops and never returns.
+        spin_until_stopped(executor, stop)
     except ParameterError as exc:
         logger.fatal(f'refusing to start: {exc}')
         code = 2
@@ -288,9 +274,8 @@ def main(args=None):
         pass
     except Exception as exc:
         if not rclpy.ok():
-            # A signal shut the context down while the executor was between waits (rclpy
-            # then raises RCLError instead of ExternalShutdownException), or while the nodes
-            # were being built (NotInitializedException): a normal exit.
+            # The context was shut down from outside while the nodes were built or spun
+            # (rclpy then raises NotInitializedException or RCLError): a normal exit.
             pass
         else:
             # A backend that cannot be opened (SPI device, sim bus) stops the hand cleanly.
@@ -298,8 +283,7 @@ def main(args=None):
             code = 1
     finally:
         # A second signal must not interrupt the zeroing below.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        StopSignals.ignore()
         notifier.stopping('zeroing the outputs')
         if hand is not None:
             hand.make_safe()
