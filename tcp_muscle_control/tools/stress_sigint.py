@@ -16,8 +16,9 @@ so its log and core show where every thread was.
 
 The hand runs with ``python -X faulthandler``, so a fatal signal also prints the Python stack
 of every thread into the cycle's log. The summary is printed and written to
-``<out>/summary.json``. Exit status: 0 when every cycle exited 0 with the channels at 0 V,
-1 otherwise.
+``<out>/summary.json``. Exit status: 0 when every cycle exited 0 (or -2: a signal that
+landed before the hand had installed its handlers, when nothing is open yet), none hung and
+every channel ended at 0 V; 1 otherwise.
 """
 
 import argparse
@@ -48,9 +49,14 @@ HUNG_DUMP_S = 20.0
 MARK_V = 1.0
 
 
-def _allow_core():
-    # In the child before exec: a crash leaves a core file in the cycle's directory.
+def _child_setup():
+    # In the child before exec: a crash leaves a core file in the cycle's directory, and
+    # SIGINT has its default action, as under a terminal or systemd. A shell without job
+    # control starts background jobs with SIGINT ignored, and a Python started so keeps
+    # ignoring it until a handler is installed: a signal that lands before that would be
+    # lost and the hand would look hung.
     resource.setrlimit(resource.RLIMIT_CORE, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def backtrace(core, out_path):
@@ -92,10 +98,12 @@ def one_cycle(index, opts, rng, work):
            '--sim-bus', name, '--executor', opts.executor, *opts.hand_args]
     env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0')
     result = {'cycle': index, 'early': early}
+    proc = None
     try:
         with open(log_path, 'wb') as log:
+            started = time.monotonic()
             proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                    cwd=str(cycle_dir), preexec_fn=_allow_core)
+                                    cwd=str(cycle_dir), preexec_fn=_child_setup)
             if early:
                 # Somewhere inside start-up: after rclpy.init, before or while nodes build.
                 time.sleep(rng.uniform(0.3, 1.5))
@@ -107,6 +115,7 @@ def one_cycle(index, opts, rng, work):
                     # Only the hand's exit zero writes the unused channels again.
                     for channel in range(N_CHANNELS):
                         bus.set_dac_voltage(channel, MARK_V)
+            result['signalled_s'] = round(time.monotonic() - started, 3)
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
             try:
@@ -124,6 +133,9 @@ def one_cycle(index, opts, rng, work):
         result['code'] = proc.returncode
         result['volts_at_exit'] = max(abs(v) for v in bus.dac_voltages())
     finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait(10.0)
         bus.close()
         SimBus.unlink(name)
     cores = sorted(cycle_dir.glob('core*'))
@@ -151,6 +163,9 @@ def summarise(results):
         'not_zeroed': sum(1 for r in results if r['volts_at_exit'] != 0.0),
         'hung': sum(1 for r in results if r.get('hung')),
         'early_cycles': sum(1 for r in results if r['early']),
+        # Python's default SIGINT action before the hand installed its handlers: nothing
+        # had been opened yet.
+        'sigint_before_handlers': codes.get(-signal.SIGINT, 0),
         'failed_cycles': [r['cycle'] for r in results if r['code'] != 0],
     }
 
@@ -169,6 +184,8 @@ def main(argv=None):
     parser.add_argument('--seed', type=int, default=None)
     parser.add_argument('hand_args', nargs='*', help='extra arguments for hand (after --)')
     opts = parser.parse_args(argv)
+    # A SIGTERM to the loop ends it through the finally branches (child killed, bus removed).
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(1))
     rng = random.Random(opts.seed)
     Path(opts.out).mkdir(parents=True, exist_ok=True)
     results = []
@@ -188,7 +205,8 @@ def main(argv=None):
     summary['wall_s'] = round(time.monotonic() - started, 1)
     (Path(opts.out) / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
     print(json.dumps(summary, indent=2))
-    ok = summary['failed_cycles'] == [] and summary['not_zeroed'] == 0
+    ok = (summary['not_zeroed'] == 0 and summary['hung'] == 0
+          and all(r['code'] in (0, -signal.SIGINT) for r in results))
     return 0 if ok else 1
 
 
