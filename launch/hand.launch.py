@@ -1,13 +1,20 @@
 """
 Launch the HBS 2.0 hand as separate processes: the same graph as the ``hand`` executable.
 
-One process per node: ``/hand/dac_driver``, ``/hand/muscle_sim`` (backend sim only),
-``/hand/load_cell_driver`` and ``/hand/<finger>/force_controller`` for the five fingers,
-all given the same parameter file. See ``doc/bringup.md``.
+One process per node, in the hand namespace ``<ns>`` given by the ``namespace`` argument
+(default ``hand``, relative, so an including launch file's ``PushRosNamespace`` goes in
+front of it): ``<ns>/dac_driver``, ``<ns>/muscle_sim`` (backend sim only),
+``<ns>/load_cell_driver`` and ``<ns>/<finger>/force_controller`` for the five fingers, all
+given the same parameter file, whose sections match any namespace. See ``doc/bringup.md``.
 
     ros2 launch tcp_muscle_control hand.launch.py
     ros2 launch tcp_muscle_control hand.launch.py backend:=spidev params_file:=/path/x.yaml
+    ros2 launch tcp_muscle_control hand.launch.py namespace:=left_hand frame_prefix:=left_
+
     ros2 launch tcp_muscle_control hand.launch.py on_driver_exit:=shutdown respawn_delay:=1.0
+
+Two hands: include this file twice, with ``namespace:=left_hand`` and
+``namespace:=right_hand``; each gets its own topics, parameters and (sim) bus.
 
 Whenever the DAC driver's process exits, for any reason (SIGKILL, a crash), ``zero_outputs``
 writes 0 to every channel; then the driver is respawned (``on_driver_exit:=respawn``, the
@@ -18,14 +25,15 @@ controllers and the load-cell driver are respawned ``respawn_delay`` s after the
 
 import os
 import subprocess
+import sys
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import (DeclareLaunchArgument, ExecuteProcess, LogInfo, OpaqueFunction,
                             RegisterEventHandler, Shutdown, TimerAction)
-from launch.conditions import LaunchConfigurationEquals
+from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import EqualsSubstitution, LaunchConfiguration
 from launch.utilities import normalize_to_list_of_substitutions, perform_substitutions
 from launch_ros.actions import Node
 from launch_ros.substitutions import ExecutableInPackage
@@ -37,24 +45,39 @@ CONFIG_FILE = os.path.join('config', 'hbs2_hand.yaml')
 ZERO_TIMEOUT_S = 20.0
 
 
-def _muscle_driver(config, wiring):
+def check_namespace(context):
+    """Refuse an invalid ``namespace`` argument before any process starts: exit status 2."""
+    from tcp_muscle_control.core.names import check_namespace as check, NamespaceError
+    value = LaunchConfiguration('namespace').perform(context)
+    try:
+        check(value)
+    except NamespaceError as exc:
+        print(f'hand.launch.py: argument namespace: {exc}', file=sys.stderr)
+        # SystemExit passes through the launch service, which has started nothing yet.
+        raise SystemExit(2) from None
+    return []
+
+
+def _muscle_driver(namespace, config, wiring):
     """Return the DAC driver and the handler that zeroes its outputs whenever it exits."""
     driver = Node(package=PACKAGE, executable='dac_driver', name='dac_driver',
-                  namespace='/hand', parameters=[config, wiring], output='screen')
+                  namespace=namespace, parameters=[config, wiring], output='screen')
     return [driver, RegisterEventHandler(OnProcessExit(
         target_action=driver, on_exit=lambda event, context: _on_driver_exit(
-            event, context, config, wiring)))]
+            event, context, namespace, config, wiring)))]
 
 
-def _on_driver_exit(event, context, config, wiring):
-    zero = [ExecutableInPackage('zero_outputs', PACKAGE), '--driver', 'dac',
-            '--namespace', '/hand', '--params-file', config, '--backend',
-            wiring['backend'], '--sim-bus', wiring['sim_bus']]
+def _on_driver_exit(event, context, namespace, config, wiring):
+    # The driver's own namespace, with any PushRosNamespace of an including file in front.
+    zero = [ExecutableInPackage('zero_outputs', PACKAGE), '--driver', 'dac', '--namespace',
+            event.action.expanded_node_namespace, '--params-file', config,
+            '--backend', wiring['backend']]
+    if perform_substitutions(context, normalize_to_list_of_substitutions(wiring['sim_bus'])):
+        zero += ['--sim-bus', wiring['sim_bus']]
     if context.is_shutdown:
         # launch starts no process while it shuts down: zero here, and wait for it.
         subprocess.run([perform_substitutions(context, normalize_to_list_of_substitutions(part))
-                        for part in zero],
-                       timeout=ZERO_TIMEOUT_S, check=False)
+                        for part in zero], timeout=ZERO_TIMEOUT_S, check=False)
         return None
     step = ExecuteProcess(cmd=zero, name='zero_outputs', output='screen')
     if LaunchConfiguration('on_driver_exit').perform(context) == 'shutdown':
@@ -63,19 +86,22 @@ def _on_driver_exit(event, context, config, wiring):
         then = [LogInfo(msg=reason), Shutdown(reason=reason)]
     else:
         then = [TimerAction(period=LaunchConfiguration('respawn_delay'),
-                            actions=_muscle_driver(config, wiring))]
+                            actions=_muscle_driver(namespace, config, wiring))]
     return [RegisterEventHandler(OnProcessExit(target_action=step, on_exit=then)), step]
 
 
-def _respawned_nodes(context, config, wiring):
+def _respawned_nodes(context, namespace, config, wiring):
     """Return the load-cell driver and the controllers, respawned after ``respawn_delay``."""
     again = {'respawn': True,
              'respawn_delay': float(LaunchConfiguration('respawn_delay').perform(context))}
     nodes = [Node(package=PACKAGE, executable='load_cell_driver', name='load_cell_driver',
-                  namespace='/hand', parameters=[config, wiring], output='screen', **again)]
+                  namespace=namespace,
+                  parameters=[config, wiring,
+                              {'frame_prefix': LaunchConfiguration('frame_prefix')}],
+                  output='screen', **again)]
     for finger in FINGERS:
         nodes.append(Node(package=PACKAGE, executable='force_controller',
-                          name='force_controller', namespace=f'/hand/{finger}',
+                          name='force_controller', namespace=[namespace, '/' + finger],
                           parameters=[config, {'finger': finger}], output='screen', **again))
     return nodes
 
@@ -85,28 +111,39 @@ def generate_launch_description():
     config = LaunchConfiguration('params_file')
     backend = LaunchConfiguration('backend')
     sim_bus = LaunchConfiguration('sim_bus')
+    namespace = LaunchConfiguration('namespace')
     # A dict after the file is written under the node's full name, so it overrides the
     # file's own section for that node (a -p argument would not: it applies to /**).
     wiring = {'backend': backend, 'sim_bus': sim_bus}
     actions = [
+        DeclareLaunchArgument('namespace', default_value='hand',
+                              description='Namespace of the hand, relative so that an '
+                                          'including PushRosNamespace goes in front of it; '
+                                          'the drivers run in it, each controller in '
+                                          '<namespace>/<finger>.'),
         DeclareLaunchArgument('backend', default_value='sim', choices=['sim', 'spidev'],
                               description='Hardware backend of the drivers; sim adds the '
                                           'muscle simulator.'),
         DeclareLaunchArgument('params_file', default_value=default_config,
                               description='rcl parameter file for every node.'),
-        DeclareLaunchArgument('sim_bus', default_value='tcp_muscle_sim',
-                              description='Name of the shared-memory sim bus (sim backend).'),
+        DeclareLaunchArgument('sim_bus', default_value='',
+                              description='Name of the shared-memory sim bus (sim backend); '
+                                          'empty: the one of the namespace.'),
+        DeclareLaunchArgument('frame_prefix', default_value='',
+                              description='Prefix of the frame ids of the load cells (e.g. '
+                                          'left_), so that the frames of two hands differ.'),
         DeclareLaunchArgument('on_driver_exit', default_value='respawn',
                               choices=['respawn', 'shutdown'],
                               description='After the DAC driver exits and its outputs are '
                                           'zeroed: respawn it, or shut the hand down.'),
         DeclareLaunchArgument('respawn_delay', default_value='2.0',
                               description='Seconds before a dead node is respawned.'),
+        OpaqueFunction(function=check_namespace),
         # The DAC first: it writes 0 to every channel before anything else runs.
-        *_muscle_driver(config, wiring),
-        Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace='/hand',
+        *_muscle_driver(namespace, config, wiring),
+        Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace=namespace,
              parameters=[config, {'sim_bus': sim_bus}], output='screen',
-             condition=LaunchConfigurationEquals('backend', 'sim')),
-        OpaqueFunction(function=_respawned_nodes, args=[config, wiring]),
+             condition=IfCondition(EqualsSubstitution(backend, 'sim'))),
+        OpaqueFunction(function=_respawned_nodes, args=[namespace, config, wiring]),
     ]
     return LaunchDescription(actions)

@@ -47,7 +47,8 @@ from tcp_muscle_control.core.params import ParameterError
 from tcp_muscle_control.hw.sim_bus import SimBusError
 from tcp_muscle_control.hw.spi import SpiError
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
-from tcp_muscle_control.nodes.common import declare_parameters
+from tcp_muscle_control.nodes.common import (declare_parameters, resolve_sim_bus,
+                                             sim_bus_default)
 
 EXIT_OK, EXIT_HARDWARE, EXIT_PARAMETERS, EXIT_NO_DRIVER = 0, 1, 2, 3
 BACKENDS = ('sim', 'spidev')
@@ -68,7 +69,8 @@ def zero_dac(node):
     """
     # Imported here: it pulls in the driver node, which the pwm path does not need.
     from tcp_muscle_control.nodes.dac_driver import open_backend
-    values = declare_parameters(node, all_specs())
+    # As the driver declares them: an empty sim_bus is the namespace's own bus.
+    values = resolve_sim_bus(node, declare_parameters(node, all_specs(), sim_bus_default(node)))
     check_dac_values(values, node.get_fully_qualified_name())
     config = build_config(values)
     device, _emulator, bus = open_backend(values)
