@@ -3,7 +3,8 @@ The systemd service of the composed hand, as far as it can be tested without sys
 
 * The unit ``install_service`` writes passes ``systemd-analyze verify`` (skipped when
   systemd-analyze cannot run here); a broken copy fails it, so the check is real.
-* The hand under ``NOTIFY_SOCKET`` (a socket this test binds) and ``WATCHDOG_USEC`` sends
+* The hand, started by the unit's ExecStart line under ``NOTIFY_SOCKET`` (a socket this
+  test binds) and ``WATCHDOG_USEC``, sends
   ``READY=1`` once up, ``WATCHDOG=1`` at half the watchdog period from its executor, and
   ``STOPPING=1`` on SIGTERM.
 * The unit's own command lines, expanded from its environment file as systemd does: the
@@ -118,13 +119,19 @@ def write_env(tmp_path, ros_env, bus, **changes):
     return path
 
 
-def run_exec(unit, key, env_file, ros_env, timeout_s=60.0):
-    """Run the unit's ``key`` command with its environment, as systemd would."""
+def exec_command(unit, key, env_file, ros_env):
+    """Return ``(argv, env)`` of the unit's ``key`` command, as systemd would run it."""
     env = dict(ros_env)
     env.update(read_env_file(env_file))
     (line,) = read_unit(unit)[key]
-    return subprocess.run(expand(line, env), env=env, capture_output=True, text=True,
-                          timeout=timeout_s, cwd=str(REPO))
+    return expand(line, env), env
+
+
+def run_exec(unit, key, env_file, ros_env, timeout_s=60.0):
+    """Run the unit's ``key`` command with its environment, as systemd would."""
+    argv, env = exec_command(unit, key, env_file, ros_env)
+    return subprocess.run(argv, env=env, capture_output=True, text=True, timeout=timeout_s,
+                          cwd=str(REPO))
 
 
 @pytest.fixture
@@ -175,11 +182,14 @@ def test_hand_notifies_ready_watchdog_and_stopping_and_the_stop_step_zeroes(
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     sock.bind(str(sock_path))
     sock.settimeout(0.2)
-    env = dict(ros_env, NOTIFY_SOCKET=str(sock_path), WATCHDOG_USEC=str(WATCHDOG_USEC))
+    # The unit's own ExecStart line, with what systemd adds to the environment.
+    unit = install(tmp_path, make_bin_dir(tmp_path))
+    env_file = write_env(tmp_path, ros_env, bus)
+    argv, env = exec_command(unit, 'ExecStart', env_file, ros_env)
+    env.update(NOTIFY_SOCKET=str(sock_path), WATCHDOG_USEC=str(WATCHDOG_USEC))
     log = open(tmp_path / 'hand.log', 'w+b')
-    proc = subprocess.Popen([sys.executable, '-m', HAND, '--backend', 'sim', '--sim-bus',
-                             bus.name, '--params-file', str(CONFIG)], env=env, stdout=log,
-                            stderr=subprocess.STDOUT, cwd=str(REPO))
+    proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
+                            cwd=str(REPO))
     messages = []
 
     def receive(until, timeout_s):
@@ -203,7 +213,7 @@ def test_hand_notifies_ready_watchdog_and_stopping_and_the_stop_step_zeroes(
 
     try:
         assert receive(lambda: len(watchdogs()) >= 8, UP_TIMEOUT_S), (messages, log_text())
-        assert messages[0][1].startswith('READY=1\nSTATUS=hand up:'), messages[:2]
+        assert messages[0][1].startswith('READY=1\nSTATUS=hand up in /hand:'), messages[:2]
         times = watchdogs()
         intervals = [b - a for a, b in zip(times, times[1:])]
         period = WATCHDOG_USEC * 1e-6 / 2
@@ -226,8 +236,6 @@ def test_hand_notifies_ready_watchdog_and_stopping_and_the_stop_step_zeroes(
 
     # A hand that died without its own zero (SIGKILL, watchdog's SIGABRT) left the chip
     # driven: the unit's ExecStopPost brings every channel to 0.
-    unit = install(tmp_path, make_bin_dir(tmp_path))
-    env_file = write_env(tmp_path, ros_env, bus)
     for channel in range(N_CHANNELS):
         bus.set_dac_voltage(channel, MARK_V)
     result = run_exec(unit, 'ExecStopPost', env_file, ros_env)
