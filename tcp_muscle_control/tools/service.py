@@ -107,8 +107,9 @@ def share_dir():
 
 def bin_dir():
     """Return the directory of this installation's executables (``hand``, ``zero_outputs``)."""
+    # install_service itself is one of them, so its own directory comes first.
     prefix = Path(sys.prefix)
-    for path in (prefix / 'lib' / 'tcp_muscle_control', Path(sys.argv[0]).resolve().parent):
+    for path in (Path(sys.argv[0]).resolve().parent, prefix / 'lib' / 'tcp_muscle_control'):
         if (path / 'hand').is_file():
             return path
     here = Path(__file__).resolve()
