@@ -16,7 +16,7 @@ never starts, so nothing but 0 is written.
 paths and writes the unit, the environment file (kept when it exists) and the udev rule::
 
     sudo install_service --user robot                       # /etc/... paths
-    install_service --root /tmp/stage --user robot          # staged, for a look or a test
+    install_service --root stage --user robot               # staged, for a look or a test
     sudo install_service --user robot --fifo 50 --cpus 2,3  # real-time and CPU affinity
 
 It prints the remaining steps (group, udev reload, ``systemctl enable``); it changes no
