@@ -11,16 +11,20 @@ given the same parameter file, whose sections match any namespace. See ``doc/bri
     ros2 launch tcp_muscle_control hand.launch.py backend:=spidev params_file:=/path/x.yaml
     ros2 launch tcp_muscle_control hand.launch.py namespace:=left_hand frame_prefix:=left_
 
-    ros2 launch tcp_muscle_control hand.launch.py on_driver_exit:=shutdown respawn_delay:=1.0
-
 Two hands: include this file twice, with ``namespace:=left_hand`` and
 ``namespace:=right_hand``; each gets its own topics, parameters and (sim) bus.
+    ros2 launch tcp_muscle_control hand.launch.py muscle_driver:=pwm
+    ros2 launch tcp_muscle_control hand.launch.py on_driver_exit:=shutdown respawn_delay:=1.0
 
-Whenever the DAC driver's process exits, for any reason (SIGKILL, a crash), ``zero_outputs``
-writes 0 to every channel; then the driver is respawned (``on_driver_exit:=respawn``, the
-default) or the whole hand is shut down (``shutdown``). While launch itself shuts down it
-starts no new process, so the zeroing then runs synchronously in the handler. The
-controllers and the load-cell driver are respawned ``respawn_delay`` s after they die.
+``muscle_driver`` chooses the muscle driver: ``dac`` (``dac_driver``, default) or ``pwm``
+(``pwm_driver``, a PCA9685; its backend is ``i2c`` when ``backend`` is ``spidev``).
+
+Whenever the muscle driver's process exits, for any reason (SIGKILL, a crash),
+``zero_outputs --driver dac|pwm`` writes 0 to every output; then the driver is respawned
+(``on_driver_exit:=respawn``, the default) or the whole hand is shut down (``shutdown``).
+While launch itself shuts down it starts no new process, so the zeroing then runs
+synchronously in the handler. The controllers and the load-cell driver are respawned
+``respawn_delay`` s after they die.
 """
 
 import os
@@ -33,7 +37,7 @@ from launch.actions import (DeclareLaunchArgument, ExecuteProcess, LogInfo, Opaq
                             RegisterEventHandler, Shutdown, TimerAction)
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
-from launch.substitutions import EqualsSubstitution, LaunchConfiguration
+from launch.substitutions import EqualsSubstitution, LaunchConfiguration, PythonExpression
 from launch.utilities import normalize_to_list_of_substitutions, perform_substitutions
 from launch_ros.actions import Node
 from launch_ros.substitutions import ExecutableInPackage
@@ -58,18 +62,28 @@ def check_namespace(context):
     return []
 
 
-def _muscle_driver(namespace, config, wiring):
-    """Return the DAC driver and the handler that zeroes its outputs whenever it exits."""
-    driver = Node(package=PACKAGE, executable='dac_driver', name='dac_driver',
-                  namespace=namespace, parameters=[config, wiring], output='screen')
-    return [driver, RegisterEventHandler(OnProcessExit(
-        target_action=driver, on_exit=lambda event, context: _on_driver_exit(
-            event, context, namespace, config, wiring)))]
+def _muscle_driver(namespace, config, wiring, muscle_driver):
+    """Return the muscle driver (the one ``muscle_driver`` names) and its exit handlers."""
+    backend, sim_bus = wiring['backend'], wiring['sim_bus']
+    drivers = [
+        Node(package=PACKAGE, executable='dac_driver', name='dac_driver', namespace=namespace,
+             parameters=[config, wiring], output='screen',
+             condition=IfCondition(EqualsSubstitution(muscle_driver, 'dac'))),
+        Node(package=PACKAGE, executable='pwm_driver', name='pwm_driver', namespace=namespace,
+             parameters=[config, {'sim_bus': sim_bus, 'backend': PythonExpression(
+                 ["'i2c' if '", backend, "' == 'spidev' else '", backend, "'"])}],
+             output='screen', condition=IfCondition(EqualsSubstitution(muscle_driver, 'pwm'))),
+    ]
+    handlers = [RegisterEventHandler(OnProcessExit(
+        target_action=driver, on_exit=lambda event, context, kind=kind: _on_driver_exit(
+            event, context, kind, namespace, config, wiring, muscle_driver)))
+        for driver, kind in zip(drivers, ('dac', 'pwm'))]
+    return drivers + handlers
 
 
-def _on_driver_exit(event, context, namespace, config, wiring):
+def _on_driver_exit(event, context, kind, namespace, config, wiring, muscle_driver):
     # The driver's own namespace, with any PushRosNamespace of an including file in front.
-    zero = [ExecutableInPackage('zero_outputs', PACKAGE), '--driver', 'dac', '--namespace',
+    zero = [ExecutableInPackage('zero_outputs', PACKAGE), '--driver', kind, '--namespace',
             event.action.expanded_node_namespace, '--params-file', config,
             '--backend', wiring['backend']]
     if perform_substitutions(context, normalize_to_list_of_substitutions(wiring['sim_bus'])):
@@ -86,7 +100,7 @@ def _on_driver_exit(event, context, namespace, config, wiring):
         then = [LogInfo(msg=reason), Shutdown(reason=reason)]
     else:
         then = [TimerAction(period=LaunchConfiguration('respawn_delay'),
-                            actions=_muscle_driver(namespace, config, wiring))]
+                            actions=_muscle_driver(namespace, config, wiring, muscle_driver))]
     return [RegisterEventHandler(OnProcessExit(target_action=step, on_exit=then)), step]
 
 
@@ -112,6 +126,7 @@ def generate_launch_description():
     backend = LaunchConfiguration('backend')
     sim_bus = LaunchConfiguration('sim_bus')
     namespace = LaunchConfiguration('namespace')
+    muscle_driver = LaunchConfiguration('muscle_driver')
     # A dict after the file is written under the node's full name, so it overrides the
     # file's own section for that node (a -p argument would not: it applies to /**).
     wiring = {'backend': backend, 'sim_bus': sim_bus}
@@ -132,18 +147,20 @@ def generate_launch_description():
         DeclareLaunchArgument('frame_prefix', default_value='',
                               description='Prefix of the frame ids of the load cells (e.g. '
                                           'left_), so that the frames of two hands differ.'),
+        DeclareLaunchArgument('muscle_driver', default_value='dac', choices=['dac', 'pwm'],
+                              description='Muscle driver: dac (TLV5628) or pwm (PCA9685).'),
         DeclareLaunchArgument('on_driver_exit', default_value='respawn',
                               choices=['respawn', 'shutdown'],
-                              description='After the DAC driver exits and its outputs are '
+                              description='After the muscle driver exits and its outputs are '
                                           'zeroed: respawn it, or shut the hand down.'),
         DeclareLaunchArgument('respawn_delay', default_value='2.0',
                               description='Seconds before a dead node is respawned.'),
         OpaqueFunction(function=check_namespace),
-        # The DAC first: it writes 0 to every channel before anything else runs.
-        *_muscle_driver(namespace, config, wiring),
+        # The muscle driver first: it writes 0 to every output before anything else runs.
+        *_muscle_driver(namespace, config, wiring, muscle_driver),
         Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace=namespace,
-             parameters=[config, {'sim_bus': sim_bus}], output='screen',
-             condition=IfCondition(EqualsSubstitution(backend, 'sim'))),
+             parameters=[config, {'sim_bus': sim_bus, 'muscle_driver': muscle_driver}],
+             output='screen', condition=IfCondition(EqualsSubstitution(backend, 'sim'))),
         OpaqueFunction(function=_respawned_nodes, args=[namespace, config, wiring]),
     ]
     return LaunchDescription(actions)

@@ -18,10 +18,11 @@ Small helpers shared by the nodes: parameters from ParamSpec tables, run-time ch
 * :class:`StopSignals` and :func:`spin_until_stopped`: SIGINT and SIGTERM only set a flag
   that a loop of bounded ``spin_once`` waits looks at; the context is shut down afterwards,
   by the program. rclpy's own handlers shut the context down from the signal, concurrently
-  with the executor: a wait that starts just then never returns (a hung process at SIGINT,
-  doc/safety.md), and a callback in flight fails on its next publish.
+  with the program: a node being built or a last publish then fails (exit 1), and once in
+  the stress loop the hand did not exit at all (doc/safety.md).
 """
 
+import functools
 import signal
 import sys
 
@@ -35,6 +36,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control.core.names import default_sim_bus
 from tcp_muscle_control.core.params import ParameterError
+from tcp_muscle_control.hw.pwm_backend import I2cError
 from tcp_muscle_control.hw.sim_bus import SimBusError
 from tcp_muscle_control.hw.spi import SpiError
 
@@ -241,7 +243,7 @@ def run(make_node, args=None, executor=None):
     :param make_node: callable returning the node (its class, usually).
     :param args: command-line arguments for ``rclpy.init``.
     :param executor: optional callable returning the executor to spin with.
-    :return: 0 on a normal or signalled exit, 1 when its hardware (SPI device or sim bus)
+    :return: 0 on a normal or signalled exit, 1 when its hardware (SPI or I2C device, sim bus)
         cannot be opened, 2 when the node refused its parameters.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -258,7 +260,7 @@ def run(make_node, args=None, executor=None):
         rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
             f'refusing to start: {exc}')
         code = 2
-    except (SpiError, SimBusError) as exc:
+    except (SpiError, I2cError, SimBusError) as exc:
         rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
             f'cannot open the hardware: {exc}')
         code = 1
@@ -279,6 +281,15 @@ def run(make_node, args=None, executor=None):
         del spinner
         rclpy.try_shutdown()
     return code
+
+
+def locked(method):
+    """Run a callback under the node's ``_lock`` (direct calls come from other threads)."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        with self._lock:
+            return method(self, *args, **kwargs)
+    return wrapper
 
 
 # The hand's QoS for commands and latched topics, shared by every node (samples use rclpy's

@@ -1,10 +1,11 @@
 """
 The ``hand`` executable: every node of the hand in one process and one executor.
 
-It composes the DAC driver (``<ns>/dac_driver``), the muscle simulator (``<ns>/muscle_sim``,
-sim backend only), the load-cell driver (``<ns>/load_cell_driver``) and the five force
-controllers (``<ns>/<finger>/force_controller``): the pip path, and the low-overhead
-deployment on the Jetson. ``<ns>`` is the hand's namespace, ``/hand`` unless
+It composes the muscle driver (the DAC driver ``<ns>/dac_driver``, or with
+``--muscle-driver pwm`` the PCA9685 driver ``<ns>/pwm_driver``), the muscle simulator
+(``<ns>/muscle_sim``, sim backend only), the load-cell driver (``<ns>/load_cell_driver``) and
+the five force controllers (``<ns>/<finger>/force_controller``): the pip path, and the
+low-overhead deployment on the Jetson. ``<ns>`` is the hand's namespace, ``/hand`` unless
 ``--namespace NS`` or the standard ``--ros-args -r __ns:=NS`` says otherwise (both give the
 same graph; the hand takes the ``__ns`` remap itself, so each controller still gets its own
 ``NS/<finger>``). ``launch/hand.launch.py`` builds the same graph as separate processes from
@@ -27,6 +28,9 @@ setpoints, the e-stop and V**2 commands from other publishers still arrive over 
 ``--fingers`` composes the controllers of a subset of the fingers only (the load-cell and
 DAC drivers always serve all five).
 
+``--muscle-driver dac|pwm`` (default dac) chooses the muscle driver; with ``pwm`` and
+``--backend spidev`` the PWM driver's backend is ``i2c`` (the PCA9685 is an I2C chip), and
+the muscle simulator is told to read the PWM duties.
 ``--backend`` and ``--sim-bus`` override the drivers' and the simulator's ``backend`` and
 ``sim_bus`` parameters whatever the YAML says; without ``--sim-bus`` the sim bus is the
 namespace's own (``tcp_muscle_sim`` for ``/hand``), so two simulated hands never share one.
@@ -59,6 +63,7 @@ from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
 
 BACKENDS = ('sim', 'spidev')
 EXECUTORS = ('single', 'events', 'multi')
+MUSCLE_DRIVERS = ('dac', 'pwm')
 WIRINGS = ('direct', 'topics')
 CONFIG_NAME = 'hbs2_hand.yaml'
 # How long the executor's threads get to finish their callbacks at shutdown, s.
@@ -147,6 +152,9 @@ def parse_args(argv):
                         help='direct (default): force -> controller -> DAC driver by direct '
                              'calls in this process, topics still published; topics: every '
                              'hop over DDS')
+    parser.add_argument('--muscle-driver', choices=MUSCLE_DRIVERS, default='dac',
+                        help='dac (TLV5628 over SPI, default) or pwm (PCA9685 over I2C, '
+                             'one MOSFET per muscle)')
     parser.add_argument('--fingers', nargs='+', choices=FINGERS, default=list(FINGERS),
                         metavar='FINGER',
                         help='compose the controllers of these fingers only (default: all '
@@ -193,17 +201,24 @@ class Hand:
         the load-cell driver's coroutine tare service, which then refuses at once).
     :param namespace: the hand namespace ``<ns>``: drivers in ``<ns>``, controllers in
         ``<ns>/<finger>``.
+    :param muscle_driver: ``dac`` (TLV5628, default) or ``pwm`` (PCA9685).
     :raises ParameterError: when a node refuses its parameters (the nodes already built are
         destroyed, the DAC zeroed).
     :raises NamespaceError: on an invalid namespace, before any node is built.
     """
 
     def __init__(self, backend='sim', sim_bus=None, context=None, fingers=FINGERS,
-                 wiring='direct', executor='single', namespace=names.DEFAULT_NAMESPACE):
+                 wiring='direct', executor='single', namespace=names.DEFAULT_NAMESPACE,
+                 muscle_driver='dac'):
         if wiring not in WIRINGS:
             raise ValueError(f'wiring {wiring!r}: expected one of {", ".join(WIRINGS)}')
+        if muscle_driver not in MUSCLE_DRIVERS:
+            raise ValueError(f'muscle_driver {muscle_driver!r}: expected dac or pwm')
         self.namespace = names.check_namespace(namespace)
-        from tcp_muscle_control.nodes.dac_driver import DacDriverNode
+        if muscle_driver == 'pwm':
+            from tcp_muscle_control.nodes.pwm_driver import PwmDriverNode as DriverNode
+        else:
+            from tcp_muscle_control.nodes.dac_driver import DacDriverNode as DriverNode
         from tcp_muscle_control.nodes.force_controller import ForceControllerNode
         from tcp_muscle_control.nodes.load_cell_driver import LoadCellDriver
         self.backend = backend
@@ -213,15 +228,19 @@ class Hand:
         self.dac = None
         self.controllers = {}
         backend_params = [Parameter('backend', value=backend)]
+        driver_backend = 'i2c' if muscle_driver == 'pwm' and backend == 'spidev' else backend
         bus = [Parameter('sim_bus', value=sim_bus)] if sim_bus else []
         common = {'context': context} if context is not None else {}
         common['namespace'] = self.namespace
         try:
-            # The DAC first: its start-up zero precedes everything else.
-            self.dac = self._add(DacDriverNode(parameter_overrides=backend_params + bus, **common))
+            # The muscle driver first: its start-up zero precedes everything else.
+            self.dac = self._add(DriverNode(
+                parameter_overrides=[Parameter('backend', value=driver_backend)] + bus,
+                **common))
             if backend == 'sim':
                 from tcp_muscle_control.nodes.muscle_sim import MuscleSim
-                self._add(MuscleSim(parameter_overrides=bus, **common))
+                self._add(MuscleSim(parameter_overrides=bus + [
+                    Parameter('muscle_driver', value=muscle_driver)], **common))
             self.load_cell = self._add(LoadCellDriver(
                 parameter_overrides=backend_params + bus,
                 coroutine_services=executor != 'events', **common))
@@ -305,7 +324,8 @@ def main(args=None):
     code = 0
     try:
         hand = Hand(opts.backend, opts.sim_bus, fingers=opts.fingers, wiring=opts.wiring,
-                    executor=opts.executor, namespace=opts.namespace)
+                    executor=opts.executor, namespace=opts.namespace,
+                    muscle_driver=opts.muscle_driver)
         executor = make_executor(opts.executor)
         for node in hand.nodes:
             executor.add_node(node)
@@ -314,8 +334,8 @@ def main(args=None):
             # kills the hand (ExecStopPost then zeroes the outputs).
             hand.nodes[0].create_timer(notifier.period_s, notifier.watchdog)
         text = (f'hand up in {opts.namespace}: {len(hand.nodes)} nodes, backend '
-                f'{opts.backend}, {opts.executor} executor, {opts.wiring} wiring, parameters '
-                f'{opts.params_file}')
+                f'{opts.backend}, muscle driver {opts.muscle_driver}, {opts.executor} '
+                f'executor, {opts.wiring} wiring, parameters {opts.params_file}')
         logger.info(text)
         notifier.ready(text)
         # Bounded waits for every executor: the events executor's spin() in this rclpy

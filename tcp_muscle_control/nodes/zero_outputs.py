@@ -18,16 +18,18 @@ Usage::
     zero_outputs --params-file config/hbs2_hand.yaml --backend spidev
     zero_outputs --driver dac --namespace /hand --backend sim --sim-bus tcp_muscle_sim
     zero_outputs --ros-args --params-file config/hbs2_hand.yaml -p backend:=sim
+    zero_outputs --driver pwm --params-file config/hbs2_hand.yaml --backend i2c
 
 Exit status: 0 when every channel was written to 0; 1 when the device cannot be opened or
 the write fails (the message names the device); 2 when the parameters are refused (the
-driver would refuse them too, see ``doc/safety.md``); 3 when ``--driver`` names a muscle
-driver this build cannot zero. SIGINT and SIGTERM are ignored while it runs.
+driver would refuse them too, see ``doc/safety.md``). SIGINT and SIGTERM are ignored while
+it runs.
 
-Other muscle drivers: ``--driver`` picks the zeroing function from :data:`ZEROERS`. ``dac``
-(the TLV5628) is implemented; ``pwm`` (a PCA9685 driver) plugs in by adding its function,
-``zero_pwm(node) -> str``, which declares that driver's parameters on ``node`` and calls its
-module's all-off function.
+Muscle drivers: ``--driver`` picks the node name and the zeroing function from
+:data:`ZEROERS`: ``dac`` (the TLV5628, backends ``spidev`` and ``sim``) and ``pwm`` (the
+PCA9685, ``i2c`` and ``sim``: ``hw.pwm_backend.write_all_off``, every output full off). With
+``--driver pwm`` a ``--backend spidev`` means the hardware, so it is taken as ``i2c``, as
+``hand`` and the launch file do. Another driver plugs in with one more entry.
 """
 
 import argparse
@@ -50,12 +52,9 @@ from tcp_muscle_control.hw.tlv5628 import CHANNELS
 from tcp_muscle_control.nodes.common import (declare_parameters, resolve_sim_bus,
                                              sim_bus_default)
 
-EXIT_OK, EXIT_HARDWARE, EXIT_PARAMETERS, EXIT_NO_DRIVER = 0, 1, 2, 3
-BACKENDS = ('sim', 'spidev')
-
-
-class DriverUnavailable(RuntimeError):
-    """The muscle driver named by ``--driver`` cannot be zeroed by this build."""
+EXIT_OK, EXIT_HARDWARE, EXIT_PARAMETERS = 0, 1, 2
+# spidev is the TLV5628's hardware backend, i2c the PCA9685's; sim serves both.
+BACKENDS = ('sim', 'spidev', 'i2c')
 
 
 def zero_dac(node):
@@ -87,13 +86,21 @@ def zero_dac(node):
 
 def zero_pwm(node):
     """
-    Turn every PCA9685 output off (the PWM muscle driver).
+    Turn every PCA9685 output off with the PWM driver's parameters declared on ``node``.
 
-    The extension point for the PWM driver: declare its parameters on ``node`` and call its
-    module's all-off function, as :func:`zero_dac` does for the TLV5628.
+    :return: what was done, for the log.
+    :raises ParameterError: when the driver's parameters are refused.
+    :raises OSError: when the I2C device cannot be opened or written.
+    :raises SimBusError: when the sim bus cannot be opened.
     """
-    raise DriverUnavailable('the pwm muscle driver is not part of this build; nothing was '
-                            'written')
+    from tcp_muscle_control.core import pwm_params
+    from tcp_muscle_control.hw.pwm_backend import write_all_off
+    values = resolve_sim_bus(node, declare_parameters(node, pwm_params.all_specs(),
+                                                      sim_bus_default(node)))
+    write_all_off(values, node.get_fully_qualified_name())
+    where = (f'sim bus {values["sim_bus"]}' if values['backend'] == 'sim'
+             else f'/dev/i2c-{values["i2c_bus"]}')
+    return f'PCA9685 on {where}: every output full off'
 
 
 #: ``--driver`` name -> (node name whose parameter sections apply, zeroing function).
@@ -146,7 +153,10 @@ def main(args=None):
     rcl_args += ros_args
     overrides = []
     if opts.backend is not None:
-        overrides.append(Parameter('backend', value=opts.backend))
+        backend = opts.backend
+        if opts.driver == 'pwm' and backend == 'spidev':
+            backend = 'i2c'
+        overrides.append(Parameter('backend', value=backend))
     if opts.sim_bus is not None:
         overrides.append(Parameter('sim_bus', value=opts.sim_bus))
     context = Context()
@@ -169,9 +179,6 @@ def main(args=None):
         print(f'[zero_outputs] {fqn}: cannot zero the outputs: {type(exc).__name__}: {exc}',
               file=sys.stderr)
         return EXIT_HARDWARE
-    except DriverUnavailable as exc:
-        print(f'[zero_outputs] {fqn}: {exc}', file=sys.stderr)
-        return EXIT_NO_DRIVER
     finally:
         if node is not None:
             node.destroy_node()
