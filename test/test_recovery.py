@@ -11,6 +11,7 @@ Recovery after a node dies, over DDS with every node in its own process (sim bac
 The launch file's own handler is exercised in ``test_launch_recovery.py`` (needs launch_ros).
 """
 
+from pathlib import Path
 import subprocess
 import sys
 import time
@@ -128,3 +129,23 @@ def test_load_cell_restart_resumes_bumplessly_from_the_last_command(
     assert u_first == pytest.approx(u_before, rel=1e-9), (u_before, after[:10])
     st = regulating(probe, hw, 'index', 30.0)
     assert values_of(st)['stale'] == 'false'
+
+
+@pytest.mark.parametrize('driver', ['dac', 'pwm'])
+def test_zero_outputs_zeroes_either_muscle_driver_and_refuses_clearly(driver, bus, ros_env):
+    marks = (bus.set_dac_voltage, bus.dac_voltages) if driver == 'dac' else (
+        bus.set_pwm_duty, bus.pwm_duties)
+    for channel in range(len(marks[1]())):
+        marks[0](channel, 0.5)
+    result = run_zero_outputs(ros_env, '--driver', driver, '--params-file', str(CONFIG),
+                              '--backend', 'sim', '--sim-bus', bus.name)
+    assert result.returncode == 0, result.stderr
+    assert set(marks[1]()) == {0.0}
+    # The hardware backend where the device does not exist: exit 1, the device named.
+    if any(Path(dev).exists() for dev in ('/dev/spidev0.0', '/dev/i2c-1')):
+        return
+    result = run_zero_outputs(ros_env, '--driver', driver, '--params-file', str(CONFIG),
+                              '--backend', 'spidev')
+    assert result.returncode == 1
+    assert ('/dev/spidev' if driver == 'dac' else '/dev/i2c-') in result.stderr
+    assert 'cannot zero the outputs' in result.stderr
