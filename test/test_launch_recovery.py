@@ -174,3 +174,30 @@ def test_launch_shuts_the_hand_down_after_the_driver_exits_when_asked(
     launch.wait(60.0)
     assert hw.all_zero(), bus.dac_voltages()
     assert 'outputs zeroed: shutting the hand down' in processes.output(launch)
+
+
+@pytest.mark.timeout(240)
+def test_launch_zeroes_and_respawns_the_pwm_driver(processes, bus, probe, tmp_path):
+    launch = start_launch(processes, tmp_path, bus, 'muscle_driver:=pwm', 'respawn_delay:=0.5')
+    found = []
+    assert probe.spin_until(lambda: found.extend(pids_of(launch, 'pwm_driver')) or found,
+                            60.0), processes.output(launch)[-4000:]
+    (driver,) = found[:1]
+    # The hand is up once the load-cell driver samples; give the driver a moment more.
+    assert probe.spin_until(lambda: 'sampling' in processes.output(launch), 60.0), \
+        processes.output(launch)[-4000:]
+    probe.spin_for(2.0)
+    os.kill(driver, signal.SIGKILL)
+    # What a killed driver leaves: only the zeroing step (or the respawn's start) clears it.
+    for channel in range(len(bus.pwm_duties())):
+        bus.set_pwm_duty(channel, 0.5)
+    assert probe.spin_until(lambda: set(bus.pwm_duties()) == {0.0}, 60.0), bus.pwm_duties()
+    wait_new_pid(probe, launch, 'pwm_driver', {driver})
+    assert probe.spin_until(
+        lambda: 'pwm_driver: PCA9685 on sim bus' in processes.output(launch), 30.0), \
+        processes.output(launch)[-4000:]
+    # Let the respawned driver come up: a SIGINT while launch spawns a process breaks launch.
+    probe.spin_for(3.0)
+    os.killpg(launch.pid, signal.SIGINT)
+    assert launch.wait(60.0) == 0, processes.output(launch)[-4000:]
+    assert set(bus.pwm_duties()) == {0.0}
