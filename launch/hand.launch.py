@@ -14,24 +14,39 @@ given the same parameter file, whose sections match any namespace. See ``doc/bri
 Two hands: include this file twice, with ``namespace:=left_hand`` and
 ``namespace:=right_hand``; each gets its own topics, parameters and (sim) bus.
     ros2 launch tcp_muscle_control hand.launch.py muscle_driver:=pwm
+    ros2 launch tcp_muscle_control hand.launch.py on_driver_exit:=shutdown respawn_delay:=1.0
 
 ``muscle_driver`` chooses the muscle driver: ``dac`` (``dac_driver``, default) or ``pwm``
 (``pwm_driver``, a PCA9685; its backend is ``i2c`` when ``backend`` is ``spidev``).
+
+Whenever the muscle driver's process exits, for any reason (SIGKILL, a crash),
+``zero_outputs --driver dac|pwm`` writes 0 to every output; then the driver is respawned
+(``on_driver_exit:=respawn``, the default) or the whole hand is shut down (``shutdown``).
+While launch itself shuts down it starts no new process, so the zeroing then runs
+synchronously in the handler. The controllers and the load-cell driver are respawned
+``respawn_delay`` s after they die.
 """
 
 import os
+import subprocess
 import sys
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import (DeclareLaunchArgument, ExecuteProcess, LogInfo, OpaqueFunction,
+                            RegisterEventHandler, Shutdown, TimerAction)
 from launch.conditions import IfCondition
+from launch.event_handlers import OnProcessExit
 from launch.substitutions import EqualsSubstitution, LaunchConfiguration, PythonExpression
+from launch.utilities import normalize_to_list_of_substitutions, perform_substitutions
 from launch_ros.actions import Node
+from launch_ros.substitutions import ExecutableInPackage
 
 PACKAGE = 'tcp_muscle_control'
 FINGERS = ('thumb', 'index', 'middle', 'ring', 'little')
 CONFIG_FILE = os.path.join('config', 'hbs2_hand.yaml')
+# Bound of the synchronous zeroing while launch shuts down, s.
+ZERO_TIMEOUT_S = 20.0
 
 
 def check_namespace(context):
@@ -45,6 +60,64 @@ def check_namespace(context):
         # SystemExit passes through the launch service, which has started nothing yet.
         raise SystemExit(2) from None
     return []
+
+
+def _muscle_driver(namespace, config, wiring, muscle_driver):
+    """Return the muscle driver (the one ``muscle_driver`` names) and its exit handlers."""
+    backend, sim_bus = wiring['backend'], wiring['sim_bus']
+    drivers = [
+        Node(package=PACKAGE, executable='dac_driver', name='dac_driver', namespace=namespace,
+             parameters=[config, wiring], output='screen',
+             condition=IfCondition(EqualsSubstitution(muscle_driver, 'dac'))),
+        Node(package=PACKAGE, executable='pwm_driver', name='pwm_driver', namespace=namespace,
+             parameters=[config, {'sim_bus': sim_bus, 'backend': PythonExpression(
+                 ["'i2c' if '", backend, "' == 'spidev' else '", backend, "'"])}],
+             output='screen', condition=IfCondition(EqualsSubstitution(muscle_driver, 'pwm'))),
+    ]
+    handlers = [RegisterEventHandler(OnProcessExit(
+        target_action=driver, on_exit=lambda event, context, kind=kind: _on_driver_exit(
+            event, context, kind, namespace, config, wiring, muscle_driver)))
+        for driver, kind in zip(drivers, ('dac', 'pwm'))]
+    return drivers + handlers
+
+
+def _on_driver_exit(event, context, kind, namespace, config, wiring, muscle_driver):
+    # The driver's own namespace, with any PushRosNamespace of an including file in front.
+    zero = [ExecutableInPackage('zero_outputs', PACKAGE), '--driver', kind, '--namespace',
+            event.action.expanded_node_namespace, '--params-file', config,
+            '--backend', wiring['backend']]
+    if perform_substitutions(context, normalize_to_list_of_substitutions(wiring['sim_bus'])):
+        zero += ['--sim-bus', wiring['sim_bus']]
+    if context.is_shutdown:
+        # launch starts no process while it shuts down: zero here, and wait for it.
+        subprocess.run([perform_substitutions(context, normalize_to_list_of_substitutions(part))
+                        for part in zero], timeout=ZERO_TIMEOUT_S, check=False)
+        return None
+    step = ExecuteProcess(cmd=zero, name='zero_outputs', output='screen')
+    if LaunchConfiguration('on_driver_exit').perform(context) == 'shutdown':
+        reason = (f'{event.action.name} exited ({event.returncode}), outputs zeroed: '
+                  'shutting the hand down (on_driver_exit:=shutdown)')
+        then = [LogInfo(msg=reason), Shutdown(reason=reason)]
+    else:
+        then = [TimerAction(period=LaunchConfiguration('respawn_delay'),
+                            actions=_muscle_driver(namespace, config, wiring, muscle_driver))]
+    return [RegisterEventHandler(OnProcessExit(target_action=step, on_exit=then)), step]
+
+
+def _respawned_nodes(context, namespace, config, wiring):
+    """Return the load-cell driver and the controllers, respawned after ``respawn_delay``."""
+    again = {'respawn': True,
+             'respawn_delay': float(LaunchConfiguration('respawn_delay').perform(context))}
+    nodes = [Node(package=PACKAGE, executable='load_cell_driver', name='load_cell_driver',
+                  namespace=namespace,
+                  parameters=[config, wiring,
+                              {'frame_prefix': LaunchConfiguration('frame_prefix')}],
+                  output='screen', **again)]
+    for finger in FINGERS:
+        nodes.append(Node(package=PACKAGE, executable='force_controller',
+                          name='force_controller', namespace=[namespace, '/' + finger],
+                          parameters=[config, {'finger': finger}], output='screen', **again))
+    return nodes
 
 
 def generate_launch_description():
@@ -76,25 +149,18 @@ def generate_launch_description():
                                           'left_), so that the frames of two hands differ.'),
         DeclareLaunchArgument('muscle_driver', default_value='dac', choices=['dac', 'pwm'],
                               description='Muscle driver: dac (TLV5628) or pwm (PCA9685).'),
+        DeclareLaunchArgument('on_driver_exit', default_value='respawn',
+                              choices=['respawn', 'shutdown'],
+                              description='After the muscle driver exits and its outputs are '
+                                          'zeroed: respawn it, or shut the hand down.'),
+        DeclareLaunchArgument('respawn_delay', default_value='2.0',
+                              description='Seconds before a dead node is respawned.'),
         OpaqueFunction(function=check_namespace),
         # The muscle driver first: it writes 0 to every output before anything else runs.
-        Node(package=PACKAGE, executable='dac_driver', name='dac_driver', namespace=namespace,
-             parameters=[config, wiring], output='screen',
-             condition=IfCondition(EqualsSubstitution(muscle_driver, 'dac'))),
-        Node(package=PACKAGE, executable='pwm_driver', name='pwm_driver', namespace=namespace,
-             parameters=[config, {'sim_bus': sim_bus, 'backend': PythonExpression(
-                 ["'i2c' if '", backend, "' == 'spidev' else '", backend, "'"])}],
-             output='screen', condition=IfCondition(EqualsSubstitution(muscle_driver, 'pwm'))),
+        *_muscle_driver(namespace, config, wiring, muscle_driver),
         Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace=namespace,
              parameters=[config, {'sim_bus': sim_bus, 'muscle_driver': muscle_driver}],
              output='screen', condition=IfCondition(EqualsSubstitution(backend, 'sim'))),
-        Node(package=PACKAGE, executable='load_cell_driver', name='load_cell_driver',
-             namespace=namespace,
-             parameters=[config, wiring, {'frame_prefix': LaunchConfiguration('frame_prefix')}],
-             output='screen'),
+        OpaqueFunction(function=_respawned_nodes, args=[namespace, config, wiring]),
     ]
-    for finger in FINGERS:
-        actions.append(Node(package=PACKAGE, executable='force_controller',
-                            name='force_controller', namespace=[namespace, '/' + finger],
-                            parameters=[config, {'finger': finger}], output='screen'))
     return LaunchDescription(actions)

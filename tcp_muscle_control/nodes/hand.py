@@ -43,13 +43,15 @@ checks of ``<ns>/force_setpoints`` and ``<ns>/force_trajectory`` (separate proce
 them from ``<ns>/force_status``).
 
 Safety: the DAC driver is created first, so its start-up zero is written before anything
-else runs; on SIGINT or SIGTERM (rclpy ends ``spin``) every channel is written to 0 before
-any node is destroyed, and again when the DAC node itself is destroyed.
+else runs; on SIGINT or SIGTERM (which end the spin loop within 0.1 s, see
+:class:`~tcp_muscle_control.nodes.common.StopSignals`) every channel is written to 0 before
+any node is destroyed, and again when the DAC node itself is destroyed. Under systemd it
+sends READY, WATCHDOG and STOPPING notifications (:mod:`.systemd_notify`).
 """
 
 import argparse
+import gc
 from pathlib import Path
-import signal
 import sys
 
 import rclpy
@@ -60,15 +62,16 @@ from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control.core import names
 from tcp_muscle_control.core.params import FINGERS, ParameterError
+from tcp_muscle_control.nodes.common import spin_until_stopped, StopSignals
+from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
 
 BACKENDS = ('sim', 'spidev')
 EXECUTORS = ('single', 'events', 'multi')
 MUSCLE_DRIVERS = ('dac', 'pwm')
 WIRINGS = ('direct', 'topics')
-# How long one spin_once of the events executor may wait, s: the loop looks at rclpy.ok()
-# at least this often, so a signal ends it within this time.
-EVENTS_SPIN_S = 0.1
 CONFIG_NAME = 'hbs2_hand.yaml'
+# How long the executor's threads get to finish their callbacks at shutdown, s.
+EXECUTOR_JOIN_S = 5.0
 
 
 def default_params_file():
@@ -186,21 +189,6 @@ def make_executor(kind, context=None):
     if kind == 'multi':
         return MultiThreadedExecutor(num_threads=2, context=context)
     return SingleThreadedExecutor(context=context)
-
-
-def spin(executor, kind, context=None):
-    """
-    Spin ``executor`` until the context shuts down (a signal, with rclpy's handlers).
-
-    The events executor is spun as a ``spin_once`` loop: in this rclpy build its ``spin()``
-    busy-loops and never returns on shutdown, while ``spin_once(timeout_sec=...)`` fires
-    timers and subscriptions and returns, so the loop can look at ``rclpy.ok()``.
-    """
-    if kind != 'events':
-        executor.spin()
-        return
-    while rclpy.ok(context=context):
-        executor.spin_once(timeout_sec=EVENTS_SPIN_S)
 
 
 class Hand:
@@ -333,11 +321,15 @@ def main(args=None):
     argv = list(sys.argv[1:] if args is None else args[1:])
     opts, ros_args = parse_args(argv)
     rcl_args = ['hand', '--ros-args', '--params-file', str(opts.params_file), *ros_args]
-    # rclpy's handlers turn SIGINT and SIGTERM alike into the end of spin().
-    rclpy.init(args=rcl_args, signal_handler_options=SignalHandlerOptions.ALL)
+    # SIGINT and SIGTERM alike end the spin loop; the context is shut down after it, not by
+    # the signal (nodes.common.StopSignals says why).
+    stop = StopSignals()
+    rclpy.init(args=rcl_args, signal_handler_options=SignalHandlerOptions.NO)
     logger = rclpy.logging.get_logger('hand')
+    notifier = ServiceNotifier()
     hand = None
     executor = None
+    node = None
     code = 0
     try:
         hand = Hand(opts.backend, opts.sim_bus, fingers=opts.fingers, wiring=opts.wiring,
@@ -346,20 +338,27 @@ def main(args=None):
         executor = make_executor(opts.executor)
         for node in hand.nodes:
             executor.add_node(node)
-        logger.info(f'hand up in {opts.namespace}: {len(hand.nodes)} nodes, backend '
-                    f'{opts.backend}, muscle driver {opts.muscle_driver}, '
-                    f'{opts.executor} executor, {opts.wiring} wiring, parameters '
-                    f'{opts.params_file}')
-        spin(executor, opts.executor)
+        if notifier.period_s is not None:
+            # From the executor: a hung executor stops the notifications, and systemd
+            # kills the hand (ExecStopPost then zeroes the outputs).
+            hand.nodes[0].create_timer(notifier.period_s, notifier.watchdog)
+        text = (f'hand up in {opts.namespace}: {len(hand.nodes)} nodes, backend '
+                f'{opts.backend}, muscle driver {opts.muscle_driver}, {opts.executor} '
+                f'executor, {opts.wiring} wiring, parameters {opts.params_file}')
+        logger.info(text)
+        notifier.ready(text)
+        # Bounded waits for every executor: the events executor's spin() in this rclpy
+        # build busy-loops and never returns.
+        spin_until_stopped(executor, stop)
     except ParameterError as exc:
         logger.fatal(f'refusing to start: {exc}')
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
-        if hand is not None and executor is not None and not rclpy.ok():
-            # A signal shut the context down while the executor was between waits: rclpy
-            # then raises RCLError instead of ExternalShutdownException. A normal exit.
+        if not rclpy.ok():
+            # The context was shut down from outside while the nodes were built or spun
+            # (rclpy then raises NotInitializedException or RCLError): a normal exit.
             pass
         else:
             # A backend that cannot be opened (SPI device, sim bus) stops the hand cleanly.
@@ -367,17 +366,40 @@ def main(args=None):
             code = 1
     finally:
         # A second signal must not interrupt the zeroing below.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        StopSignals.ignore()
+        notifier.stopping('zeroing the outputs')
         if hand is not None:
             hand.make_safe()
-        if executor is not None:
-            executor.shutdown(timeout_sec=2.0)
-        if hand is not None:
-            hand.shutdown()
-            print('[hand] DAC channels at 0; exiting', file=sys.stderr)
-        rclpy.try_shutdown()
+        # close_down() must hold the last references, so that it decides when they go.
+        parts = [executor, hand]
+        executor = hand = node = None
+        close_down(parts, logger)
     return code
+
+
+def close_down(parts, logger):
+    """
+    Tear down in the one order that is safe: executor, then nodes, then the context.
+
+    No node is destroyed while an executor thread may still run one of its callbacks (a
+    multi-threaded executor gets :data:`EXECUTOR_JOIN_S` to finish them), and the executor's
+    own handles (wait set, guard conditions; a C++ object for the events executor) are
+    released before ``rclpy.try_shutdown()``, not by the garbage collector after it, when
+    the context they belong to is gone.
+
+    :param parts: ``[executor, hand]`` (either may be None); emptied, as this drops them.
+    """
+    executor, hand = parts
+    parts.clear()
+    if executor is not None:
+        if not executor.shutdown(timeout_sec=EXECUTOR_JOIN_S):
+            logger.warning(f'executor threads still busy after {EXECUTOR_JOIN_S:g} s')
+    if hand is not None:
+        hand.shutdown()
+        print('[hand] DAC channels at 0; exiting', file=sys.stderr)
+    del executor, hand
+    gc.collect()
+    rclpy.try_shutdown()
 
 
 if __name__ == '__main__':
