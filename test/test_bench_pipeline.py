@@ -17,7 +17,6 @@ from tcp_muscle_control.bench.bus_probe import (BusProbe, latency_stats, match_l
 from tcp_muscle_control.bench.pipeline import default_cases, PipelineCase, ratios
 from tcp_muscle_control.hw.hx711 import Hx711
 from tcp_muscle_control.hw.hx711_emulator import Hx711Emulator
-from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.stamp_ring import DEPTH, StampRing
 from tcp_muscle_control.hw.tlv5628 import Tlv5628
 from tcp_muscle_control.hw.tlv5628_emulator import Tlv5628Emulator
@@ -30,12 +29,6 @@ class FakeClock:
 
     def __call__(self):
         return self.now_ns
-
-
-@pytest.fixture
-def bus(domain_id):
-    with SimBus.for_test(f'bench{domain_id}') as b:
-        yield b
 
 
 @pytest.fixture

@@ -66,12 +66,6 @@ def test_fragment_is_a_params_file_for_the_node():
         'index': {'offset_counts': -3.0, 'scale_n_per_count': 3.45e-6}}}}
 
 
-@pytest.fixture
-def bus(domain_id):
-    with SimBus.for_test(f'cal{domain_id}') as handle:
-        yield handle
-
-
 def start_nodes(processes, bus, fragment):
     extra = processes.log_dir / 'calibration_params.yaml'
     extra.write_text(yaml.safe_dump({

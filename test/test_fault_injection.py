@@ -35,7 +35,6 @@ import yaml
 
 from conftest import CONFIG, REPO
 from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
 
 NODES = 'tcp_muscle_control.nodes'
@@ -64,7 +63,6 @@ WRITE_RECORDER = '''\
 import runpy
 import sys
 
-from tcp_muscle_control.hw.sim_bus import SimBus
 
 record, module = sys.argv[1], sys.argv[2]
 sys.argv = [module] + sys.argv[3:]
@@ -383,12 +381,6 @@ def regulating(probe, hw, finger, timeout_s=20.0):
 
 def log_lines(processes, proc, text):
     return [ln for ln in processes.output(proc).splitlines() if text in ln]
-
-
-@pytest.fixture
-def bus(domain_id):
-    with SimBus.for_test(f'fi{domain_id}') as handle:
-        yield handle
 
 
 @pytest.fixture

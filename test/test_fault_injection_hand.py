@@ -23,18 +23,11 @@ from test_fault_injection import (ADC_FAULT_KINDS, assert_all_zero, assert_zero_
 
 from conftest import CONFIG
 from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.hw.sim_bus import SimBus
 
 HAND = 'tcp_muscle_control.nodes.hand'
 # One ADC fault per finger, all at once.
 FAULT_OF = dict(zip(FINGERS, ADC_FAULT_KINDS))
 SETPOINTS_N = dict(zip(FINGERS, (0.05, 0.06, 0.07, 0.08, 0.09)))
-
-
-@pytest.fixture
-def bus(domain_id):
-    with SimBus.for_test(f'fih{domain_id}') as handle:
-        yield handle
 
 
 @pytest.fixture

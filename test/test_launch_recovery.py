@@ -21,7 +21,6 @@ from test_launch_static import console_scripts
 from conftest import CONFIG, REPO
 from tcp_muscle_control.core.config import ParamFile
 from tcp_muscle_control.core.dac_params import build_config, DAC_NODE_NAME, dac_values
-from tcp_muscle_control.hw.sim_bus import SimBus
 
 pytest.importorskip('launch_ros', reason='launch_ros is not installed (it is not on PyPI)')
 psutil = pytest.importorskip('psutil')
@@ -56,12 +55,6 @@ def make_prefix(root):
                           f'sys.exit({func}())\n')
         script.chmod(0o755)
     return root
-
-
-@pytest.fixture
-def bus(domain_id):
-    with SimBus.for_test(f'launch{domain_id}') as handle:
-        yield handle
 
 
 @pytest.fixture

@@ -22,7 +22,6 @@ import yaml
 from conftest import CONFIG, spin_until
 from tcp_muscle_control.core.load_cell_params import DEFAULT_SCALE_N_PER_COUNT
 from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.hw.sim_bus import SimBus
 
 MODULE = 'tcp_muscle_control.nodes.load_cell_driver'
 DRIVER = '/hand/load_cell_driver'
@@ -52,12 +51,6 @@ def overlay(path, **params):
 def start_driver(processes, bus, tmp_path, **params):
     extra = overlay(tmp_path / 'overlay.yaml', sim_bus=bus.name, **params)
     return processes.start(MODULE, '--params-file', str(CONFIG), '--params-file', extra)
-
-
-@pytest.fixture
-def bus(domain_id):
-    with SimBus.for_test(f'lcd{domain_id}') as b:
-        yield b
 
 
 class Listener:

@@ -12,18 +12,11 @@ from std_srvs.srv import Trigger
 from conftest import spin_until
 from tcp_muscle_control.core.load_cell_params import DEFAULT_SCALE_N_PER_COUNT
 from tcp_muscle_control.core.params import FINGERS, ParameterError
-from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.nodes.load_cell_driver import LoadCellDriver
 
 FAST = [Parameter('rate_sps', value=80), Parameter('sample_period_s', value=0.05),
         Parameter('data_ready_timeout_s', value=0.04),
         Parameter('diagnostics_period_s', value=0.2)]
-
-
-@pytest.fixture
-def bus(domain_id):
-    with SimBus.for_test(f'lcdn{domain_id}') as b:
-        yield b
 
 
 @pytest.fixture

@@ -17,7 +17,6 @@ from tcp_muscle_control.core.load_cell_params import DEFAULT_SCALE_N_PER_COUNT
 from tcp_muscle_control.core.model import TABLE2_A_C, TABLE2_B_C
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.hw.muscle_plant import FingerPlant, HandPlant
-from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
 
 SIM = 'tcp_muscle_control.nodes.muscle_sim'
@@ -114,12 +113,6 @@ def overlay(path, node, **params):
 def start_sim(processes, bus, tmp_path, **params):
     extra = overlay(tmp_path / 'sim.yaml', '/hand/muscle_sim', sim_bus=bus.name, **params)
     return processes.start(SIM, '--params-file', str(CONFIG), '--params-file', extra)
-
-
-@pytest.fixture
-def bus(domain_id):
-    with SimBus.for_test(f'sim{domain_id}') as b:
-        yield b
 
 
 class Probe:

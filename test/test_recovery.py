@@ -21,16 +21,9 @@ from test_fault_injection import (ERROR, Probe, recorded_writes, regulating, SET
                                   start_recorded, values_of)
 
 from conftest import CONFIG, REPO
-from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
 
 ZERO = 'tcp_muscle_control.nodes.zero_outputs'
-
-
-@pytest.fixture
-def bus(domain_id):
-    with SimBus.for_test(f'rec{domain_id}') as handle:
-        yield handle
 
 
 @pytest.fixture

@@ -30,7 +30,7 @@ import time
 import pytest
 
 from conftest import CONFIG, REPO
-from tcp_muscle_control.hw.sim_bus import N_CHANNELS, SimBus
+from tcp_muscle_control.hw.sim_bus import N_CHANNELS
 from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier, watchdog_period_s
 from tcp_muscle_control.tools import service
 
@@ -132,12 +132,6 @@ def run_exec(unit, key, env_file, ros_env, timeout_s=60.0):
     argv, env = exec_command(unit, key, env_file, ros_env)
     return subprocess.run(argv, env=env, capture_output=True, text=True, timeout=timeout_s,
                           cwd=str(REPO))
-
-
-@pytest.fixture
-def bus(domain_id):
-    with SimBus.for_test(f'sd{domain_id}') as handle:
-        yield handle
 
 
 def test_the_unit_passes_systemd_analyze_verify(tmp_path):
