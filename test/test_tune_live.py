@@ -21,6 +21,7 @@ import time
 import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -28,6 +29,7 @@ from std_msgs.msg import Bool, Float64
 import yaml
 
 from tcp_muscle_control.core.config import load_finger_config, ParamFile
+from tcp_muscle_control.core.live_tuning import compare_scores, eq11_score
 from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.nodes.common import LATCHED_QOS
 from tcp_muscle_control.tools.tune_live import LiveFinger
@@ -48,15 +50,17 @@ def bus_name(domain_id):
     SimBus.unlink(name)
 
 
-def start_hand(processes, bus_name, dc_gain_factor, pole_factor):
+def start_hand(processes, bus_name, dc_gain_factor, pole_factor, muscle_driver='dac',
+               **sim_params):
     """Start the composed sim hand with the index muscle perturbed."""
     overrides = processes.log_dir / 'perturbed.yaml'
     overrides.write_text(yaml.safe_dump({'/hand/muscle_sim': {'ros__parameters': {
+        **sim_params,
         'index': {'dc_gain_factor': dc_gain_factor, 'pole_factor': pole_factor}}}}))
     log = open(processes.log_dir / 'hand.log', 'w+b')
     cmd = [sys.executable, '-m', 'tcp_muscle_control.nodes.hand', '--backend', 'sim',
-           '--sim-bus', bus_name, '--params-file', str(CONFIG), '--ros-args',
-           '--params-file', str(overrides)]
+           '--muscle-driver', muscle_driver, '--sim-bus', bus_name, '--params-file',
+           str(CONFIG), '--ros-args', '--params-file', str(overrides)]
     proc = subprocess.Popen(cmd, env=processes.env, stdout=log, stderr=subprocess.STDOUT,
                             cwd=str(REPO))
     proc.log = log
@@ -109,6 +113,31 @@ class Watcher(Node):
         while not predicate() and time.monotonic() < end:
             self.exe.spin_once(timeout_sec=0.05)
         return bool(predicate())
+
+
+def test_eq11_score_can_leave_out_the_first_sample_of_each_setpoint():
+    r = [0.04, 0.04, 0.07, 0.07, 0.07, 0.05, 0.05]
+    y = [0.03, 0.041, 0.04, 0.068, 0.071, 0.07, 0.052]
+    assert eq11_score(r, y) == pytest.approx(np.mean(np.square(np.subtract(r, y))))
+    kept = [1, 3, 4, 6]
+    assert eq11_score(r, y, skip_first=True) == pytest.approx(
+        np.mean([(r[i] - y[i]) ** 2 for i in kept]))
+
+
+def test_compare_scores_is_welch_and_needs_the_margin():
+    start = [1.00, 1.04, 0.97, 1.01]
+    tuned = [0.90, 0.93, 0.88, 0.92]
+    cmp = compare_scores(start, tuned)
+    se = np.sqrt(np.var(start, ddof=1) / 4 + np.var(tuned, ddof=1) / 4)
+    assert cmp.difference == pytest.approx(np.mean(start) - np.mean(tuned))
+    assert cmp.se == pytest.approx(se) and cmp.t == pytest.approx(cmp.difference / se)
+    assert cmp.significant and cmp.relative == pytest.approx(cmp.difference / np.mean(start))
+    assert 3.0 <= cmp.dof <= 6.0
+    # Means that differ by less than two standard errors are not a demonstrated gain.
+    assert not compare_scores(start, [0.99, 1.03, 0.95, 1.02]).significant
+    assert 'not significant' in compare_scores(start, start).summary()
+    with pytest.raises(ValueError):
+        compare_scores([1.0], tuned)
 
 
 SMOKE = ('--steps', '0.04,0.06', '--hold-s', '1.0', '--cooldown-s', '0.2', '--popsize', '2',

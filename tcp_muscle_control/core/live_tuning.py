@@ -36,13 +36,87 @@ from tcp_muscle_control.core.tuning import decode, encode, LOWER, UPPER
 TSK_KEYS = ('v_max_v', 'm_nb_n', 'sigma_nb_n', 'sigma_s_n', 'm_pb_n', 'sigma_pb_n', 'kp', 'ki')
 
 
-def eq11_score(setpoints_n, forces_n):
-    """Eq. 11 on one episode: the mean squared error of the measured force, N**2."""
+def eq11_score(setpoints_n, forces_n, skip_first=False):
+    """
+    Eq. 11 on one episode: the mean squared error of the measured force, N**2.
+
+    :param skip_first: leave out the first sample of each setpoint (the first sample, and
+        every one whose setpoint differs from the sample before): its force was set by the
+        command computed before the setpoint changed, so no law can act on it, and it only
+        adds the same large error, and the jitter of the old level, to every candidate.
+    """
     r = np.asarray(setpoints_n, dtype=float)
     y = np.asarray(forces_n, dtype=float)
+    if skip_first and r.size:
+        keep = np.r_[False, r[1:] == r[:-1]]
+        r, y = r[keep], y[keep]
     if r.size == 0:
         return math.inf
     return float(np.mean(np.square(r - y)))
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """
+    Re-measured scores of two sets compared: means, spreads and Welch's t.
+
+    ``difference`` is ``mean_start - mean_tuned`` (positive: the tuned set is better) and
+    ``se`` its standard error, ``sqrt(sd_start**2 / n_start + sd_tuned**2 / n_tuned)``;
+    ``significant`` when the difference exceeds ``margin`` standard errors.
+    """
+
+    n_start: int
+    mean_start: float
+    sd_start: float
+    n_tuned: int
+    mean_tuned: float
+    sd_tuned: float
+    difference: float
+    se: float
+    t: float
+    dof: float
+    margin: float
+
+    @property
+    def significant(self):
+        """True when the tuned set is better by more than ``margin`` standard errors."""
+        return self.difference > self.margin * self.se
+
+    @property
+    def relative(self):
+        """The difference as a fraction of the start set's mean."""
+        return self.difference / self.mean_start
+
+    def summary(self):
+        """One line: both means, their spreads, the episodes, the gain and its t."""
+        return (f'start {self.mean_start:.4g} (sd {self.sd_start:.2g}, {self.n_start} '
+                f'episodes), tuned {self.mean_tuned:.4g} (sd {self.sd_tuned:.2g}, '
+                f'{self.n_tuned} episodes) N^2: {100.0 * self.relative:+.1f} %, '
+                f'{self.difference:.3g} +- {self.se:.2g} N^2, Welch t {self.t:.2f} '
+                f'(dof {self.dof:.1f}), ' + ('significant' if self.significant else
+                                             'not significant') + f' at {self.margin:g} SE')
+
+
+def compare_scores(start_scores, tuned_scores, margin=2.0):
+    """
+    Compare re-measured episode scores of the start and the tuned set (Welch's t-test).
+
+    :param margin: how many standard errors of the difference make it significant.
+    :raises ValueError: with fewer than two scores of either set.
+    """
+    a = np.asarray(start_scores, dtype=float)
+    b = np.asarray(tuned_scores, dtype=float)
+    if a.size < 2 or b.size < 2:
+        raise ValueError('a comparison needs at least two scores of each set')
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    se = math.sqrt(va + vb)
+    diff = float(a.mean() - b.mean())
+    t = diff / se if se > 0.0 else math.copysign(math.inf, diff) if diff else 0.0
+    dof = ((va + vb) ** 2 / (va ** 2 / (a.size - 1) + vb ** 2 / (b.size - 1))
+           if va + vb > 0.0 else float(a.size + b.size - 2))
+    return Comparison(int(a.size), float(a.mean()), float(a.std(ddof=1)), int(b.size),
+                      float(b.mean()), float(b.std(ddof=1)), diff, se, float(t), float(dof),
+                      float(margin))
 
 
 def parameter_values(params, anti_windup, tracking_time_s):

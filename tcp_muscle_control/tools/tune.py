@@ -88,6 +88,15 @@ def build_parser():
                       help='CMA-ES initial step (log scale)')
     live.add_argument('--repeat-best', type=int, default=0,
                       help='re-measure the start and the best set this many times each')
+    live.add_argument('--episodes', type=int, default=1,
+                      help='episodes per candidate; its score is their mean')
+    live.add_argument('--skip-first', action=argparse.BooleanOptionalAction, default=True,
+                      help='leave the first sample after each setpoint change out of the '
+                      'score (no law can act on it)')
+    live.add_argument('--margin-se', type=float, default=2.0,
+                      help='with --repeat-best 2 or more, the tuned set replaces the start '
+                      'set only if its re-measured mean is lower by this many standard '
+                      'errors of the difference')
     live.add_argument('--stale-s', type=float, default=2.0,
                       help='abort when no force sample arrives for this long, s')
     live.add_argument('--wait-s', type=float, default=20.0,

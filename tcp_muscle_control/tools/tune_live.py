@@ -23,6 +23,7 @@ zeroed itself; the tool only sets the setpoint to 0). Exit code 3 on an abort; t
 everything scored so far and a second run with the same ``--log`` resumes.
 """
 
+import dataclasses
 import math
 from pathlib import Path
 import sys
@@ -42,8 +43,9 @@ from std_srvs.srv import SetBool
 from tcp_muscle_control.core import names
 from tcp_muscle_control.core.config import (ConfigError, controller_values, FingerConfig,
                                             load_finger_config, ParamFile)
-from tcp_muscle_control.core.live_tuning import (check_resumable, eq11_score, LiveLog,
-                                                 LiveSearch, LogError, parameter_values,
+from tcp_muscle_control.core.live_tuning import (check_resumable, compare_scores, eq11_score,
+                                                 LiveLog, LiveSearch, LogError,
+                                                 parameter_values,
                                                  params_from_values, start_from_record,
                                                  start_record, with_v_max)
 from tcp_muscle_control.core.params import FINGERS
@@ -213,7 +215,7 @@ class LiveFinger(Node):
 
     # ----------------------------------------------------------------- an episode
 
-    def episode(self, values, steps_n, hold_s, cooldown_s):
+    def episode(self, values, steps_n, hold_s, cooldown_s, skip_first=False):
         """Cool down, set the candidate, run the steps; return ``(score, samples, max u)``."""
         # Time outside the loop (the optimiser, the log) is not a stale measurement.
         self.last_force_s = None
@@ -242,7 +244,8 @@ class LiveFinger(Node):
             self.recording = False
         setpoints = [r for r, _ in self.samples]
         forces = [y for _, y in self.samples]
-        return eq11_score(setpoints, forces), len(self.samples), self.max_command_v2
+        return (eq11_score(setpoints, forces, skip_first), len(self.samples),
+                self.max_command_v2)
 
 
 def start_set(args, cfg):
@@ -258,7 +261,7 @@ def start_set(args, cfg):
 
 
 def live_fragment(finger, start_source, params, anti_windup, tt, start_score, best_score,
-                  candidates, finals, command, note=''):
+                  candidates, finals, command, comparison=None, note=''):
     """Return the ``config/tuned/<finger>.yaml`` text of a live-tuned set, with its live scores."""
     lines = [f'# Live-tuned TSK set of the {finger} finger (CMA-ES on the running hand, '
              'Eq. 11 on the measured force).',
@@ -268,6 +271,8 @@ def live_fragment(finger, start_source, params, anti_windup, tt, start_score, be
         if scores:
             lines.append(f'# re-measured, {name}: mean {sum(scores) / len(scores):.6g} over '
                          f'{len(scores)} episodes ({", ".join(f"{s:.4g}" for s in scores)})')
+    if comparison is not None:
+        lines.append(f'# {comparison.summary()}')
     if note:
         lines.append(f'# {note}')
     lines.append(f'# reproduce: {command}')
@@ -288,6 +293,9 @@ def run(args, argv):
     if len(steps) < 2:
         print('tune: --steps needs a starting level and at least one scored step',
               file=sys.stderr)
+        return 2
+    if args.episodes < 1:
+        print('tune: --episodes must be at least 1', file=sys.stderr)
         return 2
     if any(s > cfg.max_force_n for s in steps):
         print(f'tune: a step is above max_force_n = {cfg.max_force_n:g} N', file=sys.stderr)
@@ -316,7 +324,7 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
                         start_cfg.values['tracking_time_s']), v_max)
     settings = {'steps_n': steps, 'hold_s': args.hold_s, 'cooldown_s': args.cooldown_s,
                 'popsize': args.popsize, 'sigma0': args.sigma0, 'seed': args.seed,
-                'source': source}
+                'episodes': args.episodes, 'skip_first': args.skip_first, 'source': source}
     try:
         if log.start is None:
             log.append(start_record(args.finger, node.ns, start, settings))
@@ -329,6 +337,14 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
         print(f'tune: {log.path}: {exc}', file=sys.stderr)
         return 1
     steps, hold_s, cooldown_s = settings['steps_n'], settings['hold_s'], settings['cooldown_s']
+    # A log from before these settings existed scored one whole episode per candidate.
+    episodes = int(log.start.get('episodes', 1))
+    skip_first = bool(log.start.get('skip_first', False))
+
+    def measure(values):
+        began = time.monotonic()
+        score, count, u_max = node.episode(values, steps, hold_s, cooldown_s, skip_first)
+        return score, count, u_max, time.monotonic() - began
     search = LiveSearch(start, settings['sigma0'], settings['popsize'], settings['seed'])
     done = log.candidates()
     search.replay([r for r in done if r['generation'] >= 0])
@@ -341,26 +357,30 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
         values = parameter_values(params, start[1], tt)
         if values['tsk.v_max_v'] > v_max + 1e-12:
             raise Aborted(f'candidate V_max {values["tsk.v_max_v"]:g} V above {v_max:g} V')
-        began = time.monotonic()
-        score, count, u_max = node.episode(values, steps, hold_s, cooldown_s)
-        return values, score, count, u_max, time.monotonic() - began
+        # The candidate's score is the mean of its episodes' scores.
+        runs = [measure(values) for _ in range(episodes)]
+        scores = [r[0] for r in runs]
+        return (values, sum(scores) / len(scores), scores, sum(r[1] for r in runs),
+                max(r[2] for r in runs), sum(r[3] for r in runs))
 
     try:
         if start_rec is None:
-            values, score, count, u_max, dur = evaluate(start[0], start[2])
+            values, score, scores, count, u_max, dur = evaluate(start[0], start[2])
             start_rec = {'type': 'candidate', 'generation': -1, 'index': 0,
-                         'x': None, 'params': values, 'score': score, 'samples': count,
-                         'max_command_v2': u_max, 'duration_s': dur, 'set': 'start'}
+                         'x': None, 'params': values, 'score': score, 'scores': scores,
+                         'samples': count, 'max_command_v2': u_max, 'duration_s': dur,
+                         'set': 'start'}
             log.append(start_rec)
             say(f'start set: Eq. 11 {score:.4g} N^2 over {count} samples')
         while time.monotonic() - t0 < args.budget_s:
             x = search.ask()
             params, tt = search.decode(x)
             gen, index = search.generation, search.index
-            values, score, count, u_max, dur = evaluate(params, tt)
+            values, score, scores, count, u_max, dur = evaluate(params, tt)
             log.append({'type': 'candidate', 'generation': gen, 'index': index,
                         'x': [float(v) for v in x], 'params': values, 'score': score,
-                        'samples': count, 'max_command_v2': u_max, 'duration_s': dur})
+                        'scores': scores, 'samples': count, 'max_command_v2': u_max,
+                        'duration_s': dur})
             search.tell(x, score)
             say(f'[{time.monotonic() - t0:6.1f} s] gen {gen} #{index}: Eq. 11 {score:.4g} '
                 f'(best {search.best[0]:.4g}, start {start_rec["score"]:.4g})')
@@ -372,15 +392,20 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
         kept_start = False
         for _ in range(args.repeat_best):
             for name, values in (('start set', start_rec['params']), ('this set', best_values)):
-                began = time.monotonic()
-                score, count, u_max = node.episode(values, steps, hold_s, cooldown_s)
+                score, count, u_max, dur = measure(values)
                 log.append({'type': 'final', 'set': name, 'params': values, 'score': score,
-                            'samples': count, 'max_command_v2': u_max,
-                            'duration_s': time.monotonic() - began})
+                            'samples': count, 'max_command_v2': u_max, 'duration_s': dur})
                 finals[name].append(score)
-        if finals['this set'] and (sum(finals['this set']) / len(finals['this set'])
-                                   >= sum(finals['start set']) / len(finals['start set'])):
-            # Re-measured, the best single score did not hold up: keep the start set.
+        comparison = None
+        if len(finals['this set']) >= 2:
+            comparison = compare_scores(finals['start set'], finals['this set'],
+                                        args.margin_se)
+            log.append({'type': 'comparison', **dataclasses.asdict(comparison),
+                        'significant': comparison.significant})
+        if finals['this set'] and not (comparison.significant if comparison else (
+                sum(finals['this set']) / len(finals['this set'])
+                < sum(finals['start set']) / len(finals['start set']))):
+            # Re-measured, the best candidate's lead did not hold up: keep the start set.
             kept_start = best_values is not start_rec['params']
             best_score, best_values = start_rec['score'], start_rec['params']
         node.send_setpoint(0.0)
@@ -401,7 +426,7 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
     command = 'tune ' + ' '.join(argv)
     out.write_text(live_fragment(args.finger, source, params, anti_windup, tt,
                                  start_rec['score'], best_score, len(log.candidates()),
-                                 finals, command,
+                                 finals, command, comparison,
                                  'the best candidate ("this set" above) did not beat the start '
                                  'set when re-measured: the start set is kept'
                                  if kept_start else ''), encoding='utf-8')
@@ -413,6 +438,8 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
         if scores:
             print(f'  re-measured {name}: mean {sum(scores) / len(scores) * 1e6:.3f}e-6 N^2 '
                   f'over {len(scores)} episodes')
+    if comparison is not None:
+        print(f'  {comparison.summary()}')
     if kept_start:
         print('  the best candidate did not beat the start set when re-measured: the start '
               'set is kept')
