@@ -31,7 +31,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m tcp_muscle_control.tools.bench $(BENCH_ARGS)
 
-# Live CMA-ES fine-tuning against the sim hand with a perturbed muscle (about 13 minutes).
+# Live CMA-ES fine-tuning against the sim hand with a perturbed muscle (about 12 minutes).
 tune-live: $(STAMP)
 	$(PY) -m pytest test/test_tune_live.py -m slow -s $(PYTEST_ARGS)
 

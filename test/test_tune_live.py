@@ -38,8 +38,10 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'hbs2_hand.yaml'
 START = REPO / 'config' / 'tuned' / 'index.yaml'
 V_MAX_V = 5.0
-FULL_DC_GAIN_FACTOR = 2.5
-REPEATS = 4
+FULL_DC_GAIN_FACTOR = 4.0
+FULL_BUDGET_S = 420
+FULL_EPISODES = 1
+REPEATS = 6
 EXIT_ABORTED = 3
 
 
@@ -229,11 +231,12 @@ def test_live_tuning_smoke_log_resume_vmax_yaml_estop_and_mpc_switch(
 def test_live_tuned_set_beats_the_simulation_tuned_set_on_a_perturbed_muscle(
         processes, bus_name, tmp_path):
     # Within the Delta family (0.75 ... 1.25) the simulation-tuned set is within about 1 % of
-    # the best these episodes allow (a noise-free CMA-ES on the perturbed model finds no more),
-    # so the full test uses a muscle 2.5 times as strong as the model, where it is 15 % off.
+    # the best these episodes allow, so the full test uses a muscle FULL_DC_GAIN_FACTOR times
+    # as strong as the model, where it is far off (doc/identify_and_tune.md).
     start_hand(processes, bus_name, FULL_DC_GAIN_FACTOR, 1.0)
-    run = tune_live(processes, tmp_path, '--budget-s', '540', '--repeat-best', str(REPEATS),
-                    '--steps', '0.04,0.07,0.1,0.05,0.08', timeout_s=1500.0)
+    run = tune_live(processes, tmp_path, '--budget-s', str(FULL_BUDGET_S), '--episodes',
+                    str(FULL_EPISODES), '--repeat-best', str(REPEATS), '--steps',
+                    '0.04,0.07,0.1,0.05,0.08', timeout_s=1500.0)
     assert run.returncode == 0, run.stderr
     print(run.stdout)
     recs = records(tmp_path)
@@ -242,10 +245,10 @@ def test_live_tuned_set_beats_the_simulation_tuned_set_on_a_perturbed_muscle(
     assert len(finals['start set']) == len(finals['this set']) == REPEATS
     assert all(r['max_command_v2'] <= V_MAX_V ** 2 + 1e-9 for r in recs
                if r['type'] in ('candidate', 'final'))
-    mean = {k: sum(v) / len(v) for k, v in finals.items()}
-    print(f'live Eq. 11, re-measured {REPEATS} times each, alternately: start '
-          f'{mean["start set"]:.4g} {finals["start set"]}, tuned {mean["this set"]:.4g} '
-          f'{finals["this set"]} N^2')
-    # Measured over DDS on the perturbed muscle: the live-tuned set is better on average (the
-    # episodes vary by a few per cent: the 8-bit DAC and the asynchronous sampling).
-    assert mean['this set'] < mean['start set']
+    cmp = compare_scores(finals['start set'], finals['this set'])
+    print(f'live Eq. 11, re-measured {REPEATS} times each, alternately: {cmp.summary()}; '
+          f'start {finals["start set"]}, tuned {finals["this set"]} N^2')
+    # Measured over DDS on the perturbed muscle: the live-tuned set is better by more than two
+    # standard errors of the difference of the means (Welch), and it is the set written.
+    assert cmp.significant, cmp.summary()
+    assert 'the start set is kept' not in (tmp_path / 'tuned' / 'index.yaml').read_text()

@@ -4,7 +4,8 @@ Command line: tune the TSK controller of one finger (or all five) on its muscle 
     tune [--finger index|all] [--config config/hbs2_hand.yaml] [--model-file FILE]
          [--seed 1] [--budget-s 100] [--output-dir config/tuned] [--kp K --ki K]
     tune --live --finger index [--namespace /hand] [--log FILE] [--budget-s 100]
-         [--steps 0.04,0.07,0.1,0.05] [--hold-s 3] [--cooldown-s 3] [--repeat-best 0]
+         [--steps 0.04,0.07,0.1,0.05] [--hold-s 3] [--cooldown-s 3] [--episodes 1]
+         [--repeat-best 0] [--margin-se 2]
 
 ``--live`` fine-tunes one finger on the running hand instead
 (:mod:`tcp_muscle_control.tools.tune_live`).
@@ -90,7 +91,7 @@ def build_parser():
                       help='re-measure the start and the best set this many times each')
     live.add_argument('--episodes', type=int, default=1,
                       help='episodes per candidate; its score is their mean')
-    live.add_argument('--skip-first', action=argparse.BooleanOptionalAction, default=True,
+    live.add_argument('--skip-first', action=argparse.BooleanOptionalAction, default=False,
                       help='leave the first sample after each setpoint change out of the '
                       'score (no law can act on it)')
     live.add_argument('--margin-se', type=float, default=2.0,

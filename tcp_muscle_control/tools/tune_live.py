@@ -7,12 +7,17 @@ Only the hand's public interface is used: the controller's parameters
 (``<ns>/<finger>/voltage_squared``), its ``~/enable`` service, ``<ns>/estop`` and
 ``/diagnostics``. Works the same on the sim backend and on hardware.
 
-Each candidate: a cool-down at setpoint 0, then the parameters are set, and the finger is
+Each candidate (``--episodes`` times; its score is the mean): a cool-down at setpoint 0,
+then the parameters are set and the integral cleared (``~/reset_integral``), and the finger is
 driven through ``--steps`` (each held ``--hold-s``, the scored ones for exactly
 ``round(hold_s / T)`` samples); the first level only brings the muscle to a common starting
 force, and the score is Eq. 11 on the measured force over the others
 (:mod:`tcp_muscle_control.core.live_tuning`). The first candidate of a new run is the start
-set itself (the simulation optimum), so its live score is the reference.
+set itself (the simulation optimum), so its live score is the reference. With
+``--repeat-best`` the start and the best set are re-measured alternately and compared by
+Welch's t (:func:`~tcp_muscle_control.core.live_tuning.compare_scores`); with two or more
+re-measurements each, the tuned set is written only if it is better by more than
+``--margin-se`` standard errors.
 
 Safety: every candidate's ``tsk.v_max_v`` is the finger's V_max (the lower of the config's
 and the running controller's), never above it, and the run aborts when a command above
@@ -38,7 +43,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Bool, Float64
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 
 from tcp_muscle_control.core import names
 from tcp_muscle_control.core.config import (ConfigError, controller_values, FingerConfig,
@@ -83,6 +88,7 @@ class LiveFinger(Node):
         self.set_client = self.create_client(SetParameters, f'{self.controller}/set_parameters')
         self.get_client = self.create_client(GetParameters, f'{self.controller}/get_parameters')
         self.enable_client = self.create_client(SetBool, f'{self.controller}/enable')
+        self.reset_client = self.create_client(Trigger, f'{self.controller}/reset_integral')
         self.exe = SingleThreadedExecutor(context=kwargs.get('context'))
         self.exe.add_node(self)
         self.setpoint_n = 0.0
@@ -168,7 +174,8 @@ class LiveFinger(Node):
         """Wait for the controller's services and for force samples."""
         if not self.spin_until(lambda: self.last_force_s is not None, timeout_s):
             raise ConnectionError(f'no force samples on {self.finger} within {timeout_s:g} s')
-        for client in (self.set_client, self.get_client, self.enable_client):
+        for client in (self.set_client, self.get_client, self.enable_client,
+                       self.reset_client):
             if not client.wait_for_service(timeout_sec=timeout_s):
                 raise ConnectionError(f'service {client.srv_name} not available')
         # A run resumed after an abort finds the finger disabled.
@@ -224,6 +231,9 @@ class LiveFinger(Node):
         self.send_setpoint(0.0)
         self.spin_for(cooldown_s)
         self.set_parameters(values)
+        # Every candidate starts from a zero integral, not from a bumpless preset that would
+        # carry the previous candidate's state (and the cool-down's residual force) into it.
+        self.call(self.reset_client, Trigger.Request())
         self.samples = []
         self.max_command_v2 = 0.0
         # The first level brings the muscle to a common start; the others are scored.
