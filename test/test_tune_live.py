@@ -39,8 +39,9 @@ CONFIG = REPO / 'config' / 'hbs2_hand.yaml'
 START = REPO / 'config' / 'tuned' / 'index.yaml'
 V_MAX_V = 5.0
 FULL_DC_GAIN_FACTOR = 4.0
-FULL_BUDGET_S = 420
-FULL_EPISODES = 1
+FULL_BUDGET_S = 480
+FULL_EPISODES = 2
+FULL_SIGMA0 = 0.3
 REPEATS = 6
 EXIT_ABORTED = 3
 
@@ -235,7 +236,8 @@ def test_live_tuned_set_beats_the_simulation_tuned_set_on_a_perturbed_muscle(
     # as strong as the model, where it is far off (doc/identify_and_tune.md).
     start_hand(processes, bus_name, FULL_DC_GAIN_FACTOR, 1.0)
     run = tune_live(processes, tmp_path, '--budget-s', str(FULL_BUDGET_S), '--episodes',
-                    str(FULL_EPISODES), '--repeat-best', str(REPEATS), '--steps',
+                    str(FULL_EPISODES), '--sigma0', str(FULL_SIGMA0), '--repeat-best',
+                    str(REPEATS), '--steps',
                     '0.04,0.07,0.1,0.05,0.08', timeout_s=1500.0)
     assert run.returncode == 0, run.stderr
     print(run.stdout)
