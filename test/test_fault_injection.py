@@ -63,6 +63,7 @@ WRITE_RECORDER = '''\
 import runpy
 import sys
 
+from tcp_muscle_control.hw.sim_bus import SimBus
 
 record, module = sys.argv[1], sys.argv[2]
 sys.argv = [module] + sys.argv[3:]

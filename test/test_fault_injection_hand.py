@@ -76,12 +76,6 @@ def all_driven(probe, hw, timeout_s=30.0):
         [hw.muscle_v(f) for f in FINGERS]
 
 
-# What hand.main() logs when the signal shuts the context down while the executor is between
-# two waits: rclpy raises RCLError instead of ExternalShutdownException, and main() takes it
-# for a start-up failure (exit 1). See doc/safety.md, "Known gaps".
-SIGNAL_RACE = 'cannot start the hand: RCLError: failed to initialize wait set'
-
-
 def stop_hand(processes, hand, sig, record, bus):
     """Signal the hand; it must exit by itself with every channel's last write at 0."""
     code = processes.stop(hand.proc, sig, timeout=20.0)
@@ -89,10 +83,8 @@ def stop_hand(processes, hand, sig, record, bus):
     assert code is not None and code >= 0, hand.logs()
     assert_zero_last(record, bus)
     assert 'DAC channels at 0; exiting' in hand.logs()
-    if code != 0 and SIGNAL_RACE in hand.logs():
-        # The channels are safe (checked above); only the exit status is wrong, and only
-        # when the signal lands between two waits, so the test cannot be strict about it.
-        pytest.xfail(f'hand exited {code} after {sig.name}: {SIGNAL_RACE}')
+    # A signal only sets a flag the spin loop checks (nodes.common.StopSignals), so it can
+    # no longer shut the context down between two waits: the exit status is always 0.
     assert code == 0, hand.logs()
 
 
