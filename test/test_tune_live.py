@@ -3,14 +3,14 @@
 
 The index muscle is perturbed in the simulator (``index.dc_gain_factor`` and
 ``index.pole_factor``), so the simulation-tuned set is no longer optimal for it: Delta = 1.25
-on both in the smoke test, a DC gain 2.5 times the model's in the full test.
+on both in the smoke test, a DC gain 4 times the model's in the full test.
 
 * The smoke test (in ``make test``): a budget of a few short candidates; the log is written
   and resumable, no command exceeds V_max**2, the YAML fragment is written with the live
   scores, and a latched e-stop aborts a run with setpoint 0.
-* The full test (``make tune-live``, marked ``slow``): a 9-minute CMA-ES run, then the start
-  and the best set re-measured alternately, four times each; the live-tuned set must score
-  lower on average.
+* The full test (``make tune-live``, marked ``slow``): an 8-minute CMA-ES run of two
+  episodes per candidate, then the start and the best set re-measured alternately, six times
+  each; the live-tuned set must be better by more than two standard errors (Welch).
 """
 
 import json

@@ -89,12 +89,14 @@ class Comparison:
 
     def summary(self):
         """One line: both means, their spreads, the episodes, the gain and its t."""
-        return (f'start {self.mean_start:.4g} (sd {self.sd_start:.2g}, {self.n_start} '
-                f'episodes), tuned {self.mean_tuned:.4g} (sd {self.sd_tuned:.2g}, '
-                f'{self.n_tuned} episodes) N^2: {100.0 * self.relative:+.1f} %, '
-                f'{self.difference:.3g} +- {self.se:.2g} N^2, Welch t {self.t:.2f} '
-                f'(dof {self.dof:.1f}), ' + ('significant' if self.significant else
-                                             'not significant') + f' at {self.margin:g} SE')
+        micro = 1e6
+        return (f'start {self.mean_start * micro:.1f} (sd {self.sd_start * micro:.1f}, '
+                f'{self.n_start} episodes), tuned {self.mean_tuned * micro:.1f} (sd '
+                f'{self.sd_tuned * micro:.1f}, {self.n_tuned} episodes) 1e-6 N^2: tuned '
+                f'{-100.0 * self.relative:+.1f} %, start - tuned {self.difference * micro:.1f} '
+                f'+- {self.se * micro:.1f}e-6 N^2, Welch t {self.t:.2f} (dof {self.dof:.1f}), '
+                + ('significant' if self.significant else 'not significant')
+                + f' at {self.margin:g} SE')
 
 
 def compare_scores(start_scores, tuned_scores, margin=2.0):
