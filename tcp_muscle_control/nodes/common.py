@@ -292,24 +292,22 @@ def locked(method):
     return wrapper
 
 
+def reliable_qos(depth, latched):
+    """Reliable KEEP_LAST ``depth``; transient-local when ``latched`` (a late joiner gets it)."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                  else DurabilityPolicy.VOLATILE))
+
+
 # The hand's QoS for commands and latched topics, shared by every node (samples use rclpy's
 # qos_profile_sensor_data). Setpoints and the e-stop: a late joiner gets the last value.
-LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-COMMAND_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = reliable_qos(1, latched=True)
+COMMAND_QOS = reliable_qos(10, latched=False)
 # <ns>/force_status: reliable, and a late joiner gets each controller's latest statuses
 # (each controller is its own publisher and keeps its last few). A reader's history is shared
 # by all five writers, so subscriptions keep more.
-STATUS_QOS = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
-STATUS_SUB_QOS = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
-                            reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STATUS_QOS = reliable_qos(5, latched=True)
+STATUS_SUB_QOS = reliable_qos(50, latched=True)
 # <ns>/force_trajectory readers: latched like the setpoints, deeper so a burst is not lost.
-TRAJECTORY_SUB_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
-                                reliability=ReliabilityPolicy.RELIABLE,
-                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TRAJECTORY_SUB_QOS = reliable_qos(10, latched=True)
