@@ -384,8 +384,9 @@ def log_lines(processes, proc, text):
     return [ln for ln in processes.output(proc).splitlines() if text in ln]
 
 
-@pytest.fixture
-def probe(rclpy_context):
+@pytest.fixture(name='probe')
+def probe_fixture(rclpy_context):
+    """The fault tests' Probe node (other test modules import this fixture)."""
     node = Probe(rclpy_context)
     yield node
     node.exe.shutdown()

@@ -18,8 +18,9 @@ from std_srvs.srv import SetBool
 from test_fault_injection import (ADC_FAULT_KINDS, assert_all_zero, assert_zero_first,
                                   assert_zero_last, cell_status_name, ERROR,
                                   finger_config_from, Hand, load_dac_config_from, OK,
-                                  PERIOD_S, preload, Probe, spec_of, SPIKE_N, start_recorded,
+                                  PERIOD_S, preload, spec_of, SPIKE_N, start_recorded,
                                   values_of, WARN, write_overlay)
+from test_fault_injection import probe_fixture  # noqa: F401 (the probe fixture)
 
 from conftest import CONFIG
 from tcp_muscle_control.core.params import FINGERS
@@ -28,14 +29,6 @@ HAND = 'tcp_muscle_control.nodes.hand'
 # One ADC fault per finger, all at once.
 FAULT_OF = dict(zip(FINGERS, ADC_FAULT_KINDS))
 SETPOINTS_N = dict(zip(FINGERS, (0.05, 0.06, 0.07, 0.08, 0.09)))
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    node = Probe(rclpy_context)
-    yield node
-    node.exe.shutdown()
-    node.destroy_node()
 
 
 class HandProcess:

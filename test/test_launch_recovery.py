@@ -15,7 +15,8 @@ import sys
 import time
 
 import pytest
-from test_fault_injection import Hand, Probe, SETPOINT_N
+from test_fault_injection import Hand, SETPOINT_N
+from test_fault_injection import probe_fixture  # noqa: F401 (the probe fixture)
 from test_launch_static import console_scripts
 
 from conftest import CONFIG, REPO
@@ -55,14 +56,6 @@ def make_prefix(root):
                           f'sys.exit({func}())\n')
         script.chmod(0o755)
     return root
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    node = Probe(rclpy_context)
-    yield node
-    node.exe.shutdown()
-    node.destroy_node()
 
 
 def start_launch(processes, tmp_path, bus, *args):

@@ -17,21 +17,14 @@ import sys
 import time
 
 import pytest
-from test_fault_injection import (ERROR, Probe, recorded_writes, regulating, SETPOINT_N, start,
+from test_fault_injection import (ERROR, recorded_writes, regulating, SETPOINT_N, start,
                                   start_recorded, values_of)
+from test_fault_injection import probe_fixture  # noqa: F401 (the probe fixture)
 
 from conftest import CONFIG, REPO
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
 
 ZERO = 'tcp_muscle_control.nodes.zero_outputs'
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    node = Probe(rclpy_context)
-    yield node
-    node.exe.shutdown()
-    node.destroy_node()
 
 
 def run_zero_outputs(env, *args, timeout_s=60.0):

@@ -25,30 +25,29 @@ from tcp_muscle_control.core.params import FINGERS
 PROGRESS_PERIOD_S = 0.5
 
 
+def _finite_non_negative(text, value, what):
+    """Return ``value`` as a finite float >= 0, or raise naming ``text`` and ``what``."""
+    try:
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r}: {value!r} is not a number') from None
+    if not (math.isfinite(number) and number >= 0.0):
+        raise argparse.ArgumentTypeError(f'{text!r}: expected a finite {what} >= 0')
+    return number
+
+
 def finger_force(text):
     """Parse ``finger=force_n`` (argparse type)."""
     finger, sep, value = text.partition('=')
     if not sep or finger not in FINGERS:
         raise argparse.ArgumentTypeError(
             f'{text!r}: expected FINGER=NEWTONS with FINGER one of {", ".join(FINGERS)}')
-    try:
-        force = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r}: {value!r} is not a number') from None
-    if not (math.isfinite(force) and force >= 0.0):
-        raise argparse.ArgumentTypeError(f'{text!r}: the force must be finite and >= 0 N')
-    return finger, force
+    return finger, _finite_non_negative(text, value, 'force, N,')
 
 
 def non_negative(text):
     """Parse a finite time >= 0, s (argparse type)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
-    if not (math.isfinite(value) and value >= 0.0):
-        raise argparse.ArgumentTypeError(f'{text!r}: expected a finite time >= 0 s')
-    return value
+    return _finite_non_negative(text, text, 'time, s,')
 
 
 def namespace_arg(text):
