@@ -236,13 +236,15 @@ def spin_until_stopped(executor, stop, context=None):
         executor.spin_once(timeout_sec=SPIN_ONCE_S)
 
 
-def run(make_node, args=None, executor=None):
+def run(make_node, args=None, executor=None, on_stop=None):
     """
     Run a node in Jazzy's ``main()`` form; return the process exit code.
 
     :param make_node: callable returning the node (its class, usually).
     :param args: command-line arguments for ``rclpy.init``.
     :param executor: optional callable returning the executor to spin with.
+    :param on_stop: optional callable taking the node, run once the spin loop has ended and
+        while the context is still valid (a controller's last 0 V**2 command goes out there).
     :return: 0 on a normal or signalled exit, 1 when its hardware (SPI or I2C device, sim bus)
         cannot be opened, 2 when the node refused its parameters.
     """
@@ -274,6 +276,8 @@ def run(make_node, args=None, executor=None):
             raise
     finally:
         StopSignals.ignore()
+        if node is not None and on_stop is not None and rclpy.ok():
+            on_stop(node)
         if spinner is not None:
             spinner.shutdown(timeout_sec=5.0)
         if node is not None:

@@ -22,7 +22,6 @@ Run one finger on its own::
 """
 
 import argparse
-import signal
 import sys
 import threading
 
@@ -30,11 +29,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
@@ -48,7 +45,7 @@ from tcp_muscle_control.core.params import (CONTROLLER_PARAMS, FINGERS, Paramete
 from tcp_muscle_control.core.trajectory import (parse_profile, trajectory_content,
                                                 trajectory_start_s, TrajectoryError)
 from tcp_muscle_control.nodes.common import (COMMAND_QOS, descriptor, LATCHED_QOS, locked,
-                                             QuietEvents, STATUS_QOS, STATUS_SUB_QOS,
+                                             QuietEvents, run, STATUS_QOS, STATUS_SUB_QOS,
                                              TRAJECTORY_SUB_QOS)
 
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -466,16 +463,6 @@ class ForceControllerNode(QuietEvents, Node):
         self._diag_pub.publish(msg)
 
 
-def _raise_keyboard_interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
-def install_shutdown_signals():
-    """Make SIGTERM behave like SIGINT (a KeyboardInterrupt), so hardware is made safe."""
-    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-
-
 def parse_args(argv):
     """Split ``--finger`` from the ROS arguments."""
     parser = argparse.ArgumentParser(description='Force controller of one finger.')
@@ -488,25 +475,14 @@ def parse_args(argv):
 def main(args=None):
     argv = list(sys.argv if args is None else args)
     opts = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    # Our own handlers: rclpy's would shut the context down before 0 V**2 can be sent.
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    install_shutdown_signals()
-    node = None
-    try:
-        node = ForceControllerNode(finger=opts.finger)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ParameterError as exc:
-        print(f'force_controller: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            if rclpy.ok():
-                node.publish_zero()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+
+    def force_controller():
+        return ForceControllerNode(finger=opts.finger)
+
+    # SIGINT and SIGTERM end the spin loop through common.StopSignals, never as an exception
+    # raised inside rclpy (one raised while a message was being taken failed with exit 1);
+    # the last 0 V**2 command goes out before the context is shut down.
+    return run(force_controller, args=argv, on_stop=ForceControllerNode.publish_zero)
 
 
 if __name__ == '__main__':

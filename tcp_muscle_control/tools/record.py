@@ -15,11 +15,11 @@ recorded.
 
 import argparse
 import datetime
-import signal
 import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from tcp_muscle_control.bag.recorder import Recorder
@@ -27,6 +27,7 @@ from tcp_muscle_control.bag.storage import BagError, BagReader, STORAGE_IDS
 from tcp_muscle_control.bag.topics import COMMAND, hand_topics, spec_for, TopicSpec
 from tcp_muscle_control.core.names import check_namespace, DEFAULT_NAMESPACE, NamespaceError
 from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.nodes.common import StopSignals
 
 
 def default_bag_name():
@@ -81,15 +82,17 @@ def main(args=None):
                               namespace=namespace))
     topics += [t for t in extra_topics(opts.topic, namespace)
                if t.name not in {x.name for x in topics}]
-    rclpy.init(args=args)
-    # SIGTERM must close the bag like SIGINT does: a bag left open has no metadata.yaml.
-    signal.signal(signal.SIGTERM, lambda *_: signal.raise_signal(signal.SIGINT))
+    # SIGINT and SIGTERM only set a flag (nodes.common.StopSignals): raised as an exception
+    # inside rclpy they can fail the take of a message, and SIGTERM must close the bag like
+    # SIGINT does (a bag left open has no metadata.yaml).
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopSignals()
     recorder = None
     try:
         recorder = Recorder(opts.output or default_bag_name(), opts.storage, topics,
                             opts.fingers, opts.duration, not opts.no_parameters,
                             opts.param_timeout, hand_namespace=namespace)
-        while rclpy.ok() and not recorder.done.is_set():
+        while stop.received is None and rclpy.ok() and not recorder.done.is_set():
             rclpy.spin_once(recorder, timeout_sec=0.1)
     except BagError as exc:
         print(f'record: {exc}', file=sys.stderr)

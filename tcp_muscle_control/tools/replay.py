@@ -16,12 +16,14 @@ import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control.bag.player import parse_remaps, Player
 from tcp_muscle_control.bag.regression import hand_in_bag
 from tcp_muscle_control.bag.storage import BagError, BagReader
 from tcp_muscle_control.bag.topics import move_topic
 from tcp_muscle_control.core.names import check_namespace, NamespaceError
+from tcp_muscle_control.nodes.common import StopSignals
 
 
 def build_parser():
@@ -76,7 +78,9 @@ def main(args=None):
         except (BagError, NamespaceError) as exc:
             print(f'replay: {exc}', file=sys.stderr)
             return 2 if isinstance(exc, NamespaceError) else 1
-    rclpy.init(args=args)
+    # SIGINT and SIGTERM only set a flag (nodes.common.StopSignals), never raise inside rclpy.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopSignals()
     player = None
     code = 0
     try:
@@ -86,7 +90,7 @@ def main(args=None):
             f'playing {player.message_count} messages from {opts.bag} at {opts.rate:g}x'
             + (' (loop)' if opts.loop else ''))
         player.start()
-        while rclpy.ok() and not player.done.is_set():
+        while stop.received is None and rclpy.ok() and not player.done.is_set():
             rclpy.spin_once(player, timeout_sec=0.1)
     except BagError as exc:
         print(f'replay: {exc}', file=sys.stderr)
