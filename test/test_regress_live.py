@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from tcp_muscle_control.bag.live import attribute, replay_gap
+from tcp_muscle_control.bag.live import attribute, compare_attributed, replay_gap
 
 DATA = Path(__file__).resolve().parent / 'data'
 REPO = DATA.parents[1]
@@ -85,6 +85,17 @@ def test_attribution_of_commands_to_samples():
     commands = [(0.9, 5.0), (1.01, 1.0), (1.05, 0.0), (1.21, 2.0), (1.45, 3.0), (1.5, 0.0)]
     assert attribute(samples, commands) == [
         [(1.01, 1.0), {0.0}], [(1.21, 2.0), set()], [(1.45, 3.0), {0.0}]]
+
+
+def test_a_watchdog_zero_after_the_last_sample_is_not_a_divergence():
+    samples = [1.0 + 0.2 * k for k in range(8)]
+    recorded = [(t + 0.01, float(k)) for k, t in enumerate(samples)]
+    # The replay ended; the live controller's stale watchdog sent 0 a timeout later.
+    live = recorded + [(samples[-1] + 1.05, 0.0)]
+    assert compare_attributed('index', 1e-6, samples, recorded, samples, live).ok
+    # The same zero in the middle of the run is one.
+    live = sorted(recorded + [(samples[5] + 0.1, 0.0)])
+    assert not compare_attributed('index', 1e-6, samples, recorded, samples, live).ok
 
 
 def test_live_regress_into_another_namespace(processes):

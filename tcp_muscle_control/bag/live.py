@@ -102,7 +102,10 @@ def compare_attributed(finger, tolerance, rec_samples, rec_cmds, live_samples, l
             result.unmatched_produced.append(pair)
         else:
             result.pairs.append(pair)
-        if r_rest != l_rest:
+        # After the last sample both sides are cut short, by the end of the recording and by
+        # the settle wait: the live controller's stale-watchdog zero may fall in one and not
+        # in the other, and says nothing about the law.
+        if r_rest != l_rest and k < len(rec) - 1:
             result.unmatched_recorded.append(Pair(
                 t_s, f'other commands after the sample: recorded {sorted(r_rest)}, '
                 f'live {sorted(l_rest)}', math.nan, None))
