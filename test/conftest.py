@@ -135,9 +135,19 @@ class ProcessGroup:
                 proc.wait(5.0)
         return proc.returncode
 
-    def stop_all(self):
-        for proc in reversed(self.procs):
-            self.stop(proc)
+    def stop_all(self, sig=signal.SIGINT, timeout=10.0):
+        """Signal every running process at once, then wait for each (kill after ``timeout``)."""
+        running = [proc for proc in reversed(self.procs) if proc.poll() is None]
+        for proc in running:
+            proc.send_signal(sig)
+        deadline = time.monotonic() + timeout
+        for proc in running:
+            try:
+                proc.wait(max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5.0)
+        for proc in self.procs:
             proc.log.close()
 
 

@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
-from scipy.linalg import expm, logm
 
 # Table 2 of the paper: the 110 mm 1-ply muscle of Fig. 3.
 TABLE2_A_C = -0.1837
@@ -70,6 +69,7 @@ def zoh_discretize(a_c, b_c, period_s):
     block = np.zeros((n + m, n + m))
     block[:n, :n] = a
     block[:n, n:] = b
+    from scipy.linalg import expm  # here, not at import: the nodes start faster without it
     phi = expm(block * period_s)
     return phi[:n, :n], phi[:n, n:]
 
@@ -131,6 +131,7 @@ class MuscleModel:
 
         :raises ValueError: when A_D has no real matrix logarithm (e.g. a negative pole).
         """
+        from scipy.linalg import logm
         a_c = logm(self.a)
         if np.max(np.abs(np.imag(a_c))) > 1e-9 * max(1.0, float(np.max(np.abs(a_c)))):
             raise ValueError('A_D has no real matrix logarithm: no continuous equivalent')

@@ -43,7 +43,6 @@ import math
 from typing import Optional
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 from tcp_muscle_control.core.controllers import _scalar_or_array, ForceController
 from tcp_muscle_control.core.model import MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N
@@ -272,6 +271,7 @@ class MpcController(ForceController):
         ca = np.zeros((n + 1, 1))
         ca[:n, 0] = self._c
         qa = q[np.ix_([*range(n), n + 1], [*range(n), n + 1])]
+        from scipy.linalg import solve_discrete_are  # only where an MPC is built
         steady = solve_discrete_are(aa.T, ca, qa + 1e-18 * np.eye(n + 1),
                                     np.array([[self._r]]))
         p0 = np.zeros((n + 2, n + 2))
