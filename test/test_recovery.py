@@ -12,6 +12,7 @@ The launch file's own handler is exercised in ``test_launch_recovery.py`` (needs
 """
 
 from pathlib import Path
+import signal
 import subprocess
 import sys
 import time
@@ -135,3 +136,27 @@ def test_zero_outputs_zeroes_either_muscle_driver_and_refuses_clearly(driver, bu
     assert result.returncode == 1
     assert ('/dev/spidev' if driver == 'dac' else '/dev/i2c-') in result.stderr
     assert 'cannot zero the outputs' in result.stderr
+
+
+HUNG_AFTER_SIGNAL = '''
+import sys, time
+from tcp_muscle_control.nodes.common import StopSignals
+stop = StopSignals(deadline_s=float(sys.argv[1]))
+print('ready', flush=True)
+def stuck_in_teardown():
+    while True:  # a teardown that never returns, whatever the signals say
+        time.sleep(0.05)
+while stop.received is None:
+    time.sleep(0.01)
+stuck_in_teardown()
+'''
+
+
+def test_a_process_hung_after_its_stop_signal_prints_its_stacks_and_exits():
+    proc = subprocess.Popen([sys.executable, '-c', HUNG_AFTER_SIGNAL, '0.5'], cwd=str(REPO),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == 'ready'
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=30.0)
+    assert proc.returncode == 1, err
+    assert 'stuck_in_teardown' in err and 'Timeout' in err, err

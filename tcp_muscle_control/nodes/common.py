@@ -22,6 +22,7 @@ Small helpers shared by the nodes: parameters from ParamSpec tables, run-time ch
   the stress loop the hand did not exit at all (doc/safety.md).
 """
 
+import faulthandler
 import functools
 import signal
 import sys
@@ -206,6 +207,12 @@ class QuietEvents:
 SPIN_ONCE_S = 0.1
 
 
+#: A process still alive this long after its first SIGINT or SIGTERM prints the stack of
+#: every thread to stderr and exits with 1, s (a hung start-up or teardown; launch would
+#: escalate to SIGKILL only after 15 s). The muscle driver zeroes its outputs long before.
+EXIT_DEADLINE_S = 8.0
+
+
 class StopSignals:
     """
     SIGINT and SIGTERM set :attr:`received` (the signal number) instead of raising.
@@ -213,14 +220,19 @@ class StopSignals:
     Python runs the handler in the main thread between two bytecodes, so it never interrupts
     a callback or a hardware write; :func:`spin_until_stopped` sees the flag within
     :data:`SPIN_ONCE_S`. Use with ``rclpy.init(signal_handler_options=SignalHandlerOptions.NO)``.
+    The first signal also arms :data:`EXIT_DEADLINE_S` (``faulthandler``, whose own thread
+    works while the main thread is blocked in C).
     """
 
-    def __init__(self):
+    def __init__(self, deadline_s=EXIT_DEADLINE_S):
         self.received = None
+        self.deadline_s = deadline_s
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
 
     def _on_signal(self, signum, frame):
+        if self.received is None and self.deadline_s is not None:
+            faulthandler.dump_traceback_later(self.deadline_s, exit=True)
         self.received = signum
 
     @staticmethod

@@ -86,7 +86,7 @@ def main(args=None):
     # inside rclpy they can fail the take of a message, and SIGTERM must close the bag like
     # SIGINT does (a bag left open has no metadata.yaml).
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopSignals()
+    stop = StopSignals(deadline_s=None)  # closing a long bag is never cut short
     recorder = None
     try:
         recorder = Recorder(opts.output or default_bag_name(), opts.storage, topics,
