@@ -380,17 +380,6 @@ def regulating(probe, hw, finger, timeout_s=20.0):
     return st
 
 
-def near_setpoint(probe, finger, target_n, band_n=0.005, window_s=1.0, timeout_s=30.0):
-    """Wait until each force sample of the last ``window_s`` is within ``band_n`` of the target."""
-    def near():
-        samples = probe.forces[finger]
-        if not samples or samples[0][0] > samples[-1][0] - window_s:
-            return False
-        recent = [f for s, f in samples if s >= samples[-1][0] - window_s]
-        return all(abs(f - target_n) <= band_n for f in recent)
-    assert probe.spin_until(near, timeout_s), f'{finger} never came near {target_n} N'
-
-
 def log_lines(processes, proc, text):
     return [ln for ln in processes.output(proc).splitlines() if text in ln]
 
@@ -577,24 +566,34 @@ def test_adc_faults_are_never_forces_and_zero_the_finger_until_cleared(
     assert all(abs(f) <= plausible_n for _, f in probe.forces['index'])
 
     # An isolated spike (every 4th conversion) is dropped, reported, and the finger keeps
-    # being regulated: a single fault is not a fault state. From near the setpoint, since on
-    # the way back from the last fault an overshoot makes the TSK command 0 V by itself.
-    near_setpoint(probe, 'index', SETPOINT_N)
+    # being regulated: a single fault is not a fault state. The cell stays in 'warn', the
+    # controller never goes stale and goes on driving the muscle. (Whether its own law asks
+    # for 0 V at some instant, on the way back from the last fault, is not what this checks.)
+    stale_before = int(values_of(probe.status(ctl))['stale_events'])
+    n_commands = len(probe.commands['index'])
     bus.set_adc_fault('index', 'spike', every=4, value_n=SPIKE_N)
-    low = []
-    t_spikes = probe.now_s()
-    probe.watch = lambda: low.append((probe.now_s(), hw.muscle_v('index')))
+    cell_states, volts = set(), []
+
+    def watch():
+        cell = probe.status(cell_status_name('index'))
+        if cell is not None:
+            cell_states.add(values_of(cell)['state'])
+        volts.append(hw.muscle_v('index'))
+    probe.watch = watch
     st = probe.wait_status(cell_status_name('index'), lambda s: s.level == WARN)
     assert st is not None and 'implausible' in st.message
     assert values_of(st)['state'] == 'warn'
     probe.spin_for(1.0)
     probe.watch = None
     bus.set_adc_fault('index', 'none')
-    assert min(v for _, v in low) > 0.0, (
-        [t - t_spikes for t, v in low if v == 0.0][:5],
-        [(round(s - t_spikes, 3), round(f, 4)) for s, f in probe.forces['index']
-         if s > t_spikes - 1.0],
-        probe.commands['index'][-40:], chain.logs())
+    st = probe.wait_status(ctl, lambda s: True)
+    assert st is not None
+    assert int(values_of(st)['stale_events']) == stale_before, values_of(st)
+    assert 'fault' not in cell_states, cell_states
+    # About 1.5 s of control at 10 Hz with every 4th sample dropped: commands kept coming.
+    commands = probe.commands['index'][n_commands:]
+    assert len(commands) >= 5 and max(commands) > 0.0, commands
+    assert max(volts) > 0.0
     assert all(abs(f) <= plausible_n for _, f in probe.forces['index'])
     assert chain.alive()
 

@@ -29,6 +29,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -55,6 +56,9 @@ LOG_THROTTLE_S = 2.0
 # within (1 + 1/WATCHDOG_CHECKS) of the timeout: 1.5 timeouts at most, which the timeout's
 # own resolution (whole sample periods) allows, at half the wake-ups of a finer check.
 WATCHDOG_CHECKS = 2
+# A controller process that is stopped waits this long at most for its last 0 V**2 command to
+# be acknowledged by the muscle driver, s.
+LAST_ZERO_ACK_S = 1.0
 
 
 def stamp_to_s(stamp):
@@ -380,10 +384,22 @@ class ForceControllerNode(QuietEvents, Node):
             self._command_sink = lambda msg: dac_driver.direct_command(finger, msg)
 
     @locked
-    def publish_zero(self):
-        """Command 0 V**2 (at shutdown, so the DAC channel is not left on)."""
+    def publish_zero(self, ack_timeout_s=0.0):
+        """
+        Command 0 V**2 (at shutdown, so the DAC channel is not left on).
+
+        :param ack_timeout_s: wait up to this long for every matched subscriber (the muscle
+            driver) to acknowledge it, s; a publisher destroyed right after a publish can
+            take an unsent sample with it.
+        """
         self.loop.set_enabled(False)
         self._publish(0.0)
+        if ack_timeout_s > 0.0:
+            self._command_pub.wait_for_all_acked(Duration(seconds=ack_timeout_s))
+
+    def publish_last_zero(self):
+        """:meth:`publish_zero` for a process about to exit: wait up to 1 s for the acks."""
+        self.publish_zero(ack_timeout_s=LAST_ZERO_ACK_S)
 
     @property
     def watchdog_period_s(self):
@@ -482,7 +498,7 @@ def main(args=None):
     # SIGINT and SIGTERM end the spin loop through common.StopSignals, never as an exception
     # raised inside rclpy (one raised while a message was being taken failed with exit 1);
     # the last 0 V**2 command goes out before the context is shut down.
-    return run(force_controller, args=argv, on_stop=ForceControllerNode.publish_zero)
+    return run(force_controller, args=argv, on_stop=ForceControllerNode.publish_last_zero)
 
 
 if __name__ == '__main__':
