@@ -179,3 +179,27 @@ def spin_until(executor, predicate, timeout_s=10.0, step_s=0.05):
             return True
         executor.spin_once(timeout_sec=step_s)
     return bool(predicate())
+
+
+def call_service(node, spin, srv_type, name, request, timeout_s=15.0, resend_s=3.0):
+    """
+    Call service ``name`` from ``node`` and return the response; ``spin(predicate, s)`` spins.
+
+    The request is sent again every ``resend_s`` until answered: ``wait_for_service`` sees the
+    server's request reader, and a response sent before the server has matched this client's
+    response reader is lost (a DDS discovery race, not a fault of the node). The tests' calls
+    are idempotent: parameter sets, tare, e-stop.
+    """
+    client = node.create_client(srv_type, name)
+    try:
+        assert client.wait_for_service(timeout_sec=timeout_s), f'{name} not available'
+        deadline = time.monotonic() + timeout_s
+        while True:
+            future = client.call_async(request)
+            wait_s = min(resend_s, deadline - time.monotonic())
+            if spin(future.done, max(wait_s, 0.0)):
+                return future.result()
+            client.remove_pending_request(future)
+            assert time.monotonic() < deadline, f'{name} did not answer'
+    finally:
+        node.destroy_client(client)

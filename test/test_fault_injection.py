@@ -33,7 +33,7 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool
 import yaml
 
-from conftest import CONFIG, REPO
+from conftest import call_service, CONFIG, REPO
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
 
@@ -309,12 +309,7 @@ class Probe(Node):
         return found[0] if found else None
 
     def call(self, srv_type, name, request, timeout_s=10.0):
-        client = self.create_client(srv_type, name)
-        assert client.wait_for_service(timeout_sec=timeout_s), f'{name} not available'
-        future = client.call_async(request)
-        assert self.spin_until(future.done, timeout_s), f'{name} did not answer'
-        self.destroy_client(client)
-        return future.result()
+        return call_service(self, self.spin_until, srv_type, name, request, timeout_s)
 
     def set_parameters(self, node, values, atomic=False):
         """Set ``{name: value}`` on ``node`` through its service; return the result(s)."""

@@ -27,6 +27,7 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 import yaml
 
+from conftest import call_service
 from tcp_muscle_control.core.config import FingerConfig, load_finger_config
 from tcp_muscle_control.core.model import MuscleModel, MuscleSimulator
 from tcp_muscle_control.core.params import FINGERS
@@ -140,26 +141,15 @@ class Harness(Node):
         none (one result).
         """
         srv = SetParametersAtomically if atomic else SetParameters
-        name = 'set_parameters_atomically' if atomic else 'set_parameters'
-        client = self.create_client(srv, f'/hand/{finger}/force_controller/{name}')
-        assert client.wait_for_service(timeout_sec=10.0)
-        req = srv.Request()
-        for name, value in values.items():
-            req.parameters.append(ParameterMsg(name=name,
-                                               value=to_parameter_value(value)))
-        future = client.call_async(req)
-        assert self.spin_until(future.done, 10.0)
-        self.destroy_client(client)
-        result = future.result()
+        service = 'set_parameters_atomically' if atomic else 'set_parameters'
+        req = srv.Request(parameters=[
+            ParameterMsg(name=name, value=to_parameter_value(value))
+            for name, value in values.items()])
+        result = self.call(srv, f'/hand/{finger}/force_controller/{service}', req)
         return [result.result] if atomic else result.results
 
     def call(self, srv_type, name, request):
-        client = self.create_client(srv_type, name)
-        assert client.wait_for_service(timeout_sec=10.0)
-        future = client.call_async(request)
-        assert self.spin_until(future.done, 10.0)
-        self.destroy_client(client)
-        return future.result()
+        return call_service(self, self.spin_until, srv_type, name, request, 10.0)
 
 
 def to_parameter_value(value):

@@ -19,7 +19,7 @@ from rclpy.time import Time
 from std_srvs.srv import Trigger
 import yaml
 
-from conftest import CONFIG, spin_until
+from conftest import call_service, CONFIG, spin_until
 from tcp_muscle_control.core.load_cell_params import DEFAULT_SCALE_N_PER_COUNT
 from tcp_muscle_control.core.params import FINGERS
 
@@ -90,12 +90,7 @@ class Listener:
         return None
 
     def call(self, srv_type, name, request, timeout_s=15.0):
-        client = self.node.create_client(srv_type, name)
-        assert client.wait_for_service(timeout_sec=timeout_s), name
-        future = client.call_async(request)
-        assert self.spin_until(future.done, timeout_s), f'{name} did not answer'
-        self.node.destroy_client(client)
-        return future.result()
+        return call_service(self.node, self.spin_until, srv_type, name, request, timeout_s)
 
     def close(self):
         self.executor.remove_node(self.node)

@@ -21,7 +21,7 @@ from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool
 
-from conftest import CONFIG, REPO
+from conftest import call_service, CONFIG, REPO
 from tcp_muscle_control.core.config import load_finger_config
 from tcp_muscle_control.core.params import FINGERS
 from tcp_muscle_control.hw.sim_bus import DIRECTORY_ENV
@@ -86,24 +86,13 @@ class Probe(Node):
                 self.get_node_names_and_namespaces()}
 
     def parameters(self, node, names):
-        client = self.create_client(GetParameters, f'{node}/get_parameters')
-        try:
-            assert client.wait_for_service(timeout_sec=20.0), node
-            future = client.call_async(GetParameters.Request(names=list(names)))
-            assert self.spin_until(future.done, 20.0), node
-            return {n: v.double_value for n, v in zip(names, future.result().values)}
-        finally:
-            self.destroy_client(client)
+        result = call_service(self, self.spin_until, GetParameters, f'{node}/get_parameters',
+                              GetParameters.Request(names=list(names)), 20.0)
+        return {n: v.double_value for n, v in zip(names, result.values)}
 
     def call_estop(self, hand, engaged):
-        client = self.create_client(SetBool, f'{hand}/estop')
-        try:
-            assert client.wait_for_service(timeout_sec=20.0)
-            future = client.call_async(SetBool.Request(data=engaged))
-            assert self.spin_until(future.done, 20.0)
-            return future.result()
-        finally:
-            self.destroy_client(client)
+        return call_service(self, self.spin_until, SetBool, f'{hand}/estop',
+                            SetBool.Request(data=engaged), 20.0)
 
     def mean_force(self, hand, finger, since_s):
         values = [v for t, v in self.forces[(hand, finger)] if t >= since_s]
