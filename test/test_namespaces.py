@@ -123,21 +123,29 @@ def test_two_hands_in_one_domain(processes, rclpy_context, tmp_path):
             tmp_path / 'tcp_muscle_bus.tcp_muscle_sim_left_hand',
             tmp_path / 'tcp_muscle_bus.tcp_muscle_sim_right_hand']
 
-        # The graph: every name under one of the two hands, or a true global.
-        time.sleep(1.0)
-        probe.exe.spin_once(timeout_sec=0.1)
-        topics = {name for name, _ in probe.get_topic_names_and_types()}
-        services = {name for name, _ in probe.get_service_names_and_types()}
+        # The graph: every name under one of the two hands, or a true global. Discovery
+        # fills the graph entity by entity: read it once every expected name has arrived.
+        want_topics = {f'{hand}/{name}' for hand in HANDS for name in (
+            'force_setpoints', 'estop', 'thumb/force', 'thumb/force_setpoint',
+            'thumb/voltage_squared', 'thumb/applied_voltage_squared')}
+        want_services = {f'{hand}/{name}' for hand in HANDS
+                         for name in ('estop', 'thumb/tare', 'thumb/force_controller/enable')}
+        graph = {}
+
+        def complete():
+            graph['topics'] = {name for name, _ in probe.get_topic_names_and_types()}
+            graph['services'] = {name for name, _ in probe.get_service_names_and_types()}
+            return want_topics <= graph['topics'] and want_services <= graph['services']
+        probe.spin_until(complete, 20.0)
+        probe.spin_until(lambda: False, 1.0)  # and a second more for any stray name
+        complete()
+        topics, services = graph['topics'], graph['services']
+        assert want_topics <= topics, sorted(want_topics - topics)
+        assert want_services <= services, sorted(want_services - services)
         outside = {n for n in topics | services
                    if not n.startswith(('/left_hand/', '/right_hand/', PROBE_NS + '/'))
                    and n not in GLOBALS}
         assert not outside, sorted(outside)
-        for hand in HANDS:
-            for name in ('force_setpoints', 'estop', 'thumb/force', 'thumb/force_setpoint',
-                         'thumb/voltage_squared', 'thumb/applied_voltage_squared'):
-                assert f'{hand}/{name}' in topics, f'{hand}/{name}'
-            for name in ('estop', 'thumb/tare', 'thumb/force_controller/enable'):
-                assert f'{hand}/{name}' in services, f'{hand}/{name}'
         assert probe.frames[('/left_hand', 'thumb')] == 'left_thumb_load_cell'
         assert probe.frames[('/right_hand', 'thumb')] == 'thumb_load_cell'
 

@@ -397,10 +397,6 @@ class ForceControllerNode(QuietEvents, Node):
         if ack_timeout_s > 0.0:
             self._command_pub.wait_for_all_acked(Duration(seconds=ack_timeout_s))
 
-    def publish_last_zero(self):
-        """:meth:`publish_zero` for a process about to exit: wait up to 1 s for the acks."""
-        self.publish_zero(ack_timeout_s=LAST_ZERO_ACK_S)
-
     @property
     def watchdog_period_s(self):
         """How often the stale watchdog must look, s (:data:`WATCHDOG_CHECKS` per timeout)."""
@@ -498,7 +494,8 @@ def main(args=None):
     # SIGINT and SIGTERM end the spin loop through common.StopSignals, never as an exception
     # raised inside rclpy (one raised while a message was being taken failed with exit 1);
     # the last 0 V**2 command goes out before the context is shut down.
-    return run(force_controller, args=argv, on_stop=ForceControllerNode.publish_last_zero)
+    return run(force_controller, args=argv,
+               on_stop=lambda node: node.publish_zero(ack_timeout_s=LAST_ZERO_ACK_S))
 
 
 if __name__ == '__main__':
