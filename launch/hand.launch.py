@@ -51,7 +51,7 @@ ZERO_TIMEOUT_S = 20.0
 
 def check_namespace(context):
     """Refuse an invalid ``namespace`` argument before any process starts: exit status 2."""
-    from tcp_muscle_control.core.names import check_namespace as check, NamespaceError
+    from tcp_muscle_control.hand_names import check_namespace as check, NamespaceError
     value = LaunchConfiguration('namespace').perform(context)
     try:
         check(value)

@@ -7,7 +7,7 @@ never a thread or an executor of its own. Everything it learns arrives in the ca
 planner's executor runs::
 
     from tcp_muscle_control.client import HandClient
-    from tcp_muscle_control.core.trajectory import ramp_profile
+    from tcp_muscle_control.control.trajectory import ramp_profile
 
     hand = HandClient(node, namespace='/hand')          # node: the planner's rclpy Node
     hand.wait_ready(['thumb', 'index'], timeout_s=10.0)
@@ -50,9 +50,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from tcp_muscle_control.core import names
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.core.trajectory import ForceProfile, names_problem, parse_profile
+from tcp_muscle_control import hand_names as names
+from tcp_muscle_control.control.trajectory import ForceProfile, names_problem, parse_profile
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS, STATUS_SUB_QOS
 
 # Two stamps closer than this are the same command, s (the status prints 9 decimals).
@@ -192,7 +192,7 @@ class HandClient:
         """
         Send a timed force profile (``<ns>/force_trajectory``) for its fingers.
 
-        :param profile: a :class:`~tcp_muscle_control.core.trajectory.ForceProfile`, or a
+        :param profile: a :class:`~tcp_muscle_control.control.trajectory.ForceProfile`, or a
             sequence of ``(time_from_start_s, {finger: force_n})`` with the same fingers.
         :param start_s: absolute start time on the node's clock, s (default: now). The stamp
             is always set, so the hand and a replay of its bag agree on the start.

@@ -76,7 +76,7 @@ def ros_env(domain_id):
 @pytest.fixture
 def bus(domain_id, request):
     """A fresh sim bus of this test alone (removed afterwards); pass ``bus.name`` to nodes."""
-    from tcp_muscle_control.hw.sim_bus import SimBus
+    from tcp_muscle_control.sim.sim_bus import SimBus
     tag = request.module.__name__.rsplit('.', 1)[-1].removeprefix('test_')[:12]
     with SimBus.for_test(f'{tag}{domain_id}') as handle:
         yield handle

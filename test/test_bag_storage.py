@@ -11,11 +11,11 @@ from rosbags.rosbag2 import Reader
 
 from tcp_muscle_control.bag.convert import (event_changes, parameter_event, python_value,
                                             snapshot_yaml)
-from tcp_muscle_control.bag.storage import (BagError, BagReader, BagWriter, QosSpec,
-                                            read_metadata, typestore)
+from tcp_muscle_control.bag.storage import (BagError, BagReader, BagWriter, QosSpec, read_metadata,
+                                            typestore)
 from tcp_muscle_control.bag.topics import (COMMAND, FLOAT64, LATCHED_SETPOINT, SENSOR_DATA,
                                            WRENCH_STAMPED)
-from tcp_muscle_control.core.config import ParamFile
+from tcp_muscle_control.params.files import ParamFile
 
 DATA = Path(__file__).resolve().parent / 'data'
 REPO = DATA.parents[1]

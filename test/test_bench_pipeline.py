@@ -16,10 +16,10 @@ from tcp_muscle_control.bench.bus_probe import (BusProbe, latency_stats, match_l
                                                 match_tagged, period_jitter, read_stamps)
 from tcp_muscle_control.bench.pipeline import default_cases, PipelineCase, ratios
 from tcp_muscle_control.hw.hx711 import Hx711
-from tcp_muscle_control.hw.hx711_emulator import Hx711Emulator
-from tcp_muscle_control.hw.stamp_ring import DEPTH, StampRing
 from tcp_muscle_control.hw.tlv5628 import Tlv5628
-from tcp_muscle_control.hw.tlv5628_emulator import Tlv5628Emulator
+from tcp_muscle_control.sim.hx711_emulator import Hx711Emulator
+from tcp_muscle_control.sim.stamp_ring import DEPTH, StampRing
+from tcp_muscle_control.sim.tlv5628_emulator import Tlv5628Emulator
 from tcp_muscle_control.tools import bench
 
 
@@ -202,7 +202,7 @@ def test_pipeline_smoke_run(domain_id, tmp_path):
 
 def test_state_topics_summary_is_a_ratio_within_the_run():
     from tcp_muscle_control.bench.pipeline import state_topics_summary
-    from tcp_muscle_control.core.params import FINGERS
+    from tcp_muscle_control.hand_names import FINGERS
     on = PipelineCase('hand', FINGERS, 80, 'single', planner=True)
     off = PipelineCase('hand', FINGERS, 80, 'single', state_topics=False, planner=True)
     rows = [{'case': on.name, 'cpu': {'total_percent': 12.0},

@@ -15,10 +15,9 @@ import pytest
 from conftest import CONFIG
 from tcp_muscle_control.bench.control_quality import (MIN_REPETITIONS, paper_controllers,
                                                       QualitySettings, run_quality,
-                                                      smooth_trajectory,
-                                                      time_constant_perturbed)
-from tcp_muscle_control.core.config import load_model
-from tcp_muscle_control.core.controllers import TABLE6
+                                                      smooth_trajectory, time_constant_perturbed)
+from tcp_muscle_control.control.laws import TABLE6
+from tcp_muscle_control.params.muscle_sim import load_model
 from tcp_muscle_control.tools import bench
 
 SMOKE = QualitySettings(repetitions=3, step_duration_s=20.0, sensitivity_duration_s=20.0,

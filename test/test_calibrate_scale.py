@@ -19,12 +19,12 @@ from test_dac_driver import ros  # noqa: F401
 import yaml
 
 from conftest import CONFIG, spin_until
-from tcp_muscle_control.core.calibration import (calibrate_scale, fragment_text,
-                                                 reference_force_n, STANDARD_GRAVITY)
-from tcp_muscle_control.core.load_cell_params import DEFAULT_SCALE_N_PER_COUNT
-from tcp_muscle_control.core.params import ParameterError
-from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.nodes.load_cell_driver import LoadCellDriver
+from tcp_muscle_control.params.calibration import (calibrate_scale, fragment_text,
+                                                   reference_force_n, STANDARD_GRAVITY)
+from tcp_muscle_control.params.load_cell import DEFAULT_SCALE_N_PER_COUNT
+from tcp_muscle_control.params.spec import ParameterError
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 SCALE_FACTOR = 1.1
 TRUE_SCALE = DEFAULT_SCALE_N_PER_COUNT * SCALE_FACTOR

@@ -3,11 +3,13 @@
 import pytest
 
 from conftest import CONFIG
-from tcp_muscle_control.core.config import (ConfigError, load_finger_config, load_hand_config,
-                                            load_model, ParamFile)
-from tcp_muscle_control.core.controllers import TABLE6, TskController
-from tcp_muscle_control.core.params import (CONTROLLER_PARAMS, FINGERS, ParameterError,
-                                            spec_table)
+from tcp_muscle_control.control.laws import TABLE6, TskController
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.params.controller import (CONTROLLER_PARAMS, load_finger_config,
+                                                  load_hand_config)
+from tcp_muscle_control.params.files import ConfigError, ParamFile
+from tcp_muscle_control.params.muscle_sim import load_model
+from tcp_muscle_control.params.spec import ParameterError, spec_table
 
 
 def test_fingers_carry_table6_in_order():
@@ -154,7 +156,7 @@ def test_loader_resolves_precedence_exactly_as_rclpy(domain_id, tmp_path):
 
 
 def test_per_finger_tables_rename_and_override_defaults_only():
-    from tcp_muscle_control.core.params import per_finger
+    from tcp_muscle_control.params.spec import per_finger
     specs = CONTROLLER_PARAMS[:3]
     table = per_finger(specs, 'ring', {'controller': 'pi'})
     assert [s.name for s in table] == [f'ring.{s.name}' for s in specs]

@@ -5,14 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from tcp_muscle_control.core.controllers import (FeedforwardPController, gaussian,
-                                                 make_controller, mu_negative_large,
-                                                 mu_positive_large, mu_small, OpenLoopController,
-                                                 PController, PIController, TABLE6,
-                                                 TskController, TskParams)
-from tcp_muscle_control.core.model import MuscleModel
-from tcp_muscle_control.core.simulation import (minimum_settling_time_s, PAPER_STEPS_N,
-                                                ramped_step, simulate, step_metrics)
+from tcp_muscle_control.control.factory import make_controller
+from tcp_muscle_control.control.laws import (FeedforwardPController, gaussian, mu_negative_large,
+                                             mu_positive_large, mu_small, OpenLoopController,
+                                             PController, PIController, TABLE6, TskController,
+                                             TskParams)
+from tcp_muscle_control.control.model import MuscleModel
+from tcp_muscle_control.offline.simulation import (minimum_settling_time_s, PAPER_STEPS_N,
+                                                   ramped_step, simulate, step_metrics)
 
 CONT3 = TABLE6[2]
 MODEL = MuscleModel.table2()

@@ -21,9 +21,9 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool
 
 from conftest import CONFIG, REPO, spin_until
-from tcp_muscle_control.core.dac_params import load_dac_config
-from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
+from tcp_muscle_control.params.dac import load_dac_config
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 MODULE = 'tcp_muscle_control.nodes.dac_driver'
 COMMAND_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,

@@ -5,14 +5,15 @@ import math
 import pytest
 
 from conftest import CONFIG
-from tcp_muscle_control.core.config import ConfigError
-from tcp_muscle_control.core.dac_params import (all_specs, build_config, dac_values,
-                                                load_dac_config, quantisation_table)
-from tcp_muscle_control.core.dac_supervisor import DacSupervisor, ERROR, OK, WARN
-from tcp_muscle_control.core.params import FINGERS, ParameterError
+from tcp_muscle_control.control.output_supervisor import DacSupervisor, ERROR, OK, WARN
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.hw.spi import SpiError
 from tcp_muscle_control.hw.tlv5628 import CHANNELS, Tlv5628
-from tcp_muscle_control.hw.tlv5628_emulator import Tlv5628Emulator
+from tcp_muscle_control.params.dac import (all_specs, build_config, dac_values, load_dac_config,
+                                           quantisation_table)
+from tcp_muscle_control.params.files import ConfigError
+from tcp_muscle_control.params.spec import ParameterError
+from tcp_muscle_control.sim.tlv5628_emulator import Tlv5628Emulator
 
 
 def _rig(**overrides):

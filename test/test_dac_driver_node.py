@@ -7,12 +7,13 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
 from conftest import spin_until
-from tcp_muscle_control.core.params import FINGERS, ParameterError
-from tcp_muscle_control.hw.sim_bus import SimBus
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.hw.spi import SpiError
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
 from tcp_muscle_control.nodes.common import COMMAND_QOS
 from tcp_muscle_control.nodes.dac_driver import DacDriverNode
+from tcp_muscle_control.params.spec import ParameterError
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 
 @pytest.fixture

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.hand_names import FINGERS
 
 
 @pytest.mark.timeout(120)

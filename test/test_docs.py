@@ -5,11 +5,11 @@ import re
 import pytest
 
 from conftest import REPO
-from tcp_muscle_control.core.dac_params import DAC_PARAMS, FINGER_DAC_PARAMS
-from tcp_muscle_control.core.load_cell_params import CELL_PARAMS, LOAD_CELL_PARAMS
-from tcp_muscle_control.core.muscle_sim_params import MUSCLE_SIM_PARAMS
-from tcp_muscle_control.core.params import CONTROLLER_PARAMS, MODEL_PARAMS
-from tcp_muscle_control.core.pwm_params import FINGER_PWM_PARAMS, PWM_PARAMS
+from tcp_muscle_control.params.controller import CONTROLLER_PARAMS
+from tcp_muscle_control.params.dac import DAC_PARAMS, FINGER_DAC_PARAMS
+from tcp_muscle_control.params.load_cell import CELL_PARAMS, LOAD_CELL_PARAMS
+from tcp_muscle_control.params.muscle_sim import MODEL_PARAMS, MUSCLE_SIM_PARAMS
+from tcp_muscle_control.params.pwm import FINGER_PWM_PARAMS, PWM_PARAMS
 
 PAGES = [
     ('doc/force_controller.md', CONTROLLER_PARAMS),

@@ -34,7 +34,7 @@ from std_srvs.srv import SetBool
 import yaml
 
 from conftest import call_service, CONFIG, REPO
-from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
 
 NODES = 'tcp_muscle_control.nodes'
@@ -63,7 +63,7 @@ WRITE_RECORDER = '''\
 import runpy
 import sys
 
-from tcp_muscle_control.hw.sim_bus import SimBus
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 record, module = sys.argv[1], sys.argv[2]
 sys.argv = [module] + sys.argv[3:]
@@ -404,8 +404,8 @@ def start(processes, bus, probe, tmp_path, fingers=('index',), record=None, **se
 
 def load_dac_config_from(overlay):
     """The DAC configuration the driver builds from the hand YAML plus the overlay."""
-    from tcp_muscle_control.core.config import ParamFile
-    from tcp_muscle_control.core.dac_params import build_config, DAC_NODE_NAME, dac_values
+    from tcp_muscle_control.params.files import ParamFile
+    from tcp_muscle_control.params.dac import build_config, DAC_NODE_NAME, dac_values
     raw = dict(ParamFile(CONFIG).node_params(DAC_NODE_NAME))
     raw.update(ParamFile(overlay).node_params(DAC_NODE_NAME))
     return build_config(dac_values(raw))
@@ -413,12 +413,12 @@ def load_dac_config_from(overlay):
 
 def finger_config_from(overlay, finger):
     """The controller configuration of ``finger`` from the hand YAML plus the overlay."""
-    from tcp_muscle_control.core.config import ParamFile
-    from tcp_muscle_control.core.finger_loop import FingerLoop
+    from tcp_muscle_control.params.files import ParamFile
+    from tcp_muscle_control.params.controller import make_finger_loop
     node = f'/hand/{finger}/force_controller'
     raw = dict(ParamFile(CONFIG).node_params(node))
     raw.update(ParamFile(overlay).node_params(node))
-    return FingerLoop.from_values(finger, raw).config
+    return make_finger_loop(finger, raw).config
 
 
 # --------------------------------------------------------------------------- tests
@@ -797,10 +797,10 @@ BAD_START = [
 
 def spec_of(module, name):
     """The ParamSpec the node checks ``name`` against."""
-    from tcp_muscle_control.core.dac_params import all_specs as dac_specs
-    from tcp_muscle_control.core.load_cell_params import all_specs as cell_specs
-    from tcp_muscle_control.core.muscle_sim_params import MUSCLE_SIM_PARAMS
-    from tcp_muscle_control.core.params import CONTROLLER_PARAMS
+    from tcp_muscle_control.params.dac import all_specs as dac_specs
+    from tcp_muscle_control.params.load_cell import all_specs as cell_specs
+    from tcp_muscle_control.params.muscle_sim import MUSCLE_SIM_PARAMS
+    from tcp_muscle_control.params.controller import CONTROLLER_PARAMS
     tables = {'dac_driver': dac_specs(), 'load_cell_driver': cell_specs(),
               'muscle_sim': MUSCLE_SIM_PARAMS, 'force_controller': CONTROLLER_PARAMS}
     return {s.name: s for s in tables[module]}[name]

@@ -23,7 +23,7 @@ from test_fault_injection import (ADC_FAULT_KINDS, assert_all_zero, assert_zero_
 from test_fault_injection import probe_fixture  # noqa: F401 (the probe fixture)
 
 from conftest import CONFIG
-from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.hand_names import FINGERS
 
 HAND = 'tcp_muscle_control.nodes.hand'
 # One ADC fault per finger, all at once.

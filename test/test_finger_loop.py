@@ -6,12 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tcp_muscle_control.core.config import load_finger_config
-from tcp_muscle_control.core.finger_loop import (ERROR, FingerLoop, joint_setpoints_problem, OK,
-                                                 SetpointError, WARN)
-from tcp_muscle_control.core.model import MuscleModel, MuscleSimulator
-from tcp_muscle_control.core.params import FINGERS, ParameterError
-from tcp_muscle_control.core.simulation import ramped_step, simulate
+from tcp_muscle_control.control.finger_loop import (ERROR, FingerLoop, joint_setpoints_problem, OK,
+                                                    SetpointError, WARN)
+from tcp_muscle_control.control.model import MuscleModel, MuscleSimulator
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.offline.simulation import ramped_step, simulate
+from tcp_muscle_control.params.controller import load_finger_config, make_finger_loop
+from tcp_muscle_control.params.spec import ParameterError
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'hbs2_hand.yaml'
 
@@ -133,7 +134,7 @@ def test_stale_measurement_outputs_zero_and_recovers(cfg):
 @pytest.mark.parametrize('kind', ['pi', 'tsk'])
 def test_resume_after_stale_is_bumpless(cfg, kind):
     """The first step after an outage outputs the last command that drove the finger."""
-    loop = FingerLoop.from_values('index', dict(cfg.values, controller=kind))
+    loop = make_finger_loop('index', dict(cfg.values, controller=kind))
     loop.set_setpoint(0.05)
     period = loop.config.period_s
     # Close to the setpoint, so TSK's small-error rule carries weight at the resume.
@@ -146,7 +147,7 @@ def test_resume_after_stale_is_bumpless(cfg, kind):
     assert loop.controller.integral_n_s == 0.0
     # The force fell during the outage; a zero integral would not give u_before.
     fresh = 0.045
-    zero_integral = FingerLoop.from_values('index', dict(cfg.values, controller=kind))
+    zero_integral = make_finger_loop('index', dict(cfg.values, controller=kind))
     zero_integral.set_setpoint(0.05)
     u_cold = zero_integral.on_sample(fresh, 0.0)
     u_resumed = loop.on_sample(fresh, last + 3.0 * loop.stale_timeout_s)
@@ -157,7 +158,7 @@ def test_resume_after_stale_is_bumpless(cfg, kind):
 
 def test_resume_after_stale_starts_cold_after_an_estop_or_disable(cfg):
     for action in ('estop', 'disable', 'reset'):
-        loop = FingerLoop.from_values('index', dict(cfg.values, controller='pi'))
+        loop = make_finger_loop('index', dict(cfg.values, controller='pi'))
         loop.set_setpoint(0.05)
         for k in range(5):
             loop.on_sample(0.02, 1.0 + k * 0.2)
@@ -253,11 +254,11 @@ def test_switch_is_bumpless(cfg, old, new):
 
 
 def test_from_values_defaults():
-    loop = FingerLoop.from_values('ring', {'controller': 'pi'})
+    loop = make_finger_loop('ring', {'controller': 'pi'})
     assert loop.finger == 'ring'
     assert loop.controller.kind == 'pi'
     with pytest.raises(ParameterError, match='finger'):
-        FingerLoop.from_values('ring', {'finger': 'index'})
+        make_finger_loop('ring', {'finger': 'index'})
 
 
 def test_status_values(cfg):

@@ -3,7 +3,7 @@ force_controller over real DDS: the node runs as a child process, this test is t
 
 The test plays the load-cell driver and the muscle in lockstep: it publishes a force sample,
 waits for the command, steps the pure-core muscle model with it and publishes the next
-sample. The commands must be exactly those of the pure core (core.simulation) with the same
+sample. The commands must be exactly those of the pure core (offline.simulation) with the same
 configuration, since the node is a thin shell over FingerLoop.
 """
 
@@ -28,11 +28,11 @@ from std_srvs.srv import SetBool, Trigger
 import yaml
 
 from conftest import call_service
-from tcp_muscle_control.core.config import FingerConfig, load_finger_config
-from tcp_muscle_control.core.model import MuscleModel, MuscleSimulator
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.core.simulation import simulate, step_metrics
+from tcp_muscle_control.control.model import MuscleModel, MuscleSimulator
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS
+from tcp_muscle_control.offline.simulation import simulate, step_metrics
+from tcp_muscle_control.params.controller import FingerConfig, load_finger_config
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'hbs2_hand.yaml'
 MODULE = 'tcp_muscle_control.nodes.force_controller'

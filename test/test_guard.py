@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from tcp_muscle_control.core.guard import (GUARD_DERATING, GUARD_DISABLED, GUARD_LIMITED,
-                                           GUARD_OK, ThermalGuard, ThermalGuardParams)
+from tcp_muscle_control.control.guard import (GUARD_DERATING, GUARD_DISABLED, GUARD_LIMITED,
+                                              GUARD_OK, ThermalGuard, ThermalGuardParams)
 
 PARAMS = ThermalGuardParams(time_constant_s=10.0, limit_v2=30.0, derate_start=0.8,
                             ceiling_v=8.0)

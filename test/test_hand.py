@@ -5,7 +5,7 @@ processes (the graph launch/hand.launch.py starts).
 The chain is the real one: controller -> DAC driver -> TLV5628 emulator -> sim bus -> muscle
 simulator -> sim bus -> HX711 emulator -> load-cell driver -> controller. The settling time
 of the index finger is compared with the one the pure core predicts for the same
-configuration (core.simulation), allowing for what the pure core does not model: the
+configuration (offline.simulation), allowing for what the pure core does not model: the
 asynchronous sampling, the DAC's 8-bit steps and the simulator's finer steps.
 """
 
@@ -27,11 +27,11 @@ from test_force_controller import (CONFIG, Harness, PERIOD_S, status_value, test
                                    write_overrides)
 import yaml
 
-from tcp_muscle_control.core.model import MuscleModel
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.core.simulation import simulate, step_metrics
-from tcp_muscle_control.hw.sim_bus import SimBus
+from tcp_muscle_control.control.model import MuscleModel
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.hand import Hand
+from tcp_muscle_control.offline.simulation import simulate, step_metrics
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 HAND = 'tcp_muscle_control.nodes.hand'
 BAND_N = 0.004

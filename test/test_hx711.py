@@ -7,10 +7,10 @@ from tcp_muscle_control.hw.hx711 import (Calibration, CellPoller, CODE_MAX, CODE
                                          DataReadyTimeout, decode_frame, GAIN_PULSES, Hx711,
                                          Hx711Fault, Implausible, is_ready, LoadCell,
                                          power_down_frame, PROBE, ProtocolBreak, pulse_frame,
-                                         sample_all, Saturated, SETTLING_S, to_code,
-                                         to_signed, unpack_bits)
-from tcp_muscle_control.hw.hx711_emulator import Hx711Emulator
-from tcp_muscle_control.hw.sim_bus import SimBus
+                                         sample_all, Saturated, SETTLING_S, to_code, to_signed,
+                                         unpack_bits)
+from tcp_muscle_control.sim.hx711_emulator import Hx711Emulator
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 
 class FakeClock:

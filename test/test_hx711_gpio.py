@@ -15,15 +15,15 @@ from rclpy.parameter import Parameter
 from test_hx711 import FakeClock
 
 from conftest import spin_until
-from tcp_muscle_control.core.load_cell_params import all_specs, check_load_cell_values
-from tcp_muscle_control.core.params import FINGERS, ParameterError, validate_values
-from tcp_muscle_control.hw.hx711 import (Calibration, LoadCell, ProtocolBreak, Saturated,
-                                         to_signed)
-from tcp_muscle_control.hw.hx711_emulator import Hx711LineEmulator
-from tcp_muscle_control.hw.hx711_gpio import (ClockStretched, GpiodLines, GpioError,
-                                              Hx711Gpio, MAX_HIGH_S)
-from tcp_muscle_control.hw.sim_bus import SimBus
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.hw.hx711 import Calibration, LoadCell, ProtocolBreak, Saturated, to_signed
+from tcp_muscle_control.hw.hx711_gpio import (ClockStretched, GpiodLines, GpioError, Hx711Gpio,
+                                              MAX_HIGH_S)
 from tcp_muscle_control.nodes.load_cell_driver import LoadCellDriver
+from tcp_muscle_control.params.load_cell import all_specs, check_load_cell_values
+from tcp_muscle_control.params.spec import ParameterError, validate_values
+from tcp_muscle_control.sim.hx711_emulator import Hx711LineEmulator
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 SCALE = 3.45e-6
 OFFSET = 1000.0

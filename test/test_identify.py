@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from tcp_muscle_control.core.config import load_model
-from tcp_muscle_control.core.identify import (align_inputs, check_excitation, fitness_percent,
-                                              identify, IoData, load_bag, load_csv,
-                                              load_identified_model, NotExcitingError)
-from tcp_muscle_control.core.model import (MuscleModel, MuscleSimulator, PAPER_DISTURBANCE_N,
-                                           PAPER_NOISE_N)
+from tcp_muscle_control.control.model import (MuscleModel, MuscleSimulator, PAPER_DISTURBANCE_N,
+                                              PAPER_NOISE_N)
+from tcp_muscle_control.offline.identify import (align_inputs, check_excitation, fitness_percent,
+                                                 identify, IoData, load_bag, load_csv,
+                                                 load_identified_model, NotExcitingError)
+from tcp_muscle_control.params.muscle_sim import load_model
 from tcp_muscle_control.tools import identify as identify_cli
 
 PERIOD_S = 0.2

@@ -20,8 +20,8 @@ from test_fault_injection import probe_fixture  # noqa: F401 (the probe fixture)
 from test_launch_static import console_scripts
 
 from conftest import CONFIG, REPO
-from tcp_muscle_control.core.config import ParamFile
-from tcp_muscle_control.core.dac_params import build_config, DAC_NODE_NAME, dac_values
+from tcp_muscle_control.params.dac import build_config, DAC_NODE_NAME, dac_values
+from tcp_muscle_control.params.files import ParamFile
 
 pytest.importorskip('launch_ros', reason='launch_ros is not installed (it is not on PyPI)')
 psutil = pytest.importorskip('psutil')

@@ -26,9 +26,10 @@ from launch.utilities import visit_all_entities_and_collect_futures  # noqa: E40
 from launch_ros.actions import Node, PushRosNamespace  # noqa: E402
 
 from conftest import CONFIG, REPO  # noqa: E402, I100
-from tcp_muscle_control.core.config import load_finger_config, ParamFile  # noqa: E402
-from tcp_muscle_control.core.controllers import TABLE6  # noqa: E402
-from tcp_muscle_control.core.params import FINGERS  # noqa: E402
+from tcp_muscle_control.control.laws import TABLE6  # noqa: E402
+from tcp_muscle_control.hand_names import FINGERS  # noqa: E402
+from tcp_muscle_control.params.controller import load_finger_config  # noqa: E402
+from tcp_muscle_control.params.files import ParamFile  # noqa: E402
 
 LAUNCH = REPO / 'launch' / 'hand.launch.py'
 

@@ -11,8 +11,8 @@ import ast
 from pathlib import Path
 import py_compile
 
-from tcp_muscle_control.core.config import load_hand_config
-from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.params.controller import load_hand_config
 
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH = REPO / 'launch' / 'hand.launch.py'

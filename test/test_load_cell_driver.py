@@ -20,8 +20,8 @@ from std_srvs.srv import Trigger
 import yaml
 
 from conftest import call_service, CONFIG, spin_until
-from tcp_muscle_control.core.load_cell_params import DEFAULT_SCALE_N_PER_COUNT
-from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.params.load_cell import DEFAULT_SCALE_N_PER_COUNT
 
 MODULE = 'tcp_muscle_control.nodes.load_cell_driver'
 DRIVER = '/hand/load_cell_driver'

@@ -10,9 +10,10 @@ from rclpy.qos import qos_profile_sensor_data
 from std_srvs.srv import Trigger
 
 from conftest import spin_until
-from tcp_muscle_control.core.load_cell_params import DEFAULT_SCALE_N_PER_COUNT
-from tcp_muscle_control.core.params import FINGERS, ParameterError
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.load_cell_driver import LoadCellDriver
+from tcp_muscle_control.params.load_cell import DEFAULT_SCALE_N_PER_COUNT
+from tcp_muscle_control.params.spec import ParameterError
 
 FAST = [Parameter('rate_sps', value=80), Parameter('sample_period_s', value=0.05),
         Parameter('data_ready_timeout_s', value=0.04),

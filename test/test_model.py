@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from tcp_muscle_control.core.model import (MuscleModel, MuscleSimulator, TABLE2_A_C,
-                                           TABLE2_B_C, zoh_discretize)
+from tcp_muscle_control.control.model import (MuscleModel, MuscleSimulator, TABLE2_A_C, TABLE2_B_C,
+                                              zoh_discretize)
 
 
 def test_table2_zoh_gives_the_papers_discrete_model():

@@ -4,18 +4,17 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from tcp_muscle_control.core.config import (ConfigError, load_finger_config, mpc_model_values,
-                                            ParamFile)
-from tcp_muscle_control.core.controllers import make_controller
-from tcp_muscle_control.core.finger_loop import FingerLoop
-from tcp_muscle_control.core.model import (MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N,
-                                           zoh_discretize)
-from tcp_muscle_control.core.mpc import MpcController, MpcParams, prediction_matrices
-from tcp_muscle_control.core.params import ParameterError
-from tcp_muscle_control.core.robust_pi import family
-from tcp_muscle_control.core.simulation import (minimum_settling_time_s, PAPER_STEPS_N,
-                                                simulate)
-from tcp_muscle_control.core.tuning import settling_times
+from tcp_muscle_control.control.factory import make_controller
+from tcp_muscle_control.control.finger_loop import FingerLoop
+from tcp_muscle_control.control.model import (MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N,
+                                              zoh_discretize)
+from tcp_muscle_control.control.mpc import MpcController, MpcParams, prediction_matrices
+from tcp_muscle_control.offline.robust_pi import family
+from tcp_muscle_control.offline.simulation import minimum_settling_time_s, PAPER_STEPS_N, simulate
+from tcp_muscle_control.offline.tuning import settling_times
+from tcp_muscle_control.params.controller import load_finger_config, mpc_model_values
+from tcp_muscle_control.params.files import ConfigError, ParamFile
+from tcp_muscle_control.params.spec import ParameterError
 
 CONFIG = 'config/hbs2_hand.yaml'
 MODEL = MuscleModel.table2()
@@ -198,7 +197,7 @@ def test_bad_models_and_horizons_are_refused(tmp_path):
 
 
 def test_the_simulators_deltas_are_the_models():
-    from tcp_muscle_control.core.muscle_sim_params import simulated_continuous
+    from tcp_muscle_control.params.muscle_sim import simulated_continuous
     values = {'ring.model.a_c': -0.1837, 'ring.model.b_c': 0.004313,
               'ring.dc_gain_factor': 1.25, 'ring.pole_factor': 0.75}
     sim = MuscleModel.from_continuous(*simulated_continuous(values, 'ring'), 1.0, 0.0, 0.2)

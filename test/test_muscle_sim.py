@@ -13,11 +13,11 @@ from std_msgs.msg import Float64
 import yaml
 
 from conftest import CONFIG, spin_until
-from tcp_muscle_control.core.load_cell_params import DEFAULT_SCALE_N_PER_COUNT
-from tcp_muscle_control.core.model import TABLE2_A_C, TABLE2_B_C
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.hw.muscle_plant import FingerPlant, HandPlant
+from tcp_muscle_control.control.model import TABLE2_A_C, TABLE2_B_C
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
+from tcp_muscle_control.params.load_cell import DEFAULT_SCALE_N_PER_COUNT
+from tcp_muscle_control.sim.muscle_plant import FingerPlant, HandPlant
 
 SIM = 'tcp_muscle_control.nodes.muscle_sim'
 DRIVER = 'tcp_muscle_control.nodes.load_cell_driver'

@@ -22,10 +22,10 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool
 
 from conftest import call_service, CONFIG, REPO
-from tcp_muscle_control.core.config import load_finger_config
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.hw.sim_bus import DIRECTORY_ENV
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import LATCHED_QOS
+from tcp_muscle_control.params.controller import load_finger_config
+from tcp_muscle_control.sim.sim_bus import DIRECTORY_ENV
 
 HAND = 'tcp_muscle_control.nodes.hand'
 CONTROLLER = 'tcp_muscle_control.nodes.force_controller'

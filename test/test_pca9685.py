@@ -5,14 +5,14 @@ import math
 
 import pytest
 
-from tcp_muscle_control.core.params import ParameterError
-from tcp_muscle_control.core.pwm_params import all_specs, build_config, pwm_values
+from tcp_muscle_control.backends.pwm import write_all_off
 from tcp_muscle_control.hw import pca9685 as chip
-from tcp_muscle_control.hw.pca9685 import (COUNTS, counts_of, duty_words, frequency_of,
-                                           Pca9685, prescale_for, PwmOutput)
-from tcp_muscle_control.hw.pca9685_emulator import Pca9685Emulator
-from tcp_muscle_control.hw.pwm_backend import write_all_off
-from tcp_muscle_control.hw.sim_bus import SimBus
+from tcp_muscle_control.hw.pca9685 import (COUNTS, counts_of, duty_words, frequency_of, Pca9685,
+                                           prescale_for, PwmOutput)
+from tcp_muscle_control.params.pwm import all_specs, build_config, pwm_values
+from tcp_muscle_control.params.spec import ParameterError
+from tcp_muscle_control.sim.pca9685_emulator import Pca9685Emulator
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 
 class Clock:

@@ -32,11 +32,10 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from conftest import _reserve_domain_id, CONFIG, REPO, spin_until
 from tcp_muscle_control.client import FingerStatus, HandClient
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.core.trajectory import parse_profile
-from tcp_muscle_control.hw.sim_bus import SimBus
-from tcp_muscle_control.nodes.common import (COMMAND_QOS, LATCHED_QOS, STATUS_QOS,
-                                             STATUS_SUB_QOS)
+from tcp_muscle_control.control.trajectory import parse_profile
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS, STATUS_QOS, STATUS_SUB_QOS
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 HAND = 'tcp_muscle_control.nodes.hand'
 BAND_N = 0.002

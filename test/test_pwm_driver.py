@@ -16,13 +16,13 @@ from std_srvs.srv import SetBool
 from test_dac_driver import command_until_applied, Probe, ros, wait_for  # noqa: F401
 
 from conftest import CONFIG, spin_until
-from tcp_muscle_control.core.config import ParamFile
-from tcp_muscle_control.core.params import ParameterError
-from tcp_muscle_control.core.pwm_params import build_config, PWM_NODE_NAME, pwm_values
 from tcp_muscle_control.hw.pca9685 import CHANNELS, COUNTS, prescale_for
-from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.nodes.hand import Hand, parse_args
 from tcp_muscle_control.nodes.pwm_driver import PwmDriverNode
+from tcp_muscle_control.params.files import ParamFile
+from tcp_muscle_control.params.pwm import build_config, PWM_NODE_NAME, pwm_values
+from tcp_muscle_control.params.spec import ParameterError
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 MODULE = 'tcp_muscle_control.nodes.pwm_driver'
 STALE_DUTY = 0.25

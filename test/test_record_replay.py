@@ -24,8 +24,8 @@ from std_msgs.msg import Float64
 from conftest import spin_until
 from tcp_muscle_control.bag.convert import event_changes, SNAPSHOT_KEY
 from tcp_muscle_control.bag.storage import BagReader, read_metadata
-from tcp_muscle_control.core.config import ParamFile
-from tcp_muscle_control.hw.sim_bus import SimBus
+from tcp_muscle_control.params.files import ParamFile
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 DATA = Path(__file__).resolve().parent / 'data'
 REPO = DATA.parents[1]

@@ -9,8 +9,7 @@ import pytest
 
 from tcp_muscle_control.bag.regression import recorded_parameters, regress_bag
 from tcp_muscle_control.bag.storage import BagReader, BagWriter, typestore
-from tcp_muscle_control.bag.topics import (command_topic, force_topic, JOINT_STATE,
-                                           LATCHED_SETPOINT)
+from tcp_muscle_control.bag.topics import command_topic, force_topic, JOINT_STATE, LATCHED_SETPOINT
 
 DATA = Path(__file__).resolve().parent / 'data'
 REPO = DATA.parents[1]

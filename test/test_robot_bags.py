@@ -19,9 +19,8 @@ from robot_bags import (drop_definition, GRIPPER_MSG, GRIPPER_TOPIC, GRIPPER_TYP
 from tcp_muscle_control.bag.convert import installed_definition
 from tcp_muscle_control.bag.regression import recorded_parameters, regress_bag
 from tcp_muscle_control.bag.storage import BagReader, BagWriter
-from tcp_muscle_control.core.names import NamespaceError
-from tcp_muscle_control.tools import (bench, demo, identify, record, regress, replay,
-                                      tune)
+from tcp_muscle_control.hand_names import NamespaceError
+from tcp_muscle_control.tools import bench, demo, identify, record, regress, replay, tune
 
 DATA = Path(__file__).resolve().parent / 'data'
 REPO = DATA.parents[1]

@@ -6,13 +6,12 @@ import sys
 
 import pytest
 
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.hw.sim_bus import (ADC_FAULTS, bus_path, N_CHANNELS, SimBus,
-                                           SimBusError)
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.sim.sim_bus import ADC_FAULTS, bus_path, N_CHANNELS, SimBus, SimBusError
 
 CHILD = '''
 import sys
-from tcp_muscle_control.hw.sim_bus import SimBus
+from tcp_muscle_control.sim.sim_bus import SimBus
 bus = SimBus(sys.argv[1])
 print(bus.created, bus.force('little'), flush=True)
 bus.set_dac_voltage(7, 2.25)
@@ -97,8 +96,8 @@ def test_stale_layout_is_refused():
 
 def test_docs_list_every_parameter():
     from conftest import REPO
-    from tcp_muscle_control.core.load_cell_params import CELL_PARAMS, LOAD_CELL_PARAMS
-    from tcp_muscle_control.core.muscle_sim_params import MUSCLE_SIM_PARAMS
+    from tcp_muscle_control.params.load_cell import CELL_PARAMS, LOAD_CELL_PARAMS
+    from tcp_muscle_control.params.muscle_sim import MUSCLE_SIM_PARAMS
     driver_doc = (REPO / 'doc' / 'load_cell_driver.md').read_text()
     sim_doc = (REPO / 'doc' / 'simulation.md').read_text()
     for spec in LOAD_CELL_PARAMS:

@@ -30,8 +30,8 @@ import time
 import pytest
 
 from conftest import CONFIG, REPO
-from tcp_muscle_control.hw.sim_bus import N_CHANNELS
 from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier, watchdog_period_s
+from tcp_muscle_control.sim.sim_bus import N_CHANNELS
 from tcp_muscle_control.tools import service
 
 HAND = 'tcp_muscle_control.nodes.hand'

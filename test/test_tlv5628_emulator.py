@@ -4,11 +4,11 @@ import itertools
 
 import pytest
 
-from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.hw.spi import SpiError, SpiPort
 from tcp_muscle_control.hw.tlv5628 import (CHANNELS, code_to_volts, encode_word, frame_word,
                                            Tlv5628, UPDATE_SIMULTANEOUS)
-from tcp_muscle_control.hw.tlv5628_emulator import dac_fault_code, Tlv5628Emulator
+from tcp_muscle_control.sim.sim_bus import SimBus
+from tcp_muscle_control.sim.tlv5628_emulator import dac_fault_code, Tlv5628Emulator
 
 REF1, REF2 = 1.25, 1.1
 

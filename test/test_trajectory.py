@@ -5,12 +5,12 @@ from pathlib import Path
 
 import pytest
 
-from tcp_muscle_control.core.config import load_finger_config
-from tcp_muscle_control.core.finger_loop import (FingerLoop, joint_setpoints_problem,
-                                                 SetpointError)
-from tcp_muscle_control.core.model import MuscleModel, MuscleSimulator
-from tcp_muscle_control.core.trajectory import (parse_profile, profile_problem, ramp_profile,
-                                                SettleMonitor, Track, TrajectoryError)
+from tcp_muscle_control.control.finger_loop import (FingerLoop, joint_setpoints_problem,
+                                                    SetpointError)
+from tcp_muscle_control.control.model import MuscleModel, MuscleSimulator
+from tcp_muscle_control.control.trajectory import (parse_profile, profile_problem, ramp_profile,
+                                                   SettleMonitor, Track, TrajectoryError)
+from tcp_muscle_control.params.controller import load_finger_config, make_finger_loop
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'hbs2_hand.yaml'
 
@@ -220,7 +220,7 @@ def test_settled_never_while_stale_faulted_or_estopped(cfg):
 
 
 def test_status_due_rules(cfg):
-    loop = FingerLoop.from_values('index', dict(cfg.values, status_period_s=1.0))
+    loop = make_finger_loop('index', dict(cfg.values, status_period_s=1.0))
     loop.set_setpoint(0.02)
     loop.on_sample(0.0, 0.0)
     assert loop.status_due(0.0, 0.0)

@@ -5,14 +5,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tcp_muscle_control.core.config import load_finger_config
-from tcp_muscle_control.core.controllers import ANTI_WINDUP_MODES, TABLE6, TskController
-from tcp_muscle_control.core.model import MuscleModel
-from tcp_muscle_control.core.robust_pi import (closed_loop_matrix, design_robust_pi, family,
-                                               RobustPiProblem)
-from tcp_muscle_control.core.simulation import ramped_step, simulate
-from tcp_muscle_control.core.tuning import (BatchParams, fragment, make_scenario, Objective,
-                                            random_references, simulate_tsk_batch, tune)
+from tcp_muscle_control.control.laws import ANTI_WINDUP_MODES, TABLE6, TskController
+from tcp_muscle_control.control.model import MuscleModel
+from tcp_muscle_control.offline.robust_pi import (closed_loop_matrix, design_robust_pi, family,
+                                                  RobustPiProblem)
+from tcp_muscle_control.offline.simulation import ramped_step, simulate
+from tcp_muscle_control.offline.tuning import (BatchParams, fragment, make_scenario, Objective,
+                                               random_references, simulate_tsk_batch, tune)
+from tcp_muscle_control.params.controller import load_finger_config
 from tcp_muscle_control.tools import tune as tune_cli
 
 

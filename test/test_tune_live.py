@@ -28,10 +28,11 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 import yaml
 
-from tcp_muscle_control.core.config import load_finger_config, ParamFile
-from tcp_muscle_control.core.live_tuning import compare_scores, eq11_score
-from tcp_muscle_control.hw.sim_bus import SimBus
 from tcp_muscle_control.nodes.common import LATCHED_QOS
+from tcp_muscle_control.offline.live_tuning import compare_scores, eq11_score
+from tcp_muscle_control.params.controller import load_finger_config
+from tcp_muscle_control.params.files import ParamFile
+from tcp_muscle_control.sim.sim_bus import SimBus
 from tcp_muscle_control.tools.tune_live import LiveFinger
 
 REPO = Path(__file__).resolve().parents[1]

@@ -37,9 +37,8 @@ from tcp_muscle_control.bag.regression import (FingerResult, hand_in_bag, input_
 from tcp_muscle_control.bag.storage import BagError, BagReader
 from tcp_muscle_control.bag.topics import (COMMAND, command_topic, force_topic, move_topic,
                                            PARAMETER_EVENTS_TOPIC)
-from tcp_muscle_control.core.config import load_finger_config
-from tcp_muscle_control.core.names import check_namespace, controller_node
-from tcp_muscle_control.core.params import CONTROLLER_PARAMS, FINGERS
+from tcp_muscle_control.hand_names import check_namespace, controller_node, FINGERS
+from tcp_muscle_control.params.controller import CONTROLLER_PARAMS, load_finger_config
 
 _SETTABLE = frozenset(s.name for s in CONTROLLER_PARAMS if not s.read_only)
 

@@ -22,7 +22,7 @@ from tcp_muscle_control.bag.convert import import_message
 from tcp_muscle_control.bag.recorder import rclpy_qos
 from tcp_muscle_control.bag.storage import BagError, BagReader
 from tcp_muscle_control.bag.topics import hand_namespaces, spec_for
-from tcp_muscle_control.core.names import DEFAULT_NAMESPACE
+from tcp_muscle_control.hand_names import DEFAULT_NAMESPACE
 
 
 def playback_qos(info, hands=()):

@@ -27,14 +27,12 @@ from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
-from tcp_muscle_control.bag.convert import (import_message, installed_definition,
-                                            parameter_event, python_value, SNAPSHOT_KEY,
-                                            snapshot_yaml)
+from tcp_muscle_control.bag.convert import (import_message, installed_definition, parameter_event,
+                                            python_value, SNAPSHOT_KEY, snapshot_yaml)
 from tcp_muscle_control.bag.storage import BagError, BagWriter, QosSpec, typestore
 from tcp_muscle_control.bag.topics import (hand_topics, PARAMETER_EVENT, PARAMETER_EVENTS,
                                            PARAMETER_EVENTS_TOPIC)
-from tcp_muscle_control.core.names import controller_node, DEFAULT_NAMESPACE
-from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.hand_names import controller_node, DEFAULT_NAMESPACE, FINGERS
 
 
 def rclpy_qos(spec):

@@ -3,7 +3,7 @@ Offline regression: replay a bag's recorded inputs through FingerLoop and compar
 
 For each finger that has recorded force samples, the bag's messages are turned into one
 time-ordered event stream (receive time in the bag; ties keep the bag's order) and fed to
-:class:`~tcp_muscle_control.core.finger_loop.FingerLoop` exactly as ``force_controller``'s
+:class:`~tcp_muscle_control.control.finger_loop.FingerLoop` exactly as ``force_controller``'s
 callbacks feed it (``<ns>`` is the hand's namespace, default ``/hand``):
 
 ========================================  ================================================
@@ -69,13 +69,14 @@ from tcp_muscle_control.bag.storage import BagError, BagReader
 from tcp_muscle_control.bag.topics import (command_topic, estop_topic, force_topic,
                                            PARAMETER_EVENTS_TOPIC, resolve_namespace,
                                            setpoint_topic, setpoints_topic, trajectory_topic)
-from tcp_muscle_control.core.config import load_finger_config
-from tcp_muscle_control.core.finger_loop import (FingerLoop, joint_setpoints_problem,
-                                                 SetpointError)
-from tcp_muscle_control.core.names import controller_node, DEFAULT_NAMESPACE
-from tcp_muscle_control.core.params import CONTROLLER_PARAMS, FINGERS, ParameterError
-from tcp_muscle_control.core.trajectory import (parse_profile, trajectory_content,
-                                                trajectory_start_s, TrajectoryError)
+from tcp_muscle_control.control.finger_loop import (FingerLoop, joint_setpoints_problem,
+                                                    SetpointError)
+from tcp_muscle_control.control.trajectory import (parse_profile, trajectory_content,
+                                                   trajectory_start_s, TrajectoryError)
+from tcp_muscle_control.hand_names import controller_node, DEFAULT_NAMESPACE, FINGERS
+from tcp_muscle_control.params.controller import (CONTROLLER_PARAMS, load_finger_config,
+                                                  make_finger_loop)
+from tcp_muscle_control.params.spec import ParameterError
 
 DEFAULT_TOLERANCE_V2 = 1e-6
 DEFAULT_SLACK_S = 0.05
@@ -295,7 +296,7 @@ class _FingerReplay:
             config = load_finger_config(self.params_file, self.finger, self.namespace)
             self.loop = FingerLoop(config)
         elif self.values:
-            self.loop = FingerLoop.from_values(self.finger, self.values)
+            self.loop = make_finger_loop(self.finger, self.values)
         else:
             raise BagError(f'no recording-time parameters of '
                            f'{controller_node(self.namespace, self.finger)} in the bag; give '

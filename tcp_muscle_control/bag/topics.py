@@ -4,16 +4,15 @@ The hand's recordable topics: names, types and the QoS of the public topic API.
 One table, a function of the hand's namespace (default ``/hand``), for the recorder (what
 to subscribe to and how), the player (what to offer when a bag carries no QoS) and the
 regression (which topic means what for a finger). Names are built with
-:mod:`tcp_muscle_control.core.names`.
+:mod:`tcp_muscle_control.hand_names`.
 """
 
 from dataclasses import dataclass
 from typing import Optional
 
 from tcp_muscle_control.bag.storage import QosSpec
-from tcp_muscle_control.core.names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
-                                           hand_topic, join, NamespaceError)
-from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
+                                           FINGERS, hand_topic, join, NamespaceError)
 
 FLOAT64 = 'std_msgs/msg/Float64'
 BOOL = 'std_msgs/msg/Bool'

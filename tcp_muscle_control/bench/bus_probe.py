@@ -2,7 +2,7 @@
 Time the pipeline from outside (pure: never imports rclpy).
 
 Two ways. The pipeline benchmark uses the emulators' timestamp hook
-(:mod:`tcp_muscle_control.hw.stamp_ring`): exact CLOCK_MONOTONIC stamps of every conversion
+(:mod:`tcp_muscle_control.sim.stamp_ring`): exact CLOCK_MONOTONIC stamps of every conversion
 read and every DAC update, each update tagged with the newest sample of its finger read
 before it, read back after the window (:func:`read_stamps`, :func:`match_tagged`). The
 polling :class:`BusProbe` below is the fallback that needs no hook.
@@ -30,7 +30,7 @@ import numpy as np
 
 class BusProbe:
     """
-    Poll a :class:`~tcp_muscle_control.hw.sim_bus.SimBus` and stamp counter changes.
+    Poll a :class:`~tcp_muscle_control.sim.sim_bus.SimBus` and stamp counter changes.
 
     :param bus: an attached SimBus.
     :param fingers: finger indices (or names) to watch.
@@ -110,7 +110,7 @@ def read_stamps(ring, fingers, channels, start_ns, end_ns):
     """
     Read the stamps a window recorded in a stamp ring.
 
-    :param ring: a :class:`~tcp_muscle_control.hw.stamp_ring.StampRing`.
+    :param ring: a :class:`~tcp_muscle_control.sim.stamp_ring.StampRing`.
     :param fingers: finger indices.
     :param channels: DAC channels.
     :param start_ns: window start, CLOCK_MONOTONIC ns.
@@ -119,7 +119,7 @@ def read_stamps(ring, fingers, channels, start_ns, end_ns):
         ``{channel: [(seq, ns, tag)]}`` (entries stamped in ``[start_ns, end_ns]``) and how
         many entries had been overwritten before they were read.
     """
-    from tcp_muscle_control.hw.stamp_ring import dac_stream
+    from tcp_muscle_control.sim.stamp_ring import dac_stream
 
     lost = 0
     conversions, writes = {}, {}

@@ -15,7 +15,7 @@ Two kinds of run are made for every step case:
   did and the statistics are over those that did.
 * ``nominal``: the same case without noise or disturbance, one trajectory; its settling
   time is the well-defined one and is the one compared with the minimum-time bound
-  (:func:`~tcp_muscle_control.core.simulation.minimum_settling_time_s`).
+  (:func:`~tcp_muscle_control.offline.simulation.minimum_settling_time_s`).
 """
 
 from dataclasses import dataclass, field, replace
@@ -27,15 +27,18 @@ import numpy as np
 from scipy.linalg import logm
 
 from tcp_muscle_control.bench.claims import evaluate_claims
-from tcp_muscle_control.core.config import (controller_values, FingerConfig,
-                                            load_finger_config, load_model, ParamFile)
-from tcp_muscle_control.core.controllers import make_controller, TABLE6
-from tcp_muscle_control.core.model import (MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N,
-                                           zoh_discretize)
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.core.simulation import (effort_statistics, error_statistics,
-                                                minimum_settling_time_s, PAPER_STEPS_N,
-                                                ramped_step, simulate, step_metrics)
+from tcp_muscle_control.control.factory import make_controller
+from tcp_muscle_control.control.laws import TABLE6
+from tcp_muscle_control.control.model import (MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N,
+                                              zoh_discretize)
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.offline.simulation import (effort_statistics, error_statistics,
+                                                   minimum_settling_time_s, PAPER_STEPS_N,
+                                                   ramped_step, simulate, step_metrics)
+from tcp_muscle_control.params.controller import (controller_values, FingerConfig,
+                                                  load_finger_config)
+from tcp_muscle_control.params.files import ParamFile
+from tcp_muscle_control.params.muscle_sim import load_model
 
 MIN_REPETITIONS = 20
 DELTAS = (0.5, 0.75, 1.0, 1.25, 1.5)

@@ -11,7 +11,7 @@ nominal model of the config:
   settling (target <= 1.5), next to the same ratio of the minimum-time bounds, which no
   controller limited to V_max can beat;
 * **Monte Carlo**: Eq. 11 and the mean absolute error on the tuner's draw
-  (:func:`~tcp_muscle_control.core.tuning.make_scenario`: physically possible references,
+  (:func:`~tcp_muscle_control.offline.tuning.make_scenario`: physically possible references,
   the paper's noise and disturbance), the same draw for every controller;
 * **cost a sample**: wall time of one ``step`` on scalars, the mean of the fastest of five
   blocks of steps (and the median block), and its ratio to TSK's in the same run.
@@ -28,13 +28,14 @@ import time
 
 import numpy as np
 
-from tcp_muscle_control.core.config import (controller_node_name, controller_values,
-                                            FingerConfig, load_model, ParamFile)
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.core.robust_pi import family
-from tcp_muscle_control.core.simulation import (minimum_settling_time_s, PAPER_STEPS_N,
-                                                simulate)
-from tcp_muscle_control.core.tuning import make_scenario, settling_times
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.offline.robust_pi import family
+from tcp_muscle_control.offline.simulation import minimum_settling_time_s, PAPER_STEPS_N, simulate
+from tcp_muscle_control.offline.tuning import make_scenario, settling_times
+from tcp_muscle_control.params.controller import (controller_node_name, controller_values,
+                                                  FingerConfig)
+from tcp_muscle_control.params.files import ParamFile
+from tcp_muscle_control.params.muscle_sim import load_model
 
 SETTLING_TARGET = 1.1
 OVERSHOOT_TARGET_N = 0.001

@@ -5,7 +5,7 @@ Every case starts the real executables on the ``sim`` backend as child processes
 bus of its own, with DDS on localhost only, the hand in ``PipelineSettings.namespace``
 (default ``/hand``); the benchmark process publishes the setpoints
 (``<ns>/force_setpoints``, transient-local), sleeps through the window, and then reads the
-emulators' timestamp hook (:mod:`tcp_muscle_control.hw.stamp_ring`: the exact
+emulators' timestamp hook (:mod:`tcp_muscle_control.sim.stamp_ring`: the exact
 CLOCK_MONOTONIC time of every conversion read and of every DAC update, each update tagged
 with the sample it answers), while :mod:`psutil` reads each process's CPU time over the same
 window. Cases differ in composition (the one-process ``hand`` executable, with its direct
@@ -37,11 +37,10 @@ import yaml
 from tcp_muscle_control.bench.bus_probe import (latency_stats, match_tagged, period_jitter,
                                                 read_stamps)
 from tcp_muscle_control.bench.report import fmt, table
-from tcp_muscle_control.core.names import (controller_node, DEFAULT_NAMESPACE, hand_topic,
+from tcp_muscle_control.hand_names import (controller_node, DEFAULT_NAMESPACE, FINGERS, hand_topic,
                                            join, node_name)
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.hw.sim_bus import SimBus
-from tcp_muscle_control.hw.stamp_ring import StampRing
+from tcp_muscle_control.sim.sim_bus import SimBus
+from tcp_muscle_control.sim.stamp_ring import StampRing
 
 EXECUTORS = ('single', 'events', 'multi')
 TARGET_P99_MS = 1.0
@@ -235,7 +234,7 @@ def _slug(case):
 def channel_map(config):
     """Return ``{finger: DAC channel}`` from the DAC driver's section of ``config``."""
     try:
-        from tcp_muscle_control.core.dac_params import load_dac_config
+        from tcp_muscle_control.params.dac import load_dac_config
         dac = load_dac_config(config)
         return {f: dac.fingers[f].channel for f in FINGERS}
     except (ImportError, AttributeError, KeyError, TypeError, ValueError):

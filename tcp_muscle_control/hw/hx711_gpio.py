@@ -20,7 +20,7 @@ assumes the power-up state (A x128, settling).
 The lines are behind a small interface, :class:`Hx711Lines` (set PD_SCK, read DOUT, a
 monotonic clock), with a libgpiod v2 implementation (:class:`GpiodLines`, the ``gpiod``
 Python bindings, imported only when it is used) and a line-level emulator
-(:class:`~tcp_muscle_control.hw.hx711_emulator.Hx711LineEmulator`) behind the sim bus, so the
+(:class:`~tcp_muscle_control.sim.hx711_emulator.Hx711LineEmulator`) behind the sim bus, so the
 same protocol code runs against both.
 
 Nothing here imports ROS.
@@ -30,8 +30,7 @@ import time
 from typing import Protocol, runtime_checkable
 
 from tcp_muscle_control.hw.hx711 import (DEFAULT_GAIN, GAIN_PULSES, Hx711, Hx711Fault,
-                                         POWER_DOWN_S as RESET_HOLD_S, ProtocolBreak,
-                                         SETTLING_S)
+                                         POWER_DOWN_S as RESET_HOLD_S, ProtocolBreak, SETTLING_S)
 
 #: Longest PD_SCK high phase the datasheet allows, s.
 MAX_HIGH_S = 50e-6

@@ -30,7 +30,7 @@ power, so a V**2 command maps to the duty ``V**2 / V_supply**2`` (clamped to [0,
 applied V**2 of ``counts`` out of 4096 is ``counts / 4096 * V_supply**2``. Counts 0 are
 written as *full off*, 4096 as *full on*, anything between as ON = 0, OFF = counts.
 :class:`PwmOutput` quantises a command to the count nearest in V**2 that does not exceed the
-voltage ceiling, and returns the :class:`~tcp_muscle_control.hw.tlv5628.Quantised` the DAC's
+voltage ceiling, and returns the :class:`~tcp_muscle_control.hw.quantised.Quantised` the DAC's
 quantiser returns, so the shared supervisor treats both drivers alike.
 
 I/O is an injected :class:`I2cPort` (``smbus2.SMBus`` or the emulator); nothing here imports
@@ -41,7 +41,7 @@ import math
 import time
 from typing import Protocol, runtime_checkable
 
-from tcp_muscle_control.hw.tlv5628 import Quantised
+from tcp_muscle_control.hw.quantised import Quantised
 
 CHANNELS = 16
 COUNTS = 4096

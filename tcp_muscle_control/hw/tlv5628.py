@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import math
 from typing import Protocol, runtime_checkable
 
+from tcp_muscle_control.hw.quantised import Quantised
 from tcp_muscle_control.hw.spi import SpiError
 
 CHANNELS = 8
@@ -179,23 +180,6 @@ class AmplifierCalibration:
     def dac_volts(self, muscle_v):
         """DAC output voltage that gives ``muscle_v`` (may be outside the DAC's range), V."""
         return (float(muscle_v) - self.offset_v) / self.gain
-
-
-@dataclass(frozen=True)
-class Quantised:
-    """
-    One command after clamping and quantisation.
-
-    :param code: the DAC code written.
-    :param volts: muscle voltage it gives, V.
-    :param voltage_squared: its square, V**2 (what is reported as applied).
-    :param clamped: true when the request was above the allowed voltage.
-    """
-
-    code: int
-    volts: float
-    voltage_squared: float
-    clamped: bool
 
 
 class ChannelOutput:

@@ -1,7 +1,7 @@
 """
 Small helpers shared by the nodes: parameters from ParamSpec tables, run-time checks, main().
 
-* :func:`declare_parameters` declares a table of :class:`~tcp_muscle_control.core.params.
+* :func:`declare_parameters` declares a table of :class:`~tcp_muscle_control.params.spec.
   ParamSpec` as ROS parameters, each with a ``ParameterDescriptor`` (description, range,
   read-only flag). A value given on the command line or in a ``--params-file`` is checked
   against the spec *before* it is declared, so a bad one raises ``ParameterError`` whose
@@ -35,11 +35,11 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from tcp_muscle_control.core.names import default_sim_bus
-from tcp_muscle_control.core.params import ParameterError
-from tcp_muscle_control.hw.pwm_backend import I2cError
-from tcp_muscle_control.hw.sim_bus import SimBusError
+from tcp_muscle_control.backends.pwm import I2cError
+from tcp_muscle_control.hand_names import default_sim_bus
 from tcp_muscle_control.hw.spi import SpiError
+from tcp_muscle_control.params.spec import ParameterError
+from tcp_muscle_control.sim.sim_bus import SimBusError
 
 _INT_MAX = 2 ** 63 - 1
 _FLOAT_MAX = sys.float_info.max
@@ -93,7 +93,7 @@ def declare_parameters(node, specs, defaults=None):
     Declare every spec as a parameter of ``node``; return ``{name: value}``.
 
     :param node: an ``rclpy.node.Node`` (constructed with its parameter overrides).
-    :param specs: a tuple of ParamSpec (per-finger tables: ``core.params.per_finger``).
+    :param specs: a tuple of ParamSpec (per-finger tables: ``params.spec.per_finger``).
     :param defaults: optional ``{name: value}`` replacing a spec's default when nothing is
         given (a default derived at run time, such as the sim bus from the namespace).
     :raises ParameterError: naming the parameter, the value given and its allowed range.

@@ -1,7 +1,7 @@
 """
 The per-finger force controller node: ``<ns>/<finger>/force_controller``.
 
-A thin shell over :class:`tcp_muscle_control.core.finger_loop.FingerLoop`: every decision
+A thin shell over :class:`tcp_muscle_control.control.finger_loop.FingerLoop`: every decision
 (setpoint checks, the step, enable, e-stop, the stale watchdog, reconfiguration) is made
 there, so a bag replayed through the pure loop gives the commands this node gave. The node
 only moves messages in and out. See ``doc/force_controller.md`` for the full interface, and
@@ -38,16 +38,16 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from tcp_muscle_control.core import names
-from tcp_muscle_control.core.finger_loop import (FingerLoop, joint_setpoints_problem,
-                                                 SetpointError)
-from tcp_muscle_control.core.params import (CONTROLLER_PARAMS, FINGERS, ParameterError,
-                                            spec_table)
-from tcp_muscle_control.core.trajectory import (parse_profile, trajectory_content,
-                                                trajectory_start_s, TrajectoryError)
+from tcp_muscle_control import hand_names as names
+from tcp_muscle_control.control.finger_loop import joint_setpoints_problem, SetpointError
+from tcp_muscle_control.control.trajectory import (parse_profile, trajectory_content,
+                                                   trajectory_start_s, TrajectoryError)
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import (COMMAND_QOS, descriptor, LATCHED_QOS, locked,
                                              QuietEvents, run, STATUS_QOS, STATUS_SUB_QOS,
                                              TRAJECTORY_SUB_QOS)
+from tcp_muscle_control.params.controller import CONTROLLER_PARAMS, make_finger_loop
+from tcp_muscle_control.params.spec import ParameterError, spec_table
 
 DIAGNOSTICS_PERIOD_S = 1.0
 # Bad input is logged at most this often per kind, s.
@@ -97,8 +97,7 @@ class ForceControllerNode(QuietEvents, Node):
         self._specs = spec_table(CONTROLLER_PARAMS)
         values = self._declare_parameters(finger or self._finger_from_namespace())
         self.finger = values['finger']
-        self.loop = FingerLoop.from_values(self.finger, values,
-                                           self.get_fully_qualified_name())
+        self.loop = make_finger_loop(self.finger, values, self.get_fully_qualified_name())
         #: The hand's namespace ``<ns>``: this node runs in ``<ns>/<finger>``.
         self.hand_namespace = names.parent_namespace(self.get_namespace())
         self.add_pre_set_parameters_callback(self._pre_set_parameters)
@@ -180,7 +179,7 @@ class ForceControllerNode(QuietEvents, Node):
                 f'{self.get_namespace()!r} does not end in it; run the controller in '
                 f'<hand namespace>/{values["finger"]}')
         # Cross-field rules, before anything is declared: no half-applied configuration.
-        FingerLoop.from_values(values['finger'], values, here)
+        make_finger_loop(values['finger'], values, here)
         for spec in CONTROLLER_PARAMS:
             self.declare_parameter(spec.name, values[spec.name], descriptor(spec),
                                    ignore_override=True)

@@ -60,10 +60,11 @@ from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from tcp_muscle_control.core import names
-from tcp_muscle_control.core.params import FINGERS, ParameterError
+from tcp_muscle_control import hand_names as names
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import spin_until_stopped, StopSignals
 from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
+from tcp_muscle_control.params.spec import ParameterError
 
 BACKENDS = ('sim', 'spidev')
 EXECUTORS = ('single', 'events', 'multi')

@@ -29,12 +29,12 @@ on the finger (``calibration.force_n``, or ``calibration.mass_kg`` times standar
 averages ``calibration.samples`` clean samples and sets ``<finger>.scale_n_per_count`` to
 the reference force over the change of the reading, or refuses with the reason (saturated,
 too few samples, too small to resolve, wrong sign, unsettled; see
-:mod:`~tcp_muscle_control.core.calibration`). ``~/save_calibration`` (std_srvs/Trigger)
+:mod:`~tcp_muscle_control.params.calibration`). ``~/save_calibration`` (std_srvs/Trigger)
 writes every cell's offset and scale to ``calibration_file`` as a params-file fragment
 under the node's full name, to be given after the hand config.
 
 Backends: ``spidev`` opens ``/dev/spidev<bus>.<device>`` per cell; ``sim`` puts an
-:class:`~tcp_muscle_control.hw.hx711_emulator.Hx711Emulator` behind the same protocol code,
+:class:`~tcp_muscle_control.sim.hx711_emulator.Hx711Emulator` behind the same protocol code,
 reading forces from the sim bus. See ``doc/load_cell_driver.md``.
 
 In the composed ``hand`` (``--wiring direct``) a finger's force message is also handed to
@@ -57,17 +57,17 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from tcp_muscle_control.core.calibration import (calibrate_scale, fragment_text,
-                                                 reference_force_n, write_fragment)
-from tcp_muscle_control.core.load_cell_params import all_specs, check_load_cell_values
-from tcp_muscle_control.core.params import FINGERS, ParameterError
-from tcp_muscle_control.hw.hx711 import (Calibration, CellPoller, Hx711, Hx711Fault,
-                                         LoadCell, SpiFault)
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.hw.hx711 import (Calibration, CellPoller, Hx711, Hx711Fault, LoadCell,
+                                         SpiFault)
 from tcp_muscle_control.hw.hx711_gpio import GpiodLines, GpioError, Hx711Gpio
 from tcp_muscle_control.hw.spi import open_spidev, SpiError
 from tcp_muscle_control.nodes.common import (COMMAND_QOS, declare_parameters, ParamGuard,
-                                             QuietEvents, resolve_sim_bus, run,
-                                             sim_bus_default)
+                                             QuietEvents, resolve_sim_bus, run, sim_bus_default)
+from tcp_muscle_control.params.calibration import (calibrate_scale, fragment_text,
+                                                   reference_force_n, write_fragment)
+from tcp_muscle_control.params.load_cell import all_specs, check_load_cell_values
+from tcp_muscle_control.params.spec import ParameterError
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 #: How often cells that were not ready at the start of a round are probed again, s. One
@@ -185,10 +185,10 @@ class LoadCellDriver(QuietEvents, Node):
 
     def _open_backend(self, values):
         if values['backend'] in ('sim', 'sim_gpiod'):
-            from tcp_muscle_control.hw.hx711_emulator import Hx711Emulator, Hx711LineEmulator
+            from tcp_muscle_control.sim.hx711_emulator import Hx711Emulator, Hx711LineEmulator
             emulator = Hx711LineEmulator if values['backend'] == 'sim_gpiod' else Hx711Emulator
-            from tcp_muscle_control.hw.sim_bus import SimBus
-            from tcp_muscle_control.hw.stamp_ring import StampRing
+            from tcp_muscle_control.sim.sim_bus import SimBus
+            from tcp_muscle_control.sim.stamp_ring import StampRing
             self._bus = SimBus(values['sim_bus'])
             # The timestamp hook is on only when someone (a benchmark) made the segment.
             self._stamps = StampRing.attach(values['sim_bus'])

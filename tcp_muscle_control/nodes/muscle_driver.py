@@ -1,8 +1,8 @@
 """
 The node shell both muscle drivers share: ``dac_driver`` (TLV5628) and ``pwm_driver`` (PCA9685).
 
-:class:`MuscleDriverNode` is a thin shell over :class:`~tcp_muscle_control.core.
-dac_supervisor.DacSupervisor` (checks, ceiling, thermal guard, watchdog, e-stop). A driver
+:class:`MuscleDriverNode` is a thin shell over :class:`~tcp_muscle_control.control.
+output_supervisor.DacSupervisor` (checks, ceiling, thermal guard, watchdog, e-stop). A driver
 subclass names its node, its parameter tables and its chip (:meth:`open_backend`,
 :meth:`start_chip`, :meth:`write_codes`, :meth:`zero_chip`, the diagnostics labels); the
 shell opens the chip, puts it in its safe state before anything else, and again in
@@ -10,7 +10,7 @@ shell opens the chip, puts it in its safe state before anything else, and again 
 
 Topics and services, all relative to the node's namespace ``<ns>`` (the hand's, ``/hand`` by
 default; ``<finger>`` in thumb, index, middle, ring, little); the sim backend's bus defaults
-to the namespace's own (``core.names.default_sim_bus``):
+to the namespace's own (``hand_names.default_sim_bus``):
 
 * subscribes ``<finger>/voltage_squared`` (std_msgs/Float64, V**2, reliable, 10);
 * publishes ``<finger>/applied_voltage_squared`` (std_msgs/Float64, V**2) once per write to
@@ -38,10 +38,10 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool
 
-from tcp_muscle_control.core.dac_supervisor import DacSupervisor
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.nodes.common import (COMMAND_QOS, declare_parameters, LATCHED_QOS,
-                                             locked, ParamGuard, QuietEvents, resolve_sim_bus,
+from tcp_muscle_control.control.output_supervisor import DacSupervisor
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.nodes.common import (COMMAND_QOS, declare_parameters, LATCHED_QOS, locked,
+                                             ParamGuard, QuietEvents, resolve_sim_bus,
                                              sim_bus_default)
 
 

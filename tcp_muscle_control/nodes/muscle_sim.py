@@ -3,7 +3,7 @@
 
 Every ``step_period_s`` it reads the eight DAC channel voltages the TLV5628 emulator wrote to
 the sim bus (or, with ``muscle_driver`` ``pwm``, the sixteen duties of the PCA9685 emulator),
-steps :class:`~tcp_muscle_control.hw.muscle_plant.HandPlant` (amplifier, supply
+steps :class:`~tcp_muscle_control.sim.muscle_plant.HandPlant` (amplifier, supply
 rail, Table 2 muscle discretised at the step, the paper's noise and disturbance when enabled)
 as many times as wall time requires, writes each finger's force for the HX711 emulator, and
 beats the bus heartbeat. It talks to the drivers only through the bus, so they run unchanged.
@@ -19,15 +19,14 @@ import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from tcp_muscle_control.core.muscle_sim_params import (check_muscle_sim_values, finger_specs,
-                                                       MUSCLE_SIM_PARAMS,
-                                                       simulated_continuous)
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.hw.muscle_plant import FingerPlant, HandPlant
-from tcp_muscle_control.hw.sim_bus import SimBus
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
-from tcp_muscle_control.nodes.common import (declare_parameters, ParamGuard, resolve_sim_bus,
-                                             run, sim_bus_default)
+from tcp_muscle_control.nodes.common import (declare_parameters, ParamGuard, resolve_sim_bus, run,
+                                             sim_bus_default)
+from tcp_muscle_control.params.muscle_sim import (check_muscle_sim_values, finger_specs,
+                                                  MUSCLE_SIM_PARAMS, simulated_continuous)
+from tcp_muscle_control.sim.muscle_plant import FingerPlant, HandPlant
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 # Steps the simulator will replay at most in one tick after a stall, so a suspended
 # process does not spend seconds catching up; the rest of the gap is dropped.

@@ -20,7 +20,7 @@ SIGTERM, the watchdog and the e-stop: *full off* on every output through ALL_LED
 * subscribes, publishes and serves ``<ns>/estop``; publishes ``/diagnostics``.
 
 The one-shot zeroing of this chip without a node is
-:func:`tcp_muscle_control.hw.pwm_backend.write_all_off` (from the same parameters).
+:func:`tcp_muscle_control.backends.pwm.write_all_off` (from the same parameters).
 
 Run it::
 
@@ -28,11 +28,11 @@ Run it::
     pwm_driver --ros-args --params-file config/hbs2_hand.yaml -p backend:=i2c
 """
 
-from tcp_muscle_control.core import pwm_params
+from tcp_muscle_control.backends.pwm import open_pwm_backend, write_all_off
 from tcp_muscle_control.hw.pca9685 import CHANNELS
-from tcp_muscle_control.hw.pwm_backend import open_pwm_backend, write_all_off
 from tcp_muscle_control.nodes.common import run
 from tcp_muscle_control.nodes.muscle_driver import Chip, MuscleDriverNode
+from tcp_muscle_control.params import pwm as pwm_params
 
 __all__ = ['PwmDriverNode', 'main', 'write_all_off']
 

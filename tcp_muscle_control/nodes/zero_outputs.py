@@ -43,14 +43,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from tcp_muscle_control.core import names
-from tcp_muscle_control.core.dac_params import all_specs, build_config, check_dac_values
-from tcp_muscle_control.core.params import ParameterError
-from tcp_muscle_control.hw.sim_bus import SimBusError
+from tcp_muscle_control import hand_names as names
 from tcp_muscle_control.hw.spi import SpiError
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
-from tcp_muscle_control.nodes.common import (declare_parameters, resolve_sim_bus,
-                                             sim_bus_default)
+from tcp_muscle_control.nodes.common import declare_parameters, resolve_sim_bus, sim_bus_default
+from tcp_muscle_control.params.dac import all_specs, build_config, check_dac_values
+from tcp_muscle_control.params.spec import ParameterError
+from tcp_muscle_control.sim.sim_bus import SimBusError
 
 EXIT_OK, EXIT_HARDWARE, EXIT_PARAMETERS = 0, 1, 2
 # spidev is the TLV5628's hardware backend, i2c the PCA9685's; sim serves both.
@@ -67,7 +66,7 @@ def zero_dac(node):
     :raises SimBusError: when the sim bus cannot be opened.
     """
     # Imported here: it pulls in the driver node, which the pwm path does not need.
-    from tcp_muscle_control.nodes.dac_driver import open_backend
+    from tcp_muscle_control.backends.dac import open_backend
     # As the driver declares them: an empty sim_bus is the namespace's own bus.
     values = resolve_sim_bus(node, declare_parameters(node, all_specs(), sim_bus_default(node)))
     check_dac_values(values, node.get_fully_qualified_name())
@@ -93,8 +92,8 @@ def zero_pwm(node):
     :raises OSError: when the I2C device cannot be opened or written.
     :raises SimBusError: when the sim bus cannot be opened.
     """
-    from tcp_muscle_control.core import pwm_params
-    from tcp_muscle_control.hw.pwm_backend import write_all_off
+    from tcp_muscle_control.params import pwm as pwm_params
+    from tcp_muscle_control.backends.pwm import write_all_off
     values = resolve_sim_bus(node, declare_parameters(node, pwm_params.all_specs(),
                                                       sim_bus_default(node)))
     write_all_off(values, node.get_fully_qualified_name())

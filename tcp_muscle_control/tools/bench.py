@@ -16,9 +16,8 @@ from pathlib import Path
 import sys
 import time
 
-from tcp_muscle_control.bench.report import (machine_info, machine_line, update_doc,
-                                             write_json)
-from tcp_muscle_control.core.names import check_namespace, DEFAULT_NAMESPACE, NamespaceError
+from tcp_muscle_control.bench.report import machine_info, machine_line, update_doc, write_json
+from tcp_muscle_control.hand_names import check_namespace, DEFAULT_NAMESPACE, NamespaceError
 
 
 def default_config():
@@ -38,8 +37,7 @@ def run_quality_bench(args, out_dir, command):
     """Run the control-quality benchmark and write its outputs; return the result."""
     from tcp_muscle_control.bench import plots
     from tcp_muscle_control.bench.control_quality import QualitySettings, run_quality
-    from tcp_muscle_control.bench.mpc_targets import (MpcBenchSettings, mpc_report,
-                                                      run_mpc_targets)
+    from tcp_muscle_control.bench.mpc_targets import mpc_report, MpcBenchSettings, run_mpc_targets
     from tcp_muscle_control.bench.quality_tables import quality_report
 
     kwargs = {'repetitions': args.repetitions, 'seed': args.seed}

@@ -41,10 +41,9 @@ import uuid
 
 import numpy as np
 
-from tcp_muscle_control.core.names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
-                                           NamespaceError)
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.core.simulation import PAPER_STEPS_N, step_metrics
+from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
+                                           FINGERS, NamespaceError)
+from tcp_muscle_control.offline.simulation import PAPER_STEPS_N, step_metrics
 
 REPO = Path(__file__).resolve().parents[2]
 HAND = 'tcp_muscle_control.nodes.hand'
@@ -164,7 +163,7 @@ class Planner:
 
     def send_ramp(self, start_s, duration_s, from_n, to_n):
         """Send one profile: every finger from ``from_n`` to ``to_n`` from ``start_s`` on."""
-        from tcp_muscle_control.core.trajectory import parse_profile
+        from tcp_muscle_control.control.trajectory import parse_profile
         profile = parse_profile(FINGERS, [0.0, duration_s],
                                 [[from_n[f] for f in FINGERS], [to_n[f] for f in FINGERS]])
         self.client.follow(profile, start_s=start_s)
@@ -426,7 +425,7 @@ def main(args=None):
 
 def dac_zeroed(bus_name):
     """Return True when every DAC channel on the bus is at 0 V; remove the bus."""
-    from tcp_muscle_control.hw.sim_bus import SimBus
+    from tcp_muscle_control.sim.sim_bus import SimBus
     try:
         with SimBus(bus_name) as bus:
             zeroed = all(v == 0.0 for v in bus.dac_voltages())

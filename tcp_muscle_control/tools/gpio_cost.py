@@ -23,9 +23,9 @@ import argparse
 import time
 
 from tcp_muscle_control.hw.hx711 import Hx711, Hx711Fault
-from tcp_muscle_control.hw.hx711_emulator import Hx711LineEmulator
 from tcp_muscle_control.hw.hx711_gpio import Hx711Gpio
-from tcp_muscle_control.hw.sim_bus import SimBus
+from tcp_muscle_control.sim.hx711_emulator import Hx711LineEmulator
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 
 class NullLines:

@@ -19,8 +19,8 @@ import math
 import sys
 import time
 
-from tcp_muscle_control.core import names
-from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control import hand_names as names
+from tcp_muscle_control.hand_names import FINGERS
 
 PROGRESS_PERIOD_S = 0.5
 
@@ -110,7 +110,7 @@ def result_lines(results, forces):
 def run(client, opts, out=print):
     """Do the grasp on a ready client; return the exit status."""
     from tcp_muscle_control.client import spin_for
-    from tcp_muscle_control.core.trajectory import ramp_profile
+    from tcp_muscle_control.control.trajectory import ramp_profile
     fingers = list(opts.forces)
     for f in fingers:
         limit = client.status[f].values.get('max_force_n')

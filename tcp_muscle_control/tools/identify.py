@@ -18,10 +18,9 @@ or one the bag holds no hand in); 3 the input does not excite the muscle (e.g. c
 import argparse
 import sys
 
-from tcp_muscle_control.core.identify import (IdentificationError, identify, load_data,
-                                              MAX_ORDER, model_fragment, NotExcitingError)
-from tcp_muscle_control.core.names import check_namespace, NamespaceError
-from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.hand_names import check_namespace, FINGERS, NamespaceError
+from tcp_muscle_control.offline.identify import (IdentificationError, identify, load_data,
+                                                 MAX_ORDER, model_fragment, NotExcitingError)
 
 EXIT_NO_MODEL = 1
 EXIT_USAGE = 2

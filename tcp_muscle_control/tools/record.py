@@ -25,8 +25,8 @@ from rclpy.utilities import remove_ros_args
 from tcp_muscle_control.bag.recorder import Recorder
 from tcp_muscle_control.bag.storage import BagError, BagReader, STORAGE_IDS
 from tcp_muscle_control.bag.topics import COMMAND, hand_topics, spec_for, TopicSpec
-from tcp_muscle_control.core.names import check_namespace, DEFAULT_NAMESPACE, NamespaceError
-from tcp_muscle_control.core.params import FINGERS
+from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, FINGERS,
+                                           NamespaceError)
 from tcp_muscle_control.nodes.common import StopSignals
 
 

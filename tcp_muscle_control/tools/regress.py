@@ -21,12 +21,12 @@ import tempfile
 
 import yaml
 
-from tcp_muscle_control.bag.regression import (DEFAULT_SLACK_S, DEFAULT_TOLERANCE_V2,
-                                               hand_in_bag, regress_bag)
+from tcp_muscle_control.bag.regression import (DEFAULT_SLACK_S, DEFAULT_TOLERANCE_V2, hand_in_bag,
+                                               regress_bag)
 from tcp_muscle_control.bag.storage import BagError, BagReader
-from tcp_muscle_control.core.config import ConfigError
-from tcp_muscle_control.core.names import check_namespace, controller_node, NamespaceError
-from tcp_muscle_control.core.params import FINGERS, ParameterError
+from tcp_muscle_control.hand_names import check_namespace, controller_node, FINGERS, NamespaceError
+from tcp_muscle_control.params.files import ConfigError
+from tcp_muscle_control.params.spec import ParameterError
 
 
 def build_parser():

@@ -22,7 +22,7 @@ from tcp_muscle_control.bag.player import parse_remaps, Player
 from tcp_muscle_control.bag.regression import hand_in_bag
 from tcp_muscle_control.bag.storage import BagError, BagReader
 from tcp_muscle_control.bag.topics import move_topic
-from tcp_muscle_control.core.names import check_namespace, NamespaceError
+from tcp_muscle_control.hand_names import check_namespace, NamespaceError
 from tcp_muscle_control.nodes.common import StopSignals
 
 

@@ -5,7 +5,7 @@ The systemd service of the composed hand: its start-up check and its installer.
 variables and refuses to let the hand start, with one line naming the problem, when:
 
 * ``HAND_PARAMS_FILE``, or a ``--params-file`` in ``HAND_ROS_ARGS``, does not exist;
-* ``HAND_NAMESPACE`` is not a valid ROS namespace (:func:`core.names.check_namespace`);
+* ``HAND_NAMESPACE`` is not a valid ROS namespace (:func:`hand_names.check_namespace`);
 * ``ROS_DOMAIN_ID`` is not an integer in 0..232, or ``HAND_MUSCLE_DRIVER`` is not a known
   muscle driver, or ``HAND_EXECUTOR`` is not an executor of the hand.
 
@@ -29,7 +29,7 @@ from pathlib import Path
 import shlex
 import sys
 
-from tcp_muscle_control.core import names
+from tcp_muscle_control import hand_names as names
 
 UNIT_NAME = 'tcp_muscle_hand.service'
 TEMPLATE = 'tcp_muscle_hand.service.in'

@@ -13,11 +13,13 @@ import sys
 
 import numpy as np
 
-from tcp_muscle_control.core.config import ConfigError, load_hand_config, load_model
-from tcp_muscle_control.core.controllers import CONTROLLER_TYPES
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.core.simulation import (minimum_settling_time_s, ramped_step, simulate,
-                                                step_metrics)
+from tcp_muscle_control.control.factory import CONTROLLER_TYPES
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.offline.simulation import (minimum_settling_time_s, ramped_step, simulate,
+                                                   step_metrics)
+from tcp_muscle_control.params.controller import load_hand_config
+from tcp_muscle_control.params.files import ConfigError
+from tcp_muscle_control.params.muscle_sim import load_model
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'hbs2_hand.yaml'
 

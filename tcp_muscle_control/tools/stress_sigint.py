@@ -36,7 +36,7 @@ import tempfile
 import time
 import uuid
 
-from tcp_muscle_control.hw.sim_bus import N_CHANNELS, SimBus
+from tcp_muscle_control.sim.sim_bus import N_CHANNELS, SimBus
 
 HAND = 'tcp_muscle_control.nodes.hand'
 UP_TEXT = b'hand up'

@@ -20,13 +20,14 @@ import math
 from pathlib import Path
 import sys
 
-from tcp_muscle_control.core.config import ConfigError, load_finger_config, load_model
-from tcp_muscle_control.core.controllers import TABLE6
-from tcp_muscle_control.core.identify import IdentificationError, load_identified_model
-from tcp_muscle_control.core.names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
-                                           NamespaceError, node_name)
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.core.tuning import fragment, tune
+from tcp_muscle_control.control.laws import TABLE6
+from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
+                                           FINGERS, NamespaceError, node_name)
+from tcp_muscle_control.offline.identify import IdentificationError, load_identified_model
+from tcp_muscle_control.offline.tuning import fragment, tune
+from tcp_muscle_control.params.controller import load_finger_config
+from tcp_muscle_control.params.files import ConfigError
+from tcp_muscle_control.params.muscle_sim import load_model
 
 
 def reference_set(config_tsk):

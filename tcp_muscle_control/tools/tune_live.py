@@ -12,10 +12,10 @@ then the parameters are set and the integral cleared (``~/reset_integral``), and
 driven through ``--steps`` (each held ``--hold-s``, the scored ones for exactly
 ``round(hold_s / T)`` samples); the first level only brings the muscle to a common starting
 force, and the score is Eq. 11 on the measured force over the others
-(:mod:`tcp_muscle_control.core.live_tuning`). The first candidate of a new run is the start
+(:mod:`tcp_muscle_control.offline.live_tuning`). The first candidate of a new run is the start
 set itself (the simulation optimum), so its live score is the reference. With
 ``--repeat-best`` the start and the best set are re-measured alternately and compared by
-Welch's t (:func:`~tcp_muscle_control.core.live_tuning.compare_scores`); with two or more
+Welch's t (:func:`~tcp_muscle_control.offline.live_tuning.compare_scores`); with two or more
 re-measurements each, the tuned set is written only if it is better by more than
 ``--margin-se`` standard errors.
 
@@ -45,17 +45,17 @@ from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
-from tcp_muscle_control.core import names
-from tcp_muscle_control.core.config import (ConfigError, controller_values, FingerConfig,
-                                            load_finger_config, ParamFile)
-from tcp_muscle_control.core.live_tuning import (check_resumable, compare_scores, eq11_score,
-                                                 LiveLog, LiveSearch, LogError,
-                                                 parameter_values,
-                                                 params_from_values, start_from_record,
-                                                 start_record, with_v_max)
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.core.tuning import fragment_lines
+from tcp_muscle_control import hand_names as names
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS
+from tcp_muscle_control.offline.live_tuning import (check_resumable, compare_scores, eq11_score,
+                                                    LiveLog, LiveSearch, LogError,
+                                                    parameter_values, params_from_values,
+                                                    start_from_record, start_record, with_v_max)
+from tcp_muscle_control.offline.tuning import fragment_lines
+from tcp_muscle_control.params.controller import (controller_values, FingerConfig,
+                                                  load_finger_config)
+from tcp_muscle_control.params.files import ConfigError, ParamFile
 
 EXIT_ABORTED = 3
 ERROR_LEVEL = 2

@@ -90,7 +90,7 @@ def _start_hand(tmp, env, controller, separate):
 
 
 def _remove_sim_buses():
-    from tcp_muscle_control.hw.sim_bus import bus_directory
+    from tcp_muscle_control.sim.sim_bus import bus_directory
     for path in Path(bus_directory()).glob(f'*make_bags_{os.getpid()}'):
         path.unlink(missing_ok=True)
 

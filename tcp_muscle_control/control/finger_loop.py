@@ -1,0 +1,649 @@
+"""
+Everything one finger's control step decides, without ROS: the pure core of force_controller.
+
+The ``force_controller`` node is a thin shell over :class:`FingerLoop`, and the offline
+regression replays recorded topics through the same class, so a bag replayed here gives the
+commands the node gave. Time is injected: every method that needs it takes seconds as a float
+(ROS time in the node, the recorded stamps in a replay).
+
+API (all a finger needs)::
+
+    loop = FingerLoop(load_finger_config('config/hbs2_hand.yaml', 'index'))
+    loop.set_setpoint(0.07)              # raises SetpointError with the reason
+    loop.follow(profile, start_s)        # a ForceProfile (control.trajectory) from start_s on
+    u_v2 = loop.on_sample(measured_n, stamp_s, received_s)   # one step per sample
+    loop.set_enabled(False)              # -> 0.0: publish it now; later steps give 0
+    loop.set_estop(True)                 # -> 0.0; latched, setpoint forgotten
+    loop.reset_integral()
+    loop.reconfigure({'pi.ki': 60.0})    # raises ParameterError; applied at the next step
+    reason = loop.check_stale(now_s)     # not None -> publish 0 and report the reason
+    st = loop.status(now_s)              # level, message, key/values for diagnostics
+
+Rules the loop enforces (the node documents them to users):
+
+* **Sample-synchronous.** :meth:`on_sample` takes exactly one controller step per sample and
+  the integral advances ``e[n] T`` with the *nominal* ``T`` (``sample_period_s``), as in the
+  paper, whatever the actual interval was. A sample that arrives late is used when it arrives.
+  A gap in the sample stamps longer than 1.5 T counts ``round(gap / T) - 1`` missed samples
+  (reported, level WARN for :data:`RECENT_S`); nothing is extrapolated for them. A sample
+  whose stamp is not newer than the previous one (duplicate or out of order) is dropped:
+  :meth:`on_sample` returns None and no command is due.
+* **Output.** 0 V**2 whenever there is no setpoint, the finger is disabled, the e-stop is
+  latched, or the measurement is not finite; the integral is held at zero meanwhile so that
+  nothing winds up. Otherwise the configured law's output, in ``[0, ceiling]``.
+* **Setpoints** hold until replaced. NaN, +-inf, negative values and values above
+  ``max_force_n`` are refused, and so is any setpoint while the e-stop is latched.
+* **Trajectories** (:meth:`follow`, a :class:`~tcp_muscle_control.control.trajectory.
+  ForceProfile`): from its start time the target is the profile interpolated at each
+  sample's stamp, then its last point, held. A setpoint or a newer trajectory replaces it.
+  The checks of setpoints apply to every point, and the whole profile is refused or kept.
+* **Target and settled.** The target of a step is the setpoint or the trajectory's value at
+  the sample stamp (:attr:`setpoint_n` holds it). The finger is settled when the error has
+  stayed within ``settle_band_n`` for ``settle_dwell_s`` of sample time while the target
+  stood still (:class:`~tcp_muscle_control.control.trajectory.SettleMonitor`); every accepted
+  target clears it, and it is never set while stale, faulted, disabled or e-stopped.
+  :meth:`mode` names the state (:data:`~tcp_muscle_control.control.trajectory.MODES`).
+* **E-stop.** :meth:`set_estop` (True) latches 0 V**2 and forgets the setpoint; releasing
+  does not restore it: a new setpoint must be sent.
+* **Stale measurement.** :meth:`check_stale` reports a fault when no sample was received for
+  ``stale_timeout_periods * sample_period_s`` (counted from the first call when no sample has
+  arrived yet); the loop then outputs 0 and resets its integral. The setpoint is kept; control
+  resumes with the next sample, bumplessly: an integrating law (pi, tsk) is preset
+  (``bumpless_transfer``) so that its first output, for the setpoint and the fresh
+  measurement, is the last command that drove the finger before the samples stopped. An
+  e-stop, a disable or an integral reset during the outage cancels that (the law starts from
+  zero); a law without state (open_loop, p, fp) and a TSK law whose small-error rule has no
+  weight at the fresh error cannot be preset.
+* **Reconfiguration** is validated in full (:func:`~tcp_muscle_control.params.files.
+  controller_values`, plus: ``finger`` is read-only and ``max_force_n`` may not drop below the
+  active setpoint) and refused as a whole or accepted as a whole; an accepted change takes
+  effect at the next sample. The controller is then rebuilt, which resets the integral, and
+  preset bumplessly (``ForceController.bumpless_transfer``): a law with state (pi, tsk, mpc) starts
+  where, given the last sample's setpoint and measurement, it reproduces the last output.
+  A law without state (open_loop, p, fp) cannot be preset and may step. When the finger was
+  not being driven at the last sample the new law simply starts from zero.
+"""
+
+import collections
+from dataclasses import dataclass, field
+import math
+from typing import Dict, Optional
+
+from tcp_muscle_control.control.trajectory import (DISABLED, ESTOP, FAULT, force_problem, IDLE,
+                                                   names_problem, SETTLED, SettleMonitor, STALE,
+                                                   Track, TRACKING, TrajectoryError)
+from tcp_muscle_control.hand_names import controller_node, DEFAULT_NAMESPACE
+
+# Diagnostic levels, numerically those of diagnostic_msgs/DiagnosticStatus.
+OK = 0
+WARN = 1
+ERROR = 2
+LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR'}
+
+# How long a missed sample or a bad measurement keeps the status at WARN/ERROR, s.
+RECENT_S = 2.0
+# Window over which the sample rate is measured, s.
+RATE_WINDOW_S = 2.0
+# A stamp gap above this many nominal periods counts missed samples.
+GAP_PERIODS = 1.5
+
+
+class SetpointError(ValueError):
+    """A setpoint was refused; ``reason`` says why (the same text as the message)."""
+
+    def __init__(self, reason):
+        super().__init__(reason)
+        self.reason = reason
+
+
+def joint_setpoints_problem(names, efforts, limits_n=None):
+    """
+    Return why a hand-level ``<ns>/force_setpoints`` message must be refused, or None.
+
+    The whole message is refused (by every finger) when a name is not a finger, a name
+    repeats, ``efforts`` does not match ``names`` in length, or any effort is NaN, infinite,
+    negative or above the ``max_force_n`` of its finger where that is known (``limits_n``):
+    a grasp is never half applied for those. Each finger checks its own value against its
+    own ``max_force_n`` in :meth:`FingerLoop.set_setpoint` in any case.
+
+    :param names: the JointState's ``name``.
+    :param efforts: the JointState's ``effort``, N.
+    :param limits_n: ``{finger: max_force_n}`` of the fingers whose limit is known.
+    """
+    names = list(names)
+    efforts = list(efforts)
+    limits_n = limits_n or {}
+    problem = names_problem(names)
+    if problem:
+        return problem
+    if len(efforts) != len(names):
+        return f'{len(names)} names but {len(efforts)} efforts'
+    for name, value in zip(names, efforts):
+        problem = force_problem(name, value, limits_n.get(name))
+        if problem:
+            return problem.replace('force ', 'effort ', 1)
+    return None
+
+
+@dataclass
+class LoopStatus:
+    """
+    One finger's state for diagnostics.
+
+    ``level`` is :data:`OK`, :data:`WARN` or :data:`ERROR`; ``message`` is the reason (the
+    most severe condition); ``values`` are key/value strings for a DiagnosticStatus.
+    """
+
+    level: int
+    message: str
+    values: Dict[str, str] = field(default_factory=dict)
+
+
+class FingerLoop:
+    """
+    The control decisions of one finger: setpoint, enable, e-stop, steps and the watchdog.
+
+    :param config: a validated :class:`~tcp_muscle_control.params.controller.FingerConfig`
+        (``load_finger_config``, ``finger_config``
+        or ``make_finger_loop`` of :mod:`tcp_muscle_control.params.controller`).
+    :param node_name: the controller node's fully qualified name, for messages.
+    """
+
+    def __init__(self, config, node_name=None):
+        self._config = config
+        #: The controller node's fully qualified name, for messages.
+        self.node_name = node_name or controller_node(DEFAULT_NAMESPACE, config.finger)
+        self._pending = None
+        self.controller = config.make_controller()
+        self.setpoint_n: Optional[float] = None
+        # The running trajectory (None: the setpoint holds), what set the target and when.
+        self.track: Optional[Track] = None
+        self.target_source = 'none'
+        self.target_stamp_s: Optional[float] = None
+        self.settle = SettleMonitor(config.values['settle_band_n'],
+                                    config.values['settle_dwell_s'])
+        self._last_bad_output_s: Optional[float] = None
+        self._status_key = None
+        self._status_s: Optional[float] = None
+        self.enabled = True
+        self.estopped = False
+        self.stale = False
+        self.last_u_v2 = 0.0
+        self.last_measured_n: Optional[float] = None
+        self.last_stamp_s: Optional[float] = None
+        self.last_received_s: Optional[float] = None
+        self.last_fault = ''
+        self.last_fault_s: Optional[float] = None
+        self.counts = collections.Counter()
+        self._watch_from_s: Optional[float] = None
+        self._last_gap_s: Optional[float] = None
+        self._last_bad_measure_s: Optional[float] = None
+        # (setpoint, measured, u) of the last step that drove the muscle, for bumpless
+        # transfer; None when the last step output 0 for a reason other than the law.
+        self._active: Optional[tuple] = None
+        # The last _active before a stale measurement: where control resumes from.
+        self._resume: Optional[tuple] = None
+        self._received = collections.deque()
+
+    # ----------------------------------------------------------------- configuration
+
+    @property
+    def config(self):
+        """The latest accepted configuration (pending until the next sample)."""
+        return self._pending or self._config
+
+    @property
+    def finger(self):
+        return self._config.finger
+
+    def reconfigure(self, values):
+        """
+        Validate a change of some parameters; apply it at the next sample.
+
+        :param values: ``{name: value}`` for the parameters that change.
+        :return: the new :class:`FingerConfig`.
+        :raises ParameterError: naming the parameter and its allowed range; nothing changes.
+        """
+        self._pending = self.config.revised(values, self.node_name, self.highest_target_n())
+        return self._pending
+
+    def _apply_pending(self):
+        if self._pending is None:
+            return
+        self._config, self._pending = self._pending, None
+        self.controller = self._config.make_controller()
+        self.settle.band_n = self._config.values['settle_band_n']
+        self.settle.dwell_s = self._config.values['settle_dwell_s']
+        if self._active is not None:
+            self.controller.bumpless_transfer(self._active[2], self._active[0],
+                                              self._active[1])
+
+    # ----------------------------------------------------------------- commands
+
+    def highest_target_n(self):
+        """Return the highest target still to come (setpoint, or the trajectory's), N."""
+        values = [] if self.setpoint_n is None else [self.setpoint_n]
+        if self.track is not None:
+            values += list(self.track.values_n)
+        return max(values) if values else None
+
+    def set_setpoint(self, force_n, stamp_s=None):
+        """
+        Accept a setpoint, held until replaced; it ends a running trajectory.
+
+        :param force_n: desired force, N.
+        :param stamp_s: what identifies the command (its header stamp or receive time), s;
+            reported as ``target_stamp``.
+        :return: the setpoint as a float.
+        :raises SetpointError: for NaN, +-inf, negative, above ``max_force_n``, or while the
+            e-stop is latched; the current setpoint is kept.
+        """
+        try:
+            value = float(force_n)
+        except (TypeError, ValueError):
+            return self._refuse(f'setpoint {force_n!r} is not a number')
+        if math.isnan(value):
+            return self._refuse('setpoint is NaN')
+        if math.isinf(value):
+            return self._refuse(f'setpoint is {value!r}')
+        if value < 0.0:
+            return self._refuse(f'setpoint {value:g} N is negative')
+        limit = self.config.max_force_n
+        if value > limit:
+            return self._refuse(f'setpoint {value:g} N is above max_force_n = {limit:g} N')
+        if self.estopped:
+            return self._refuse('e-stop latched: setpoint refused until released')
+        self.setpoint_n = value
+        self.counts['setpoints'] += 1
+        self._new_target(None, 'setpoint', stamp_s)
+        return value
+
+    def follow(self, profile, start_s, stamp_s=None):
+        """
+        Follow this finger's part of a :class:`~.trajectory.ForceProfile`.
+
+        The caller has run the whole-message check (``parse_profile``); here the finger's
+        own limit and the e-stop are checked, on every point.
+
+        :param profile: the profile; a profile without this finger changes nothing.
+        :param start_s: absolute start time, s, on the clock of the sample stamps.
+        :param stamp_s: what identifies the command (default ``start_s``), s.
+        :return: the :class:`~tcp_muscle_control.control.trajectory.Track`, or None when the
+            profile does not list this finger.
+        :raises TrajectoryError: above ``max_force_n`` or while the e-stop is latched; the
+            current target is kept.
+        """
+        if self.finger not in profile.fingers:
+            return None
+        values = profile.values(self.finger)
+        limit = self.config.max_force_n
+        for i, value in enumerate(values):
+            reason = force_problem(self.finger, value, limit)
+            if reason:
+                return self._refuse(f'trajectory point {i}: {reason}', TrajectoryError)
+        if self.estopped:
+            return self._refuse('e-stop latched: trajectory refused until released',
+                                TrajectoryError)
+        prior = self.setpoint_n
+        if prior is not None:
+            start_n = prior
+        elif self.last_measured_n is not None:
+            start_n = min(max(self.last_measured_n, 0.0), limit)
+        else:
+            start_n = 0.0
+        track = Track(start_s, profile.times_s, values, prior_n=prior, from_n=start_n)
+        self.counts['trajectories'] += 1
+        self._new_target(track, 'trajectory', start_s if stamp_s is None else stamp_s)
+        return track
+
+    def _new_target(self, track, source, stamp_s):
+        self.track = track
+        self.target_source = source
+        self.target_stamp_s = None if stamp_s is None else float(stamp_s)
+        self.counts['targets'] += 1
+        self.settle.reset()
+
+    def _refuse(self, reason, error=SetpointError):
+        self.counts['rejected_trajectories' if error is TrajectoryError
+                    else 'rejected_setpoints'] += 1
+        self.last_fault = reason
+        raise error(reason)
+
+    def set_enabled(self, enabled):
+        """
+        Enable or disable the finger; disabled means 0 V**2 and a zero integral.
+
+        :return: 0.0 when disabling (a command to publish at once), else None.
+        """
+        self.enabled = bool(enabled)
+        if self.enabled:
+            return None
+        self._zero()
+        return 0.0
+
+    def set_estop(self, engaged):
+        """
+        Latch (True) or release (False) the e-stop.
+
+        Latching outputs 0, forgets the setpoint and resets the integral; releasing leaves
+        the finger idle until a new setpoint is sent.
+
+        :return: 0.0 when latching (a command to publish at once), else None.
+        """
+        self.estopped = bool(engaged)
+        if not self.estopped:
+            return None
+        self.setpoint_n = None
+        self.track = None
+        self.target_source = 'none'
+        self._zero()
+        return 0.0
+
+    def reset_integral(self):
+        """Clear the controller's integral (and any other state of the law)."""
+        self.controller.reset()
+        self._active = None
+        self._resume = None
+        self.counts['integral_resets'] += 1
+
+    def preset(self, u_v2, setpoint_n, measured_n):
+        """
+        Preset the law so that its next output for these inputs is ``u_v2`` (bumpless start).
+
+        A pending reconfiguration is applied first, so the preset survives the next sample.
+        Used when a recording starts mid-run and the integral before it is unknown.
+
+        :return: True when the law has state to preset (pi, tsk, mpc), else False.
+        """
+        self._apply_pending()
+        if not self.controller.integrates:
+            return False
+        self.controller.bumpless_transfer(float(u_v2), setpoint_n, measured_n)
+        return True
+
+    def _zero(self):
+        self.controller.reset()
+        self._active = None
+        self._resume = None
+        self.last_u_v2 = 0.0
+        self.settle.reset()
+
+    # ----------------------------------------------------------------- the step
+
+    def on_sample(self, measured_n, stamp_s, received_s=None):
+        """
+        Take one control step for a force sample.
+
+        :param measured_n: measured force y[n], N.
+        :param stamp_s: the sample's time stamp, s (used for gaps and ordering).
+        :param received_s: when it arrived, s (for the watchdog and the rate); defaults to
+            ``stamp_s``.
+        :return: the command u[n] in V**2, or None for a dropped (not newer) sample.
+        """
+        stamp = float(stamp_s)
+        received = stamp if received_s is None else float(received_s)
+        if self.last_stamp_s is not None and not stamp > self.last_stamp_s:
+            self.counts['dropped_samples'] += 1
+            self._fault(f'sample stamped {stamp:.3f} s is not newer than '
+                        f'{self.last_stamp_s:.3f} s: dropped', received)
+            return None
+        period = self._config.period_s
+        if self.last_stamp_s is not None:
+            gap = stamp - self.last_stamp_s
+            if gap > GAP_PERIODS * period:
+                missed = max(int(round(gap / period)) - 1, 1)
+                self.counts['missed_samples'] += missed
+                self._last_gap_s = received
+                self._fault(f'{missed} sample(s) missed ({gap:.3f} s gap)', received)
+        self.last_stamp_s = stamp
+        self.last_received_s = received
+        self._received.append(received)
+        self.counts['samples'] += 1
+        resume = None
+        if self.stale:
+            self.stale = False
+            self.counts['stale_recoveries'] += 1
+            resume, self._resume = self._resume, None
+        self._apply_pending()
+        if self.track is not None:
+            self.setpoint_n = self.track.value(stamp)
+        if resume is not None:
+            self._preset_resume(resume[2], measured_n)
+        u = self._step(measured_n, received)
+        self.last_u_v2 = u
+        self._update_settle(stamp)
+        return u
+
+    def _update_settle(self, stamp_s):
+        driven = (self.setpoint_n is not None and self.enabled and not self.estopped
+                  and self._active is not None)
+        still = self.track is None or self.track.stationary(stamp_s)
+        error = (math.nan if not driven or self.last_measured_n is None
+                 else self.setpoint_n - self.last_measured_n)
+        self.settle.update(stamp_s, error, still, driven)
+
+    def _preset_resume(self, u_v2, measured_n):
+        """
+        Preset the law so the first step after a stale period outputs ``u_v2`` (bumpless).
+
+        ``u_v2`` is the last command that drove the finger before the samples stopped; the
+        preset is made for the setpoint and the first fresh measurement, so the output
+        resumes at that command, without the step a zero integral or the error that grew
+        during the outage would give.
+        """
+        try:
+            measured = float(measured_n)
+        except (TypeError, ValueError):
+            return
+        if (not math.isfinite(measured) or self.setpoint_n is None or self.estopped
+                or not self.enabled or not self.controller.integrates):
+            return
+        self.controller.bumpless_transfer(float(u_v2), self.setpoint_n, measured)
+        self.counts['bumpless_resumes'] += 1
+
+    def _step(self, measured_n, now_s):
+        try:
+            measured = float(measured_n)
+        except (TypeError, ValueError):
+            measured = math.nan
+        if not math.isfinite(measured):
+            self.counts['bad_measurements'] += 1
+            self._last_bad_measure_s = now_s
+            self._fault(f'measurement {measured_n!r} is not finite: output 0', now_s)
+            self._zero()
+            return 0.0
+        self.last_measured_n = measured
+        if self.estopped or not self.enabled or self.setpoint_n is None:
+            self._zero()
+            return 0.0
+        u = float(self.controller.step(self.setpoint_n, measured))
+        if not (math.isfinite(u) and u >= 0.0):
+            self._last_bad_output_s = now_s
+            self._fault(f'controller output {u!r} is invalid: output 0', now_s)
+            self._zero()
+            return 0.0
+        self._active = (self.setpoint_n, measured, u)
+        return u
+
+    def _fault(self, reason, now_s):
+        self.last_fault = reason
+        self.last_fault_s = now_s
+
+    # ----------------------------------------------------------------- watchdog
+
+    @property
+    def stale_timeout_s(self):
+        """No sample for this long is a stale measurement, s."""
+        cfg = self.config
+        return cfg.values['stale_timeout_periods'] * cfg.period_s
+
+    def check_stale(self, now_s):
+        """
+        Run the stale-measurement watchdog.
+
+        :param now_s: the current time, s, on the clock of ``received_s``.
+        :return: the reason when stale (publish 0 V**2), else None.
+        """
+        now = float(now_s)
+        since = self.last_received_s
+        if since is None:
+            if self._watch_from_s is None:
+                self._watch_from_s = now
+            since = self._watch_from_s
+        age = now - since
+        if age <= self.stale_timeout_s:
+            return None
+        reason = (f'stale measurement: no force sample for {age:.2f} s '
+                  f'(limit {self.stale_timeout_s:.2f} s): output 0')
+        if not self.stale:
+            self.stale = True
+            self.counts['stale_events'] += 1
+            self._fault(reason, now)
+            resume = self._active
+            self._zero()
+            self._resume = resume
+        return reason
+
+    # ----------------------------------------------------------------- diagnostics
+
+    def sample_rate_hz(self, now_s):
+        """Return the samples received per second over the last :data:`RATE_WINDOW_S`."""
+        while self._received and self._received[0] < now_s - RATE_WINDOW_S:
+            self._received.popleft()
+        return len(self._received) / RATE_WINDOW_S
+
+    def status(self, now_s):
+        """
+        Return a :class:`LoopStatus` for diagnostics at time ``now_s``.
+
+        ERROR: stale measurement, or a non-finite measurement in the last :data:`RECENT_S`.
+        WARN: e-stop latched, disabled, or samples missed in the last :data:`RECENT_S`.
+        OK otherwise (``idle`` without a setpoint).
+        """
+        now = float(now_s)
+        rate = self.sample_rate_hz(now)
+
+        def recent(t):
+            return t is not None and now - t <= RECENT_S
+
+        if self.stale:
+            level, message = ERROR, 'stale measurement: output 0'
+        elif recent(self._last_bad_measure_s):
+            level, message = ERROR, 'non-finite measurement: output 0'
+        elif self.estopped:
+            level, message = WARN, 'e-stop latched: output 0'
+        elif not self.enabled:
+            level, message = WARN, 'disabled: output 0'
+        elif recent(self._last_gap_s):
+            level, message = WARN, 'samples missed'
+        elif self.setpoint_n is None:
+            level, message = OK, 'idle: no setpoint'
+        else:
+            level, message = OK, 'regulating'
+        cfg = self._config
+        values = {
+            'controller': cfg.kind,
+            'setpoint_n': 'none' if self.setpoint_n is None else f'{self.setpoint_n:.4f}',
+            'measured_n': ('none' if self.last_measured_n is None
+                           else f'{self.last_measured_n:.4f}'),
+            'voltage_squared': f'{self.last_u_v2:.3f}',
+            'integral_n_s': f'{float(getattr(self.controller, "integral_n_s", 0.0)):.5f}',
+            'enabled': str(self.enabled).lower(),
+            'estop': str(self.estopped).lower(),
+            'stale': str(self.stale).lower(),
+            'sample_rate_hz': f'{rate:.2f}',
+            'nominal_rate_hz': f'{1.0 / cfg.period_s:.2f}',
+            'last_fault': self.last_fault or 'none',
+            'mode': self.mode(now),
+            'source': self.target_source,
+        }
+        for key in ('samples', 'missed_samples', 'dropped_samples', 'bad_measurements',
+                    'rejected_setpoints', 'rejected_trajectories', 'stale_events'):
+            values[key] = str(self.counts[key])
+        return LoopStatus(level, message, values)
+
+    # ----------------------------------------------------------------- planner status
+
+    def mode(self, now_s):
+        """
+        Return the finger's mode at ``now_s``: one of ``control.trajectory.MODES``.
+
+        ``estop``, then ``stale`` (no sample within the stale timeout), ``fault`` (a
+        non-finite measurement or controller output in the last :data:`RECENT_S`),
+        ``disabled``, ``idle`` (no target: 0 V**2), ``settled``, else ``tracking``.
+        """
+        now = float(now_s)
+
+        def recent(t):
+            return t is not None and now - t <= RECENT_S
+
+        if self.estopped:
+            return ESTOP
+        if self.stale:
+            return STALE
+        if recent(self._last_bad_measure_s) or recent(self._last_bad_output_s):
+            return FAULT
+        if not self.enabled:
+            return DISABLED
+        if self.setpoint_n is None:
+            return IDLE
+        return SETTLED if self.settle.settled else TRACKING
+
+    def planner_status(self, now_s):
+        """
+        Return the ``<ns>/force_status`` content of this finger as a :class:`LoopStatus`.
+
+        ``message`` is the mode; ``level`` OK (idle, tracking, settled), WARN (disabled,
+        estop) or ERROR (stale, fault). The keys are documented in doc/planner_interface.md.
+        """
+        mode = self.mode(now_s)
+        level = {ESTOP: WARN, DISABLED: WARN, STALE: ERROR, FAULT: ERROR}.get(mode, OK)
+        target = self.setpoint_n
+        measured = self.last_measured_n
+        settled = mode == SETTLED
+
+        def num(value, digits=6):
+            return 'none' if value is None else f'{value:.{digits}f}'
+
+        final = None
+        if self.track is not None:
+            final = self.track.values_n[-1]
+        elif target is not None:
+            final = target
+        values = {
+            'mode': mode,
+            'target_n': num(target),
+            'final_target_n': num(final),
+            'force_n': num(measured),
+            'error_n': num(None if target is None or measured is None else target - measured),
+            'settled': str(settled).lower(),
+            'settled_for_s': f'{self.settle.settled_for_s if settled else 0.0:.3f}',
+            'source': self.target_source if target is not None or self.track else 'none',
+            'target_stamp': num(self.target_stamp_s, 9),
+            'trajectory_end': num(None if self.track is None else self.track.end_s, 9),
+            'max_force_n': f'{self.config.max_force_n:.6f}',
+            'stamp': num(self.last_stamp_s, 9),
+        }
+        return LoopStatus(level, mode, values)
+
+    def status_due(self, now_s, sample_s=None):
+        """
+        Say whether ``<ns>/force_status`` is due now, and if so count it as published.
+
+        Due when the mode, the target command or the settled flag changed since the last one,
+        or ``status_period_s`` of sample time has passed (every sample when it is 0).
+
+        :param now_s: the current time, s (for the mode).
+        :param sample_s: the stamp of the sample just handled, s; None for a change between
+            samples (a command, the watchdog).
+        """
+        key = (self.mode(now_s), self.counts['targets'], self.settle.settled)
+        period = self.config.values['status_period_s']
+        due = key != self._status_key
+        if not due and sample_s is not None:
+            due = self._status_s is None or sample_s - self._status_s >= period - 1e-6
+        if due:
+            self._status_key = key
+            if sample_s is not None or self._status_s is None:
+                self._status_s = sample_s if sample_s is not None else self.last_stamp_s
+        return due

@@ -1,0 +1,463 @@
+"""
+Constrained model-predictive force control with an offset-free disturbance observer.
+
+At each sample the controller solves, over the finger's discrete model (any order; Table 2
+by default), the finite-horizon problem
+
+    minimise   sum_{k=1..N_p} (y_k - r)**2 + w (C B)**2 sum_j (u_j - u_{j-1})**2
+    subject to 0 <= u_j <= V_max**2   (and |u_j - u_{j-1}| <= delta T, optional)
+
+with the setpoint r held over the horizon, the input moved ``control_moves`` times (the
+last move held to the end of the horizon: move blocking) and ``u_{-1}`` the last command.
+Only the first move is applied (receding horizon).
+
+**Solver.** The problem is a box-constrained QP in the ``N_c = control_moves`` block values,
+``min 1/2 U'HU - f'U``, ``lo <= U <= hi``, whose Hessian is fixed and whose linear term and
+bounds are affine in the state estimate, the setpoint and the last command. Every one of the
+``3**N_c`` active sets (each block free, at its lower or at its upper bound) has a solution
+affine in ``(f, lo, hi)``; these maps are precomputed, so a step evaluates all candidates
+with two matrix products and keeps the one that satisfies the KKT conditions (the least
+violation, zero up to rounding): the exact QP optimum, in a fixed number of operations and
+vectorised over Monte-Carlo rows. The optional V**2 rate limit is exact for the applied
+move; for the predicted moves it enters as the box ``|u_j - u_{-1}| <= delta T (j + 1)``
+(implied by the per-sample limit), which keeps the problem a box QP.
+
+**Observer.** A steady-state Kalman filter on the model augmented with an input disturbance
+``d`` (V**2, a random walk): ``x+ = A x + B (u + d)``, ``d+ = d``, ``y = C x``. Its noise
+covariances come from the parameters: the measurement noise (std, N), the white force
+disturbance entering through the input path as in :mod:`tcp_muscle_control.control.model`
+(std, N) and the drift of the slow disturbance (std per sample, N). The disturbance state
+gives offset-free tracking: a constant force disturbance (the paper's mean of -25 mN) or a
+gain error is estimated as ``d`` and the input compensates it, so the steady-state error is
+zero.
+
+**Reset and switching.** After :meth:`MpcController.reset` the first sample initialises
+the estimate at rest at the measured force with ``d = 0``. :meth:`bumpless_transfer` sets
+the estimate at rest at the measured force, takes the given command as the last one and
+chooses ``d`` so that the next output for these inputs equals that command.
+"""
+
+from dataclasses import dataclass
+import itertools
+import math
+from typing import Optional
+
+import numpy as np
+
+from tcp_muscle_control.control.laws import ForceController, scalar_or_array
+from tcp_muscle_control.control.model import MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N
+
+MAX_CONTROL_MOVES = 6
+MAX_MODEL_ORDER = 5
+# The gain estimate 1 + g is kept in this range.
+GAIN_RANGE = (0.25, 4.0)
+
+
+@dataclass(frozen=True)
+class MpcParams:
+    """
+    Settings of one MPC controller (the ``mpc.*`` parameters).
+
+    :param v_max_v: voltage ceiling V_max, V (u <= V_max**2).
+    :param horizon: prediction horizon N_p, samples.
+    :param control_moves: free moves N_c; the last one is held to the end of the horizon.
+    :param move_weight: weight w of a V**2 move, relative to the squared force it makes in
+        one sample (``(C B du)**2``); 0 for none.
+    :param rate_limit_v2_per_s: largest change of V**2 per second, V**2/s; 0 for no limit.
+    :param measurement_noise_n: standard deviation of the measurement noise, N.
+    :param process_noise_n: standard deviation of the white force disturbance, N.
+    :param disturbance_drift_n: standard deviation of the per-sample change of the slow
+        disturbance, N (> 0; larger is a faster but noisier disturbance estimate).
+    :param gain_uncertainty: prior standard deviation of the relative gain error g at the
+        start (after a reset), dimensionless; 0 trusts the model's gain.
+    :param gain_drift: standard deviation of the per-sample change of g; 0 for a constant.
+    """
+
+    v_max_v: float = 5.5
+    horizon: int = 20
+    control_moves: int = 3
+    move_weight: float = 0.0
+    rate_limit_v2_per_s: float = 0.0
+    measurement_noise_n: float = PAPER_NOISE_N / math.sqrt(12.0)
+    process_noise_n: float = PAPER_DISTURBANCE_N / math.sqrt(12.0)
+    disturbance_drift_n: float = 0.0003
+    gain_uncertainty: float = 0.15
+    gain_drift: float = 0.03
+
+    def __post_init__(self):
+        if not (math.isfinite(self.v_max_v) and self.v_max_v > 0.0):
+            raise ValueError(f'v_max_v must be finite and > 0, got {self.v_max_v!r}')
+        if not 1 <= self.control_moves <= MAX_CONTROL_MOVES:
+            raise ValueError(f'control_moves must be in [1, {MAX_CONTROL_MOVES}], '
+                             f'got {self.control_moves!r}')
+        if not self.horizon >= self.control_moves:
+            raise ValueError(f'horizon ({self.horizon!r}) must be >= control_moves '
+                             f'({self.control_moves!r})')
+        for name in ('move_weight', 'rate_limit_v2_per_s', 'process_noise_n',
+                     'gain_uncertainty', 'gain_drift'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name} must be finite and >= 0, got {value!r}')
+        for name in ('measurement_noise_n', 'disturbance_drift_n'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name} must be finite and > 0, got {value!r}')
+
+
+def resample(model, period_s):
+    """
+    Return ``model`` sampled at ``period_s`` (through its continuous equivalent if needed).
+
+    :raises ValueError: when the model has no continuous equivalent to resample.
+    """
+    if math.isclose(model.period_s, period_s, rel_tol=1e-9):
+        return model
+    a_c, b_c = model.continuous()
+    return MuscleModel.from_continuous(a_c, b_c, model.c, model.d, period_s)
+
+
+def prediction_matrices(model, horizon, control_moves):
+    """
+    Return ``(psi_x, psi_d, g)``: ``Y = psi_x x + psi_d d + g U`` over the horizon.
+
+    ``Y`` holds ``y_1 .. y_{N_p}``; ``U`` the ``N_c`` block values (the last held).
+    """
+    a, b, c = model.a, model.b[:, 0], model.c[0]
+    n_p, n_c = int(horizon), int(control_moves)
+    psi_x = np.empty((n_p, model.order))
+    markov = np.empty(n_p)            # C A^k B, k = 0 .. N_p - 1
+    power = np.eye(model.order)
+    for k in range(n_p):
+        markov[k] = c @ power @ b
+        power = a @ power
+        psi_x[k] = c @ power
+    gamma = np.zeros((n_p, n_p))
+    for k in range(n_p):
+        gamma[k, :k + 1] = markov[k::-1]
+    blocks = np.zeros((n_p, n_c))
+    for j in range(n_p):
+        blocks[j, min(j, n_c - 1)] = 1.0
+    return psi_x, gamma.sum(axis=1), gamma @ blocks
+
+
+def active_set_maps(h):
+    """
+    Precompute the affine solution of every active set of ``min 1/2 U'HU - f'U``, box.
+
+    :return: ``(sol, grad, lower, upper)``: ``sol`` and ``grad`` of shape
+        ``(K * N_c, 3 N_c)`` map ``theta = [f, lo, hi]`` to the stacked candidate solutions
+        and their gradients ``H U - f``; ``lower``, ``upper`` (K, N_c) mark the blocks held
+        at their lower or upper bound in each of the ``K = 3**N_c`` sets.
+    """
+    n = h.shape[0]
+    sets = list(itertools.product((0, 1, 2), repeat=n))
+    sol = np.zeros((len(sets), n, 3 * n))
+    for s, pattern in enumerate(sets):
+        pattern = np.array(pattern)
+        free = np.nonzero(pattern == 0)[0]
+        for i in np.nonzero(pattern == 1)[0]:
+            sol[s, i, n + i] = 1.0
+        for i in np.nonzero(pattern == 2)[0]:
+            sol[s, i, 2 * n + i] = 1.0
+        if free.size:
+            inv = np.linalg.inv(h[np.ix_(free, free)])
+            bound = np.nonzero(pattern != 0)[0]
+            # U_F = H_FF^-1 (f_F - H_FB U_B), U_B from the bounds.
+            rhs = np.zeros((free.size, 3 * n))
+            rhs[np.arange(free.size), free] = 1.0
+            rhs -= h[np.ix_(free, bound)] @ sol[s, bound, :]
+            sol[s, free, :] = inv @ rhs
+    select_f = np.zeros((n, 3 * n))
+    select_f[:, :n] = np.eye(n)
+    grad = np.einsum('ij,sjk->sik', h, sol) - select_f[None]
+    patterns = np.array(sets)
+    return (sol.reshape(-1, 3 * n), grad.reshape(-1, 3 * n), patterns == 1,
+            patterns == 2)
+
+
+def violation_map(sol, grad, lower, upper):
+    """
+    Return the map from ``theta = [f, lo, hi]`` to every KKT violation of every active set.
+
+    For each set: ``lo - U`` and ``U - hi`` of its free blocks (primal feasibility),
+    ``-g`` of the blocks at their lower and ``g`` of those at their upper bound (the sign
+    of the multipliers). All are linear in theta; positive parts summed per set give zero
+    exactly for the optimal set. Shape ``(3 N_c, K * 4 N_c)``, set-major.
+    """
+    k, n_c = lower.shape
+    sol = sol.reshape(k, n_c, 3 * n_c)
+    grad = grad.reshape(k, n_c, 3 * n_c)
+    free = ~(lower | upper)
+    pick_lo = np.zeros((n_c, 3 * n_c))
+    pick_lo[:, n_c:2 * n_c] = np.eye(n_c)
+    pick_hi = np.zeros((n_c, 3 * n_c))
+    pick_hi[:, 2 * n_c:] = np.eye(n_c)
+    parts = ((pick_lo[None] - sol) * free[:, :, None], (sol - pick_hi[None]) * free[:, :, None],
+             -grad * lower[:, :, None], grad * upper[:, :, None])
+    return np.ascontiguousarray(np.concatenate(parts, axis=1).reshape(-1, 3 * n_c).T)
+
+
+class MpcController(ForceController):
+    """
+    Constrained MPC over a muscle model with an augmented-state Kalman filter.
+
+    :param params: :class:`MpcParams`.
+    :param model: the muscle model it predicts with (any order, D = 0); Table 2 if None.
+        Resampled to ``period_s`` when its own period differs.
+    :param period_s: sample period T, s.
+    """
+
+    kind = 'mpc'
+    integrates = True
+
+    def __init__(self, params, model: Optional[MuscleModel] = None, period_s=0.2):
+        super().__init__(period_s, params.v_max_v)
+        self.params = params
+        model = resample(MuscleModel.table2(period_s) if model is None else model, period_s)
+        if abs(float(model.d[0, 0])) > 0.0:
+            raise ValueError('the MPC model must have D = 0 (one sample of delay)')
+        if model.order > MAX_MODEL_ORDER:
+            raise ValueError(f'model order must be <= {MAX_MODEL_ORDER}, got {model.order}')
+        cb = float(model.c[0] @ model.b[:, 0])
+        gain = model.dc_gain
+        if not (math.isfinite(gain) and gain > 0.0 and cb > 0.0):
+            raise ValueError('the MPC model needs a positive DC gain and C B > 0, got '
+                             f'{gain!r} and {cb!r}')
+        if np.max(np.abs(model.poles)) >= 1.0:
+            raise ValueError('the MPC model must be stable')
+        self.model = model
+        self.dc_gain = gain
+        n_c = params.control_moves
+        psi_x, psi_d, g = prediction_matrices(model, params.horizon, n_c)
+        scale = cb * cb
+        diff = np.eye(n_c) - np.eye(n_c, k=-1)
+        h = g.T @ g / scale + params.move_weight * diff.T @ diff
+        self._f_r = g.sum(axis=0) / scale
+        self._f_x = -(g.T @ psi_x).T / scale          # (n, N_c)
+        self._f_d = -(g.T @ psi_d) / scale
+        self._f_u = np.zeros(n_c)
+        self._f_u[0] = params.move_weight
+        sol, grad, lower, upper = active_set_maps(h)
+        self._n_c = n_c
+        self._k = lower.shape[0]
+        self._sol_t = np.ascontiguousarray(sol.T)
+        self._first_t = np.ascontiguousarray(sol.reshape(self._k, n_c, -1)[:, 0, :].T)
+        self._violation_t = violation_map(sol, grad, lower, upper)
+        self._zeros = np.zeros((1, n_c))
+        self._ones = np.ones(n_c)
+        self._f_map = np.vstack((self._f_r, self._f_x, self._f_d, self._f_u))
+        self._p_violation = self._f_map @ self._violation_t[:n_c]
+        self._hi_violation = self.u_max_v2 * self._violation_t[2 * n_c:].sum(axis=0)
+        self._p_first = self._f_map @ self._first_t[:n_c]
+        self._hi_first = self.u_max_v2 * self._first_t[2 * n_c:].sum(axis=0)
+        self._rate = params.rate_limit_v2_per_s * period_s * np.arange(1, n_c + 1)
+        # Kalman filter on z = [x, g, d], linearised in the gain g (extended).
+        n = model.order
+        self._n = n
+        self._b = model.b[:, 0].copy()
+        self._c = model.c[0].copy()
+        self._a_t = model.a.T.copy()
+        q = np.zeros((n + 2, n + 2))
+        q[:n, :n] = np.outer(self._b, self._b) * (params.process_noise_n / gain) ** 2
+        q[n, n] = params.gain_drift ** 2
+        q[n + 1, n + 1] = (params.disturbance_drift_n / gain) ** 2
+        self._q = q
+        self._r = params.measurement_noise_n ** 2
+        # Start from the filter's steady state at rest without the gain state.
+        aa = np.zeros((n + 1, n + 1))
+        aa[:n, :n] = model.a
+        aa[:n, n] = self._b
+        aa[n, n] = 1.0
+        ca = np.zeros((n + 1, 1))
+        ca[:n, 0] = self._c
+        qa = q[np.ix_([*range(n), n + 1], [*range(n), n + 1])]
+        from scipy.linalg import solve_discrete_are  # only where an MPC is built
+        steady = solve_discrete_are(aa.T, ca, qa + 1e-18 * np.eye(n + 1),
+                                    np.array([[self._r]]))
+        p0 = np.zeros((n + 2, n + 2))
+        idx = [*range(n), n + 1]
+        p0[np.ix_(idx, idx)] = steady
+        p0[n, n] = params.gain_uncertainty ** 2
+        self._p0 = p0
+        self._rest = np.linalg.solve(np.eye(n) - model.a, self._b) / gain
+        f0 = np.eye(n + 2)
+        f0[:n, :n] = model.a
+        f0[:n, n + 1] = self._b
+        self._f0 = f0
+        # x+ = A x + B ((1 + g) u + d): f0 carries A x + B d; the Jacobian adds B u to g.
+        self._f0_t = f0.T.copy()
+        self._jac_u = np.zeros_like(f0)
+        self._jac_u[:n, n] = self._b
+        self._ca = np.append(self._c, [0.0, 0.0])
+        self.reset()
+
+    # ----------------------------------------------------------------- state
+
+    def reset(self):
+        """Forget the estimate; the next sample starts it at rest at the measured force."""
+        self.z = None
+        self.cov = None
+        self.u_prev = None
+        self._hold = False
+
+    @property
+    def disturbance_n(self):
+        """Estimated additive disturbance as a force, N (0 before the first sample)."""
+        if self.z is None:
+            return 0.0
+        return scalar_or_array(np.squeeze(self.z[:, -1] * self.dc_gain))
+
+    @property
+    def gain_factor(self):
+        """Estimated gain of the muscle relative to the model, 1 + g (1 before a sample)."""
+        if self.z is None:
+            return 1.0
+        return scalar_or_array(np.squeeze(1.0 + self.z[:, self._n]))
+
+    @property
+    def offset_n(self):
+        """
+        The whole estimated force error of the model at the last command, N.
+
+        ``K (g u + d)``: what the gain error and the additive disturbance together take
+        from (or add to) the force the model predicts; at a constant command only this sum
+        is observable.
+        """
+        if self.z is None:
+            return 0.0
+        total = self.z[:, self._n] * self.u_prev + self.z[:, -1]
+        return scalar_or_array(np.squeeze(total * self.dc_gain))
+
+    @property
+    def integral_n_s(self):
+        """The offset estimate in the integral's place, for diagnostics (N)."""
+        return self.offset_n
+
+    def _at_rest(self, force, disturbance_v2):
+        z = np.zeros((force.size, self._n + 2))
+        z[:, :self._n] = force[:, None] * self._rest[None, :]
+        z[:, -1] = disturbance_v2
+        return z
+
+    # ----------------------------------------------------------------- the step
+
+    def solve(self, setpoint_n, z, u_prev, full=False):
+        """
+        Return the first optimal move for rows of estimates ``z`` (R, n+2), V**2, shape (R,).
+
+        The problem is solved in effective-input units ``v = (1 + g) u``, in which the model
+        is the nominal one, so the precomputed maps hold for any gain estimate.
+
+        :param setpoint_n: r, shape (R,).
+        :param u_prev: last commands, shape (R,).
+        :param full: return the whole optimal block sequence in effective-input units
+            ``(1 + g) u``, shape (R, N_c), instead.
+        """
+        scale = 1.0 + z[:, self._n]
+        v_prev = u_prev * scale
+        rows = scale.shape[0]
+        # f, the QP's linear term, is linear in p = [r, x, d, v_prev].
+        p = np.concatenate((setpoint_n[:, None], z[:, :self._n], z[:, -1:], v_prev[:, None]),
+                           axis=1)
+        if self._rate[0] == 0.0 and not full:
+            # Bounds [0, (1 + g) V_max**2]: their part of every map folds into one vector.
+            bad = np.maximum(p @ self._p_violation + scale[:, None] * self._hi_violation, 0.0)
+            best = np.argmin(bad.reshape(rows, self._k, -1).sum(axis=2), axis=1)
+            index = np.arange(rows)
+            v = (p @ self._p_first)[index, best] + scale * self._hi_first[best]
+            v = np.minimum(np.maximum(v, 0.0), self.u_max_v2 * scale)
+            return np.minimum(np.maximum(v / scale, 0.0), self.u_max_v2)
+        f = p @ self._f_map
+        if self._rate[0] > 0.0:
+            lo = np.maximum(u_prev[:, None] - self._rate, 0.0) * scale[:, None]
+            hi = np.minimum(u_prev[:, None] + self._rate, self.u_max_v2) * scale[:, None]
+        else:
+            lo = self._zeros if rows == 1 else np.zeros((rows, self._n_c))
+            hi = (self.u_max_v2 * scale)[:, None] * self._ones
+        theta = np.concatenate((f, lo, hi), axis=1)
+        bad = np.maximum(theta @ self._violation_t, 0.0).reshape(rows, self._k, -1)
+        best = np.argmin(bad.sum(axis=2), axis=1)
+        if full:
+            cand = (theta @ self._sol_t).reshape(rows, self._k, self._n_c)
+            return cand[np.arange(rows), best, :]
+        v = np.minimum(np.maximum((theta @ self._first_t)[np.arange(rows), best], lo[:, 0]),
+                       hi[:, 0])
+        return np.minimum(np.maximum(v / scale, 0.0), self.u_max_v2)
+
+    def _update(self, y):
+        """Advance the extended Kalman filter: predict with the last command, correct with y."""
+        n, z, u = self._n, self.z, self.u_prev
+        prior = z @ self._f0_t
+        prior[:, :n] += ((1.0 + z[:, n]) * u)[:, None] * self._b
+        jac = self._f0 + u[:, None, None] * self._jac_u
+        cov = jac @ self.cov @ jac.transpose(0, 2, 1) + self._q
+        pc = cov @ self._ca
+        s = pc @ self._ca + self._r
+        self.z = prior + ((y - prior @ self._ca) / s)[:, None] * pc
+        self.z[:, n] = np.minimum(np.maximum(self.z[:, n], GAIN_RANGE[0] - 1.0),
+                                  GAIN_RANGE[1] - 1.0)
+        self.cov = cov - pc[:, :, None] * pc[:, None, :] / s[:, None, None]
+
+    def step(self, setpoint_n, measured_n):
+        """
+        Take one control step: update the estimate with y[n], solve, apply the first move.
+
+        :return: u[n] in V**2, in ``[0, V_max**2]`` (a float for scalar inputs).
+        """
+        if isinstance(setpoint_n, float) and isinstance(measured_n, float):
+            shape = ()
+            r = np.array([setpoint_n])
+            y = np.array([measured_n])
+        else:
+            r = np.asarray(setpoint_n, dtype=float)
+            y = np.asarray(measured_n, dtype=float)
+            shape = np.broadcast(r, y).shape
+            r = np.broadcast_to(r, shape).reshape(-1)
+            y = np.broadcast_to(y, shape).reshape(-1)
+        if self.z is None or self.z.shape[0] != y.size:
+            self._start(y, 0.0, np.zeros(y.size))
+        elif self._hold:
+            self._hold = False
+        else:
+            self._update(y)
+        u = self.solve(r, self.z, self.u_prev)
+        self.u_prev = u
+        if not shape:
+            return float(u[0])
+        return u.reshape(shape)
+
+    def _start(self, y, disturbance_v2, u_prev):
+        self.z = self._at_rest(y, disturbance_v2)
+        self.cov = np.repeat(self._p0[None], y.size, axis=0)
+        self.u_prev = u_prev
+
+    def bumpless_transfer(self, u_v2, setpoint_n, measured_n):
+        """
+        Preset the estimate so that the next output with these inputs equals ``u_v2``.
+
+        The state is put at rest at the measured force with the model's gain, ``u_v2``
+        becomes the last command, and the disturbance is found by bisection (the first move
+        falls as it grows).
+        """
+        u_v2 = min(max(float(u_v2), 0.0), self.u_max_v2)
+        y = np.array([float(measured_n)])
+        r = np.array([float(setpoint_n)])
+        u_prev = np.array([u_v2])
+
+        def first_move(d):
+            return float(self.solve(r, self._at_rest(y, d), u_prev)[0])
+
+        d_best = float(y[0]) / self.dc_gain - u_v2
+        if 0.0 < u_v2 < self.u_max_v2:
+            span = 2.0 * self.u_max_v2 + abs(d_best)
+            lo, hi = d_best - span, d_best + span
+            if first_move(lo) >= u_v2 >= first_move(hi):
+                for _ in range(100):
+                    mid = 0.5 * (lo + hi)
+                    if first_move(mid) > u_v2:
+                        lo = mid
+                    else:
+                        hi = mid
+                d_best = 0.5 * (lo + hi)
+        self._start(y, d_best, u_prev)
+        self._hold = True

@@ -1,0 +1,147 @@
+"""
+Parameters of the muscle simulator (``/hand/muscle_sim``).
+
+The model parameters are :data:`MODEL_PARAMS` (Table 2), shared by all fingers, and
+``<finger>.model.a_c`` / ``<finger>.model.b_c`` overriding them per finger (their defaults are
+the shared values). The amplifier and channel map describe the *physical* hardware the
+simulator stands for; their defaults are those of the DAC driver's calibration
+(:data:`~tcp_muscle_control.params.dac.FINGER_DAC_PARAMS`: finger i on channel i, gain 4.0
+muscle V per DAC V, offset 0 V), so driver and simulator agree unless a test makes them differ
+on purpose.
+"""
+
+import dataclasses
+
+from tcp_muscle_control.control.model import MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.params.dac import FINGER_DAC_PARAMS
+from tcp_muscle_control.params.files import ConfigError, ParamFile
+from tcp_muscle_control.params.spec import (check_own_per_finger, float_param as _f,
+                                            ParameterError, ParamSpec, SIM_BUS_PARAM, spec_table)
+
+NODE_NAME = '/hand/muscle_sim'
+
+#: The first-order muscle model of Table 2, shared by every finger unless overridden.
+MODEL_PARAMS = (
+    _f('model.a_c', -0.1837, 'Continuous pole A_C of the first-order muscle model, 1/s '
+       '(Table 2).', -100.0, 0.0),
+    _f('model.b_c', 0.004313, 'Continuous input gain B_C, N/(V**2 s) (Table 2).', 0.0, 10.0,
+       positive=True),
+)
+_DAC = spec_table(FINGER_DAC_PARAMS)
+
+
+MUSCLE_SIM_PARAMS = (
+    SIM_BUS_PARAM,
+    ParamSpec('muscle_driver', 'dac', 'Which emulated driver the muscles are wired to: dac '
+              '(TLV5628 voltages through the amplifiers) or pwm (PCA9685 duties: the muscle '
+              'sees duty * supply_v**2).', choices=('dac', 'pwm'), read_only=True),
+    _f('step_period_s', 0.01, 'Simulator step, s: the models are discretised exactly (ZOH) '
+       'at it; the simulator catches up with wall time when a step is late.', 0.0005, 1.0,
+       read_only=True),
+    _f('sample_period_s', 0.2, 'Control period T, s: one disturbance draw is held this '
+       'long (the paper draws one per sample).', 0.001, 10.0, positive=True),
+    ParamSpec('noise_enabled', False, "Add the paper's uniform measurement noise to the "
+              'force the load cells see.'),
+    _f('noise_n', PAPER_NOISE_N, 'Peak-to-peak width of the uniform measurement noise, N '
+       '(paper: 4 mN).', 0.0, 1.0),
+    ParamSpec('disturbance_enabled', False, "Apply the paper's uniform force disturbance "
+              'on [-disturbance_n, 0].'),
+    _f('disturbance_n', PAPER_DISTURBANCE_N, 'Magnitude of the uniform force disturbance, N '
+       '(paper: 50 mN).', 0.0, 10.0),
+    ParamSpec('seed', 0, 'Seed of the noise and disturbance draws.', 0, 2 ** 31 - 1,
+              read_only=True),
+    _f('supply_v', 12.0, 'Power supply rail of the muscle drivers, V: no muscle sees more.',
+       0.0, 30.0, positive=True),
+    ParamSpec('publish_true_force', True, 'Publish /hand/<finger>/true_force (std_msgs/'
+              'Float64, N, noise-free) for tests and plots.', read_only=True),
+    _f('true_force_period_s', 0.05, 'Period of /hand/<finger>/true_force, s.', 0.001, 10.0,
+       read_only=True),
+) + tuple(dataclasses.replace(spec, read_only=True, description=(
+    f'{spec.description} Shared by all fingers; the start-up default of each '
+    f'<finger>.{spec.name}, which is what changes at run time.')) for spec in MODEL_PARAMS)
+
+
+def finger_specs(finger, model_defaults):
+    """
+    Return ``<finger>.*``: model overrides (defaulting to ``model_defaults``) and hardware.
+
+    :param model_defaults: ``{'model.a_c': ..., 'model.b_c': ...}``, the shared values.
+    """
+    index = FINGERS.index(finger)
+    out = [dataclasses.replace(spec, name=f'{finger}.{spec.name}',
+                               default=model_defaults[spec.name],
+                               description=f'{spec.description} Overrides {spec.name} for '
+                               f'the {finger}.')
+           for spec in MODEL_PARAMS]
+    out.append(_f(f'{finger}.dc_gain_factor', 1.0, 'Delta on the DC gain of this muscle '
+                  '(MuscleModel.perturbed): B scaled by it, pole kept. A perturbed muscle for '
+                  'robustness and live-tuning tests.', 0.0, 10.0, positive=True))
+    out.append(_f(f'{finger}.pole_factor', 1.0, 'Delta on the time constant of this muscle '
+                  '(MuscleModel.perturbed): A_C -> A_C / Delta with B_C kept, so Delta > 1 is '
+                  'slower and has a larger DC gain.', 0.0, 10.0, positive=True))
+    out.append(ParamSpec(f'{finger}.channel', index, 'DAC channel 0..7 whose voltage drives '
+                         'this muscle (the physical wiring).', 0, 7, read_only=True))
+    gain, offset = _DAC['amplifier_gain'], _DAC['amplifier_offset_v']
+    out.append(dataclasses.replace(gain, name=f'{finger}.amplifier_gain', description=(
+        'Physical amplifier gain, muscle volts per DAC volt (muscle V = min(supply_v, '
+        'max(0, gain * DAC V + offset)).')))
+    out.append(dataclasses.replace(offset, name=f'{finger}.amplifier_offset_v', description=(
+        'Physical amplifier offset: muscle voltage at 0 V from the DAC, V.')))
+    out.append(ParamSpec(f'{finger}.pwm_channel', index, 'PCA9685 output 0..15 whose duty '
+                         'drives this muscle (muscle_driver pwm; the physical wiring).', 0, 15,
+                         read_only=True))
+    out.append(_f(f'{finger}.external_force_n', 0.0, "External force on this finger's load "
+                  "cell, N, added to the muscle's (a known weight, for calibration tests).",
+                  -1000.0, 1000.0))
+    return tuple(out)
+
+
+def simulated_continuous(values, finger):
+    """
+    Return the ``(A_C, B_C)`` the simulator runs for ``finger``: its model with its Deltas.
+
+    The same perturbation as :meth:`~tcp_muscle_control.control.model.MuscleModel.perturbed`
+    for a first-order model: ``A_C / pole_factor`` and ``B_C * dc_gain_factor``.
+    """
+    return (values[f'{finger}.model.a_c'] / values[f'{finger}.pole_factor'],
+            values[f'{finger}.model.b_c'] * values[f'{finger}.dc_gain_factor'])
+
+
+def check_muscle_sim_values(values, context=''):
+    """
+    Cross-field rules: each finger on its own channel, and stable models.
+
+    :raises ParameterError: naming the parameters involved.
+    """
+    prefix = f'{context}: ' if context else ''
+    check_own_per_finger(values, 'channel', context)
+    check_own_per_finger(values, 'pwm_channel', context, 'PWM output')
+    for finger in FINGERS:
+        if not values[f'{finger}.model.a_c'] < 0.0:
+            raise ParameterError(f"{prefix}parameter '{finger}.model.a_c': got "
+                                 f'{values[f"{finger}.model.a_c"]!r}, expected < 0 (a stable '
+                                 'muscle)')
+
+
+def load_model(path, node_name='/hand/muscle_sim', finger=None):
+    """
+    Read the muscle model from a params file.
+
+    ``model.a_c``/``model.b_c`` apply to every finger; ``<finger>.model.a_c`` overrides them
+    for one finger.
+
+    :raises ConfigError: naming the offending parameter.
+    """
+    pfile = path if isinstance(path, ParamFile) else ParamFile(path)
+    raw = pfile.node_params(node_name)
+    values = {}
+    for spec in MODEL_PARAMS:
+        key = f'{finger}.{spec.name}' if finger and f'{finger}.{spec.name}' in raw else spec.name
+        try:
+            values[spec.name] = spec.check(raw[key]) if key in raw else spec.default
+        except ParameterError as exc:
+            raise ConfigError(f'{pfile.path}: {node_name}: {exc}') from None
+    period = raw.get('sample_period_s', 0.2)
+    return MuscleModel.from_continuous(values['model.a_c'], values['model.b_c'], 1.0, 0.0,
+                                       float(period))

@@ -1,0 +1,125 @@
+"""
+The simulated hand the emulated chips are wired to: DAC volts -> amplifier -> muscle -> force.
+
+Per finger: the DAC channel's output voltage (from the sim bus) goes through the physical
+amplifier, ``muscle V = min(supply_v, max(0, gain * dac V + offset_v))``, the muscle sees
+``u = v**2``; or, with ``drive = 'pwm'`` (the PCA9685 and a low-side MOSFET), the muscle sees
+the mean power of its PWM output, ``u = duty * supply_v**2``. In both cases its force
+follows the core model (:mod:`tcp_muscle_control.control.model`) discretised exactly (ZOH) at
+the simulator's own step, independent of the drivers' rates.
+
+Noise and disturbance are the paper's, as :mod:`tcp_muscle_control.control.model` defines them:
+
+* measurement noise, uniform on ``[-noise_n / 2, +noise_n / 2]``, drawn afresh every step
+  and added to the force the load cell sees (never to the state), so a sample taken at any
+  moment carries one draw of it;
+* the force disturbance ``d``, uniform on ``[-disturbance_n, 0]``, entering through the input
+  path scaled to force (``u + d / K_DC``); it is drawn once per ``disturbance_hold_s`` (the
+  control period T by default, as the paper draws one per sample) and held in between, so
+  refining the simulator's step does not average it away.
+
+This module never imports rclpy.
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from tcp_muscle_control.control.model import MuscleModel
+from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
+
+
+@dataclass(frozen=True)
+class FingerPlant:
+    """One finger's simulated hardware: DAC channel, amplifier, PWM output, muscle model."""
+
+    channel: int
+    amplifier: AmplifierCalibration
+    a_c: float
+    b_c: float
+    pwm_channel: int = 0
+
+
+class HandPlant:
+    """
+    Five (or any number of) simulated muscles stepped together.
+
+    :param fingers: ``{finger: FingerPlant}``.
+    :param step_s: simulator step, s; each model is discretised at it.
+    :param supply_v: the power supply rail, V: the muscle never sees more.
+    :param noise_n: peak-to-peak uniform measurement noise, N (0: off).
+    :param disturbance_n: magnitude of the uniform force disturbance on ``[-d, 0]``, N.
+    :param disturbance_hold_s: how long one disturbance draw is held, s.
+    :param rng: ``numpy.random.Generator`` (seeded by the caller for repeatable runs).
+    :param drive: ``dac`` (the muscles see the DAC channels through the amplifiers) or
+        ``pwm`` (the muscles see the mean power of their PCA9685 outputs).
+    """
+
+    def __init__(self, fingers, step_s, supply_v=12.0, noise_n=0.0, disturbance_n=0.0,
+                 disturbance_hold_s=0.2, rng=None, drive='dac'):
+        if drive not in ('dac', 'pwm'):
+            raise ValueError(f'drive must be dac or pwm, got {drive!r}')
+        self.drive = drive
+        self.external_force_n = {f: 0.0 for f in fingers}
+        if not step_s > 0.0:
+            raise ValueError(f'step_s must be > 0, got {step_s!r}')
+        self.fingers = dict(fingers)
+        self.step_s = float(step_s)
+        self.supply_v = float(supply_v)
+        self.noise_n = float(noise_n)
+        self.disturbance_n = float(disturbance_n)
+        self.hold_steps = max(1, int(round(disturbance_hold_s / step_s)))
+        self.rng = rng if rng is not None else np.random.default_rng()
+        self.models = {f: MuscleModel.from_continuous(p.a_c, p.b_c, 1.0, 0.0, self.step_s)
+                       for f, p in self.fingers.items()}
+        self.steps = 0
+        self.x = {f: np.zeros(m.order) for f, m in self.models.items()}
+        self.disturbance = {f: 0.0 for f in self.fingers}
+        self.muscle_v = {f: 0.0 for f in self.fingers}
+
+    def reset(self):
+        """Put every muscle at rest at zero force."""
+        for finger, model in self.models.items():
+            self.x[finger] = np.zeros(model.order)
+            self.muscle_v[finger] = 0.0
+        self.steps = 0
+
+    def muscle_volts(self, finger, dac_v):
+        """Return the voltage across ``finger``'s muscle for a DAC output voltage, V."""
+        v = self.fingers[finger].amplifier.muscle_volts(dac_v)
+        return min(v, self.supply_v) if math.isfinite(v) else 0.0
+
+    def step(self, dac_volts, pwm_duties=None):
+        """
+        Hold the DAC voltages (or PWM duties) for one step and advance every muscle.
+
+        :param dac_volts: sequence of the eight DAC channel voltages, V (drive ``dac``).
+        :param pwm_duties: sequence of the sixteen PWM duties, 0..1 (drive ``pwm``).
+        """
+        if self.disturbance_n > 0.0 and self.steps % self.hold_steps == 0:
+            for finger in self.fingers:
+                self.disturbance[finger] = self.rng.uniform(-self.disturbance_n, 0.0)
+        for finger, plant in self.fingers.items():
+            if self.drive == 'pwm':
+                duty = min(max(float(pwm_duties[plant.pwm_channel]), 0.0), 1.0)
+                v = self.supply_v * math.sqrt(duty)
+            else:
+                v = self.muscle_volts(finger, dac_volts[plant.channel])
+            self.muscle_v[finger] = v
+            model = self.models[finger]
+            u = v * v + self.disturbance[finger] / model.dc_gain
+            self.x[finger] = model.a @ self.x[finger] + model.b[:, 0] * u
+        self.steps += 1
+
+    def true_force(self, finger):
+        """Return the noise-free force of ``finger`` (with its external force), N."""
+        return (float(self.models[finger].c[0] @ self.x[finger])
+                + self.external_force_n.get(finger, 0.0))
+
+    def measured_force(self, finger):
+        """Return the force the load cell sees now: true force plus one noise draw, N."""
+        force = self.true_force(finger)
+        if self.noise_n > 0.0:
+            force += self.rng.uniform(-0.5 * self.noise_n, 0.5 * self.noise_n)
+        return force
