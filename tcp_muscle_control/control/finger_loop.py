@@ -204,8 +204,17 @@ class FingerLoop:
         :return: the new :class:`FingerConfig`.
         :raises ParameterError: naming the parameter and its allowed range; nothing changes.
         """
-        self._pending = self.config.revised(values, self.node_name, self.highest_target_n())
-        return self._pending
+        return self.install(self.config.revised(values, self.node_name,
+                                                self.highest_target_n()))
+
+    def install(self, config):
+        """
+        Take a configuration already validated (``FingerConfig.revised``) at the next sample.
+
+        :return: ``config``.
+        """
+        self._pending = config
+        return config
 
     def _apply_pending(self):
         if self._pending is None:

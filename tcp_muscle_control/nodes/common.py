@@ -1,15 +1,7 @@
 """
-Small helpers shared by the nodes: parameters from ParamSpec tables, run-time checks, main().
+Small helpers shared by the nodes: QoS, quiet QoS events, the sim bus default, main().
 
-* :func:`declare_parameters` declares a table of :class:`~tcp_muscle_control.params.spec.
-  ParamSpec` as ROS parameters, each with a ``ParameterDescriptor`` (description, range,
-  read-only flag). A value given on the command line or in a ``--params-file`` is checked
-  against the spec *before* it is declared, so a bad one raises ``ParameterError`` whose
-  message names the parameter and its allowed range, and an integer given for a float
-  parameter is accepted as the float it means.
-* :class:`ParamGuard` validates run-time changes in ``add_on_set_parameters_callback``: every
-  changed value against its spec, then the node's cross-field rule on the complete candidate
-  configuration; a change is applied entirely or refused entirely.
+* Parameters: :mod:`tcp_muscle_control.nodes.parameters` (one binding for every node).
 * :class:`QuietEvents` makes a node's publishers and subscriptions skip rclpy's default QoS
   event handlers (see there for why).
 * :func:`run` is Jazzy's ``main()`` body, with the signal handling of :class:`StopSignals`:
@@ -27,8 +19,6 @@ import functools
 import signal
 import sys
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -45,74 +35,6 @@ _INT_MAX = 2 ** 63 - 1
 _FLOAT_MAX = sys.float_info.max
 
 
-def _param_type(spec):
-    kind = spec.kind
-    if kind is bool:
-        return ParameterType.PARAMETER_BOOL
-    if kind is int:
-        return ParameterType.PARAMETER_INTEGER
-    if kind is float:
-        return ParameterType.PARAMETER_DOUBLE
-    if kind is str:
-        return ParameterType.PARAMETER_STRING
-    first = spec.default[0] if spec.default else ''
-    if isinstance(first, bool):
-        return ParameterType.PARAMETER_BOOL_ARRAY
-    if isinstance(first, int):
-        return ParameterType.PARAMETER_INTEGER_ARRAY
-    if isinstance(first, float):
-        return ParameterType.PARAMETER_DOUBLE_ARRAY
-    return ParameterType.PARAMETER_STRING_ARRAY
-
-
-def descriptor(spec):
-    """
-    Build the ``ParameterDescriptor`` of one spec.
-
-    The range is inclusive, as ROS ranges are; an exclusive minimum is enforced by
-    :class:`ParamGuard` and stated in the description.
-    """
-    desc = ParameterDescriptor(
-        name=spec.name, type=_param_type(spec), read_only=spec.read_only,
-        description=f'{spec.description} Allowed: {spec.allowed()}.')
-    if spec.choices:
-        desc.additional_constraints = 'one of: ' + ', '.join(spec.choices)
-    if spec.kind is float and (spec.minimum is not None or spec.maximum is not None):
-        desc.floating_point_range = [FloatingPointRange(
-            from_value=-_FLOAT_MAX if spec.minimum is None else float(spec.minimum),
-            to_value=_FLOAT_MAX if spec.maximum is None else float(spec.maximum), step=0.0)]
-    elif spec.kind is int and (spec.minimum is not None or spec.maximum is not None):
-        desc.integer_range = [IntegerRange(
-            from_value=-_INT_MAX if spec.minimum is None else int(spec.minimum),
-            to_value=_INT_MAX if spec.maximum is None else int(spec.maximum), step=1)]
-    return desc
-
-
-def declare_parameters(node, specs, defaults=None):
-    """
-    Declare every spec as a parameter of ``node``; return ``{name: value}``.
-
-    :param node: an ``rclpy.node.Node`` (constructed with its parameter overrides).
-    :param specs: a tuple of ParamSpec (per-finger tables: ``params.spec.per_finger``).
-    :param defaults: optional ``{name: value}`` replacing a spec's default when nothing is
-        given (a default derived at run time, such as the sim bus from the namespace).
-    :raises ParameterError: naming the parameter, the value given and its allowed range.
-    """
-    defaults = defaults or {}
-    # rclpy keeps the overrides from --params-file / -p here; reading them first lets the
-    # spec produce the error message (rclpy's own names neither range nor value).
-    overrides = getattr(node, '_parameter_overrides', {})
-    values = {}
-    for spec in specs:
-        value = defaults.get(spec.name, spec.default)
-        if spec.name in overrides:
-            value = spec.check(overrides[spec.name].value)
-        param = node.declare_parameter(spec.name, value, descriptor(spec),
-                                       ignore_override=True)
-        values[spec.name] = param.value
-    return values
-
-
 def sim_bus_default(node):
     """
     Return ``{'sim_bus': name}``: the sim bus of the hand whose namespace the node is in.
@@ -127,56 +49,6 @@ def resolve_sim_bus(node, values):
     if not values.get('sim_bus'):
         values['sim_bus'] = default_sim_bus(node.get_namespace())
     return values
-
-
-class ParamGuard:
-    """
-    Validate and apply run-time parameter changes all-or-nothing.
-
-    :param node: the node whose parameters are guarded.
-    :param specs: the ParamSpec tables the node declared.
-    :param values: the current ``{name: value}`` (as returned by :func:`declare_parameters`).
-    :param check: optional cross-field rule ``check(candidate_values)`` raising ParameterError.
-    :param on_change: optional ``on_change(changed_names, values)`` called after a change
-        is accepted, to apply it.
-    """
-
-    def __init__(self, node, specs, values, check=None, on_change=None):
-        self.table = {s.name: s for s in specs}
-        self.values = dict(values)
-        self._check = check
-        self._on_change = on_change
-        node.add_on_set_parameters_callback(self._on_set)
-
-    def validate(self, params):
-        """
-        Return the candidate configuration with ``params`` applied, or raise.
-
-        :raises ParameterError: on a read-only, out-of-range or inconsistent value.
-        """
-        candidate = dict(self.values)
-        for param in params:
-            spec = self.table.get(param.name)
-            if spec is None:
-                continue
-            if spec.read_only:
-                raise ParameterError(f'parameter {param.name!r} is read-only (wiring); '
-                                     'restart the node to change it')
-            candidate[param.name] = spec.check(param.value)
-        if self._check is not None:
-            self._check(candidate)
-        return candidate
-
-    def _on_set(self, params):
-        try:
-            candidate = self.validate(params)
-        except ParameterError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        changed = {n for n, v in candidate.items() if self.values.get(n) != v}
-        self.values = candidate
-        if changed and self._on_change is not None:
-            self._on_change(changed, candidate)
-        return SetParametersResult(successful=True)
 
 
 class QuietEvents:

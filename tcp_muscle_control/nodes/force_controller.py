@@ -27,11 +27,9 @@ import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64
@@ -43,11 +41,14 @@ from tcp_muscle_control.control.finger_loop import joint_setpoints_problem, Setp
 from tcp_muscle_control.control.trajectory import (parse_profile, trajectory_content,
                                                    trajectory_start_s, TrajectoryError)
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.nodes.common import (COMMAND_QOS, descriptor, LATCHED_QOS, locked,
+from tcp_muscle_control.nodes.common import (COMMAND_QOS, LATCHED_QOS, locked,
                                              QuietEvents, run, STATUS_QOS, STATUS_SUB_QOS,
                                              TRAJECTORY_SUB_QOS)
-from tcp_muscle_control.params.controller import CONTROLLER_PARAMS, make_finger_loop
-from tcp_muscle_control.params.spec import ParameterError, spec_table
+from tcp_muscle_control.nodes.parameters import (declare_checked, given_value, ParameterBinding,
+                                                 start_up_values)
+from tcp_muscle_control.params.controller import (CONTROLLER_PARAMS, finger_config,
+                                                  make_finger_loop)
+from tcp_muscle_control.params.spec import ParameterError
 
 DIAGNOSTICS_PERIOD_S = 1.0
 # Bad input is logged at most this often per kind, s.
@@ -94,14 +95,14 @@ class ForceControllerNode(QuietEvents, Node):
         # which a multi-threaded executor may run beside this node's own callbacks.
         self._lock = threading.RLock()
         self._watchdog_rearm = None
-        self._specs = spec_table(CONTROLLER_PARAMS)
         values = self._declare_parameters(finger or self._finger_from_namespace())
         self.finger = values['finger']
         self.loop = make_finger_loop(self.finger, values, self.get_fully_qualified_name())
         #: The hand's namespace ``<ns>``: this node runs in ``<ns>/<finger>``.
         self.hand_namespace = names.parent_namespace(self.get_namespace())
-        self.add_pre_set_parameters_callback(self._pre_set_parameters)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.parameters = ParameterBinding(self, CONTROLLER_PARAMS, values,
+                                           check=self._check_parameters,
+                                           apply=self._apply_parameters)
 
         self._command_pub = self.create_publisher(Float64, 'voltage_squared', COMMAND_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -148,28 +149,19 @@ class ForceControllerNode(QuietEvents, Node):
 
     def _declare_parameters(self, default_finger):
         """
-        Check every start-up value against its spec, then declare it with its descriptor.
+        Check every start-up value against its spec and the cross-field rules; then declare.
 
-        rclpy's own range check happens after a type check that refuses an integer for a
-        float parameter (``kp: 300``); converting first accepts what the YAML loader accepts,
-        and gives the same message for a bad value as the loader does.
+        An integer given for a float parameter (``kp: 300``) is the float it means, and a bad
+        value gets the message the params-file loader gives (``nodes.parameters``).
         """
-        # rclpy keeps the --params-file / -p values here; there is no public accessor.
-        overrides = getattr(self, '_parameter_overrides', {})
         here = self.get_fully_qualified_name()
-        if default_finger is None and 'finger' not in overrides:
+        if default_finger is None and given_value(self, 'finger', '') == '':
             raise ParameterError(
                 f'{here}: the last token of the namespace {self.get_namespace()!r} is not a '
                 f'finger ({", ".join(FINGERS)}) and no parameter finger is given; run '
                 'the controller in <hand namespace>/<finger> or set finger')
-        values = {}
-        for spec in CONTROLLER_PARAMS:
-            default = default_finger if spec.name == 'finger' else spec.default
-            raw = overrides[spec.name].value if spec.name in overrides else default
-            try:
-                values[spec.name] = spec.check(raw)
-            except ParameterError as exc:
-                raise ParameterError(f'{self.get_fully_qualified_name()}: {exc}') from None
+        defaults = {'finger': default_finger} if default_finger is not None else {}
+        values = start_up_values(self, CONTROLLER_PARAMS, defaults, here)
         token = names.last_token(self.get_namespace())
         if token != values['finger']:
             # The per-finger topics are relative to this namespace and the hand-level ones
@@ -179,46 +171,23 @@ class ForceControllerNode(QuietEvents, Node):
                 f'{self.get_namespace()!r} does not end in it; run the controller in '
                 f'<hand namespace>/{values["finger"]}')
         # Cross-field rules, before anything is declared: no half-applied configuration.
-        make_finger_loop(values['finger'], values, here)
-        for spec in CONTROLLER_PARAMS:
-            self.declare_parameter(spec.name, values[spec.name], descriptor(spec),
-                                   ignore_override=True)
-        return values
-
-    def _pre_set_parameters(self, params):
-        # An integer for a float parameter (ros2 param set ... pi.kp 300) is meant as a float.
-        out = []
-        for param in params:
-            spec = self._specs.get(param.name)
-            if (spec is not None and spec.kind is float
-                    and param.type_ == Parameter.Type.INTEGER):
-                param = Parameter(param.name, Parameter.Type.DOUBLE, float(param.value))
-            out.append(param)
-        return out
+        finger_config(values['finger'], values, here)
+        return declare_checked(self, CONTROLLER_PARAMS, values)
 
     @locked
-    def _on_set_parameters(self, params):
-        changes = {}
-        for param in params:
-            spec = self._specs.get(param.name)
-            if spec is None:
-                continue
-            try:
-                changes[param.name] = spec.check(param.value)
-            except ParameterError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            self.loop.reconfigure(changes)
-        except ParameterError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+    def _check_parameters(self, _candidate, changes):
+        # Validation only: the loop's configuration is revised in the post-set stage.
+        return self.loop.config.revised(changes, self.get_fully_qualified_name(),
+                                        self.loop.highest_target_n())
+
+    @locked
+    def _apply_parameters(self, changes, _candidate, config):
+        self.loop.install(config)
         self.get_logger().info(
             'parameters accepted, applied at the next sample: '
             + ', '.join(f'{k}={v!r}' for k, v in sorted(changes.items())))
         if 'sample_period_s' in changes or 'stale_timeout_periods' in changes:
             self._arm_watchdog()
-        return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ inputs
 

@@ -62,8 +62,9 @@ from tcp_muscle_control.hw.hx711 import (Calibration, CellPoller, Hx711, Hx711Fa
                                          SpiFault)
 from tcp_muscle_control.hw.hx711_gpio import GpiodLines, GpioError, Hx711Gpio
 from tcp_muscle_control.hw.spi import open_spidev, SpiError
-from tcp_muscle_control.nodes.common import (COMMAND_QOS, declare_parameters, ParamGuard,
-                                             QuietEvents, resolve_sim_bus, run, sim_bus_default)
+from tcp_muscle_control.nodes.common import (COMMAND_QOS, QuietEvents, resolve_sim_bus, run,
+                                             sim_bus_default)
+from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBinding
 from tcp_muscle_control.params.calibration import (calibrate_scale, fragment_text,
                                                    reference_force_n, write_fragment)
 from tcp_muscle_control.params.load_cell import all_specs, check_load_cell_values
@@ -148,9 +149,9 @@ class LoadCellDriver(QuietEvents, Node):
         self.rephases = 0
         self.poller = CellPoller(self.cells)
         self.sample_sinks = {}
-        self.guard = ParamGuard(self, specs, values,
-                                check=lambda v: check_load_cell_values(v),
-                                on_change=self._on_change)
+        self.parameters = ParameterBinding(
+            self, specs, values, check=lambda candidate, _: check_load_cell_values(candidate),
+            apply=lambda changes, candidate, _: self._on_change(set(changes), candidate))
 
         self._pubs = {f: self.create_publisher(WrenchStamped, f'{f}/force',
                                                qos_profile_sensor_data) for f in FINGERS}

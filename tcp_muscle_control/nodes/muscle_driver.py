@@ -40,9 +40,9 @@ from std_srvs.srv import SetBool
 
 from tcp_muscle_control.control.output_supervisor import DacSupervisor
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.nodes.common import (COMMAND_QOS, declare_parameters, LATCHED_QOS, locked,
-                                             ParamGuard, QuietEvents, resolve_sim_bus,
-                                             sim_bus_default)
+from tcp_muscle_control.nodes.common import (COMMAND_QOS, LATCHED_QOS, locked, QuietEvents,
+                                             resolve_sim_bus, sim_bus_default)
+from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBinding
 
 
 @dataclass(frozen=True)
@@ -137,8 +137,8 @@ class MuscleDriverNode(QuietEvents, Node):
                         for f in FINGERS))
         self.supervisor = DacSupervisor(self.config, self.write_codes, time.monotonic(),
                                         zero=self.zero_chip)
-        self._guard = ParamGuard(self, specs, values, check=self._check_candidate,
-                                 on_change=self._on_params)
+        self._guard = ParameterBinding(self, specs, values, check=self._check_candidate,
+                                       apply=self._on_params)
         self._last_log = {}
         self._suppressed = collections.Counter()
         self._own_estop = collections.deque(maxlen=16)
@@ -201,13 +201,13 @@ class MuscleDriverNode(QuietEvents, Node):
 
     # -- parameters ---------------------------------------------------------------------
 
-    def _check_candidate(self, candidate):
+    def _check_candidate(self, candidate, _changes):
         self.CHIP.params.check_values(candidate, self.get_fully_qualified_name())
-        self.CHIP.params.build_config(candidate)
+        return self.CHIP.params.build_config(candidate)
 
     @locked
-    def _on_params(self, changed, values):
-        self.config = self.CHIP.params.build_config(values)
+    def _on_params(self, changed, values, config):
+        self.config = config
         writes = self.supervisor.reconfigure(self.config, time.monotonic())
         self._publish_applied(writes)
         self.get_logger().info('parameters changed: ' + ', '.join(sorted(changed)))

@@ -21,8 +21,8 @@ from std_msgs.msg import Float64
 
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
-from tcp_muscle_control.nodes.common import (declare_parameters, ParamGuard, resolve_sim_bus, run,
-                                             sim_bus_default)
+from tcp_muscle_control.nodes.common import resolve_sim_bus, run, sim_bus_default
+from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBinding
 from tcp_muscle_control.params.muscle_sim import (check_muscle_sim_values, finger_specs,
                                                   MUSCLE_SIM_PARAMS, simulated_continuous)
 from tcp_muscle_control.sim.muscle_plant import FingerPlant, HandPlant
@@ -56,9 +56,9 @@ class MuscleSim(Node):
         self.bus = SimBus(values['sim_bus'])
         for finger in FINGERS:
             self.bus.set_force(finger, 0.0)
-        self.guard = ParamGuard(self, specs, values,
-                                check=lambda v: check_muscle_sim_values(v),
-                                on_change=self._on_change)
+        self.parameters = ParameterBinding(
+            self, specs, values, check=lambda candidate, _: check_muscle_sim_values(candidate),
+            apply=lambda changes, candidate, _: self._on_change(set(changes), candidate))
         self._start = time.monotonic()
         self._pubs = {}
         if values['publish_true_force']:

@@ -46,7 +46,8 @@ from rclpy.signals import SignalHandlerOptions
 from tcp_muscle_control import hand_names as names
 from tcp_muscle_control.hw.spi import SpiError
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
-from tcp_muscle_control.nodes.common import declare_parameters, resolve_sim_bus, sim_bus_default
+from tcp_muscle_control.nodes.common import resolve_sim_bus, sim_bus_default
+from tcp_muscle_control.nodes.parameters import declare_parameters
 from tcp_muscle_control.params.dac import all_specs, build_config, check_dac_values
 from tcp_muscle_control.params.spec import ParameterError
 from tcp_muscle_control.sim.sim_bus import SimBusError

@@ -1,0 +1,208 @@
+"""
+One parameter binding for every node: spec tables in, ROS parameters out, changes whole.
+
+The tables are :class:`~tcp_muscle_control.params.spec.ParamSpec` tuples of
+:mod:`tcp_muscle_control.params`; this module is the only place that turns them into ROS
+parameters, and it uses rclpy's public API only.
+
+* :func:`declare_parameters` declares a table at start-up. Each parameter is first declared
+  with a permissive descriptor, which lets rclpy hand over whatever ``--params-file`` or
+  ``-p`` gave (an integer for a float, a value out of range); the pure spec then checks it,
+  so a bad value raises ``ParameterError`` with the same message the params-file loader gives
+  (naming the parameter, the value and its range), and an integer given for a float is the
+  float it means. The parameter is then declared again with its real descriptor
+  (description, range, read-only flag) and the checked value.
+* :class:`ParameterBinding` guards run-time changes in rclpy's three stages (ros2/demos
+  ``set_parameters_callback.py``): the pre-set callback turns an integer for a float
+  parameter into the float (``ros2 param set ... pi.kp 300``); the on-set callback only
+  validates, with the pure checks, every changed value against its spec and then the node's
+  cross-field rule on the complete candidate; the post-set callback applies what was
+  validated. A change is applied whole or refused whole.
+"""
+
+import sys
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.parameter import Parameter
+
+from tcp_muscle_control.params.spec import ParameterError
+
+_INT_MAX = 2 ** 63 - 1
+_FLOAT_MAX = sys.float_info.max
+
+
+def _param_type(spec):
+    kind = spec.kind
+    if kind is bool:
+        return ParameterType.PARAMETER_BOOL
+    if kind is int:
+        return ParameterType.PARAMETER_INTEGER
+    if kind is float:
+        return ParameterType.PARAMETER_DOUBLE
+    if kind is str:
+        return ParameterType.PARAMETER_STRING
+    first = spec.default[0] if spec.default else ''
+    if isinstance(first, bool):
+        return ParameterType.PARAMETER_BOOL_ARRAY
+    if isinstance(first, int):
+        return ParameterType.PARAMETER_INTEGER_ARRAY
+    if isinstance(first, float):
+        return ParameterType.PARAMETER_DOUBLE_ARRAY
+    return ParameterType.PARAMETER_STRING_ARRAY
+
+
+def descriptor(spec):
+    """
+    Build the ``ParameterDescriptor`` of one spec.
+
+    The range is inclusive, as ROS ranges are; an exclusive minimum is enforced by the spec's
+    own check and stated in the description.
+    """
+    desc = ParameterDescriptor(
+        name=spec.name, type=_param_type(spec), read_only=spec.read_only,
+        description=f'{spec.description} Allowed: {spec.allowed()}.')
+    if spec.choices:
+        desc.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    if spec.kind is float and (spec.minimum is not None or spec.maximum is not None):
+        desc.floating_point_range = [FloatingPointRange(
+            from_value=-_FLOAT_MAX if spec.minimum is None else float(spec.minimum),
+            to_value=_FLOAT_MAX if spec.maximum is None else float(spec.maximum), step=0.0)]
+    elif spec.kind is int and (spec.minimum is not None or spec.maximum is not None):
+        desc.integer_range = [IntegerRange(
+            from_value=-_INT_MAX if spec.minimum is None else int(spec.minimum),
+            to_value=_INT_MAX if spec.maximum is None else int(spec.maximum), step=1)]
+    return desc
+
+
+def given_value(node, name, default):
+    """
+    Return the start-up value of parameter ``name`` (``default`` when none was given), as is.
+
+    The parameter is declared with a permissive descriptor and withdrawn again: rclpy's
+    public way to read what ``--params-file`` or ``-p`` gave, before any type or range check.
+    """
+    value = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+    node.undeclare_parameter(name)
+    return value
+
+
+def start_up_values(node, specs, defaults=None, context=''):
+    """
+    Return ``{name: value}`` of ``specs`` as given at start-up, checked; declare nothing.
+
+    Every value is read through a permissive declaration that is withdrawn again, so the
+    caller can run its cross-field rules before anything is declared for good.
+
+    :param defaults: ``{name: value}`` replacing a spec's default when nothing is given (a
+        default derived at run time, such as the sim bus of the namespace).
+    :param context: prefix of error messages (the node's name), or '' for none.
+    :raises ParameterError: naming the parameter, the value given and its allowed range.
+    """
+    defaults = defaults or {}
+    prefix = f'{context}: ' if context else ''
+    values = {}
+    for spec in specs:
+        given = given_value(node, spec.name, defaults.get(spec.name, spec.default))
+        try:
+            values[spec.name] = spec.check(given)
+        except ParameterError as exc:
+            raise ParameterError(prefix + str(exc)) from None
+    return values
+
+
+def declare_checked(node, specs, values):
+    """Declare every spec with its descriptor and the checked ``values[name]``."""
+    for spec in specs:
+        node.declare_parameter(spec.name, values[spec.name], descriptor(spec),
+                               ignore_override=True)
+    return values
+
+
+def declare_parameters(node, specs, defaults=None, context=''):
+    """
+    Declare every spec as a parameter of ``node``; return ``{name: value}``.
+
+    :param node: an ``rclpy.node.Node`` (constructed with its parameter overrides).
+    :param specs: a tuple of ParamSpec (per-finger tables: ``params.spec.per_finger``).
+    :param defaults: optional ``{name: value}`` replacing a spec's default when nothing is
+        given.
+    :param context: prefix of error messages, or '' for none.
+    :raises ParameterError: naming the parameter, the value given and its allowed range.
+    """
+    return declare_checked(node, specs, start_up_values(node, specs, defaults, context))
+
+
+class ParameterBinding:
+    """
+    Validate run-time changes in the on-set callback, apply them in the post-set callback.
+
+    :param node: the node whose parameters are bound (declared already).
+    :param specs: the ParamSpec tables the node declared.
+    :param values: the current ``{name: value}``.
+    :param check: optional cross-field rule ``check(candidate, changes)`` with the complete
+        candidate configuration and the changed values; it raises ParameterError to refuse,
+        changes nothing, and may return a validated object for ``apply``.
+    :param apply: optional ``apply(changes, candidate, validated)``, called after a change
+        was accepted, with what ``check`` returned.
+    """
+
+    def __init__(self, node, specs, values, check=None, apply=None):
+        self.table = {s.name: s for s in specs}
+        self.values = dict(values)
+        self._check = check
+        self._apply = apply
+        self._validated = None
+        node.add_pre_set_parameters_callback(self._pre_set)
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._post_set)
+
+    def validate(self, params):
+        """
+        Return ``(candidate, changes, validated)`` for ``params``, or raise; change nothing.
+
+        :raises ParameterError: on a read-only, out-of-range or inconsistent value.
+        """
+        candidate = dict(self.values)
+        changes = {}
+        for param in params:
+            spec = self.table.get(param.name)
+            if spec is None:
+                continue
+            if spec.read_only:
+                raise ParameterError(f'parameter {param.name!r} is read-only (wiring); '
+                                     'restart the node to change it')
+            changes[param.name] = candidate[param.name] = spec.check(param.value)
+        validated = None
+        if self._check is not None and changes:
+            validated = self._check(candidate, changes)
+        return candidate, changes, validated
+
+    def _pre_set(self, params):
+        out = []
+        for param in params:
+            spec = self.table.get(param.name)
+            if (spec is not None and spec.kind is float
+                    and param.type_ == Parameter.Type.INTEGER):
+                param = Parameter(param.name, Parameter.Type.DOUBLE, float(param.value))
+            out.append(param)
+        return out
+
+    def _on_set(self, params):
+        try:
+            self._validated = (tuple(params), self.validate(params))
+        except ParameterError as exc:
+            self._validated = None
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, params):
+        staged, self._validated = self._validated, None
+        if staged is not None and staged[0] == tuple(params):
+            candidate, changes, validated = staged[1]
+        else:
+            candidate, changes, validated = self.validate(params)
+        changes = {n: v for n, v in changes.items() if self.values.get(n) != v}
+        self.values = candidate
+        if changes and self._apply is not None:
+            self._apply(changes, candidate, validated)
