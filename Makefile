@@ -1,6 +1,6 @@
 # tcp_muscle_control: two commands from a fresh clone.
 #   make demo   simulated hand over DDS on localhost
-#   make test   the whole test suite
+#   make test   the whole test suite (make test-unit: the pure tests alone)
 # Every ROS process started from here stays on this host.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_LOCALHOST_ONLY := 1
@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint colcon-check tune-live stress-sigint clean
+.PHONY: demo test test-unit test-dds test-system bench lint colcon-check tune-live stress-sigint clean
 
 $(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,6 +27,17 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+# One test layer at a time (markers in setup.cfg): pure code; nodes over DDS in the test
+# process; the executables as processes and launch.
+test-unit: $(STAMP)
+	$(PY) -m pytest -m 'unit and not slow' $(PYTEST_ARGS)
+
+test-dds: $(STAMP)
+	$(PY) -m pytest -m 'dds and not slow' $(PYTEST_ARGS)
+
+test-system: $(STAMP)
+	$(PY) -m pytest -m 'system and not slow' $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(PY) -m tcp_muscle_control.tools.bench $(BENCH_ARGS)

@@ -164,6 +164,30 @@ def processes(ros_env, tmp_path, request):
             print(f'----- {proc.name} (exit {proc.returncode}) -----\n{text[-4000:]}')
 
 
+#: The test layers (setup.cfg registers them); every test carries exactly one.
+LAYERS = ('unit', 'dds', 'system')
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """
+    Refuse the run when a collected test has no layer marker, or more than one.
+
+    Runs before ``-m`` deselects anything, so a test without a layer cannot hide from a run
+    of one layer. A module marks its tests with ``pytestmark = pytest.mark.unit``; a module
+    that mixes layers marks each test.
+    """
+    wrong = []
+    for item in items:
+        layers = sorted({mark.name for mark in item.iter_markers() if mark.name in LAYERS})
+        if len(layers) != 1:
+            wrong.append(f'{item.nodeid}: {", ".join(layers) or "no layer"}')
+    if wrong:
+        raise pytest.UsageError(
+            f'every test needs exactly one layer marker ({", ".join(LAYERS)}; see '
+            'setup.cfg):\n  ' + '\n  '.join(wrong))
+
+
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
 def pytest_runtest_makereport(item, call):
     outcome = yield

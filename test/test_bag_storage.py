@@ -51,6 +51,7 @@ def _write_sample_bag(path, storage):
     return t0
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_round_trip_in_time_order(tmp_path, storage):
     t0 = _write_sample_bag(tmp_path / 'bag', storage)
@@ -66,6 +67,7 @@ def test_round_trip_in_time_order(tmp_path, storage):
     assert commands == [2.0 * k for k in range(10)]
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('storage,ext', [('mcap', 'mcap'), ('sqlite3', 'db3')])
 def test_metadata_is_what_ros2_bag_writes_on_jazzy(tmp_path, storage, ext):
     _write_sample_bag(tmp_path / 'run', storage)
@@ -90,6 +92,7 @@ def test_metadata_is_what_ros2_bag_writes_on_jazzy(tmp_path, storage, ext):
     assert latched[0]['durability'] == 'transient_local'
 
 
+@pytest.mark.unit
 def test_mcap_channels_carry_qos_and_type_hash(tmp_path):
     _write_sample_bag(tmp_path / 'run', 'mcap')
     data = (tmp_path / 'run' / 'run_0.mcap').read_bytes()
@@ -101,6 +104,7 @@ def test_mcap_channels_carry_qos_and_type_hash(tmp_path):
     assert typestore().hash_rihs01(FLOAT64).encode() in data
 
 
+@pytest.mark.unit
 def test_sqlite3_schema_is_rosbag2_version_4(tmp_path):
     _write_sample_bag(tmp_path / 'run', 'sqlite3')
     db = sqlite3.connect(tmp_path / 'run' / 'run_0.db3')
@@ -119,6 +123,7 @@ def test_sqlite3_schema_is_rosbag2_version_4(tmp_path):
         db.close()
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('name', ['jazzy_mcap', 'jazzy_sqlite3'])
 def test_jazzy_layout_fixtures_read(name):
     # Written like `ros2 bag record` on Jazzy: also readable by rosbags' own reader.
@@ -134,6 +139,7 @@ def test_jazzy_layout_fixtures_read(name):
     assert params.node_params('/hand/index/force_controller')['controller'] == 'tsk'
 
 
+@pytest.mark.unit
 def test_parameter_event_round_trip():
     values = {'controller': 'pi', 'pi.kp': 300.0, 'stale_timeout_periods': 5,
               'flag': True, 'gains': [1.0, 2.5], 'names': ['a', 'b']}
@@ -148,11 +154,13 @@ def test_parameter_event_round_trip():
     assert '/hand/index/force_controller:' in text and 'kp: 300.0' in text
 
 
+@pytest.mark.unit
 def test_qos_spec_round_trip():
     for spec in (SENSOR_DATA, LATCHED_SETPOINT, COMMAND, QosSpec()):
         assert QosSpec.from_rosbags(spec.to_rosbags()) == spec
 
 
+@pytest.mark.unit
 def test_writer_refuses_an_existing_directory(tmp_path):
     (tmp_path / 'bag').mkdir()
     with pytest.raises(BagError, match='cannot create bag'):
@@ -184,6 +192,7 @@ DAMAGES = ['truncated', 'garbage', 'no_storage_file', 'bad_metadata', 'not_a_bag
            'empty_file']
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('how', DAMAGES)
 def test_damaged_bag_raises_bag_error(tmp_path, how):
     bag = _damage(tmp_path, how)
@@ -193,6 +202,7 @@ def test_damaged_bag_raises_bag_error(tmp_path, how):
     assert str(bag) in str(info.value)
 
 
+@pytest.mark.unit
 def test_damaged_sqlite3_raises_bag_error(tmp_path):
     bag = tmp_path / 'bag'
     shutil.copytree(DATA / 'jazzy_sqlite3', bag)
@@ -203,6 +213,7 @@ def test_damaged_sqlite3_raises_bag_error(tmp_path):
             list(reader.decoded())
 
 
+@pytest.mark.system
 @pytest.mark.parametrize('tool', ['regress', 'replay'])
 @pytest.mark.parametrize('how', ['truncated', 'garbage', 'bad_metadata', 'not_a_bag'])
 def test_tools_report_damaged_bags_without_traceback(tmp_path, tool, how, ros_env):

@@ -39,6 +39,7 @@ def stamps(bus):
     StampRing.unlink(bus.name)
 
 
+@pytest.mark.unit
 def test_emulators_stamp_each_read_and_each_update_with_the_sample_it_answers(bus, stamps):
     clock = FakeClock()
     t = [50.0]
@@ -70,6 +71,7 @@ def test_emulators_stamp_each_read_and_each_update_with_the_sample_it_answers(bu
     emu.close()
 
 
+@pytest.mark.unit
 def test_tagged_matching_tells_late_answers_from_lost_ones():
     conv = [(1, 0), (2, 100), (3, 200), (4, 300)]
     # Sample 2 is answered after sample 3 was read, so two updates carry the tag 3.
@@ -83,6 +85,7 @@ def test_tagged_matching_tells_late_answers_from_lost_ones():
     assert unanswered == 1 and late == 0
 
 
+@pytest.mark.unit
 def test_stamp_ring_reports_overwritten_entries(bus, stamps):
     for seq in range(1, DEPTH + 11):
         stamps.record(0, seq, seq * 10)
@@ -92,6 +95,7 @@ def test_stamp_ring_reports_overwritten_entries(bus, stamps):
     assert StampRing.attach('no_such_bus_' + bus.name[:40]) is None
 
 
+@pytest.mark.unit
 def test_probe_stamps_conversions_and_writes(bus):
     clock = FakeClock()
     probe = BusProbe(bus, [1], [1], clock_ns=clock)
@@ -117,6 +121,7 @@ def test_probe_stamps_conversions_and_writes(bus):
     assert jit['max_abs_dev_ms'] == pytest.approx(0.0, abs=1e-9)
 
 
+@pytest.mark.unit
 def test_unanswered_and_skipped_are_counted(bus):
     clock = FakeClock()
     probe = BusProbe(bus, [0], [0], clock_ns=clock)
@@ -139,6 +144,7 @@ def test_unanswered_and_skipped_are_counted(bus):
     assert probe.skipped == 1
 
 
+@pytest.mark.unit
 def test_probe_run_is_bounded_in_time(bus):
     probe = BusProbe(bus, [0, 1], [0, 1])
     probe.run(0.05, interval_s=0.001)
@@ -146,6 +152,7 @@ def test_probe_run_is_bounded_in_time(bus):
     assert all(v == [] for v in probe.conversions.values())
 
 
+@pytest.mark.unit
 def test_cases_cover_the_matrix():
     cases = default_cases()
     names = {c.name for c in cases}
@@ -158,6 +165,7 @@ def test_cases_cover_the_matrix():
     assert {c.rate_sps for c in cases} == {10, 80}
 
 
+@pytest.mark.unit
 def test_ratios_are_relative_to_the_single_threaded_hand():
     def row(case, p99, cpu):
         return {'case': case.name, 'fingers': list(case.fingers), 'rate_sps': case.rate_sps,
@@ -171,6 +179,7 @@ def test_ratios_are_relative_to_the_single_threaded_hand():
     json.dumps(out)
 
 
+@pytest.mark.system
 def test_pipeline_smoke_run(domain_id, tmp_path):
     # domain_id puts this test's ROS_DOMAIN_ID in the environment the benchmark passes on.
     code = bench.main(['pipeline', '--smoke', '--duration-s', '1.5', '--warmup-s', '0.5',
@@ -200,6 +209,7 @@ def test_pipeline_smoke_run(domain_id, tmp_path):
     assert planner['force_status_per_s'] > 0.0
 
 
+@pytest.mark.unit
 def test_state_topics_summary_is_a_ratio_within_the_run():
     from tcp_muscle_control.bench.pipeline import state_topics_summary
     from tcp_muscle_control.hand_names import FINGERS

@@ -29,11 +29,13 @@ def result():
     return run_quality(CONFIG, SMOKE)
 
 
+@pytest.mark.unit
 def test_repetitions_below_minimum_are_refused():
     with pytest.raises(ValueError, match='repetitions'):
         QualitySettings(repetitions=MIN_REPETITIONS - 1)
 
 
+@pytest.mark.unit
 def test_controllers_come_from_the_config():
     cases = paper_controllers(CONFIG)
     kinds = [c.kind for c in cases]
@@ -43,6 +45,7 @@ def test_controllers_come_from_the_config():
     assert sorted(tsk, key=lambda p: p.v_max_v) == sorted(TABLE6, key=lambda p: p.v_max_v)
 
 
+@pytest.mark.system
 def test_every_case_is_present(result):
     cases = paper_controllers(CONFIG)
     pairs = {(r['controller'], r['step_n']) for r in result.fig7_steps}
@@ -53,6 +56,7 @@ def test_every_case_is_present(result):
     assert {r['delta'] for r in result.fig9} == {0.5, 0.75, 1.0, 1.25, 1.5}
 
 
+@pytest.mark.system
 def test_settling_is_never_faster_than_the_bound(result):
     for row in result.fig7_steps + result.fig7_sweeps:
         settle = row['nominal']['settling_time_s']
@@ -60,6 +64,7 @@ def test_settling_is_never_faster_than_the_bound(result):
         assert row['nominal_settling_ratio'] >= 1.0 - 1e-9
 
 
+@pytest.mark.system
 def test_bound_shrinks_with_more_voltage(result):
     for step in SMOKE.steps_n:
         bounds = [r['bound_s'] for r in sorted(result.bounds, key=lambda r: r['v_max_v'])
@@ -67,6 +72,7 @@ def test_bound_shrinks_with_more_voltage(result):
         assert all(b1 >= b2 for b1, b2 in zip(bounds, bounds[1:]))
 
 
+@pytest.mark.system
 def test_statistics_are_consistent(result):
     for row in result.fig7_steps:
         for stats in row['monte_carlo'].values():
@@ -78,6 +84,7 @@ def test_statistics_are_consistent(result):
         assert row['monte_carlo']['max_voltage_v']['max'] <= row['ceiling_v'] + 1e-9
 
 
+@pytest.mark.system
 def test_integrating_controllers_remove_the_mean_disturbance(result):
     # Open-loop ends about E[d] short; PI's integral removes it (model docstring).
     ol = [r for r in result.fig7_steps if r['controller'] == 'open_loop']
@@ -87,6 +94,7 @@ def test_integrating_controllers_remove_the_mean_disturbance(result):
             o['monte_carlo']['steady_state_error_n']['mean'])
 
 
+@pytest.mark.system
 def test_claims_are_decided_with_evidence(result):
     assert result.claims
     for claim in result.claims:
@@ -94,12 +102,14 @@ def test_claims_are_decided_with_evidence(result):
         assert claim['evidence']
 
 
+@pytest.mark.system
 def test_runs_are_repeatable():
     a = run_quality(CONFIG, SMOKE)
     b = run_quality(CONFIG, SMOKE)
     assert json.dumps(a.as_json(), default=str) == json.dumps(b.as_json(), default=str)
 
 
+@pytest.mark.unit
 def test_trajectory_is_positive_and_feasible():
     model = load_model(CONFIG)
     ref, needed = smooth_trajectory(model, 200.0, 4.5, seed=1)
@@ -108,6 +118,7 @@ def test_trajectory_is_positive_and_feasible():
     assert 0.0 <= needed.min() and needed.max() <= 4.5 ** 2
 
 
+@pytest.mark.unit
 def test_time_constant_perturbation_keeps_dc_gain():
     model = load_model(CONFIG)
     slow = time_constant_perturbed(model, 1.5)
@@ -115,6 +126,7 @@ def test_time_constant_perturbation_keeps_dc_gain():
     assert model.poles[0] < slow.poles[0] < 1.0
 
 
+@pytest.mark.system
 def test_command_writes_outputs(tmp_path, capsys):
     code = bench.main(['quality', '--smoke', '--out', str(tmp_path), '--config', str(CONFIG)])
     assert code == 0

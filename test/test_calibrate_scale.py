@@ -32,6 +32,7 @@ REFERENCE_N = 0.5
 NODE = '/hand/load_cell_driver'
 
 
+@pytest.mark.unit
 def test_reference_is_a_force_or_a_mass_times_g():
     assert reference_force_n(0.5, 0.0) == 0.5
     assert reference_force_n(0.0, 0.02) == pytest.approx(0.02 * STANDARD_GRAVITY)
@@ -41,6 +42,7 @@ def test_reference_is_a_force_or_a_mass_times_g():
         reference_force_n(0.1, 0.1)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('counts, saturated, reason', [
     ([10_000] * 10, 0, ''),
     ([10_000] * 9, 0, 'too few samples'),
@@ -58,6 +60,7 @@ def test_calibration_rule_and_each_refusal(counts, saturated, reason):
         assert result.scale_n_per_count is None and reason in result.message
 
 
+@pytest.mark.unit
 def test_fragment_is_a_params_file_for_the_node():
     text = fragment_text(NODE, {'thumb': (12.5, 3.7e-6), 'index': (-3.0, 3.45e-6)})
     doc = yaml.safe_load(text)
@@ -100,6 +103,7 @@ def set_sim(executor, client, **values):
     assert all(r.successful for r in results), results
 
 
+@pytest.mark.system
 def test_calibrate_scale_over_dds_finds_the_scale_and_refuses(
         processes, bus, ros, tmp_path, rclpy_context):  # noqa: F811
     node, executor = ros

@@ -7,6 +7,8 @@ import shutil
 import subprocess
 import sys
 
+import pytest
+
 from conftest import REPO
 
 IGNORE = shutil.ignore_patterns('.venv', '.git', 'build', 'install', 'log', 'bench_out',
@@ -23,6 +25,7 @@ def _console_scripts():
     raise AssertionError('setup.py declares no console_scripts')
 
 
+@pytest.mark.system
 def test_colcon_build_installs_a_ros_package(tmp_path):
     src = tmp_path / 'src' / 'tcp_muscle_control'
     shutil.copytree(REPO, src, ignore=IGNORE)
@@ -47,6 +50,7 @@ def test_colcon_build_installs_a_ros_package(tmp_path):
         assert os.access(scripts / name, os.X_OK), f'{name} not installed in lib/'
 
 
+@pytest.mark.unit
 def test_package_xml_is_format3_ament_python():
     import xml.etree.ElementTree as ET
     root = ET.parse(REPO / 'package.xml').getroot()

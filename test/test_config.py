@@ -12,6 +12,7 @@ from tcp_muscle_control.params.muscle_sim import load_model
 from tcp_muscle_control.params.spec import ParameterError, spec_table
 
 
+@pytest.mark.unit
 def test_fingers_carry_table6_in_order():
     hand = load_hand_config(CONFIG)
     assert tuple(hand) == FINGERS
@@ -22,6 +23,7 @@ def test_fingers_carry_table6_in_order():
         assert isinstance(cfg.make_controller(), TskController)
 
 
+@pytest.mark.unit
 def test_pi_defaults_period_and_model():
     cfg = load_finger_config(CONFIG, 'index')
     assert cfg.values['pi.kp'] == 300.0 and cfg.values['pi.ki'] == 70.0
@@ -37,6 +39,7 @@ def _write(tmp_path, text):
     return path
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('body, key', [
     ('tsk: {sigma_s_n: -0.01}', 'tsk.sigma_s_n'),
     ('tsk: {v_max_v: 0.0}', 'tsk.v_max_v'),
@@ -55,6 +58,7 @@ def test_loader_names_the_offending_key(tmp_path, body, key):
     assert str(path) in message
 
 
+@pytest.mark.unit
 def test_loader_rejects_unreadable_and_malformed_files(tmp_path):
     with pytest.raises(ConfigError, match='cannot read'):
         ParamFile(tmp_path / 'missing.yaml')
@@ -64,6 +68,7 @@ def test_loader_rejects_unreadable_and_malformed_files(tmp_path):
         ParamFile(_write(tmp_path, '- 1\n- 2\n'))
 
 
+@pytest.mark.unit
 def test_wildcards_and_nesting_resolve_as_rcl_does(tmp_path):
     path = _write(tmp_path, '\n'.join([
         '/**:', '  ros__parameters:', '    sample_period_s: 0.1',
@@ -76,6 +81,7 @@ def test_wildcards_and_nesting_resolve_as_rcl_does(tmp_path):
     assert (index.kind, index.period_s) == ('pi', 0.1)
 
 
+@pytest.mark.unit
 def test_sections_apply_in_file_order_as_rclpy_does(tmp_path):
     # rclpy gives index 'pi' here: the later wildcard overrides the earlier exact name.
     path = _write(tmp_path, '\n'.join([
@@ -84,6 +90,7 @@ def test_sections_apply_in_file_order_as_rclpy_does(tmp_path):
     assert load_finger_config(path, 'index').kind == 'pi'
 
 
+@pytest.mark.unit
 def test_spec_messages_give_the_allowed_range():
     spec = spec_table(CONTROLLER_PARAMS)['tsk.sigma_s_n']
     with pytest.raises(ParameterError, match=r"'tsk.sigma_s_n'.*\(0, 10\]"):
@@ -111,6 +118,7 @@ def _rclpy_overrides(path, namespace, name):
     return values
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize('finger', ['thumb', 'little'])
 @pytest.mark.parametrize('hand', ['/hand', '/left_hand', '/robot/right_hand'])
 def test_loader_resolves_the_hand_config_exactly_as_rclpy(domain_id, finger, hand):
@@ -120,6 +128,7 @@ def test_loader_resolves_the_hand_config_exactly_as_rclpy(domain_id, finger, han
     assert load_finger_config(CONFIG, finger, hand).tsk == TABLE6[FINGERS.index(finger)]
 
 
+@pytest.mark.dds
 def test_a_second_file_overrides_one_finger_of_one_hand(domain_id, tmp_path):
     """
     One file serves both hands; a second file names one node to change it alone.
@@ -144,6 +153,7 @@ def test_a_second_file_overrides_one_finger_of_one_hand(domain_id, tmp_path):
     assert load_finger_config(ParamFile(files), 'thumb', '/right_hand').tsk.kp == 350.0
 
 
+@pytest.mark.dds
 def test_loader_resolves_precedence_exactly_as_rclpy(domain_id, tmp_path):
     path = _write(tmp_path, '\n'.join([
         '/**:', '  ros__parameters:', '    sample_period_s: 0.1', '    controller: p',
@@ -155,6 +165,7 @@ def test_loader_resolves_precedence_exactly_as_rclpy(domain_id, tmp_path):
         assert ours == _rclpy_overrides(path, ns, 'force_controller')
 
 
+@pytest.mark.unit
 def test_per_finger_tables_rename_and_override_defaults_only():
     from tcp_muscle_control.params.spec import per_finger
     specs = CONTROLLER_PARAMS[:3]

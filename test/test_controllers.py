@@ -14,6 +14,9 @@ from tcp_muscle_control.control.model import MuscleModel
 from tcp_muscle_control.offline.simulation import (minimum_settling_time_s, PAPER_STEPS_N,
                                                    ramped_step, simulate, step_metrics)
 
+
+pytestmark = pytest.mark.unit
+
 CONT3 = TABLE6[2]
 MODEL = MuscleModel.table2()
 

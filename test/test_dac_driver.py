@@ -25,6 +25,9 @@ from tcp_muscle_control.hw.tlv5628 import CHANNELS
 from tcp_muscle_control.params.dac import load_dac_config
 from tcp_muscle_control.sim.sim_bus import SimBus
 
+
+pytestmark = pytest.mark.system
+
 MODULE = 'tcp_muscle_control.nodes.dac_driver'
 COMMAND_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,

@@ -16,6 +16,9 @@ from tcp_muscle_control.params.spec import ParameterError
 from tcp_muscle_control.sim.tlv5628_emulator import Tlv5628Emulator
 
 
+pytestmark = pytest.mark.unit
+
+
 def _rig(**overrides):
     config = build_config(dac_values(overrides))
     emu = Tlv5628Emulator(None, config.values['ref1_v'], config.values['ref2_v'])

@@ -16,6 +16,9 @@ from tcp_muscle_control.params.spec import ParameterError
 from tcp_muscle_control.sim.sim_bus import SimBus
 
 
+pytestmark = pytest.mark.dds
+
+
 @pytest.fixture
 def bus(domain_id):
     with SimBus.for_test(f'dacnode{domain_id}') as handle:

@@ -8,6 +8,9 @@ import pytest
 from tcp_muscle_control.hand_names import FINGERS
 
 
+pytestmark = pytest.mark.system
+
+
 @pytest.mark.timeout(120)
 def test_demo_runs_and_reports(ros_env, tmp_path):
     out = tmp_path / 'demo_out'

@@ -11,6 +11,9 @@ from tcp_muscle_control.params.load_cell import CELL_PARAMS, LOAD_CELL_PARAMS
 from tcp_muscle_control.params.muscle_sim import MODEL_PARAMS, MUSCLE_SIM_PARAMS
 from tcp_muscle_control.params.pwm import FINGER_PWM_PARAMS, PWM_PARAMS
 
+
+pytestmark = pytest.mark.unit
+
 PAGES = [
     ('doc/force_controller.md', CONTROLLER_PARAMS),
     ('doc/dac_driver.md', DAC_PARAMS + FINGER_DAC_PARAMS),

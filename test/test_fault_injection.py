@@ -37,6 +37,9 @@ from conftest import call_service, CONFIG, REPO
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
 
+
+pytestmark = pytest.mark.system
+
 NODES = 'tcp_muscle_control.nodes'
 # T = 0.1 s keeps the five processes light on a loaded machine; the HX711s then run at
 # 80 SPS so that a conversion is always ready within the data-ready wait.

@@ -25,6 +25,9 @@ from test_fault_injection import probe_fixture  # noqa: F401 (the probe fixture)
 from conftest import CONFIG
 from tcp_muscle_control.hand_names import FINGERS
 
+
+pytestmark = pytest.mark.system
+
 HAND = 'tcp_muscle_control.nodes.hand'
 # One ADC fault per finger, all at once.
 FAULT_OF = dict(zip(FINGERS, ADC_FAULT_KINDS))

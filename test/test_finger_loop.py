@@ -14,6 +14,9 @@ from tcp_muscle_control.offline.simulation import ramped_step, simulate
 from tcp_muscle_control.params.controller import load_finger_config, make_finger_loop
 from tcp_muscle_control.params.spec import ParameterError
 
+
+pytestmark = pytest.mark.unit
+
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'hbs2_hand.yaml'
 
 

@@ -34,6 +34,9 @@ from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS
 from tcp_muscle_control.offline.simulation import simulate, step_metrics
 from tcp_muscle_control.params.controller import FingerConfig, load_finger_config
 
+
+pytestmark = pytest.mark.system
+
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'hbs2_hand.yaml'
 MODULE = 'tcp_muscle_control.nodes.force_controller'
 PERIOD_S = 0.05

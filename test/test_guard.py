@@ -7,6 +7,9 @@ import pytest
 from tcp_muscle_control.control.guard import (GUARD_DERATING, GUARD_DISABLED, GUARD_LIMITED,
                                               GUARD_OK, ThermalGuard, ThermalGuardParams)
 
+
+pytestmark = pytest.mark.unit
+
 PARAMS = ThermalGuardParams(time_constant_s=10.0, limit_v2=30.0, derate_start=0.8,
                             ceiling_v=8.0)
 

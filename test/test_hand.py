@@ -139,6 +139,7 @@ def settle_index(harness, final_n, limit_s):
     return measured_settling_s(harness.forces['index'], final_n, t0)
 
 
+@pytest.mark.system
 @pytest.mark.timeout(120)
 def test_index_settles_within_the_predicted_time(processes, harness, bus_name, overrides):
     start_hand(processes, bus_name, overrides)
@@ -154,6 +155,7 @@ def test_index_settles_within_the_predicted_time(processes, harness, bus_name, o
     assert harness.applied['index'] and max(harness.applied['index']) > 0.0
 
 
+@pytest.mark.system
 @pytest.mark.timeout(120)
 def test_joint_state_reaches_all_fingers_and_disable(processes, harness, bus_name, overrides):
     start_hand(processes, bus_name, overrides)
@@ -180,6 +182,7 @@ def test_joint_state_reaches_all_fingers_and_disable(processes, harness, bus_nam
         assert bus.dac_voltage(1) > 0.0
 
 
+@pytest.mark.system
 @pytest.mark.timeout(90)
 def test_direct_path_applies_each_command_once_and_other_publishers_still(
         processes, harness, bus_name, overrides):
@@ -209,6 +212,7 @@ def test_direct_path_applies_each_command_once_and_other_publishers_still(
         assert bus.dac_voltage(4) > 0.0
 
 
+@pytest.mark.system
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize('executor, wiring', [('single', 'direct'), ('multi', 'topics'),
                                               ('events', 'direct')])
@@ -226,6 +230,7 @@ def test_sigterm_zeroes_every_channel(processes, harness, bus_name, overrides, e
     assert 'DAC channels at 0' in processes.output(proc)
 
 
+@pytest.mark.system
 @pytest.mark.timeout(120)
 def test_separate_processes(processes, harness, bus_name, overrides):
     # In the launch file's order: the DAC first.
@@ -253,6 +258,7 @@ def sim_bus_file(directory, module, bus_name):
     return str(path)
 
 
+@pytest.mark.dds
 def test_hand_composes_a_subset_and_wires_it_directly(rclpy_context, domain_id):
     with SimBus.for_test(f'handwire{domain_id}') as bus:
         with pytest.raises(ValueError, match='wiring'):

@@ -13,6 +13,9 @@ from tcp_muscle_control.sim.hx711_emulator import Hx711Emulator
 from tcp_muscle_control.sim.sim_bus import SimBus
 
 
+pytestmark = pytest.mark.unit
+
+
 class FakeClock:
     """A monotonic clock that only moves when told to (sleep advances it)."""
 

@@ -46,6 +46,7 @@ def next_conversion(clock, chip):
     assert chip.ready()
 
 
+@pytest.mark.unit
 def test_reads_the_force_in_25_pulses_and_dout_is_data_ready(rig):
     bus, clock, emu, chip = rig
     bus.set_force('index', 0.2)
@@ -61,6 +62,7 @@ def test_reads_the_force_in_25_pulses_and_dout_is_data_ready(rig):
     assert chip.read().counts == conv.counts
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('gain, ratio', [('A64', 0.5), ('B32', 0.0)])
 def test_gain_pulses_select_the_next_conversion(rig, gain, ratio):
     bus, clock, emu, chip = rig
@@ -75,6 +77,7 @@ def test_gain_pulses_select_the_next_conversion(rig, gain, ratio):
     assert conv.counts == round((OFFSET + 0.1 / SCALE) * ratio)
 
 
+@pytest.mark.unit
 def test_a_pd_sck_high_over_50_us_discards_the_conversion(rig):
     bus, clock, emu, chip = rig
     bus.set_force('index', 0.05)
@@ -92,6 +95,7 @@ def test_a_pd_sck_high_over_50_us_discards_the_conversion(rig):
     assert sample.ok and sample.force_n == pytest.approx(0.05, abs=SCALE)
 
 
+@pytest.mark.unit
 def test_over_60_us_the_chip_powers_down_and_the_driver_assumes_a_reset(rig):
     bus, clock, emu, chip = rig
     bus.set_force('index', 0.05)
@@ -113,6 +117,7 @@ def test_over_60_us_the_chip_powers_down_and_the_driver_assumes_a_reset(rig):
     assert chip.ready() and cell.process(clock(), chip.read).ok
 
 
+@pytest.mark.unit
 def test_faults_of_the_line_protocol(rig):
     bus, clock, emu, chip = rig
     clock.sleep(0.06)
@@ -130,17 +135,20 @@ def test_faults_of_the_line_protocol(rig):
     assert chip.ready() and to_signed(chip.read().counts) == round(OFFSET)
 
 
+@pytest.mark.unit
 def test_gpiod_lines_name_the_chip_when_they_cannot_be_requested(tmp_path):
     with pytest.raises(GpioError, match='gpiochip9'):
         GpiodLines(str(tmp_path / 'gpiochip9'), 5, 6)
 
 
+@pytest.mark.unit
 def test_gpiod_wiring_needs_a_line_per_signal():
     values = validate_values(all_specs(), {'backend': 'gpiod', 'ring.dout_line': 5})
     with pytest.raises(ParameterError, match=r'thumb\.pd_sck_line and ring\.dout_line'):
         check_load_cell_values(values)
 
 
+@pytest.mark.dds
 def test_driver_on_the_line_emulators_publishes_and_counts_a_stretch(rclpy_context):
     with SimBus.for_test('lcgpio') as bus:
         for finger in FINGERS:

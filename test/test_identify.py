@@ -13,6 +13,9 @@ from tcp_muscle_control.offline.identify import (align_inputs, check_excitation,
 from tcp_muscle_control.params.muscle_sim import load_model
 from tcp_muscle_control.tools import identify as identify_cli
 
+
+pytestmark = pytest.mark.unit
+
 PERIOD_S = 0.2
 
 

@@ -23,6 +23,9 @@ from conftest import CONFIG, REPO
 from tcp_muscle_control.params.dac import build_config, DAC_NODE_NAME, dac_values
 from tcp_muscle_control.params.files import ParamFile
 
+
+pytestmark = pytest.mark.system
+
 pytest.importorskip('launch_ros', reason='launch_ros is not installed (it is not on PyPI)')
 psutil = pytest.importorskip('psutil')
 

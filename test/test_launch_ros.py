@@ -31,6 +31,9 @@ from tcp_muscle_control.hand_names import FINGERS  # noqa: E402
 from tcp_muscle_control.params.controller import load_finger_config  # noqa: E402
 from tcp_muscle_control.params.files import ParamFile  # noqa: E402
 
+
+pytestmark = pytest.mark.system
+
 LAUNCH = REPO / 'launch' / 'hand.launch.py'
 
 

@@ -11,8 +11,13 @@ import ast
 from pathlib import Path
 import py_compile
 
+import pytest
+
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.params.controller import load_hand_config
+
+
+pytestmark = pytest.mark.unit
 
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH = REPO / 'launch' / 'hand.launch.py'

@@ -10,6 +10,8 @@ import ast
 import subprocess
 import sys
 
+import pytest
+
 from conftest import REPO
 
 PACKAGE = 'tcp_muscle_control'
@@ -84,11 +86,13 @@ def _graph():
     return graph
 
 
+@pytest.mark.unit
 def test_every_module_belongs_to_a_layer():
     unknown = sorted(m for m in _graph() if m != PACKAGE and _layer(m) not in ALLOWED)
     assert not unknown, f'modules outside any layer of doc/architecture.md: {unknown}'
 
 
+@pytest.mark.unit
 def test_imports_run_the_allowed_way():
     offenders = []
     for module, imports in _graph().items():
@@ -102,6 +106,7 @@ def test_imports_run_the_allowed_way():
     assert not offenders, 'edges doc/architecture.md does not allow:\n' + '\n'.join(offenders)
 
 
+@pytest.mark.unit
 def test_no_import_cycle_between_modules():
     graph = _graph()
     edges = {m: {t for t in imports if t in graph and t != m} for m, imports in graph.items()}
@@ -136,6 +141,7 @@ def test_no_import_cycle_between_modules():
     assert not cycles, f'import cycles: {cycles}'
 
 
+@pytest.mark.unit
 def test_no_ros_import_in_pure_layers():
     offenders = []
     for module, imports in _graph().items():
@@ -144,6 +150,7 @@ def test_no_ros_import_in_pure_layers():
     assert not offenders, offenders
 
 
+@pytest.mark.system
 def test_pure_layers_import_without_rclpy_loaded():
     modules = sorted(m for m in _graph() if _layer(m) in PURE)
     code = ('import importlib, sys\n'
@@ -155,6 +162,7 @@ def test_pure_layers_import_without_rclpy_loaded():
     assert result.returncode == 0, result.stderr
 
 
+@pytest.mark.unit
 def test_the_design_note_lists_every_layer():
     text = (REPO / 'doc' / 'architecture.md').read_text()
     missing = [layer for layer in ALLOWED if f'`{layer}' not in text]

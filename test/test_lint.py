@@ -3,7 +3,12 @@
 import subprocess
 import sys
 
+import pytest
+
 from conftest import REPO
+
+
+pytestmark = pytest.mark.system
 
 SOURCES = ['tcp_muscle_control', 'test', 'launch', 'setup.py']
 

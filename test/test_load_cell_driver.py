@@ -23,6 +23,9 @@ from conftest import call_service, CONFIG, spin_until
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.params.load_cell import DEFAULT_SCALE_N_PER_COUNT
 
+
+pytestmark = pytest.mark.system
+
 MODULE = 'tcp_muscle_control.nodes.load_cell_driver'
 DRIVER = '/hand/load_cell_driver'
 # One count of the default calibration, N: forces are quantised to it.

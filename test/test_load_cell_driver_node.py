@@ -15,6 +15,9 @@ from tcp_muscle_control.nodes.load_cell_driver import LoadCellDriver
 from tcp_muscle_control.params.load_cell import DEFAULT_SCALE_N_PER_COUNT
 from tcp_muscle_control.params.spec import ParameterError
 
+
+pytestmark = pytest.mark.dds
+
 FAST = [Parameter('rate_sps', value=80), Parameter('sample_period_s', value=0.05),
         Parameter('data_ready_timeout_s', value=0.04),
         Parameter('diagnostics_period_s', value=0.2)]

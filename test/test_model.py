@@ -9,6 +9,9 @@ from tcp_muscle_control.control.model import (MuscleModel, MuscleSimulator, TABL
                                               zoh_discretize)
 
 
+pytestmark = pytest.mark.unit
+
+
 def test_table2_zoh_gives_the_papers_discrete_model():
     model = MuscleModel.table2()
     assert model.order == 1

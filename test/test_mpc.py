@@ -16,6 +16,9 @@ from tcp_muscle_control.params.controller import load_finger_config, mpc_model_v
 from tcp_muscle_control.params.files import ConfigError, ParamFile
 from tcp_muscle_control.params.spec import ParameterError
 
+
+pytestmark = pytest.mark.unit
+
 CONFIG = 'config/hbs2_hand.yaml'
 MODEL = MuscleModel.table2()
 STEPS = np.array(PAPER_STEPS_N)

@@ -36,6 +36,7 @@ def step_response(a_c, b_c, u, t_s):
     return -b_c / a_c * u * (1.0 - math.exp(a_c * t_s))
 
 
+@pytest.mark.unit
 def test_plant_matches_the_continuous_model_at_every_step():
     hand = plant(step_s=0.01)
     volts = [0.5, 1.0, 1.5, 2.0, 2.5, 0.0, 0.0, 0.0]
@@ -49,6 +50,7 @@ def test_plant_matches_the_continuous_model_at_every_step():
                 assert hand.muscle_v[finger] == pytest.approx(4.0 * volts[i])
 
 
+@pytest.mark.unit
 def test_amplifier_offset_floor_and_supply_rail():
     hand = plant(gain=4.0, offset_v=-0.7, supply_v=9.0)
     assert hand.muscle_volts('thumb', 0.1) == 0.0  # below the Darlington drop
@@ -57,6 +59,7 @@ def test_amplifier_offset_floor_and_supply_rail():
     assert hand.muscle_volts('thumb', float('nan')) == 0.0
 
 
+@pytest.mark.unit
 def test_disturbance_shifts_the_mean_force_by_half_its_magnitude():
     dist = 0.05
     hand = plant(step_s=0.2, disturbance_n=dist, disturbance_hold_s=0.2,
@@ -74,6 +77,7 @@ def test_disturbance_shifts_the_mean_force_by_half_its_magnitude():
     assert max(shifts) < 0.0
 
 
+@pytest.mark.unit
 def test_noise_is_on_the_measurement_only():
     hand = plant(noise_n=0.004, rng=np.random.default_rng(2))
     clean = plant()
@@ -88,6 +92,7 @@ def test_noise_is_on_the_measurement_only():
     assert np.std(errors) == pytest.approx(0.004 / math.sqrt(12.0), rel=0.1)
 
 
+@pytest.mark.unit
 def test_disturbance_draw_is_held_for_the_control_period():
     hand = plant(step_s=0.01, disturbance_n=0.05, disturbance_hold_s=0.2,
                  rng=np.random.default_rng(3))
@@ -146,6 +151,7 @@ def probe(rclpy_context):
     p.close()
 
 
+@pytest.mark.system
 def test_sim_node_drives_forces_from_dac_voltages(processes, bus, probe, tmp_path):
     proc = start_sim(processes, bus, tmp_path, **{
         'index.model.a_c': FAST_A_C, 'index.model.b_c': FAST_B_C, 'index.channel': 6,
@@ -176,6 +182,7 @@ def test_sim_node_drives_forces_from_dac_voltages(processes, bus, probe, tmp_pat
     assert bus.sim_seq == last
 
 
+@pytest.mark.system
 def test_sim_and_load_cell_driver_close_the_loop(processes, bus, probe, tmp_path):
     sim = start_sim(processes, bus, tmp_path, **{'middle.model.a_c': FAST_A_C,
                                                  'middle.model.b_c': FAST_B_C})
@@ -194,6 +201,7 @@ def test_sim_and_load_cell_driver_close_the_loop(processes, bus, probe, tmp_path
     assert all(abs(f) <= DEFAULT_SCALE_N_PER_COUNT for f in probe.force['thumb'])
 
 
+@pytest.mark.system
 @pytest.mark.parametrize('params, names', [
     ({'ring.channel': 0}, ['thumb.channel', 'ring.channel']),
     ({'little.model.a_c': 0.0}, ['little.model.a_c', '< 0']),
@@ -207,6 +215,7 @@ def test_sim_refuses_bad_parameters(processes, bus, tmp_path, params, names):
         assert name in output, output
 
 
+@pytest.mark.system
 def test_v2_command_through_dac_sim_and_adc_comes_back_as_force(processes, bus, probe, tmp_path):
     # The three sim-backend nodes in their own processes with their default wiring: a V**2
     # command reaches the muscle through the DAC driver's channel map and amplifier

@@ -27,6 +27,9 @@ from tcp_muscle_control.nodes.common import LATCHED_QOS
 from tcp_muscle_control.params.controller import load_finger_config
 from tcp_muscle_control.sim.sim_bus import DIRECTORY_ENV
 
+
+pytestmark = pytest.mark.system
+
 HAND = 'tcp_muscle_control.nodes.hand'
 CONTROLLER = 'tcp_muscle_control.nodes.force_controller'
 HANDS = ('/left_hand', '/right_hand')

@@ -15,6 +15,9 @@ from tcp_muscle_control.sim.pca9685_emulator import Pca9685Emulator
 from tcp_muscle_control.sim.sim_bus import SimBus
 
 
+pytestmark = pytest.mark.unit
+
+
 class Clock:
     """A clock the sleep function advances, so the 500 us wait is visible to the emulator."""
 

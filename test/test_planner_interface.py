@@ -37,6 +37,9 @@ from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS, STATUS_QOS, STATUS_SUB_QOS
 from tcp_muscle_control.sim.sim_bus import SimBus
 
+
+pytestmark = pytest.mark.system
+
 HAND = 'tcp_muscle_control.nodes.hand'
 BAND_N = 0.002
 DWELL_S = 0.6

@@ -49,6 +49,7 @@ def make_node(context, bus, **params):
     return PwmDriverNode(context=context, parameter_overrides=overrides)
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize('params, match', [
     ({'i2c_address': 0x3F}, r"'i2c_address'.*\[64, 127\]"),
     ({'i2c_address': 0x80}, r"'i2c_address'.*\[64, 127\]"),
@@ -66,6 +67,7 @@ def test_bad_start_up_value_names_it_and_writes_nothing(rclpy_context, bus, para
     assert bus.pwm_duties() == [STALE_DUTY] * CHANNELS
 
 
+@pytest.mark.dds
 def test_start_up_turns_everything_off_and_sets_the_frequency(rclpy_context, bus):
     node = make_node(rclpy_context, bus, pwm_frequency_hz=500.0)
     try:
@@ -91,6 +93,7 @@ def start_driver(processes, bus):
                            name='pwm_driver')
 
 
+@pytest.mark.system
 def test_bad_parameter_is_exit_2_naming_it(processes, bus):
     proc = processes.start(MODULE, '-p', f'sim_bus:={bus.name}', '-p', 'supply_v:=0.0',
                            name='pwm_driver')
@@ -99,6 +102,7 @@ def test_bad_parameter_is_exit_2_naming_it(processes, bus):
     assert bus.i2c_writes == 0
 
 
+@pytest.mark.system
 def test_over_dds_ceiling_estop_and_off_on_sigterm(processes, bus, ros, config):  # noqa: F811
     node, executor = ros
     proc = start_driver(processes, bus)
@@ -135,6 +139,7 @@ def test_over_dds_ceiling_estop_and_off_on_sigterm(processes, bus, ros, config):
     assert 'full off; exiting' in processes.output(proc)
 
 
+@pytest.mark.dds
 def test_hand_with_the_pwm_driver_drives_the_simulated_muscle(rclpy_context, domain_id):
     with SimBus.for_test(f'handpwm{domain_id}') as bus:
         hand = Hand('sim', bus.name, context=rclpy_context, fingers=(),
@@ -158,6 +163,7 @@ def test_hand_with_the_pwm_driver_drives_the_simulated_muscle(rclpy_context, dom
         assert bus.pwm_duties() == [0.0] * CHANNELS
 
 
+@pytest.mark.unit
 def test_hand_option_chooses_the_muscle_driver():
     assert parse_args([])[0].muscle_driver == 'dac'
     assert parse_args(['--muscle-driver', 'pwm'])[0].muscle_driver == 'pwm'

@@ -27,6 +27,9 @@ from tcp_muscle_control.bag.storage import BagReader, read_metadata
 from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.sim.sim_bus import SimBus
 
+
+pytestmark = pytest.mark.system
+
 DATA = Path(__file__).resolve().parent / 'data'
 REPO = DATA.parents[1]
 CONFIG = REPO / 'config' / 'hbs2_hand.yaml'

@@ -25,6 +25,9 @@ from test_fault_injection import probe_fixture  # noqa: F401 (the probe fixture)
 from conftest import CONFIG, REPO
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
 
+
+pytestmark = pytest.mark.system
+
 ZERO = 'tcp_muscle_control.nodes.zero_outputs'
 
 

@@ -29,6 +29,7 @@ def _recorded_commands(bag_path):
         return list(bag.messages({command_topic('index')}))
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('name', CONTROLLER_BAGS + ['stale', 'estop', 'switch'])
 def test_recorded_runs_regress_clean(name):
     report = regress_bag(DATA / name)
@@ -42,6 +43,7 @@ def test_recorded_runs_regress_clean(name):
     assert any(p.expected > 0.0 for p in result.pairs)
 
 
+@pytest.mark.unit
 def test_recording_time_parameters_are_used():
     text = recorded_parameters(DATA / 'pi')
     assert 'controller: pi' in text
@@ -52,6 +54,7 @@ def test_recording_time_parameters_are_used():
     assert not other.ok
 
 
+@pytest.mark.unit
 def test_stale_bag_compares_the_watchdog_zeros():
     (result,) = regress_bag(DATA / 'stale').results
     stale = [p for p in result.pairs if p.source == 'stale watchdog']
@@ -61,12 +64,14 @@ def test_stale_bag_compares_the_watchdog_zeros():
     assert any(p.expected > 0.0 for p in result.pairs if p.time_s > last_stale)
 
 
+@pytest.mark.unit
 def test_estop_bag_compares_the_latch_zero():
     (result,) = regress_bag(DATA / 'estop').results
     latch = [p for p in result.pairs if p.source == 'e-stop']
     assert len(latch) == 1 and latch[0].expected == 0.0 == latch[0].got
 
 
+@pytest.mark.system
 @pytest.mark.parametrize('name', CONTROLLER_BAGS)
 def test_cli_passes_on_recorded_run(name):
     proc = regress_cli(str(DATA / name))
@@ -74,6 +79,7 @@ def test_cli_passes_on_recorded_run(name):
     assert 'PASS' in proc.stdout
 
 
+@pytest.mark.system
 @pytest.mark.parametrize('name', CONTROLLER_BAGS)
 def test_a_changed_gain_makes_regress_fail(name):
     proc = regress_cli(str(DATA / name), '--set', f'index:{GAIN_CHANGES[name]}')
@@ -84,6 +90,7 @@ def test_a_changed_gain_makes_regress_fail(name):
     assert 'Traceback' not in proc.stderr
 
 
+@pytest.mark.system
 def test_tolerance_decides():
     changed = regress_cli(str(DATA / 'p'), '--set', 'index:p.kp=300.001')
     assert changed.returncode == 1
@@ -91,6 +98,7 @@ def test_tolerance_decides():
     assert loose.returncode == 0, loose.stdout
 
 
+@pytest.mark.system
 @pytest.mark.parametrize('name', ['jazzy_mcap', 'jazzy_sqlite3'])
 def test_ros2_bag_layouts_regress_with_a_params_file(name):
     # A `ros2 bag record` bag has no parameter snapshot: regress asks for a params file.
@@ -127,6 +135,7 @@ def _cut(src, dst, from_sample):
             writer.write(topic, stamp, data)
 
 
+@pytest.mark.system
 @pytest.mark.parametrize('name', ['pi', 'tsk'])
 def test_bag_starting_mid_run_aligns_the_integral(tmp_path, name):
     _cut(DATA / name, tmp_path / 'late', 12)
@@ -137,6 +146,7 @@ def test_bag_starting_mid_run_aligns_the_integral(tmp_path, name):
     assert changed.returncode == 1
 
 
+@pytest.mark.system
 def test_bad_arguments_exit_2():
     assert regress_cli(str(DATA / 'p'), '--set', 'index-p.kp').returncode == 2
     bad_value = regress_cli(str(DATA / 'p'), '--set', 'index:p.kp=-1')
@@ -144,6 +154,7 @@ def test_bad_arguments_exit_2():
     assert "'p.kp'" in bad_value.stderr and 'Traceback' not in bad_value.stderr
 
 
+@pytest.mark.unit
 def test_run_time_parameter_changes_are_followed():
     # switch: pi, then the node switched to tsk and a tsk gain changed, both recorded by
     # the node's own /parameter_events.
@@ -174,6 +185,7 @@ def _with_joint_setpoints(src, dst, names):
                                  JOINT_STATE, [LATCHED_SETPOINT])
 
 
+@pytest.mark.unit
 def test_joint_state_setpoints_drive_the_loop_like_float64_ones(tmp_path):
     _with_joint_setpoints(DATA / 'pi', tmp_path / 'joint', ['thumb', 'index'])
     assert regress_bag(tmp_path / 'joint').ok
@@ -195,6 +207,7 @@ def _delay_first_setpoint(src, dst, after_ns):
             writer.write(m.topic, stamp, m.data)
 
 
+@pytest.mark.unit
 def test_an_input_racing_a_sample_is_reordered_within_the_slack(tmp_path):
     _delay_first_setpoint(DATA / 'p', tmp_path / 'race', 5_000_000)
     (result,) = regress_bag(tmp_path / 'race').results

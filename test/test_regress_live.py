@@ -60,6 +60,7 @@ def _against_fresh_controller(processes, namespace, *args, attempts=3):
     return proc, controller
 
 
+@pytest.mark.system
 @pytest.mark.parametrize('name,change', [('tsk', None), ('pi', 'index:pi.ki=72.0')])
 def test_live_regress_against_a_running_controller(processes, name, change):
     extra = ('--set', change) if change else ()
@@ -74,12 +75,14 @@ def test_live_regress_against_a_running_controller(processes, name, change):
         assert 'first divergence at t =' in proc.stdout
 
 
+@pytest.mark.system
 def test_live_regress_without_a_controller_fails_cleanly(processes):
     proc = _regress_live(processes, DATA / 'p', '--wait', '2')
     assert proc.returncode == 2
     assert 'is not running' in proc.stderr and 'Traceback' not in proc.stderr
 
 
+@pytest.mark.unit
 def test_attribution_of_commands_to_samples():
     samples = [1.0, 1.2, 1.4]
     commands = [(0.9, 5.0), (1.01, 1.0), (1.05, 0.0), (1.21, 2.0), (1.45, 3.0), (1.5, 0.0)]
@@ -87,6 +90,7 @@ def test_attribution_of_commands_to_samples():
         [(1.01, 1.0), {0.0}], [(1.21, 2.0), set()], [(1.45, 3.0), {0.0}]]
 
 
+@pytest.mark.unit
 def test_a_watchdog_zero_after_the_last_sample_is_not_a_divergence():
     samples = [1.0 + 0.2 * k for k in range(8)]
     recorded = [(t + 0.01, float(k)) for k, t in enumerate(samples)]
@@ -98,6 +102,7 @@ def test_a_watchdog_zero_after_the_last_sample_is_not_a_divergence():
     assert not compare_attributed('index', 1e-6, samples, recorded, samples, live).ok
 
 
+@pytest.mark.system
 def test_live_regress_into_another_namespace(processes):
     # The bag's hand was /hand; the running controller is the left hand's index.
     proc, controller = _against_fresh_controller(processes, '/left_hand/index', DATA / 'pi',
@@ -110,6 +115,7 @@ def test_live_regress_into_another_namespace(processes):
     assert "controller='pi'" in processes.output(controller)
 
 
+@pytest.mark.unit
 def test_a_replay_that_stalls_is_told_apart():
     recorded = [0.0, 0.2, 0.4, 0.6, 2.8, 3.0]
     assert replay_gap(recorded, [10.0, 10.1, 10.2, 10.3, 11.4, 11.5], 2.0, 1.0) is None

@@ -55,6 +55,7 @@ def bags(tmp_path_factory):
     return out
 
 
+@pytest.mark.system
 @pytest.mark.parametrize('storage', STORAGES)
 def test_a_robot_bag_regresses(bags, storage, capsys):
     bag = bags[storage, 'robot']
@@ -69,6 +70,7 @@ def test_a_robot_bag_regresses(bags, storage, capsys):
     assert code == 1 and 'index: first divergence' in out, out + err
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('storage', STORAGES)
 def test_a_robot_bag_identifies(bags, storage, capsys):
     assert identify.main([str(bags[storage, 'robot']), '--orders', '1-2']) == 0
@@ -77,6 +79,7 @@ def test_a_robot_bag_identifies(bags, storage, capsys):
     assert 'recommended' in out
 
 
+@pytest.mark.system
 @pytest.mark.parametrize('storage', STORAGES)
 def test_a_custom_type_decodes_from_the_bags_own_definition(bags, storage, tmp_path):
     # A fresh process: its Jazzy typestore has never seen acme_msgs.
@@ -108,6 +111,7 @@ def test_a_custom_type_decodes_from_the_bags_own_definition(bags, storage, tmp_p
     assert proc.stdout.split()[1:] == [effort, grasped, mode, frame]
 
 
+@pytest.mark.unit
 def test_a_type_without_a_definition_is_skipped_with_one_line(tmp_path):
     bag = tmp_path / 'old'
     write_robot_bag(DATA / 'pi', bag, 'sqlite3')
@@ -122,6 +126,7 @@ def test_a_type_without_a_definition_is_skipped_with_one_line(tmp_path):
     assert identify.main([str(bag), '--orders', '1']) == 0
 
 
+@pytest.mark.unit
 def test_an_installed_definition_is_stored_with_its_topic(tmp_path, monkeypatch):
     share = tmp_path / 'prefix' / 'share' / 'acme_msgs' / 'msg'
     share.mkdir(parents=True)
@@ -148,6 +153,7 @@ def test_an_installed_definition_is_stored_with_its_topic(tmp_path, monkeypatch)
         assert back.fingers[0].name == 'index' and back.fingers[0].force_n == 0.05
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('storage', STORAGES)
 def test_a_namespaced_bag_regresses_with_namespace(bags, storage, capsys):
     bag = bags[storage, 'left']
@@ -165,6 +171,7 @@ def test_a_namespaced_bag_regresses_with_namespace(bags, storage, capsys):
     assert "namespace '/hand'" in err and 'hands found: /left_hand' in err
 
 
+@pytest.mark.unit
 def test_a_bag_of_two_hands_needs_a_namespace(bags, capsys):
     bag = bags['mcap', 'two']
     with pytest.raises(NamespaceError, match='/left_hand, /right_hand'):
@@ -177,6 +184,7 @@ def test_a_bag_of_two_hands_needs_a_namespace(bags, capsys):
     assert '/right_hand/index/force' in capsys.readouterr().out
 
 
+@pytest.mark.unit
 def test_a_hand_topic_recorded_without_qos_replays_with_the_apis(tmp_path):
     from tcp_muscle_control.bag.player import playback_qos
     from tcp_muscle_control.bag.topics import COMMAND, LATCHED_SETPOINT, SENSOR_DATA
@@ -202,6 +210,7 @@ TOOLS = {'demo': (demo.main, []), 'record': (record.main, ['record']),
          'bench': (bench.main, ['pipeline'])}
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('bad', ['a b', '', 'hand/', '/2hand'])
 @pytest.mark.parametrize('tool', sorted(TOOLS))
 def test_an_invalid_namespace_exits_2_naming_it(tool, bad, capsys, tmp_path, monkeypatch):

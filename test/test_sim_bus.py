@@ -20,6 +20,7 @@ bus.close()
 '''
 
 
+@pytest.mark.system
 def test_two_processes_share_one_segment():
     with SimBus.for_test('share') as bus:
         bus.set_force('little', 0.125)
@@ -32,6 +33,7 @@ def test_two_processes_share_one_segment():
     assert not os.path.exists(path)
 
 
+@pytest.mark.unit
 def test_first_opener_creates_and_the_rest_attach():
     name = f'attach_{os.getpid()}'
     SimBus.unlink(name)
@@ -48,6 +50,7 @@ def test_first_opener_creates_and_the_rest_attach():
     assert not os.path.exists(bus_path(name))
 
 
+@pytest.mark.unit
 def test_fresh_bus_is_at_rest():
     with SimBus.for_test('rest') as bus:
         assert all(bus.force(f) == 0.0 and bus.true_force(f) == 0.0 for f in FINGERS)
@@ -56,6 +59,7 @@ def test_fresh_bus_is_at_rest():
         assert bus.sim_seq == 0 and not bus.sim_alive()
 
 
+@pytest.mark.unit
 def test_fields_are_independent():
     with SimBus.for_test('fields') as bus:
         for i, finger in enumerate(FINGERS):
@@ -70,6 +74,7 @@ def test_fields_are_independent():
         assert bus.dac_voltages() == pytest.approx([ch / 10.0 for ch in range(N_CHANNELS)])
 
 
+@pytest.mark.unit
 def test_bad_names_modes_and_indices_are_refused():
     with pytest.raises(SimBusError):
         SimBus('../etc')
@@ -84,6 +89,7 @@ def test_bad_names_modes_and_indices_are_refused():
             bus.force('pinky')
 
 
+@pytest.mark.unit
 def test_stale_layout_is_refused():
     with SimBus.for_test('stale') as bus:
         path = bus.path
@@ -94,6 +100,7 @@ def test_stale_layout_is_refused():
             SimBus(bus.name)
 
 
+@pytest.mark.unit
 def test_docs_list_every_parameter():
     from conftest import REPO
     from tcp_muscle_control.params.load_cell import CELL_PARAMS, LOAD_CELL_PARAMS

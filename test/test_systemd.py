@@ -134,6 +134,7 @@ def run_exec(unit, key, env_file, ros_env, timeout_s=60.0):
                           cwd=str(REPO))
 
 
+@pytest.mark.system
 def test_the_unit_passes_systemd_analyze_verify(tmp_path):
     analyze = shutil.which('systemd-analyze')
     if analyze is None or subprocess.run([analyze, '--version'],
@@ -157,6 +158,7 @@ def test_the_unit_passes_systemd_analyze_verify(tmp_path):
     assert '#CPUSchedulingPolicy=fifo' in plain and '#CPUAffinity=' in plain
 
 
+@pytest.mark.unit
 def test_watchdog_period_follows_systemd_rules():
     assert watchdog_period_s({}) is None
     assert watchdog_period_s({'WATCHDOG_USEC': '2000000'}) == pytest.approx(1.0)
@@ -169,6 +171,7 @@ def test_watchdog_period_follows_systemd_rules():
     assert not quiet.enabled and quiet.sent == 0 and quiet.period_s is None
 
 
+@pytest.mark.system
 @pytest.mark.timeout(180)
 def test_hand_notifies_ready_watchdog_and_stopping_and_the_stop_step_zeroes(
         tmp_path, ros_env, bus):
@@ -238,6 +241,7 @@ def test_hand_notifies_ready_watchdog_and_stopping_and_the_stop_step_zeroes(
     assert 'all 8 channels at code 0' in result.stderr
 
 
+@pytest.mark.system
 @pytest.mark.parametrize('change, reason', [
     ({'HAND_PARAMS_FILE': '/nonexistent/hbs2_hand.yaml'},
      'HAND_PARAMS_FILE /nonexistent/hbs2_hand.yaml: no such file'),
@@ -260,6 +264,7 @@ def test_bad_environment_fails_the_start_clearly_and_writes_nothing(
     assert bus.dac_voltages() == [0.0] * N_CHANNELS
 
 
+@pytest.mark.system
 def test_a_valid_environment_passes_the_start_check(tmp_path, ros_env, bus):
     unit = install(tmp_path, make_bin_dir(tmp_path))
     result = run_exec(unit, 'ExecStartPre', write_env(tmp_path, ros_env, bus), ros_env)

@@ -11,6 +11,9 @@ from tcp_muscle_control.hw.tlv5628 import (AmplifierCalibration, ChannelOutput, 
                                            encode_word, frame_word, lsb_volts, SysfsGpioLine,
                                            volts_to_code)
 
+
+pytestmark = pytest.mark.unit
+
 # Datasheet word layout A2 A1 A0 RNG D7..D0, written out bit by bit.
 KNOWN_WORDS = [
     # (channel, rng, code, word bits as in the datasheet, MSB first)

@@ -10,6 +10,9 @@ from tcp_muscle_control.hw.tlv5628 import (CHANNELS, code_to_volts, encode_word,
 from tcp_muscle_control.sim.sim_bus import SimBus
 from tcp_muscle_control.sim.tlv5628_emulator import dac_fault_code, Tlv5628Emulator
 
+
+pytestmark = pytest.mark.unit
+
 REF1, REF2 = 1.25, 1.1
 
 

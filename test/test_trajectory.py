@@ -12,6 +12,9 @@ from tcp_muscle_control.control.trajectory import (parse_profile, profile_proble
                                                    SettleMonitor, Track, TrajectoryError)
 from tcp_muscle_control.params.controller import load_finger_config, make_finger_loop
 
+
+pytestmark = pytest.mark.unit
+
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'hbs2_hand.yaml'
 
 

@@ -21,6 +21,7 @@ def model():
     return MuscleModel.table2()
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize('anti_windup', ANTI_WINDUP_MODES)
 def test_batch_loop_agrees_with_tsk_controller(model, anti_windup):
     params = TABLE6[3]
@@ -38,6 +39,7 @@ def test_batch_loop_agrees_with_tsk_controller(model, anti_windup):
         x = a * x + b * (uk + dist[:, k] / gain)
 
 
+@pytest.mark.unit
 def test_batch_loop_agrees_with_simulate_on_a_model_family(model):
     params = TABLE6[1]
     members = [m for _, _, m in family(model)]
@@ -50,6 +52,7 @@ def test_batch_loop_agrees_with_simulate_on_a_model_family(model):
         assert np.allclose(force[i], res.force_n[0], atol=1e-12)
 
 
+@pytest.mark.unit
 def test_references_are_physically_possible(model):
     v_max = 5.0
     refs = random_references(model, v_max, 8, 60.0, np.random.default_rng(2))
@@ -59,6 +62,7 @@ def test_references_are_physically_possible(model):
     assert np.ptp(refs) > 0.05
 
 
+@pytest.mark.unit
 def test_perturbation_family(model):
     fast = model.perturbed(dc_gain_factor=1.25, pole_factor=0.75)
     a_c = np.log(model.a[0, 0]) / model.period_s
@@ -69,6 +73,7 @@ def test_perturbation_family(model):
     assert len(members) == 9 and members[0][:2] == (1.0, 1.0)
 
 
+@pytest.mark.unit
 def test_robust_pi_meets_its_bounds_on_the_whole_family(model):
     design = design_robust_pi(model, ms_max=1.6, mt_max=1.1)
     members = [m for _, _, m in family(model)]
@@ -82,6 +87,7 @@ def test_robust_pi_meets_its_bounds_on_the_whole_family(model):
     assert not RobustPiProblem(members).feasible(design.kp, design.ki * 1.05, 1.6, 1.1)
 
 
+@pytest.mark.system
 def test_short_tune_improves_eq11_and_writes_a_loadable_fragment(model, tmp_path):
     ticks = iter(range(10 ** 6))
     lines = []
@@ -106,6 +112,7 @@ def test_short_tune_improves_eq11_and_writes_a_loadable_fragment(model, tmp_path
     assert again == pytest.approx(result.tuned['eq11'], rel=1e-3)
 
 
+@pytest.mark.system
 def test_cli_writes_fragments_and_a_table(tmp_path, capsys):
     repo_config = Path(__file__).resolve().parents[1] / 'config' / \
         'hbs2_hand.yaml'

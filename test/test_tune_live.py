@@ -119,6 +119,7 @@ class Watcher(Node):
         return bool(predicate())
 
 
+@pytest.mark.unit
 def test_eq11_score_can_leave_out_the_first_sample_of_each_setpoint():
     r = [0.04, 0.04, 0.07, 0.07, 0.07, 0.05, 0.05]
     y = [0.03, 0.041, 0.04, 0.068, 0.071, 0.07, 0.052]
@@ -128,6 +129,7 @@ def test_eq11_score_can_leave_out_the_first_sample_of_each_setpoint():
         np.mean([(r[i] - y[i]) ** 2 for i in kept]))
 
 
+@pytest.mark.unit
 def test_compare_scores_is_welch_and_needs_the_margin():
     start = [1.00, 1.04, 0.97, 1.01]
     tuned = [0.90, 0.93, 0.88, 0.92]
@@ -148,6 +150,7 @@ SMOKE = ('--steps', '0.04,0.06', '--hold-s', '1.0', '--cooldown-s', '0.2', '--po
          '--quiet')
 
 
+@pytest.mark.system
 @pytest.mark.timeout(240)
 def test_live_tuning_smoke_log_resume_vmax_yaml_estop_and_mpc_switch(
         processes, bus_name, tmp_path, rclpy_context):
@@ -228,6 +231,7 @@ def test_live_tuning_smoke_log_resume_vmax_yaml_estop_and_mpc_switch(
         finger.destroy_node()
 
 
+@pytest.mark.system
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
 def test_live_tuned_set_beats_the_simulation_tuned_set_on_a_perturbed_muscle(
