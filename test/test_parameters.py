@@ -8,6 +8,9 @@ from rclpy.parameter import Parameter
 from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBinding
 from tcp_muscle_control.params.spec import float_param, int_param, ParameterError, ParamSpec
 
+
+pytestmark = pytest.mark.dds
+
 SPECS = (
     float_param('gain', 2.0, 'A gain.', 0.0, 10.0),
     float_param('limit', 5.0, 'A limit.', 0.0, 10.0, positive=True),
