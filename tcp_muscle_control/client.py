@@ -50,10 +50,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from tcp_muscle_control import contract
 from tcp_muscle_control import hand_names as names
+from tcp_muscle_control.contract_ros import profile
 from tcp_muscle_control.control.trajectory import ForceProfile, names_problem, parse_profile
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS, STATUS_SUB_QOS
 
 # Two stamps closer than this are the same command, s (the status prints 9 decimals).
 SAME_STAMP_S = 1e-6
@@ -149,17 +150,21 @@ class HandClient:
         self._waits = []
 
         def topic(name):
-            return names.hand_topic(self.namespace, name)
+            return names.hand_topic(self.namespace, contract.endpoint(name).name)
+        # Latched: a controller that starts later still gets the last command.
+        latched = profile(contract.LATCHED)
         self._setpoints_pub = node.create_publisher(JointState, topic('force_setpoints'),
-                                                    LATCHED_QOS)
+                                                    latched)
         self._trajectory_pub = node.create_publisher(JointTrajectory, topic('force_trajectory'),
-                                                     LATCHED_QOS)
-        self._estop_pub = node.create_publisher(Bool, topic('estop'), LATCHED_QOS)
+                                                     latched)
+        self._estop_pub = node.create_publisher(Bool, topic('estop'), latched)
         self._subs = [
             node.create_subscription(DiagnosticArray, topic('force_status'), self._on_status,
-                                     STATUS_SUB_QOS, callback_group=callback_group),
+                                     profile(contract.endpoint('force_status').readers[0]),
+                                     callback_group=callback_group),
             node.create_subscription(JointState, topic('force_states'), self._on_states,
-                                     COMMAND_QOS, callback_group=callback_group)]
+                                     profile(contract.endpoint('force_states').writer),
+                                     callback_group=callback_group)]
 
     # ------------------------------------------------------------------ commands
 

@@ -20,22 +20,25 @@ ROOT = REPO / PACKAGE
 #: layer -> the layers it may import (besides itself). Mirrors doc/architecture.md.
 ALLOWED = {
     'hand_names': set(),
+    'contract': {'hand_names'},
+    'contract_ros': {'hand_names', 'contract'},
     'hw': {'hand_names'},
     'control': {'hand_names'},
     'params': {'hand_names', 'control', 'hw'},
     'sim': {'hand_names', 'hw', 'control', 'params'},
     'backends': {'hand_names', 'hw', 'sim', 'params'},
-    'bag': {'hand_names', 'control', 'params'},
+    'bag': {'hand_names', 'control', 'params', 'contract', 'contract_ros'},
     'offline': {'hand_names', 'control', 'params', 'sim', 'bag'},
-    'client': {'hand_names', 'control', 'params', 'nodes'},
-    'nodes': {'hand_names', 'hw', 'control', 'params', 'sim', 'backends', 'bag'},
+    'client': {'hand_names', 'control', 'params', 'contract', 'contract_ros'},
+    'nodes': {'hand_names', 'hw', 'control', 'params', 'sim', 'backends', 'bag', 'contract',
+              'contract_ros'},
     'bench': {'hand_names', 'hw', 'control', 'params', 'sim', 'backends', 'bag', 'offline',
-              'nodes', 'client'},
+              'nodes', 'client', 'contract', 'contract_ros'},
     'tools': {'hand_names', 'hw', 'control', 'params', 'sim', 'backends', 'bag', 'offline',
-              'nodes', 'client', 'bench'},
+              'nodes', 'client', 'bench', 'contract', 'contract_ros'},
 }
 #: Layers that never import ROS: testable and reusable without rclpy.
-PURE = ('hand_names', 'hw', 'control', 'params', 'sim', 'backends', 'offline')
+PURE = ('hand_names', 'contract', 'hw', 'control', 'params', 'sim', 'backends', 'offline')
 ROS_ROOTS = {'rclpy', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'diagnostic_msgs', 'std_srvs',
              'rcl_interfaces', 'trajectory_msgs', 'builtin_interfaces', 'launch', 'launch_ros'}
 

@@ -18,39 +18,30 @@ definition, invalid name) is refused on its own, with one line in :attr:`Recorde
 (also logged); the others are recorded.
 """
 
-from dataclasses import replace
+from dataclasses import astuple, replace
 import threading
 import time
 
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 from tcp_muscle_control.bag.convert import (import_message, installed_definition, parameter_event,
                                             python_value, SNAPSHOT_KEY, snapshot_yaml)
 from tcp_muscle_control.bag.storage import BagError, BagWriter, QosSpec, typestore
 from tcp_muscle_control.bag.topics import (hand_topics, PARAMETER_EVENT, PARAMETER_EVENTS,
                                            PARAMETER_EVENTS_TOPIC)
+from tcp_muscle_control.contract_ros import CommandInput, profile, qos_of
 from tcp_muscle_control.hand_names import controller_node, DEFAULT_NAMESPACE, FINGERS
 
 
-def rclpy_qos(spec):
-    """Convert a :class:`QosSpec` to an rclpy ``QoSProfile``."""
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=spec.depth,
-        reliability=(ReliabilityPolicy.BEST_EFFORT if spec.reliability == 'best_effort'
-                     else ReliabilityPolicy.RELIABLE),
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.durability == 'transient_local'
-                    else DurabilityPolicy.VOLATILE))
+#: A contract :class:`~tcp_muscle_control.contract.Qos` as an rclpy ``QoSProfile``.
+rclpy_qos = profile
 
 
 def spec_of_rclpy(qos):
     """Convert an rclpy ``QoSProfile`` to a :class:`QosSpec`."""
-    return QosSpec('best_effort' if qos.reliability == ReliabilityPolicy.BEST_EFFORT
-                   else 'reliable',
-                   'transient_local' if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                   else 'volatile', qos.depth if qos.depth > 0 else 10)
+    return QosSpec(*astuple(qos_of(qos)))
 
 
 class _ParamCapture:
@@ -139,9 +130,15 @@ class Recorder(Node):
         for spec in topics:
             try:
                 spec, msg_class = self._recordable(spec)
-                self._subs.append(self.create_subscription(
-                    msg_class, spec.name, self._make_callback(spec), rclpy_qos(spec.qos),
-                    raw=True))
+                if len(spec.subscriptions) > 1:
+                    # A command input: every publisher's messages, each once.
+                    self._subs.extend(CommandInput(
+                        self, msg_class, spec.name, self._make_callback(spec),
+                        spec.subscriptions, raw=True).subscriptions)
+                else:
+                    self._subs.append(self.create_subscription(
+                        msg_class, spec.name, self._make_callback(spec),
+                        rclpy_qos(spec.subscriptions[0]), raw=True))
             except (ValueError, BagError, NameValidationException) as exc:
                 self.refused.append(f'not recording {spec.name} ({spec.msgtype}): '
                                     + str(exc).splitlines()[0])

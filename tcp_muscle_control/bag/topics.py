@@ -1,5 +1,5 @@
 """
-The hand's recordable topics: names, types and the QoS of the public topic API.
+The hand's recordable topics: names, types and QoS, from :mod:`tcp_muscle_control.contract`.
 
 One table, a function of the hand's namespace (default ``/hand``), for the recorder (what
 to subscribe to and how), the player (what to offer when a bag carries no QoS) and the
@@ -8,11 +8,11 @@ regression (which topic means what for a finger). Names are built with
 """
 
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Tuple
 
-from tcp_muscle_control.bag.storage import QosSpec
+from tcp_muscle_control import contract
 from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
-                                           FINGERS, hand_topic, join, NamespaceError)
+                                           FINGERS, join, NamespaceError)
 
 FLOAT64 = 'std_msgs/msg/Float64'
 BOOL = 'std_msgs/msg/Bool'
@@ -22,11 +22,10 @@ JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 PARAMETER_EVENT = 'rcl_interfaces/msg/ParameterEvent'
 
-SENSOR_DATA = QosSpec('best_effort', 'volatile', 5)
-LATCHED_SETPOINT = QosSpec('reliable', 'transient_local', 1)
-COMMAND = QosSpec('reliable', 'volatile', 10)
-# rclpy's qos_profile_parameter_events.
-PARAMETER_EVENTS = QosSpec('reliable', 'volatile', 1000)
+SENSOR_DATA = contract.SENSOR_DATA
+LATCHED_SETPOINT = contract.LATCHED
+COMMAND = contract.COMMAND
+PARAMETER_EVENTS = contract.PARAMETER_EVENTS
 
 DIAGNOSTICS_TOPIC = '/diagnostics'
 PARAMETER_EVENTS_TOPIC = '/parameter_events'
@@ -35,51 +34,76 @@ PARAMETER_EVENTS_TOPIC = '/parameter_events'
 @dataclass(frozen=True)
 class TopicSpec:
     """
-    A topic the recorder subscribes to: name, ROS 2 type and subscription QoS.
+    A topic the recorder subscribes to: name, ROS 2 type and QoS.
 
+    ``qos`` is what a replaying publisher offers when the bag stores none (the hand's own
+    writers', or HandClient's for a command); ``readers`` the recorder's subscriptions (a
+    command input's :func:`~tcp_muscle_control.contract.any_writer`, else ``(qos,)``).
     ``msgdef`` is the ``.msg`` definition of a type outside the Jazzy typestore (None: the
     typestore's, or the one its installed package provides).
     """
 
     name: str
     msgtype: str
-    qos: QosSpec
+    qos: contract.Qos
     msgdef: Optional[str] = None
+    readers: Tuple[contract.Qos, ...] = ()
+
+    @property
+    def subscriptions(self):
+        """The QoS of each subscription the recorder creates for this topic."""
+        return self.readers or (self.qos,)
+
+
+def topic_spec(endpoint, namespace=DEFAULT_NAMESPACE, finger=None):
+    """Return the :class:`TopicSpec` of a contract topic in ``namespace``."""
+    if endpoint.command:
+        readers = endpoint.readers
+    elif endpoint.readers:
+        readers = endpoint.readers[:1]
+    else:
+        readers = (endpoint.writer,)
+    return TopicSpec(endpoint.full_name(namespace, finger), endpoint.type,
+                     endpoint.writer or contract.LATCHED, readers=readers)
+
+
+def _named(name, namespace, finger=None):
+    return topic_spec(contract.endpoint(name), namespace, finger)
 
 
 def setpoints_topic(namespace=DEFAULT_NAMESPACE):
     """``<ns>/force_setpoints`` (sensor_msgs/JointState)."""
-    return hand_topic(namespace, 'force_setpoints')
+    return _named('force_setpoints', namespace).name
 
 
 def estop_topic(namespace=DEFAULT_NAMESPACE):
     """``<ns>/estop`` (std_msgs/Bool)."""
-    return hand_topic(namespace, 'estop')
+    return _named('estop', namespace).name
 
 
 def trajectory_topic(namespace=DEFAULT_NAMESPACE):
     """``<ns>/force_trajectory`` (trajectory_msgs/JointTrajectory)."""
-    return hand_topic(namespace, 'force_trajectory')
+    return _named('force_trajectory', namespace).name
 
 
 def force_topic(finger, namespace=DEFAULT_NAMESPACE):
     """``<ns>/<finger>/force`` (geometry_msgs/WrenchStamped)."""
-    return finger_topic(namespace, finger, 'force')
+    return _named('force', namespace, finger).name
 
 
 def setpoint_topic(finger, namespace=DEFAULT_NAMESPACE):
     """``<ns>/<finger>/force_setpoint`` (std_msgs/Float64)."""
-    return finger_topic(namespace, finger, 'force_setpoint')
+    return _named('force_setpoint', namespace, finger).name
 
 
 def command_topic(finger, namespace=DEFAULT_NAMESPACE):
     """``<ns>/<finger>/voltage_squared`` (std_msgs/Float64)."""
-    return finger_topic(namespace, finger, 'voltage_squared')
+    return _named('voltage_squared', namespace, finger).name
 
 
 def applied_topic(finger, namespace=DEFAULT_NAMESPACE):
     """``<ns>/<finger>/applied_voltage_squared`` (std_msgs/Float64)."""
-    return finger_topic(namespace, finger, 'applied_voltage_squared')
+    return _named('applied_voltage_squared', namespace, finger).name
 
 
 # The historical names of the default namespace.
@@ -87,13 +111,25 @@ SETPOINTS_TOPIC = setpoints_topic()
 ESTOP_TOPIC = estop_topic()
 TRAJECTORY_TOPIC = trajectory_topic()
 
+# The contract's topics that record leaves out by default: rcl's log.
+NOT_RECORDED = ('/rosout',)
+# In the order of the bags recorded before the contract.
+_FINGER_ORDER = ('force_setpoint', 'force', 'voltage_squared', 'applied_voltage_squared')
+_HAND_ORDER = ('force_setpoints', 'force_trajectory', 'estop')
+
+
+def _order(ep):
+    for rank, names in enumerate((_HAND_ORDER, _FINGER_ORDER)):
+        if ep.name in names:
+            return rank, names.index(ep.name)
+    return 2 + (ep.level == 'global'), 0
+
 
 def finger_topics(finger, namespace=DEFAULT_NAMESPACE):
-    """Return the four per-finger topics of ``finger``."""
-    return (TopicSpec(setpoint_topic(finger, namespace), FLOAT64, LATCHED_SETPOINT),
-            TopicSpec(force_topic(finger, namespace), WRENCH_STAMPED, SENSOR_DATA),
-            TopicSpec(command_topic(finger, namespace), FLOAT64, COMMAND),
-            TopicSpec(applied_topic(finger, namespace), FLOAT64, COMMAND))
+    """Return the per-finger topics of ``finger`` (the contract's, in a stable order)."""
+    eps = sorted((ep for ep in contract.ENDPOINTS if ep.kind == 'topic'
+                  and ep.level == 'finger'), key=_order)
+    return tuple(topic_spec(ep, namespace, finger) for ep in eps)
 
 
 def hand_topics(fingers=FINGERS, diagnostics=True, parameter_events=True,
@@ -101,20 +137,24 @@ def hand_topics(fingers=FINGERS, diagnostics=True, parameter_events=True,
     """
     Every topic ``record`` subscribes to by default, in a stable order.
 
+    Every topic of the contract that the hand writes or reads, but ``/rosout``.
+
     :param fingers: fingers whose per-finger topics to include.
     :param diagnostics: include ``/diagnostics`` (1 Hz, the largest messages).
     :param parameter_events: include ``/parameter_events``.
     :param namespace: the hand's namespace.
     """
-    out = [TopicSpec(setpoints_topic(namespace), JOINT_STATE, LATCHED_SETPOINT),
-           TopicSpec(trajectory_topic(namespace), JOINT_TRAJECTORY, LATCHED_SETPOINT),
-           TopicSpec(estop_topic(namespace), BOOL, LATCHED_SETPOINT)]
+    skip = set(NOT_RECORDED)
+    if not diagnostics:
+        skip.add(DIAGNOSTICS_TOPIC)
+    if not parameter_events:
+        skip.add(PARAMETER_EVENTS_TOPIC)
+    eps = sorted((ep for ep in contract.ENDPOINTS if ep.kind == 'topic'
+                  and ep.level != 'finger' and ep.name not in skip), key=_order)
+    out = [topic_spec(ep, namespace) for ep in eps if ep.level == 'hand']
     for finger in fingers:
         out.extend(finger_topics(finger, namespace))
-    if diagnostics:
-        out.append(TopicSpec(DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY, COMMAND))
-    if parameter_events:
-        out.append(TopicSpec(PARAMETER_EVENTS_TOPIC, PARAMETER_EVENT, PARAMETER_EVENTS))
+    out.extend(topic_spec(ep, namespace) for ep in eps if ep.level == 'global')
     return tuple(out)
 
 

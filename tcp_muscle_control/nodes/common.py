@@ -22,10 +22,11 @@ import sys
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from tcp_muscle_control import contract
 from tcp_muscle_control.backends.pwm import I2cError
+from tcp_muscle_control.contract_ros import profile
 from tcp_muscle_control.hand_names import default_sim_bus
 from tcp_muscle_control.hw.spi import SpiError
 from tcp_muscle_control.params.spec import ParameterError
@@ -180,22 +181,9 @@ def locked(method):
     return wrapper
 
 
-def reliable_qos(depth, latched):
-    """Reliable KEEP_LAST ``depth``; transient-local when ``latched`` (a late joiner gets it)."""
-    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
-                                  else DurabilityPolicy.VOLATILE))
-
-
-# The hand's QoS for commands and latched topics, shared by every node (samples use rclpy's
-# qos_profile_sensor_data). Setpoints and the e-stop: a late joiner gets the last value.
-LATCHED_QOS = reliable_qos(1, latched=True)
-COMMAND_QOS = reliable_qos(10, latched=False)
-# <ns>/force_status: reliable, and a late joiner gets each controller's latest statuses
-# (each controller is its own publisher and keeps its last few). A reader's history is shared
-# by all five writers, so subscriptions keep more.
-STATUS_QOS = reliable_qos(5, latched=True)
-STATUS_SUB_QOS = reliable_qos(50, latched=True)
-# <ns>/force_trajectory readers: latched like the setpoints, deeper so a burst is not lost.
-TRAJECTORY_SUB_QOS = reliable_qos(10, latched=True)
+# The hand's QoS profiles as rclpy objects, from the contract (samples use rclpy's
+# qos_profile_sensor_data). Readers of command inputs: contract_ros.CommandInput.
+LATCHED_QOS = profile(contract.LATCHED)
+COMMAND_QOS = profile(contract.COMMAND)
+STATUS_QOS = profile(contract.STATUS)
+STATUS_SUB_QOS = profile(contract.STATUS_READER)

@@ -30,20 +30,19 @@ from geometry_msgs.msg import WrenchStamped
 import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from tcp_muscle_control import contract
 from tcp_muscle_control import hand_names as names
+from tcp_muscle_control.contract_ros import CommandInput, profile, QosWatch
 from tcp_muscle_control.control.finger_loop import joint_setpoints_problem, SetpointError
 from tcp_muscle_control.control.trajectory import (parse_profile, trajectory_content,
                                                    trajectory_start_s, TrajectoryError)
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.nodes.common import (COMMAND_QOS, LATCHED_QOS, locked,
-                                             QuietEvents, run, STATUS_QOS, STATUS_SUB_QOS,
-                                             TRAJECTORY_SUB_QOS)
+from tcp_muscle_control.nodes.common import locked, QuietEvents, run
 from tcp_muscle_control.nodes.parameters import (declare_checked, given_value, ParameterBinding,
                                                  start_up_values)
 from tcp_muscle_control.params.controller import (CONTROLLER_PARAMS, finger_config,
@@ -104,34 +103,46 @@ class ForceControllerNode(QuietEvents, Node):
                                            check=self._check_parameters,
                                            apply=self._apply_parameters)
 
-        self._command_pub = self.create_publisher(Float64, 'voltage_squared', COMMAND_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._force_sub = self.create_subscription(WrenchStamped, 'force', self._on_force,
-                                                   qos_profile_sensor_data)
-        self._command_sink = None
-        self.create_subscription(Float64, 'force_setpoint', self._on_setpoint, LATCHED_QOS)
-        self._joint_sub = self.create_subscription(
-            JointState, names.join(self.hand_namespace, 'force_setpoints'),
-            self._on_joint_setpoints, LATCHED_QOS)
-        self.create_subscription(Bool, names.join(self.hand_namespace, 'estop'),
-                                 self._on_estop, LATCHED_QOS)
-        self.create_service(Trigger, '~/reset_integral', self._on_reset_integral)
-        # The planner interface, on the hand level (doc/planner_interface.md).
         hand = self.hand_namespace
-        # Depth 10: trajectories sent in a burst are each checked (and refused) in order.
-        self._trajectory_sub = self.create_subscription(
-            JointTrajectory, names.join(hand, 'force_trajectory'), self._on_trajectory,
-            TRAJECTORY_SUB_QOS)
-        self._status_pub = self.create_publisher(DiagnosticArray,
-                                                 names.join(hand, 'force_status'), STATUS_QOS)
+        ep = contract.endpoint
+        self._command_pub = self.create_publisher(
+            Float64, ep('voltage_squared').name, profile(ep('voltage_squared').writer))
+        self._diag_pub = self.create_publisher(DiagnosticArray, ep('/diagnostics').name,
+                                               profile(ep('/diagnostics').writer))
+        self._force_sub = self.create_subscription(WrenchStamped, ep('force').name,
+                                                   self._on_force,
+                                                   profile(ep('force').readers[0]))
+        self._command_sink = None
+        # The command inputs: any publisher's QoS reaches them (doc/qos.md).
+        self.qos_watch = QosWatch(self)
+
+        def command_input(name, msg_type, callback, **kwargs):
+            topic = ep(name)
+            full = topic.name if topic.level == 'finger' else names.join(hand, topic.name)
+            return self.qos_watch.add(CommandInput(self, msg_type, full, callback,
+                                                   topic.readers, **kwargs), topic.type)
+        command_input('force_setpoint', Float64, self._on_setpoint)
+        self._joint_sub = command_input('force_setpoints', JointState,
+                                        self._on_joint_setpoints)
+        command_input('estop', Bool, self._on_estop, always=lambda msg: msg.data)
+        self.create_service(Trigger, ep('force_controller/reset_integral', 'service').own_name,
+                            self._on_reset_integral)
+        # The planner interface, on the hand level (doc/planner_interface.md). Depth 10:
+        # trajectories sent in a burst are each checked (and refused) in order.
+        self._trajectory_sub = command_input('force_trajectory', JointTrajectory,
+                                             self._on_trajectory)
+        status = ep('force_status')
+        self._status_pub = self.create_publisher(
+            DiagnosticArray, names.join(hand, status.name), profile(status.writer))
         # The other fingers' max_force_n, learned from their status, so that every
         # controller refuses the same hand-level messages whole.
         self._limits_n = {}
         self._limits_lookup = None
         self._limits_sub = self.create_subscription(
-            DiagnosticArray, names.join(hand, 'force_status'), self._on_status,
-            STATUS_SUB_QOS)
-        self.create_service(SetBool, '~/enable', self._on_enable)
+            DiagnosticArray, names.join(hand, status.name), self._on_status,
+            profile(status.readers[0]))
+        self.create_service(SetBool, ep('force_controller/enable', 'service').own_name,
+                            self._on_enable)
         self._watchdog_period_s = None
         self._watchdog = None
         self._arm_watchdog()
@@ -419,10 +430,13 @@ class ForceControllerNode(QuietEvents, Node):
     def diagnostic_status(self):
         """Return this finger's ``DiagnosticStatus`` now."""
         st = self.loop.status(self._now_s())
+        values = dict(st.values, setpoints=str(self.loop.counts['setpoints']),
+                      trajectories=str(self.loop.counts['trajectories']),
+                      unheard_publishers=str(self.qos_watch.count))
         return DiagnosticStatus(
             level=bytes([st.level]), name=self.get_fully_qualified_name(),
             message=st.message, hardware_id=f'{self.finger}_muscle',
-            values=[KeyValue(key=k, value=v) for k, v in st.values.items()])
+            values=[KeyValue(key=k, value=v) for k, v in values.items()])
 
     def _publish_status(self, now_s, sample_s=None):
         """Publish this finger's ``<ns>/force_status`` when it is due (see FingerLoop)."""
@@ -438,6 +452,7 @@ class ForceControllerNode(QuietEvents, Node):
         self._status_pub.publish(msg)
 
     def _publish_diagnostics(self):
+        self.qos_watch.poll()
         msg = DiagnosticArray(status=[self.diagnostic_status()])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)

@@ -12,11 +12,13 @@ Topics and services, all relative to the node's namespace ``<ns>`` (the hand's, 
 default; ``<finger>`` in thumb, index, middle, ring, little); the sim backend's bus defaults
 to the namespace's own (``hand_names.default_sim_bus``):
 
-* subscribes ``<finger>/voltage_squared`` (std_msgs/Float64, V**2, reliable, 10);
+* subscribes ``<finger>/voltage_squared`` (std_msgs/Float64, V**2; any publisher QoS, see
+  ``doc/qos.md``);
 * publishes ``<finger>/applied_voltage_squared`` (std_msgs/Float64, V**2) once per write to
   that finger's output: the v**2 actually applied after ceiling, guard and quantisation
   (commands, watchdog and e-stop zeroing alike);
-* subscribes and publishes ``estop`` (std_msgs/Bool, reliable, transient-local); serves
+* subscribes (any publisher QoS) and publishes ``estop`` (std_msgs/Bool, reliable,
+  transient-local); serves
   ``estop`` (std_srvs/SetBool): true latches every output at 0 V until false;
 * publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every
   ``diagnostics_period_s`` (1 s).
@@ -38,10 +40,11 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool
 
+from tcp_muscle_control import contract
+from tcp_muscle_control.contract_ros import CommandInput, profile, QosWatch
 from tcp_muscle_control.control.output_supervisor import DacSupervisor
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.nodes.common import (COMMAND_QOS, LATCHED_QOS, locked, QuietEvents,
-                                             resolve_sim_bus, sim_bus_default)
+from tcp_muscle_control.nodes.common import locked, QuietEvents, resolve_sim_bus, sim_bus_default
 from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBinding
 
 
@@ -147,17 +150,26 @@ class MuscleDriverNode(QuietEvents, Node):
         self.direct_commands = 0
         self.dropped_echoes = 0
 
+        ep = contract.endpoint
+        applied, estop, command = ep('applied_voltage_squared'), ep('estop'), \
+            ep('voltage_squared')
         self._applied_pubs = {
-            f: self.create_publisher(Float64, f'{f}/applied_voltage_squared', COMMAND_QOS)
+            f: self.create_publisher(Float64, f'{f}/{applied.name}', profile(applied.writer))
             for f in FINGERS}
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._estop_pub = self.create_publisher(Bool, 'estop', LATCHED_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, ep('/diagnostics').name,
+                                               profile(ep('/diagnostics').writer))
+        self._estop_pub = self.create_publisher(Bool, estop.name, profile(estop.writer))
+        # The command inputs: any publisher's QoS reaches them (doc/qos.md).
+        self.qos_watch = QosWatch(self)
         for finger in FINGERS:
-            self.create_subscription(
-                Float64, f'{finger}/voltage_squared',
-                lambda msg, f=finger: self._on_topic_command(f, msg), COMMAND_QOS)
-        self.create_subscription(Bool, 'estop', self._on_estop, LATCHED_QOS)
-        self._estop_srv = self.create_service(SetBool, 'estop', self._on_estop_service)
+            self.qos_watch.add(CommandInput(
+                self, Float64, f'{finger}/{command.name}',
+                lambda msg, f=finger: self._on_topic_command(f, msg), command.readers),
+                command.type)
+        self.qos_watch.add(CommandInput(self, Bool, estop.name, self._on_estop, estop.readers,
+                                        always=lambda msg: msg.data), estop.type)
+        self._estop_srv = self.create_service(SetBool, ep('estop', 'service').name,
+                                              self._on_estop_service)
         self.create_timer(values['watchdog_period_s'], self._on_tick)
         self.create_timer(values['diagnostics_period_s'], self._publish_diagnostics)
 
@@ -336,10 +348,12 @@ class MuscleDriverNode(QuietEvents, Node):
                 ('writes', sup.writes), ('write_failures', sup.write_failures),
                 ('estop', 'true' if sup.estop else 'false'),
                 ('estop_source', sup.estop_source),
-                ('command_timeout_s', v['command_timeout_s'])]]))
+                ('command_timeout_s', v['command_timeout_s']),
+                ('unheard_publishers', self.qos_watch.count)]]))
         return statuses
 
     def _publish_diagnostics(self):
+        self.qos_watch.poll()
         msg = DiagnosticArray(status=self.diagnostic_statuses())
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
