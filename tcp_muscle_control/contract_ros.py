@@ -65,15 +65,19 @@ class CommandInput:
     :param callback: ``callback(msg)``, once per message.
     :param readers: the contract's reader profiles (:class:`~tcp_muscle_control.contract.Qos`).
     :param always: optional ``always(msg)``: True for a message never dropped as older.
-    :param kwargs: passed to ``create_subscription`` (``callback_group``).
+    :param newest_only: drop a message older than the newest passed on (a command input);
+        False passes every first copy on (a recorder keeps every message).
+    :param kwargs: passed to ``create_subscription`` (``callback_group``, ``raw``).
     """
 
-    def __init__(self, node, msg_type, topic, callback, readers, always=None, **kwargs):
+    def __init__(self, node, msg_type, topic, callback, readers, always=None, newest_only=True,
+                 **kwargs):
         self.node = node
         self.msg_type = msg_type
         self.readers = tuple(readers)
         self._callback = callback
         self._always = always
+        self._newest_only = newest_only
         self._newest_ns = 0
         self._lock = threading.Lock()
         self._seen = collections.deque()
@@ -102,7 +106,8 @@ class CommandInput:
             if key in self._seen_set:
                 self.duplicates += 1
                 return False
-            if stamp < self._newest_ns and not (self._always and self._always(msg)):
+            if self._newest_only and stamp < self._newest_ns and not (
+                    self._always and self._always(msg)):
                 self.superseded += 1
                 return False
             self._newest_ns = max(self._newest_ns, stamp)

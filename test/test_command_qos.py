@@ -35,8 +35,8 @@ import yaml
 from conftest import _reserve_domain_id, CONFIG, ProcessGroup, REPO, spin_until
 from tcp_muscle_control import contract
 from tcp_muscle_control.client import FingerStatus
+from tcp_muscle_control.contract_ros import CommandInput, profile, qos_of
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.contract_ros import profile
 from tcp_muscle_control.sim.sim_bus import SimBus
 
 NODES = 'tcp_muscle_control.nodes'
@@ -138,12 +138,14 @@ class Hand:
         """
         Publish ``msg`` until ``shown()`` (once for a reliable publisher); return the count.
 
-        A volatile publisher waits for its readers first: a message sent before the match
-        reaches nobody.
+        The publisher first waits for every reader of the hand's nodes that it can match, as
+        ``ros2 topic pub -w N`` does: a volatile message sent before a match reaches nobody.
         """
         best_effort = pub.qos_profile.reliability != PROFILES['default'].reliability
-        assert self.spin_until(lambda: pub.get_subscription_count() > 0, timeout_s), \
-            f'no reader matched a {name} publisher on {pub.topic_name}\n{self.logs()}'
+        want = self.matching_readers(pub)
+        assert self.spin_until(lambda: pub.get_subscription_count() >= want, timeout_s), \
+            f'{pub.get_subscription_count()} of {want} readers matched a {name} publisher ' \
+            f'on {pub.topic_name}\n{self.logs()}'
         sent = 0
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
@@ -154,6 +156,20 @@ class Hand:
             if not best_effort:
                 break
         pytest.fail(f'{name}: {pub.topic_name} never took effect\n{self.logs()}')
+
+    def matching_readers(self, pub):
+        """How many of the hand's subscriptions on ``pub``'s topic match its QoS."""
+        topic = pub.topic_name
+        ep = next(e for e in contract.commands()
+                  if topic in (e.full_name(NS, f) for f in FINGERS))
+        per_node = sum(contract.hears(r, qos_of(pub.qos_profile)) for r in ep.readers)
+        if ep.name == 'voltage_squared':
+            nodes = 1
+        else:
+            fingers = [f for f in CONTROLLED if ep.level == 'hand'
+                       or topic == ep.full_name(NS, f)]
+            nodes = len(fingers) + (ep.name == 'estop')
+        return per_node * nodes
 
     def close(self):
         self.exe.remove_node(self.node)
@@ -390,3 +406,34 @@ def test_restarted_controller_gets_a_latched_setpoint_once(hand):
             assert hand.group.stop(proc) == 0
     finally:
         hand.node.destroy_publisher(pub)
+
+
+def test_a_message_is_passed_on_once_and_never_after_a_newer_one(rclpy_context):
+    node = Node('accept_check', context=rclpy_context)
+    try:
+        passed = []
+        ci = CommandInput(node, Bool, '/accept_check/estop', passed.append,
+                          contract.any_writer(), always=lambda msg: msg.data)
+        assert len(ci.subscriptions) == 3
+
+        def info(stamp, seq):
+            return {'source_timestamp': stamp, 'publication_sequence_number': seq}
+        # One sample through three readers: once.
+        assert [ci.accept(Bool(data=False), info(100, 1)) for _ in range(3)] == \
+            [True, False, False]
+        # Another writer's sample at the same instant is another message.
+        assert ci.accept(Bool(data=False), info(100, 7))
+        # An older release after a newer one is dropped; an older e-stop never is.
+        assert ci.accept(Bool(data=False), info(200, 2))
+        assert not ci.accept(Bool(data=False), info(150, 8))
+        assert ci.accept(Bool(data=True), info(150, 9))
+        assert (ci.duplicates, ci.superseded) == (2, 1)
+        # Without the sample's identity (another rmw), every copy is passed on.
+        assert ci.accept(Bool(data=False), info(0, 0))
+        keep_all = CommandInput(node, Bool, '/accept_check/estop', passed.append,
+                                contract.any_writer(), newest_only=False)
+        assert keep_all.accept(Bool(data=False), info(200, 2))
+        assert keep_all.accept(Bool(data=False), info(150, 8))
+        assert not keep_all.accept(Bool(data=False), info(150, 8))
+    finally:
+        node.destroy_node()

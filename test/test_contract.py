@@ -1,5 +1,6 @@
-"""The topic contract: its command inputs hear every publisher, and the README says what it says."""
+"""The topic contract: its command inputs hear any publisher; the README says what it says."""
 
+from dataclasses import astuple
 import re
 
 import pytest
@@ -88,7 +89,8 @@ def test_record_takes_every_topic_the_hand_writes_or_reads():
         ep = want[name]
         assert spec.msgtype == ep.type
         if ep.command:
-            assert spec.subscriptions == ep.readers, name
+            assert [astuple(q) for q in spec.subscriptions] == \
+                [astuple(q) for q in ep.readers], name
 
 
 def test_names_resolve_in_a_namespace():

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 
+from bag_readers import read_bag
 from geometry_msgs.msg import WrenchStamped
 import pytest
 import rclpy
@@ -131,6 +132,15 @@ def test_record_replayed_run_and_controller_parameters(processes, tmp_path, stor
     path = tmp_path / 'snap.yaml'
     path.write_text(params_yaml)
     assert ParamFile(path).node_params('/hand/middle/force_controller')['controller'] == 'fp'
+    # An independent reader decodes every message: the counts the bag's metadata states.
+    counts, decoded = read_bag(bag, storage)
+    stated = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert counts == {t: n for t, n in stated.items() if n}
+    assert [m.wrench.force.z for m in decoded[FORCE]] == [m.wrench.force.z for m in got]
+    assert [m.data for m in decoded[SETPOINT]] == [m.data for m in _recorded(bag, SETPOINT)]
+    # force_status is recorded by default (the controller publishes it).
+    assert counts.get('/hand/force_status', 0) >= 1
 
 
 def test_record_for_a_duration_without_controllers(processes, tmp_path):

@@ -134,7 +134,7 @@ class Recorder(Node):
                     # A command input: every publisher's messages, each once.
                     self._subs.extend(CommandInput(
                         self, msg_class, spec.name, self._make_callback(spec),
-                        spec.subscriptions, raw=True).subscriptions)
+                        spec.subscriptions, newest_only=False, raw=True).subscriptions)
                 else:
                     self._subs.append(self.create_subscription(
                         msg_class, spec.name, self._make_callback(spec),

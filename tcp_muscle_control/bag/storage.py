@@ -41,8 +41,6 @@ from rosbags.typesys import (get_types_from_idl, get_types_from_msg, get_typesto
                              TypesysError)
 from ruamel.yaml import YAML
 
-from tcp_muscle_control.contract import Qos as ContractQos
-
 ROS_DISTRO = 'jazzy'
 METADATA_VERSION = 9
 STORAGE_IDS = ('mcap', 'sqlite3')
@@ -124,8 +122,18 @@ def extend_typestore(store, msgtype, msgdef):
 
 
 @dataclass(frozen=True)
-class QosSpec(ContractQos):
-    """The contract's :class:`~tcp_muscle_control.contract.Qos`, as rosbag2 stores it."""
+class QosSpec:
+    """
+    The QoS policies that decide whether a publisher and a subscriber match.
+
+    :param reliability: ``'reliable'`` or ``'best_effort'``.
+    :param durability: ``'volatile'`` or ``'transient_local'``.
+    :param depth: KEEP_LAST history depth.
+    """
+
+    reliability: str = 'reliable'
+    durability: str = 'volatile'
+    depth: int = 10
 
     def to_rosbags(self):
         """Return the profile as a rosbags :class:`Qos`, as rosbag2 stores offered QoS."""
@@ -327,8 +335,7 @@ class BagWriter:
         conn = self._connections.get(topic)
         if conn is None:
             store = self._typestore_for(topic, msgtype, msgdef)
-            profiles = [QosSpec.to_rosbags(q) if isinstance(q, ContractQos) else q
-                        for q in offered_qos]
+            profiles = [q.to_rosbags() if isinstance(q, QosSpec) else q for q in offered_qos]
             conn = self._writer.add_connection(topic, msgtype, typestore=store,
                                                offered_qos_profiles=profiles)
             self._connections[topic] = conn

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Optional, Tuple
 
 from tcp_muscle_control import contract
+from tcp_muscle_control.bag.storage import QosSpec
 from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
                                            FINGERS, join, NamespaceError)
 
@@ -22,10 +23,16 @@ JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 PARAMETER_EVENT = 'rcl_interfaces/msg/ParameterEvent'
 
-SENSOR_DATA = contract.SENSOR_DATA
-LATCHED_SETPOINT = contract.LATCHED
-COMMAND = contract.COMMAND
-PARAMETER_EVENTS = contract.PARAMETER_EVENTS
+
+def bag_qos(qos):
+    """Return the :class:`QosSpec` (as bags store QoS) of a contract profile."""
+    return QosSpec(qos.reliability, qos.durability, qos.depth)
+
+
+SENSOR_DATA = bag_qos(contract.SENSOR_DATA)
+LATCHED_SETPOINT = bag_qos(contract.LATCHED)
+COMMAND = bag_qos(contract.COMMAND)
+PARAMETER_EVENTS = bag_qos(contract.PARAMETER_EVENTS)
 
 DIAGNOSTICS_TOPIC = '/diagnostics'
 PARAMETER_EVENTS_TOPIC = '/parameter_events'
@@ -45,9 +52,9 @@ class TopicSpec:
 
     name: str
     msgtype: str
-    qos: contract.Qos
+    qos: QosSpec
     msgdef: Optional[str] = None
-    readers: Tuple[contract.Qos, ...] = ()
+    readers: Tuple[QosSpec, ...] = ()
 
     @property
     def subscriptions(self):
@@ -64,7 +71,8 @@ def topic_spec(endpoint, namespace=DEFAULT_NAMESPACE, finger=None):
     else:
         readers = (endpoint.writer,)
     return TopicSpec(endpoint.full_name(namespace, finger), endpoint.type,
-                     endpoint.writer or contract.LATCHED, readers=readers)
+                     bag_qos(endpoint.writer or contract.LATCHED),
+                     readers=tuple(bag_qos(q) for q in readers))
 
 
 def _named(name, namespace, finger=None):

@@ -43,6 +43,9 @@ from tcp_muscle_control.sim.sim_bus import SimBus
 from tcp_muscle_control.sim.stamp_ring import StampRing
 
 EXECUTORS = ('single', 'events', 'multi')
+#: The flood cases: rate, s, and their measurement window, s.
+FLOOD_HZ = 10000
+FLOOD_WINDOW_S = 10.0
 TARGET_P99_MS = 1.0
 TARGET_CPU_PERCENT = 30.0
 
@@ -66,6 +69,9 @@ class PipelineCase:
         (``publish_force_states`` false, ``status_period_s`` 10 s).
     :param planner: also subscribe to the state topics from the benchmark process and
         measure the sample-to-``force_states`` delay.
+    :param flood_hz: flood the first finger's ``force_setpoint`` at this rate through the
+        window (default QoS, the case's setpoint value): the sample-to-command delay of a
+        hand whose command input is flooded (:mod:`~tcp_muscle_control.bench.flood`).
     """
 
     composition: str
@@ -76,6 +82,7 @@ class PipelineCase:
     wiring: str = 'direct'
     state_topics: bool = True
     planner: bool = False
+    flood_hz: int = 0
 
     @property
     def name(self):
@@ -84,6 +91,7 @@ class PipelineCase:
         extra += ' topics' if self.composition == 'hand' and self.wiring == 'topics' else ''
         extra += '' if self.state_topics else ' no-state'
         extra += ' +planner' if self.planner else ''
+        extra += f' flood {self.flood_hz / 1e3:g} kHz' if self.flood_hz else ''
         return f'{self.composition}{ex} {len(self.fingers)}f {self.rate_sps}sps{extra}'
 
     @property
@@ -116,6 +124,10 @@ def default_cases(smoke=False):
     # The state topics' cost: with them, and at their minimum, both with a planner listening.
     cases.append(PipelineCase('hand', FINGERS, 80, 'single', planner=True))
     cases.append(PipelineCase('hand', FINGERS, 80, 'single', state_topics=False, planner=True))
+    # A command topic flooded at 10 kHz for the window (FLOOD_WINDOW_S), against the same
+    # case without the flood.
+    for composition in ('hand', 'separate'):
+        cases.append(PipelineCase(composition, ('index',), 80, flood_hz=FLOOD_HZ))
     return cases
 
 
@@ -407,7 +419,14 @@ def run_case(case, settings, profile_path=None):
             row['error'] = problem
             return row
         time.sleep(settings.warmup_s)
-        handles = {name: psutil.Process(p.pid) for name, p, _ in procs}
+        window_s = FLOOD_WINDOW_S if case.flood_hz else settings.duration_s
+        if case.flood_hz:
+            problem = _start_flood(case, settings, env, log_dir, procs, window_s)
+            if problem:
+                row['error'] = problem
+                return row
+        # The flooder is the load, not the hand: its CPU is not counted.
+        handles = {name: psutil.Process(p.pid) for name, p, _ in procs if name != 'flood'}
         cpu0 = {name: _cpu_s(h) for name, h in handles.items()}
         own0 = time.process_time()
         wall0 = time.monotonic()
@@ -415,7 +434,7 @@ def run_case(case, settings, profile_path=None):
         if probe is not None:
             probe.counting = True
         # Nothing to poll: the emulators stamp every event themselves.
-        time.sleep(settings.duration_s)
+        time.sleep(window_s)
         if probe is not None:
             probe.counting = False
         end_ns = time.monotonic_ns()
@@ -432,6 +451,8 @@ def run_case(case, settings, profile_path=None):
         # Other work on the machine delays every process; the load says how much there was.
         row['load_average_1min'] = os.getloadavg()[0]
         row['samples_per_s_per_finger'] = row['conversions'] / max(len(finger_idx), 1) / wall
+        if case.flood_hz:
+            row['flood'] = _flood_result(procs)
         if probe is not None:
             row['force_states'] = dict(latency_stats_ms(probe.delays_ms),
                                        per_s=len(probe.delays_ms) / wall)
@@ -447,6 +468,42 @@ def run_case(case, settings, profile_path=None):
         SimBus.unlink(bus_name)
         stamps.close()
         StampRing.unlink(bus_name)
+
+
+def _start_flood(case, settings, env, log_dir, procs, window_s):
+    """Start the flooder (it runs through the window); return a problem or None."""
+    from tcp_muscle_control.bench.flood import READY
+
+    topic = hand_topic(settings.namespace, f'{case.fingers[0]}/force_setpoint')
+    log = open(log_dir / f'{_slug(case)}.flood.log', 'w+b')
+    proc = subprocess.Popen([sys.executable, '-m', 'tcp_muscle_control.bench.flood', topic,
+                             str(case.flood_hz), str(window_s), str(settings.setpoint_n)],
+                            env=env, stdout=log, stderr=subprocess.STDOUT)
+    procs.append(('flood', proc, log))
+    deadline = time.monotonic() + settings.start_timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        log.seek(0)
+        if READY in log.read().decode(errors='replace'):
+            return None
+        time.sleep(0.05)
+    return 'the flooder never matched the hand'
+
+
+def _flood_result(procs):
+    """Wait for the flooder's count: ``{'sent', 'rate_hz'}``."""
+    for name, proc, log in procs:
+        if name != 'flood':
+            continue
+        try:
+            proc.wait(10.0)
+        except subprocess.TimeoutExpired:
+            return {'error': 'the flooder did not finish'}
+        log.seek(0)
+        for line in log.read().decode(errors='replace').splitlines():
+            if line.startswith('sent '):
+                sent, seconds = float(line.split()[1]), float(line.split()[3])
+                return {'sent': int(sent), 'rate_hz': sent / seconds}
+    return {'error': 'no flooder output'}
 
 
 def latency_stats_ms(values_ms):
@@ -552,6 +609,10 @@ def ratios(rows):
     out = []
     for r in ok.values():
         ref = PipelineCase('hand', tuple(r['fingers']), r['rate_sps'], 'single').name
+        if r.get('flood_hz'):
+            # A flooded case against itself without the flood.
+            ref = PipelineCase(r['composition'], tuple(r['fingers']), r['rate_sps'],
+                               r['executor']).name
         if ref == r['case'] or ref not in ok:
             continue
         base = ok[ref]
@@ -649,6 +710,16 @@ def pipeline_report(rows, extra):
                       ['CPU at their minimum %',
                        fmt(states.get('reference_cpu_percent'), 1, 1)],
                       ['CPU ratio (with / minimum)', fmt(states.get('cpu_ratio'))]])]
+    floods = [r for r in rows if r.get('flood_hz') and 'error' not in r]
+    if floods:
+        ref = {x['case']: x for x in extra.get('ratios', [])}
+        parts += ['### A command topic flooded (one default-QoS publisher on '
+                  '`<ns>/index/force_setpoint`)',
+                  table(['case', 'sent/s', 'p99 ms', 'p99 ratio to no flood', 'CPU ratio'],
+                        [[r['case'], fmt(r['flood'].get('rate_hz'), 1, 0),
+                          fmt(r['latency'].get('p99_ms'), 1, 3),
+                          fmt(ref.get(r['case'], {}).get('p99_ratio')),
+                          fmt(ref.get(r['case'], {}).get('cpu_ratio'))] for r in floods])]
     prof = extra.get('profile')
     if prof and 'top_self' in prof:
         parts += [f'### Profile of {prof["case"]} (cProfile, by own time)',
