@@ -218,6 +218,14 @@ def send_and_settle(hand, qos_name, pub, msg, finger, target_n):
     return sent
 
 
+def refused(hand, qos_name, pub, bad, target_n):
+    """Send a malformed message: it is counted as refused and the target stays."""
+    rejected = int(hand.controller_diag('index', 'rejected_setpoints'))
+    hand.send(qos_name, pub, bad,
+              lambda: int(hand.controller_diag('index', 'rejected_setpoints')) > rejected)
+    assert hand.status['index'].target_n == pytest.approx(target_n)
+
+
 def test_estop_latches_and_releases(hand, qos_name):
     pub = publisher(hand, Bool, f'{NS}/estop', qos_name)
     try:
@@ -245,10 +253,7 @@ def test_setpoint_settles_once_and_bad_values_stay_refused(hand, qos_name):
         hand.spin_until(lambda: False, 1.5)
         applied = int(hand.controller_diag('index', 'setpoints')) - before
         assert applied == sent or (sent > 1 and 1 <= applied <= sent), (applied, sent)
-        rejected = int(hand.controller_diag('index', 'rejected_setpoints'))
-        hand.send(qos_name, pub, Float64(data=math.nan),
-                  lambda: int(hand.controller_diag('index', 'rejected_setpoints')) > rejected)
-        assert hand.status['index'].target_n == pytest.approx(target)
+        refused(hand, qos_name, pub, Float64(data=math.nan), target)
     finally:
         hand.node.destroy_publisher(pub)
 
@@ -259,18 +264,17 @@ def test_whole_hand_setpoints_take_effect(hand, qos_name):
     try:
         send_and_settle(hand, qos_name, pub, JointState(name=['index'], effort=[target]),
                         'index', target)
-        rejected = int(hand.controller_diag('index', 'rejected_setpoints'))
-        hand.send(qos_name, pub, JointState(name=['index', 'pinky'], effort=[0.01, 0.01]),
-                  lambda: int(hand.controller_diag('index', 'rejected_setpoints')) > rejected)
-        assert hand.status['index'].target_n == pytest.approx(target)
+        refused(hand, qos_name, pub, JointState(name=['index', 'pinky'], effort=[0.01, 0.01]),
+                target)
     finally:
         hand.node.destroy_publisher(pub)
 
 
 def test_trajectory_is_followed(hand, qos_name):
-    final = TARGET_N[qos_name] - 0.01
+    # Upwards from the last test's target: a muscle heats faster than it cools.
+    final = TARGET_N[qos_name] + 0.01
     msg = JointTrajectory(joint_names=['index'])
-    for t, force in ((0.0, final / 2), (1.0, final)):
+    for t, force in ((0.0, TARGET_N[qos_name] + 0.005), (1.0, final)):
         msg.points.append(JointTrajectoryPoint(
             effort=[force], time_from_start=Duration(seconds=t).to_msg()))
     modes = set()
@@ -330,7 +334,7 @@ def test_unheard_publisher_is_logged_once_and_counted(hand):
         hand.send('strict', pub, Float64(data=0.045), lambda: targets(hand, 'index', 0.045))
     finally:
         hand.node.destroy_publisher(pub)
-    assert hand.controller_diag('index', 'unheard_publishers') == '0'
+    assert hand.spin_until(lambda: hand.controller_diag('index', 'unheard_publishers') == '0')
     name = f'wrong_type_{uuid.uuid4().hex[:6]}'
     proc = subprocess.Popen([sys.executable, '-c', WRONG_TYPE_PUBLISHER, name, topic],
                             env=hand.env)
@@ -341,7 +345,7 @@ def test_unheard_publisher_is_logged_once_and_counted(hand):
         # Diagnostics again, a second later: still one line.
         seen = hand.diagnostics.pop(f'{NS}/index/force_controller')
         assert hand.spin_until(lambda: hand.controller_diag('index', 'unheard_publishers'))
-        lines = [line for line in hand.logs().splitlines()
+        lines = [line for p in hand.group.procs for line in hand.group.output(p).splitlines()
                  if topic in line and name in line]
         assert len(lines) == 1, lines
         assert 'std_msgs/msg/Float32' in lines[0] and 'force_controller' in lines[0], lines

@@ -41,6 +41,8 @@ from rosbags.typesys import (get_types_from_idl, get_types_from_msg, get_typesto
                              TypesysError)
 from ruamel.yaml import YAML
 
+from tcp_muscle_control.contract import Qos as ContractQos
+
 ROS_DISTRO = 'jazzy'
 METADATA_VERSION = 9
 STORAGE_IDS = ('mcap', 'sqlite3')
@@ -122,18 +124,8 @@ def extend_typestore(store, msgtype, msgdef):
 
 
 @dataclass(frozen=True)
-class QosSpec:
-    """
-    The QoS policies that decide whether a publisher and a subscriber match.
-
-    :param reliability: ``'reliable'`` or ``'best_effort'``.
-    :param durability: ``'volatile'`` or ``'transient_local'``.
-    :param depth: KEEP_LAST history depth.
-    """
-
-    reliability: str = 'reliable'
-    durability: str = 'volatile'
-    depth: int = 10
+class QosSpec(ContractQos):
+    """The contract's QoS (:class:`~tcp_muscle_control.contract.Qos`), as bags store it."""
 
     def to_rosbags(self):
         """Return the profile as a rosbags :class:`Qos`, as rosbag2 stores offered QoS."""
