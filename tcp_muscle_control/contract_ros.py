@@ -14,7 +14,11 @@ The rclpy side of :mod:`tcp_muscle_control.contract`: QoS profiles, command inpu
   callback that takes a second argument (``MessageInfo``; Jazzy's has no publisher gid);
   every reader of one sample gets the same pair. The source timestamps of publishers on
   other hosts are only comparable with synchronised clocks; a message ``always`` accepts
-  (an e-stop that latches) is never dropped as older.
+  (an e-stop that latches) is never dropped as older. Jazzy's ``EventsExecutor`` cannot call
+  a callback that takes ``MessageInfo`` (it fails with ``SystemError``), so a process spun by
+  it calls :func:`use_message_info` with False first (the ``hand`` does): a copy is then known
+  as a message equal to one another reader passed on within :data:`COPY_WINDOW_S`, and the
+  order is not checked.
 * :class:`QosWatch` finds the publishers on a node's command topics that none of its readers
   can hear (a message type other than the contract's; a QoS no reader matches) and logs each
   one once per process, with topic, reason and publisher node, and counts them for the
@@ -26,6 +30,7 @@ The rclpy side of :mod:`tcp_muscle_control.contract`: QoS profiles, command inpu
 
 import collections
 import threading
+import time
 
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_check_compatible, QoSCompatibility,
                        QoSProfile, ReliabilityPolicy)
@@ -34,6 +39,21 @@ from tcp_muscle_control.contract import Qos
 
 #: How many recent samples a :class:`CommandInput` remembers to drop their other copies.
 SEEN_WINDOW = 128
+#: Without ``MessageInfo``: a message equal to one another reader passed on this recently is
+#: a copy of it, s.
+COPY_WINDOW_S = 0.5
+_MESSAGE_INFO = [True]
+
+
+def use_message_info(enabled):
+    """
+    Say whether this process's executor can call callbacks that take ``MessageInfo``.
+
+    Call before the nodes are built; False for ``rclpy.experimental.EventsExecutor``.
+    """
+    _MESSAGE_INFO[0] = bool(enabled)
+
+
 # rmw's value for a sequence number the middleware does not provide.
 _SEQUENCE_UNSUPPORTED = 2 ** 64 - 1
 
@@ -86,9 +106,15 @@ class CommandInput:
         self.duplicates = 0
         #: Messages dropped because a newer one had been passed on.
         self.superseded = 0
-        self.subscriptions = [node.create_subscription(msg_type, topic, self._on_message,
-                                                       profile(q), **kwargs)
-                              for q in self.readers]
+        self._recent = collections.deque()
+        self.message_info = _MESSAGE_INFO[0]
+        if self.message_info:
+            callbacks = [self._on_message] * len(self.readers)
+        else:
+            callbacks = [lambda msg, i=i: self._on_copy(msg, i) for i in range(len(self.readers))]
+        self.subscriptions = [node.create_subscription(msg_type, topic, callback, profile(q),
+                                                       **kwargs)
+                              for q, callback in zip(self.readers, callbacks)]
 
     @property
     def topic_name(self):
@@ -117,8 +143,26 @@ class CommandInput:
                 self._seen_set.discard(self._seen.popleft())
         return True
 
+    def accept_copy(self, msg, reader, now_s=None):
+        """Without ``MessageInfo``: True unless ``msg`` is another reader's recent copy."""
+        now_s = time.monotonic() if now_s is None else now_s
+        with self._lock:
+            while self._recent and now_s - self._recent[0][0] > COPY_WINDOW_S:
+                self._recent.popleft()
+            for _, readers, seen in self._recent:
+                if reader not in readers and seen == msg:
+                    readers.add(reader)
+                    self.duplicates += 1
+                    return False
+            self._recent.append((now_s, {reader}, msg))
+        return True
+
     def _on_message(self, msg, info):
         if self.accept(msg, info):
+            self._callback(msg)
+
+    def _on_copy(self, msg, reader):
+        if len(self.readers) < 2 or self.accept_copy(msg, reader):
             self._callback(msg)
 
     def destroy(self):

@@ -61,6 +61,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control import hand_names as names
+from tcp_muscle_control.contract_ros import use_message_info
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import spin_until_stopped, StopSignals
 from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
@@ -220,6 +221,8 @@ class Hand:
         if muscle_driver not in MUSCLE_DRIVERS:
             raise ValueError(f'muscle_driver {muscle_driver!r}: expected dac or pwm')
         self.namespace = names.check_namespace(namespace)
+        # The events executor cannot pass MessageInfo to a command input's readers.
+        use_message_info(executor != 'events')
         if muscle_driver == 'pwm':
             from tcp_muscle_control.nodes.pwm_driver import PwmDriverNode as DriverNode
         else:
