@@ -263,8 +263,8 @@ def test_whole_hand_setpoints_take_effect(hand, qos_name):
     target = TARGET_N[qos_name] + 0.005
     pub = publisher(hand, JointState, f'{NS}/force_setpoints', qos_name)
     try:
-        send_and_settle(hand, qos_name, pub, JointState(name=['index'], effort=[target]),
-                        'index', target)
+        hand.send(qos_name, pub, JointState(name=['index'], effort=[target]),
+                  lambda: targets(hand, 'index', target))
         refused(hand, qos_name, pub, JointState(name=['index', 'pinky'], effort=[0.01, 0.01]),
                 target)
     finally:
@@ -288,7 +288,9 @@ def test_trajectory_is_followed(hand, qos_name):
     pub = publisher(hand, JointTrajectory, f'{NS}/force_trajectory', qos_name)
     try:
         hand.send(qos_name, pub, msg, followed)
-        assert hand.spin_until(lambda: followed() and settled_at(hand, 'index', final), 20.0)
+        # Followed to its end: the last point is the target, and the finger settles on it.
+        assert hand.spin_until(lambda: followed() and settled_at(hand, 'index', final), 20.0), \
+            hand.status['index']
         assert 'tracking' in modes, modes
     finally:
         hand.node.destroy_publisher(pub)
