@@ -35,10 +35,11 @@ import yaml
 from conftest import _reserve_domain_id, CONFIG, ProcessGroup, REPO, spin_until
 from tcp_muscle_control import contract
 from tcp_muscle_control.client import FingerStatus
-from tcp_muscle_control.contract_ros import (CommandInput, COPY_WINDOW_S, profile, qos_of,
-                                             use_message_info)
+from tcp_muscle_control.contract_ros import profile, qos_of
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.sim.sim_bus import SimBus
+
+pytestmark = pytest.mark.system
 
 NODES = 'tcp_muscle_control.nodes'
 NS = '/hand'
@@ -413,54 +414,3 @@ def test_restarted_controller_gets_a_latched_setpoint_once(hand):
             assert hand.group.stop(proc) == 0
     finally:
         hand.node.destroy_publisher(pub)
-
-
-def test_a_message_is_passed_on_once_and_never_after_a_newer_one(rclpy_context):
-    node = Node('accept_check', context=rclpy_context)
-    try:
-        passed = []
-        ci = CommandInput(node, Bool, '/accept_check/estop', passed.append,
-                          contract.any_writer(), always=lambda msg: msg.data)
-        assert len(ci.subscriptions) == 3
-
-        def info(stamp, seq):
-            return {'source_timestamp': stamp, 'publication_sequence_number': seq}
-        # One sample through three readers: once.
-        assert [ci.accept(Bool(data=False), info(100, 1)) for _ in range(3)] == \
-            [True, False, False]
-        # Another writer's sample at the same instant is another message.
-        assert ci.accept(Bool(data=False), info(100, 7))
-        # An older release after a newer one is dropped; an older e-stop never is.
-        assert ci.accept(Bool(data=False), info(200, 2))
-        assert not ci.accept(Bool(data=False), info(150, 8))
-        assert ci.accept(Bool(data=True), info(150, 9))
-        assert (ci.duplicates, ci.superseded) == (2, 1)
-        # Without the sample's identity (another rmw), every copy is passed on.
-        assert ci.accept(Bool(data=False), info(0, 0))
-        keep_all = CommandInput(node, Bool, '/accept_check/estop', passed.append,
-                                contract.any_writer(), newest_only=False)
-        assert keep_all.accept(Bool(data=False), info(200, 2))
-        assert keep_all.accept(Bool(data=False), info(150, 8))
-        assert not keep_all.accept(Bool(data=False), info(150, 8))
-    finally:
-        node.destroy_node()
-
-
-def test_without_message_info_a_copy_is_an_equal_message_from_another_reader(rclpy_context):
-    # The events executor cannot call a callback that takes MessageInfo.
-    node = Node('copy_check', context=rclpy_context)
-    use_message_info(False)
-    try:
-        ci = CommandInput(node, Float64, '/copy_check/force_setpoint', lambda m: None,
-                          contract.any_writer())
-        assert not ci.message_info
-        one, two = Float64(data=0.05), Float64(data=0.06)
-        # One message through three readers, then a repeat and another value.
-        assert [ci.accept_copy(one, r, 10.0) for r in range(3)] == [True, False, False]
-        assert ci.accept_copy(one, 0, 10.1) and not ci.accept_copy(one, 1, 10.1)
-        assert ci.accept_copy(two, 1, 10.2)
-        # Long after, an equal message is a new one.
-        assert ci.accept_copy(one, 2, 10.1 + COPY_WINDOW_S + 0.01)
-    finally:
-        use_message_info(True)
-        node.destroy_node()

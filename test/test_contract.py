@@ -9,6 +9,8 @@ from conftest import REPO
 from tcp_muscle_control import contract
 from tcp_muscle_control.bag.topics import hand_topics
 
+pytestmark = pytest.mark.unit
+
 WRITERS = {
     'default': contract.DEFAULT,
     'sensor_data': contract.Qos('best_effort', 'volatile', 5),
