@@ -28,14 +28,17 @@
   <exec_depend>python3-spidev</exec_depend>
   <exec_depend>python3-smbus2-pip</exec_depend>
   <exec_depend>python3-gpiod-pip</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-psutil</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-cma-pip</exec_depend>
   <exec_depend>python3-sdnotify</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
+  <!-- The tools' optional packages (bag tools, tuner, plots, benchmarks): the nodes import none
+       of them, so a robot install does not need them. Format 3 has no optional exec_depend;
+       setup.py's extras_require has them for pip (doc/robot.md). -->
+  <test_depend>python3-rosbags-pip</test_depend>
+  <test_depend>python3-cma-pip</test_depend>
+  <test_depend>python3-matplotlib</test_depend>
+  <test_depend>python3-psutil</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>

@@ -17,6 +17,14 @@ setup(
         (os.path.join('share', package_name, 'systemd'), glob('systemd/*')),
     ],
     install_requires=['setuptools'],
+    # The tools' optional packages; the nodes import none of them (package.xml, doc/robot.md).
+    extras_require={
+        'bags': ['rosbags==0.11.9'],
+        'tune': ['cma'],
+        'plots': ['matplotlib'],
+        'bench': ['psutil'],
+        'tools': ['rosbags==0.11.9', 'cma', 'matplotlib', 'psutil'],
+    },
     zip_safe=True,
     maintainer='tcp_muscle_control maintainers',
     maintainer_email='maintainers@tcp-muscle-control.invalid',

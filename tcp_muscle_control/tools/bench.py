@@ -18,6 +18,7 @@ import time
 
 from tcp_muscle_control.bench.report import machine_info, machine_line, update_doc, write_json
 from tcp_muscle_control.hand_names import check_namespace, DEFAULT_NAMESPACE, NamespaceError
+from tcp_muscle_control.tools import extras
 
 
 def default_config():
@@ -148,6 +149,12 @@ def main(argv=None):
         print(f'bench: {exc}', file=sys.stderr)
         return 2
     which = args.which or ['quality', 'pipeline']
+    needed = ([] if args.no_plots else ['matplotlib']) + (['psutil'] if 'pipeline' in which
+                                                          else [])
+    try:
+        extras.require('bench', *needed)
+    except extras.MissingPackage as missing:
+        return extras.report(missing)
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     command = 'python -m tcp_muscle_control.tools.bench ' + ' '.join(argv)

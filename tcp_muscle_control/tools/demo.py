@@ -44,6 +44,7 @@ import numpy as np
 from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
                                            FINGERS, NamespaceError)
 from tcp_muscle_control.offline.simulation import PAPER_STEPS_N, step_metrics
+from tcp_muscle_control.tools import extras
 
 REPO = Path(__file__).resolve().parents[2]
 HAND = 'tcp_muscle_control.nodes.hand'
@@ -309,6 +310,11 @@ def write_plots(planner, out_dir, t_start, end_s):
 def start_recorder(path, env, out_dir, namespace=DEFAULT_NAMESPACE):
     """Start the bag recorder as a child process (the ``--record`` hook), or say why not."""
     try:
+        extras.require('demo', 'rosbags')
+    except extras.MissingPackage as missing:
+        print(f'{missing}; not recording', file=sys.stderr)
+        return None
+    try:
         import importlib.util
         if importlib.util.find_spec(RECORD) is None:
             raise ImportError
@@ -358,6 +364,10 @@ def main(args=None):
     except NamespaceError as exc:
         print(f'demo: {exc}', file=sys.stderr)
         return 2
+    try:
+        extras.require('demo', 'matplotlib')
+    except extras.MissingPackage as missing:
+        return extras.report(missing)
     env = localhost_env()
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE',
                                            'ROS_LOCALHOST_ONLY', 'ROS_DOMAIN_ID')})

@@ -21,6 +21,7 @@ import sys
 from tcp_muscle_control.hand_names import check_namespace, FINGERS, NamespaceError
 from tcp_muscle_control.offline.identify import (IdentificationError, identify, load_data,
                                                  MAX_ORDER, model_fragment, NotExcitingError)
+from tcp_muscle_control.tools import extras
 
 EXIT_NO_MODEL = 1
 EXIT_USAGE = 2
@@ -86,6 +87,12 @@ def main(argv=None):
     except IdentificationError as exc:
         print(f'identify: {exc}', file=sys.stderr)
         return EXIT_NO_MODEL
+    except ImportError as exc:
+        # Reading a bag needs rosbags, one of the tools' optional packages; a CSV does not.
+        missing = extras.missing_from(exc, 'identify')
+        if missing is None:
+            raise
+        return extras.report(missing)
     print(f'{len(data)} samples at T = {data.period_s:.6g} s from {data.source}')
     print('order  fitness est. %  fitness held-out %  DC gain N/V^2  poles')
     for m in result.models:

@@ -22,12 +22,17 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
-from tcp_muscle_control.bag.recorder import Recorder
-from tcp_muscle_control.bag.storage import BagError, BagReader, STORAGE_IDS
-from tcp_muscle_control.bag.topics import COMMAND, hand_topics, spec_for, TopicSpec
-from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, FINGERS,
-                                           NamespaceError)
-from tcp_muscle_control.nodes.common import StopSignals
+# rosbags is one of the tools' optional packages: without it, say which to install.
+try:
+    from tcp_muscle_control.bag.recorder import Recorder
+    from tcp_muscle_control.bag.storage import BagError, BagReader, STORAGE_IDS
+    from tcp_muscle_control.bag.topics import COMMAND, hand_topics, spec_for, TopicSpec
+    from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, FINGERS,
+                                               NamespaceError)
+    from tcp_muscle_control.nodes.common import StopSignals
+except ImportError as exc:
+    from tcp_muscle_control.tools.extras import exit_if_missing
+    exit_if_missing(exc, 'record')
 
 
 def default_bag_name():

@@ -21,12 +21,18 @@ import tempfile
 
 import yaml
 
-from tcp_muscle_control.bag.regression import (DEFAULT_SLACK_S, DEFAULT_TOLERANCE_V2, hand_in_bag,
-                                               regress_bag)
-from tcp_muscle_control.bag.storage import BagError, BagReader
-from tcp_muscle_control.hand_names import check_namespace, controller_node, FINGERS, NamespaceError
-from tcp_muscle_control.params.files import ConfigError
-from tcp_muscle_control.params.spec import ParameterError
+# rosbags is one of the tools' optional packages: without it, say which to install.
+try:
+    from tcp_muscle_control.bag.regression import (DEFAULT_SLACK_S, DEFAULT_TOLERANCE_V2,
+                                                   hand_in_bag, regress_bag)
+    from tcp_muscle_control.bag.storage import BagError, BagReader
+    from tcp_muscle_control.hand_names import (check_namespace, controller_node, FINGERS,
+                                               NamespaceError)
+    from tcp_muscle_control.params.files import ConfigError
+    from tcp_muscle_control.params.spec import ParameterError
+except ImportError as exc:
+    from tcp_muscle_control.tools.extras import exit_if_missing
+    exit_if_missing(exc, 'regress')
 
 
 def build_parser():

@@ -18,12 +18,17 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
-from tcp_muscle_control.bag.player import parse_remaps, Player
-from tcp_muscle_control.bag.regression import hand_in_bag
-from tcp_muscle_control.bag.storage import BagError, BagReader
-from tcp_muscle_control.bag.topics import move_topic
-from tcp_muscle_control.hand_names import check_namespace, NamespaceError
-from tcp_muscle_control.nodes.common import StopSignals
+# rosbags is one of the tools' optional packages: without it, say which to install.
+try:
+    from tcp_muscle_control.bag.player import parse_remaps, Player
+    from tcp_muscle_control.bag.regression import hand_in_bag
+    from tcp_muscle_control.bag.storage import BagError, BagReader
+    from tcp_muscle_control.bag.topics import move_topic
+    from tcp_muscle_control.hand_names import check_namespace, NamespaceError
+    from tcp_muscle_control.nodes.common import StopSignals
+except ImportError as exc:
+    from tcp_muscle_control.tools.extras import exit_if_missing
+    exit_if_missing(exc, 'replay')
 
 
 def build_parser():

@@ -28,6 +28,7 @@ from tcp_muscle_control.offline.tuning import fragment, tune
 from tcp_muscle_control.params.controller import load_finger_config
 from tcp_muscle_control.params.files import ConfigError
 from tcp_muscle_control.params.muscle_sim import load_model
+from tcp_muscle_control.tools import extras
 
 
 def reference_set(config_tsk):
@@ -115,6 +116,10 @@ def _row(name, s):
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    try:
+        extras.require('tune', 'cma')
+    except extras.MissingPackage as missing:
+        return extras.report(missing)
     if args.live:
         if args.finger == 'all':
             print('tune: --live tunes one finger at a time', file=sys.stderr)
