@@ -224,3 +224,37 @@ def test_tools_report_damaged_bags_without_traceback(tmp_path, tool, how, ros_en
     assert proc.returncode != 0
     assert 'Traceback' not in proc.stderr + proc.stdout
     assert f'{tool}: {bag}' in proc.stderr
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize('found', ['0.11.8', '0.12.0'])
+def test_an_untested_rosbags_is_refused_at_import_naming_both_versions(monkeypatch, found):
+    import importlib.metadata
+    import importlib.util
+
+    from tcp_muscle_control.bag import storage
+    from tcp_muscle_control.tools.extras import missing_from
+    monkeypatch.setattr(importlib.metadata, 'version',
+                        lambda name: found if name == 'rosbags' else '0')
+    spec = importlib.util.spec_from_file_location('storage_under_test', storage.__file__)
+    # The module under test defines its own RosbagsVersionError: an ImportError of rosbags.
+    with pytest.raises(ImportError) as refused:
+        spec.loader.exec_module(importlib.util.module_from_spec(spec))
+    assert type(refused.value).__name__ == 'RosbagsVersionError'
+    assert refused.value.name == 'rosbags' and refused.value.found == found
+    text = str(refused.value)
+    assert f'rosbags {found} is installed' in text
+    assert f'pip install rosbags=={storage.TESTED_ROSBAGS[-1]}' in text
+    # A tool prints it as its one error line (and exits 2).
+    assert str(missing_from(refused.value, 'regress')) == f'regress: {text}'
+
+
+@pytest.mark.unit
+def test_the_installed_rosbags_is_the_tested_one():
+    import importlib.metadata
+
+    from tcp_muscle_control.bag.storage import TESTED_ROSBAGS
+    assert importlib.metadata.version('rosbags') in TESTED_ROSBAGS
+    pins = [line for line in (REPO / 'requirements.txt').read_text().splitlines()
+            if line.startswith('rosbags==')]
+    assert pins == [f'rosbags=={v}' for v in TESTED_ROSBAGS[-1:]]

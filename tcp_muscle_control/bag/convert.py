@@ -198,10 +198,7 @@ def installed_definition(msgtype):
 
     :raises ValueError: when the type or one of its dependencies has no ``.msg`` file.
     """
-    from rosbags.typesys import get_types_from_msg
-    from rosbags.typesys.base import Nodetype
-
-    from tcp_muscle_control.bag.storage import typestore
+    from tcp_muscle_control.bag.storage import msg_references, typestore
     known = typestore().fielddefs
     sections = {}
     pending = [msgtype]
@@ -216,13 +213,7 @@ def installed_definition(msgtype):
             raise ValueError(f'no message definition of {name} installed '
                              f'(share/{pkg}/msg/{short}.msg)')
         sections[name] = path.read_text(encoding='utf-8')
-        for _, fields in get_types_from_msg(sections[name], name).values():
-            for _, (kind, detail) in fields:
-                # (NAME, type) or (ARRAY / SEQUENCE, ((NAME, type), size)).
-                ref = (kind, detail) if kind == Nodetype.NAME else detail[0] \
-                    if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE) else None
-                if ref is not None and ref[0] == Nodetype.NAME:
-                    pending.append(ref[1])
+        pending.extend(msg_references(sections[name], name))
     own = sections.pop(msgtype)
     rule = '=' * 80
     return own + ''.join(f'\n{rule}\nMSG: {name}\n{text}' for name, text in sections.items())

@@ -18,28 +18,65 @@ differences from a bag that ``ros2 bag record`` leaves on Jazzy are closed here,
 The only field that still tells the two apart is the MCAP header's ``library`` string, which
 names rosbags. Every reading error (missing or truncated file, corrupt record, bad metadata)
 becomes :class:`BagError` with a one-line message.
+
+This module is the package's only user of rosbags. Its writer subclasses rosbags' storage
+plugins and writer (their constructors, ``metadata``, ``close``, the MCAP record helpers),
+which are not rosbags' public API and change between releases, so the module checks at import
+that the installed rosbags is a version it was tested with (:data:`TESTED_ROSBAGS`) and
+refuses any other with :class:`RosbagsVersionError`, before importing rosbags.
 """
 
 from collections import defaultdict
 from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
 from io import BytesIO, StringIO
 from pathlib import Path
 import sqlite3
 import struct
 from typing import Optional
 
-from rosbags.interfaces import (MessageDefinitionFormat, Qos, QosDurability, QosHistory,
-                                QosLiveliness, QosReliability, QosTime)
-from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError
-from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
-from rosbags.rosbag2.metadata import dump_qos_v9
-from rosbags.rosbag2.storage_mcap import (Channel, McapWriter, PendingChunk, write_channel,
-                                          write_record, write_string, zstd)
-from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
-from rosbags.serde import SerdeError
-from rosbags.typesys import (get_types_from_idl, get_types_from_msg, get_typestore, Stores,
-                             TypesysError)
-from ruamel.yaml import YAML
+#: rosbags releases this module was tested with (the pin of requirements.txt and setup.py).
+TESTED_ROSBAGS = ('0.11.9',)
+
+
+class RosbagsVersionError(ImportError):
+    """The installed rosbags is not a version the bag storage was tested with."""
+
+    def __init__(self, found):
+        super().__init__(
+            f'the bag storage is tested with rosbags {", ".join(TESTED_ROSBAGS)} only, and '
+            f"rosbags {found} is installed (it builds on rosbags' writer internals, which "
+            f'change between releases): pip install rosbags=={TESTED_ROSBAGS[-1]}',
+            name='rosbags')
+        self.found = found
+        self.wrong_version = True
+
+
+def _check_rosbags_version():
+    try:
+        found = version('rosbags')
+    except PackageNotFoundError:
+        raise ModuleNotFoundError("No module named 'rosbags'", name='rosbags') from None
+    if found not in TESTED_ROSBAGS:
+        raise RosbagsVersionError(found)
+
+
+_check_rosbags_version()
+
+# Imported only once the version is known to be a tested one.
+from rosbags.interfaces import (MessageDefinitionFormat, Qos, QosDurability,  # noqa: E402
+                                QosHistory, QosLiveliness, QosReliability, QosTime)
+from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError  # noqa: E402
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin  # noqa: E402
+from rosbags.rosbag2.metadata import dump_qos_v9  # noqa: E402
+from rosbags.rosbag2.storage_mcap import (Channel, McapWriter, PendingChunk,  # noqa: E402
+                                          write_channel, write_record, write_string, zstd)
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer  # noqa: E402
+from rosbags.serde import SerdeError  # noqa: E402
+from rosbags.typesys import (get_types_from_idl, get_types_from_msg, get_typestore,  # noqa: E402
+                             Stores, TypesysError)
+from rosbags.typesys.base import Nodetype  # noqa: E402
+from ruamel.yaml import YAML  # noqa: E402
 
 from tcp_muscle_control.contract import Qos as ContractQos
 
@@ -121,6 +158,24 @@ def extend_typestore(store, msgtype, msgdef):
         raise UndecodableType(f'its stored definition is incomplete: {_reason(exc)}') \
             from None
     return store
+
+
+def msg_references(text, msgtype):
+    """
+    Return the message types a ``.msg`` definition refers to (fields, arrays, sequences).
+
+    :param text: the ``.msg`` text of ``msgtype`` (its own fields only).
+    :raises TypesysError: when the text does not parse.
+    """
+    refs = []
+    for _, fields in get_types_from_msg(text, msgtype).values():
+        for _, (kind, detail) in fields:
+            # (NAME, type) or (ARRAY / SEQUENCE, ((NAME, type), size)).
+            ref = (kind, detail) if kind == Nodetype.NAME else detail[0] \
+                if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE) else None
+            if ref is not None and ref[0] == Nodetype.NAME:
+                refs.append(ref[1])
+    return refs
 
 
 @dataclass(frozen=True)
