@@ -89,8 +89,15 @@ def test_the_active_set_solution_is_the_qp_optimum(moves, weight, rate):
             du = np.diff(np.concatenate(([u_prev * scale], v)))
             return np.sum((free + g @ v - r) ** 2) / cb ** 2 + weight * np.sum(du ** 2)
 
+        def gradient(v):
+            # The exact gradient of the quadratic cost (finite differences cost 10x the time).
+            du = np.diff(np.concatenate(([u_prev * scale], v)))
+            return (2.0 * g.T @ (free + g @ v - r) / cb ** 2
+                    + 2.0 * weight * (du - np.append(du[1:], 0.0)))
+
         lo, hi = _bounds(ctrl, u_prev, scale)
-        best = min((minimize(cost, x0, bounds=list(zip(lo, hi)), method='L-BFGS-B',
+        best = min((minimize(cost, x0, jac=gradient, bounds=list(zip(lo, hi)),
+                             method='L-BFGS-B',
                              options={'ftol': 1e-15, 'gtol': 1e-12, 'maxiter': 5000})
                     for x0 in (lo, hi, 0.5 * (lo + hi))), key=lambda out: out.fun)
         sol = ctrl.solve(np.array([r]), z[None, :], np.array([u_prev]), full=True)[0]

@@ -149,8 +149,10 @@ def main(argv=None):
         print(f'bench: {exc}', file=sys.stderr)
         return 2
     which = args.which or ['quality', 'pipeline']
-    needed = ([] if args.no_plots else ['matplotlib']) + (['psutil'] if 'pipeline' in which
-                                                          else [])
+    # Plots need matplotlib, the pipeline's CPU figures psutil (both optional packages).
+    needed = [] if args.no_plots else ['matplotlib']
+    if 'pipeline' in which:
+        needed.append('psutil')
     try:
         extras.require('bench', *needed)
     except extras.MissingPackage as missing:
