@@ -78,7 +78,7 @@ from rosbags.typesys import (get_types_from_idl, get_types_from_msg, get_typesto
 from rosbags.typesys.base import Nodetype  # noqa: E402
 from ruamel.yaml import YAML  # noqa: E402
 
-from tcp_muscle_control.contract import Qos as ContractQos
+from tcp_muscle_control.contract import Qos as ContractQos  # noqa: E402
 
 ROS_DISTRO = 'jazzy'
 METADATA_VERSION = 9
