@@ -1,0 +1,129 @@
+"""The thermo-electric muscle, calibrated to the seed: linearisation, curves, fitness, heat."""
+
+import numpy as np
+import pytest
+
+from tcp_muscle_control.core.identify import identify, IoData, NotExcitingError
+from tcp_muscle_control.core.model import TABLE2_A_C, TABLE2_B_C
+from tcp_muscle_control.sim.thermal_plant import (PAPER_GUST_AIR_SPEED_M_S, ThermalMuscle,
+                                                  ThermalMuscleParams, ThermalParameterError)
+
+TABLE2_TAU_S = -1.0 / TABLE2_A_C
+TABLE2_GAIN = -TABLE2_B_C / TABLE2_A_C
+T = 0.2
+
+
+@pytest.fixture(scope='module')
+def params():
+    return ThermalMuscleParams.calibrated()
+
+
+def test_small_step_about_70_mN_has_table2_time_constant_and_gain(params):
+    # Measured on the simulated muscle, not read off the calibration's formula: settle at
+    # 70 mN, add 2 % of V**2, and read the gain and the 63 % time off the response.
+    muscle = ThermalMuscle(params)
+    muscle.reset(0.070)
+    u0 = float(params.steady_v2_for_force(0.070))
+    f0 = float(muscle.force_n)
+    du = 0.02 * u0
+    dt = 0.005
+    forces = []
+    for _ in range(int(60.0 / dt)):
+        muscle.step(u0 + du, dt)
+        forces.append(float(muscle.force_n))
+    forces = np.array(forces) - f0
+    gain = forces[-1] / du
+    tau = dt * (1 + np.argmax(forces >= (1.0 - np.exp(-1.0)) * forces[-1]))
+    assert gain == pytest.approx(TABLE2_GAIN, rel=0.05)
+    assert tau == pytest.approx(TABLE2_TAU_S, rel=0.05)
+
+
+def _deviation_from_line(x, force):
+    """Largest deviation from the least-squares line through the origin, / full scale."""
+    k = np.dot(x, force) / np.dot(x, x)
+    return float(np.max(np.abs(force - k * x)) / np.max(force))
+
+
+def test_steady_state_v2_is_linear_to_5_12_percent_and_power_to_5(params):
+    force = np.linspace(0.0, 0.110, 221)
+    u = params.steady_v2_for_force(force)
+    theta = params.theta_for_force(force)
+    power = u / params.resistance(theta)
+    # Steady states of the dynamics agree with the closed form.
+    assert params.steady_force(u[-1]) == pytest.approx(0.110, rel=1e-9)
+    assert 0.05 <= _deviation_from_line(u, force) <= 0.12
+    assert _deviation_from_line(power, force) <= 0.05
+
+
+def _recording(params, seconds, rng, gust_m_s=0.0, level_v2=(0.0, 5.0)):
+    n = int(seconds / T)
+    u = []
+    while len(u) < n:
+        u += [rng.uniform(*level_v2)] * int(rng.uniform(1.0, 10.0) / T)
+    u = np.array(u[:n])
+    muscle = ThermalMuscle(params)
+    y = np.empty(n)
+    for k in range(n):
+        y[k] = float(muscle.force_n) + rng.uniform(-0.002, 0.002)
+        gust = rng.uniform(0.0, gust_m_s)
+        muscle.step(u[k], T, gust)
+    return u, y
+
+
+@pytest.mark.parametrize('gust_m_s', [0.0, PAPER_GUST_AIR_SPEED_M_S])
+def test_first_order_identify_scores_85_to_95_percent_held_out(params, gust_m_s):
+    u, y = _recording(params, 400.0, np.random.default_rng(3), gust_m_s)
+    result = identify(IoData(u, y, T), orders=[1])
+    fitness = result.models[0].fitness_validation_pct
+    assert 85.0 <= fitness <= 95.0
+
+
+def test_identify_refuses_a_thermal_recording_that_does_not_excite(params):
+    u, y = _recording(params, 120.0, np.random.default_rng(4), level_v2=(3.0, 3.0))
+    with pytest.raises(NotExcitingError):
+        identify(IoData(u, y, T), orders=[1])
+
+
+def _pulse_train(params, period_s, cycles, v2=36.0, on_s=0.2, dt=0.02):
+    muscle = ThermalMuscle(params)
+    before = []
+    steps, on = int(round(period_s / dt)), int(round(on_s / dt))
+    for _ in range(cycles):
+        before.append(float(muscle.theta))
+        for k in range(steps):
+            muscle.step(v2 if k < on else 0.0, dt)
+    pulse_rise = v2 / params.resistance_ohm * on_s / params.heat_capacity_j_per_k
+    return np.array(before), pulse_rise
+
+
+def test_pulses_every_2_s_accumulate_heat_and_every_40_s_do_not(params):
+    # Fig. 1h-i: 0.2 s on; at a 2 s period the muscle has no time to cool and the response
+    # becomes a step's; at 40 s it is back at ambient before each pulse.
+    fast, rise = _pulse_train(params, 2.0, 30)
+    slow, _ = _pulse_train(params, 40.0, 3)
+    assert fast[-1] > 1.5 * rise
+    assert slow[-1] < 0.01 * rise
+
+
+def test_air_flow_and_ambient_move_the_steady_force(params):
+    u = float(params.steady_v2_for_force(0.070))
+    assert float(params.steady_force(u, air_speed_m_s=0.1)) < 0.9 * 0.070
+    assert float(params.steady_force(u, ambient_k=5.0)) > 0.070
+
+
+@pytest.mark.parametrize('field,value,fragment', [
+    ('resistance_ohm', -11.0, "'resistance_ohm'"),
+    ('heat_capacity_j_per_k', 0.0, "'heat_capacity_j_per_k'"),
+    ('force_peak_k', 80.0, "'force_peak_k'"),
+    ('resistance_tempco_per_k', -0.02, "'resistance_tempco_per_k'"),
+])
+def test_physically_impossible_muscles_are_refused_naming_the_parameter(
+        field, value, fragment):
+    with pytest.raises(ThermalParameterError, match=fragment) as info:
+        ThermalMuscleParams.calibrated(**{field: value})
+    assert 'expected' in str(info.value)
+
+
+def test_guard_limit_keeps_a_muscle_held_at_it_below_the_ceiling(params):
+    # Held at the guard's limit forever, the muscle settles at or below theta_max.
+    assert float(params.steady_theta(params.guard_limit_v2())) <= params.max_temperature_rise_k
