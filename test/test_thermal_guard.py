@@ -1,6 +1,5 @@
 """The thermal guard from physics: its constants are the thermal model's, and they hold."""
 
-import numpy as np
 import pytest
 
 from tcp_muscle_control.core.guard import ThermalGuard, ThermalGuardParams

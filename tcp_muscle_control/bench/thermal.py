@@ -276,9 +276,9 @@ def plot_thermal(traces, path):
 
     fingers = list(traces)
     labels = list(next(iter(traces.values())))
-    fig, axes = plt.subplots(len(fingers), len(labels), figsize=(3 * len(labels),
-                                                                  2.2 * len(fingers)),
-                             sharex=True, sharey=True, squeeze=False)
+    size = (3 * len(labels), 2.2 * len(fingers))
+    fig, axes = plt.subplots(len(fingers), len(labels), figsize=size, sharex=True,
+                             sharey=True, squeeze=False)
     for i, finger in enumerate(fingers):
         for j, label in enumerate(labels):
             ax = axes[i][j]
