@@ -87,7 +87,7 @@ def simulate_thermal(params, controller, reference_n, trajectories=1, noise_samp
 def minimum_settling_time_s(params, final_n, v_max_v, period_s=0.2, band_n=SETTLING_BAND_N,
                             horizon_s=120.0):
     """
-    The thermal plant's own minimum-time bound for a step from rest to ``final_n``, s.
+    Return the thermal plant's own minimum-time bound for a step from rest to ``final_n``, s.
 
     V_max**2 from rest until the force first enters ``final_n +- band_n`` (held per sample,
     as a sampled controller can only hold it); ``inf`` when V_max cannot reach it.
@@ -129,7 +129,7 @@ def identified_mpc_config(cfg, params, seed, period_s=0.2):
 
 
 def plain_steps(params, cfg, samples=STEP_SAMPLES):
-    """The five plain steps at once on the thermal muscle."""
+    """Run the five plain steps at once on the thermal muscle."""
     steps = np.asarray(PAPER_STEPS_N)
     refs = np.repeat(steps[:, None], samples, axis=1)
     return simulate_thermal(params, cfg.make_controller(), refs, steps.size,

@@ -198,7 +198,7 @@ class ThermalMuscleParams:
         return self.resistance_ohm * (1.0 + self.resistance_tempco_per_k * theta_k)
 
     def loss(self, air_speed_m_s=0.0):
-        """The convective loss ``H(v)`` at air speed ``v``, W/K."""
+        """Return the convective loss ``H(v)`` at air speed ``v``, W/K."""
         if np.all(np.asarray(air_speed_m_s) <= 0.0):
             return self.loss_w_per_k
         forced = self.surface_m2 * forced_convection_w_per_m2_k(
@@ -206,7 +206,7 @@ class ThermalMuscleParams:
         return np.cbrt(self.loss_w_per_k ** 3 + forced ** 3)
 
     def force(self, theta_k):
-        """The force above the tare at temperature rise ``theta``, N."""
+        """Return the force above the tare at temperature rise ``theta``, N."""
         theta = np.asarray(theta_k, dtype=float)
         return self.force_n_per_k * theta * (1.0 - theta / (2.0 * self.force_peak_k))
 
@@ -215,14 +215,14 @@ class ThermalMuscleParams:
         return self.force_n_per_k * (1.0 - np.asarray(theta_k, dtype=float) / self.force_peak_k)
 
     def theta_for_force(self, force_n):
-        """The temperature rise at which the muscle holds ``force_n`` (on the rising branch), K."""
+        """Return the temperature rise holding ``force_n`` (on the rising branch), K."""
         f = np.asarray(force_n, dtype=float)
         tp, g = self.force_peak_k, self.force_n_per_k
         disc = np.maximum(1.0 - 2.0 * f / (g * tp), 0.0)
         return tp * (1.0 - np.sqrt(disc))
 
     def steady_theta(self, u_v2, air_speed_m_s=0.0, ambient_k=0.0):
-        """The steady temperature rise under a held ``V**2``, K (root of the heat balance)."""
+        """Return the steady temperature rise under a held ``V**2``, K (root of the heat balance)."""
         u = np.asarray(u_v2, dtype=float)
         h = self.loss(air_speed_m_s)
         r0, alpha = self.resistance_ohm, self.resistance_tempco_per_k
@@ -236,11 +236,11 @@ class ThermalMuscleParams:
         return (-b + np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
 
     def steady_force(self, u_v2, air_speed_m_s=0.0, ambient_k=0.0):
-        """The steady force under a held ``V**2``, N."""
+        """Return the steady force under a held ``V**2``, N."""
         return self.force(self.steady_theta(u_v2, air_speed_m_s, ambient_k))
 
     def steady_v2_for_force(self, force_n, air_speed_m_s=0.0, ambient_k=0.0):
-        """The held ``V**2`` at which the muscle settles at ``force_n``, V**2."""
+        """Return the held ``V**2`` at which the muscle settles at ``force_n``, V**2."""
         theta = self.theta_for_force(force_n)
         return self.loss(air_speed_m_s) * (theta - ambient_k) * self.resistance(theta)
 
@@ -267,7 +267,7 @@ class ThermalMuscleParams:
 
     def guard_limit_v2(self):
         """
-        The thermal guard's sustained ``V**2`` limit derived from ``theta_max``, V**2.
+        Return the thermal guard's sustained ``V**2`` limit derived from ``theta_max``, V**2.
 
         ``H_0 R_0 theta_max``: a first-order estimate of ``V**2`` with time constant ``C / H_0``
         held at or below it keeps the muscle at or below ``theta_max`` at all times, because
@@ -321,7 +321,7 @@ class ThermalMuscleParams:
         return replace(base, loss_w_per_k=h, force_n_per_k=g)
 
     def values(self):
-        """The constants as a ``{name: value}`` dict (for docs and reports)."""
+        """Return the constants as a ``{name: value}`` dict (for docs and reports)."""
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name != 'names'}
 
 
