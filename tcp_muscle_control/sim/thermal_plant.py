@@ -222,7 +222,7 @@ class ThermalMuscleParams:
         return tp * (1.0 - np.sqrt(disc))
 
     def steady_theta(self, u_v2, air_speed_m_s=0.0, ambient_k=0.0):
-        """Return the steady temperature rise under a held ``V**2``, K (root of the heat balance)."""
+        """Return the steady temperature rise under a held ``V**2``, K (the heat balance)."""
         u = np.asarray(u_v2, dtype=float)
         h = self.loss(air_speed_m_s)
         r0, alpha = self.resistance_ohm, self.resistance_tempco_per_k
