@@ -2,7 +2,7 @@
 
 import pytest
 
-from tcp_muscle_control.core.guard import ThermalGuard, ThermalGuardParams
+from tcp_muscle_control.control.guard import ThermalGuard, ThermalGuardParams
 from tcp_muscle_control.sim.thermal_plant import ThermalMuscle, ThermalMuscleParams
 
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from tcp_muscle_control.core.identify import identify, IoData, NotExcitingError
-from tcp_muscle_control.core.model import TABLE2_A_C, TABLE2_B_C
+from tcp_muscle_control.control.model import TABLE2_A_C, TABLE2_B_C
+from tcp_muscle_control.offline.identify import identify, IoData, NotExcitingError
 from tcp_muscle_control.sim.thermal_plant import (PAPER_GUST_AIR_SPEED_M_S, ThermalMuscle,
                                                   ThermalMuscleParams, ThermalParameterError)
 

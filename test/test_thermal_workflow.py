@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 import yaml
 
-from tcp_muscle_control.core.config import load_finger_config, mpc_model_values, ParamFile
-from tcp_muscle_control.core.identify import load_identified_model
+from tcp_muscle_control.offline.identify import load_identified_model
+from tcp_muscle_control.params.controller import load_finger_config, mpc_model_values
+from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.tools.tune_live import LiveFinger
 
 from test_tune_live import bus_name, CONFIG, REPO, start_hand  # noqa: F401

@@ -18,7 +18,7 @@ ThermalMuscleParams` calibrated to the hand config's model at 70 mN (the plant
 
 Controllers: ``tsk_table6``, ``tsk_tuned`` (``config/tuned/<finger>.yaml`` when present),
 ``pi``, ``mpc`` (the MPC on Table 2, the config's model) and ``mpc_identified`` (the MPC on a
-first-order model identified, with :func:`~tcp_muscle_control.core.identify.identify`, from a
+first-order model identified, with :func:`~tcp_muscle_control.offline.identify.identify`, from a
 recording of the thermal plant under a random multi-level excitation).
 """
 
@@ -27,11 +27,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from tcp_muscle_control.bench.mpc_targets import ceiling_v, finger_configs
-from tcp_muscle_control.core.config import FingerConfig, load_model, mpc_model_values
-from tcp_muscle_control.core.identify import identify, IoData
-from tcp_muscle_control.core.params import FINGERS
-from tcp_muscle_control.core.simulation import PAPER_STEPS_N, SETTLING_BAND_N, SimResult
-from tcp_muscle_control.core.tuning import make_scenario, settling_times
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.offline.identify import identify, IoData
+from tcp_muscle_control.offline.simulation import PAPER_STEPS_N, SETTLING_BAND_N, SimResult
+from tcp_muscle_control.offline.tuning import make_scenario, settling_times
+from tcp_muscle_control.params.controller import FingerConfig, mpc_model_values
+from tcp_muscle_control.params.muscle_sim import load_model
 from tcp_muscle_control.sim.thermal_plant import (PAPER_GUST_AIR_SPEED_M_S, ThermalMuscle,
                                                   ThermalMuscleParams)
 
@@ -59,12 +60,12 @@ def simulate_thermal(params, controller, reference_n, trajectories=1, noise_samp
     """
     Run ``controller`` in closed loop against thermal muscles, one step per sample.
 
-    As :func:`~tcp_muscle_control.core.simulation.simulate`: the controller sees the force
+    As :func:`~tcp_muscle_control.offline.simulation.simulate`: the controller sees the force
     plus noise, its command is held one period. The disturbance is the air: a gust speed per
     sample (``gust_samples_m_s``, shape (M, N)) plus a steady fan (``fan_m_s``, shape (N,) or
     a scalar).
 
-    :return: :class:`~tcp_muscle_control.core.simulation.SimResult`.
+    :return: :class:`~tcp_muscle_control.offline.simulation.SimResult`.
     """
     ref = np.asarray(reference_n, dtype=float)
     ref = np.broadcast_to(ref, (trajectories, ref.shape[-1]))
@@ -105,7 +106,7 @@ def excitation(params, seconds, rng, period_s=0.2, level_v2=(0.0, 5.0), gust_m_s
     """
     Record the thermal muscle under a random multi-level V**2 held 1 to 10 s per level.
 
-    :return: :class:`~tcp_muscle_control.core.identify.IoData`.
+    :return: :class:`~tcp_muscle_control.offline.identify.IoData`.
     """
     n = int(seconds / period_s)
     u = []

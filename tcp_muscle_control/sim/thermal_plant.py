@@ -82,8 +82,8 @@ import math
 
 import numpy as np
 
-from tcp_muscle_control.core.model import TABLE2_A_C, TABLE2_B_C
-from tcp_muscle_control.hw.muscle_plant import HandPlant
+from tcp_muscle_control.control.model import TABLE2_A_C, TABLE2_B_C
+from tcp_muscle_control.sim.muscle_plant import HandPlant
 
 # --- the seed's numbers (section 2, section 3, Table 2) and handbook values -----------------
 SEED_RESISTANCE_OHM = 11.0
@@ -394,7 +394,7 @@ PAPER_GUST_AIR_SPEED_M_S = 0.15
 
 class ThermalHandPlant(HandPlant):
     """
-    :class:`~tcp_muscle_control.hw.muscle_plant.HandPlant` with thermal muscles.
+    :class:`~tcp_muscle_control.sim.muscle_plant.HandPlant` with thermal muscles.
 
     Same stepping interface (``step``, ``true_force``, ``measured_force``, ``reset``), same
     amplifier, supply rail, PWM drive and load-cell noise. The disturbance is the air: with
