@@ -188,37 +188,38 @@
     diagnostics_period_s: 1.0  # s
     log_throttle_s: 2.0        # s between log lines about bad commands, per finger
     # Per finger: channel, amplifier calibration, hardware ceiling, thermal guard.
-    # The guard settings are placeholders until measured on the real muscles.
+    # Guard: time constant C/H0 and limit H0 R0 theta_max of the thermal muscle model
+    # (doc/thermal_plant.md#the-thermal-guard-from-physics), until measured on the muscles.
     thumb:
       channel: 0               # DACA
       amplifier_gain: 4.0      # muscle V per DAC V
       amplifier_offset_v: 0.0  # V
       v_ceiling_v: 8.0         # V, never exceeded
-      guard: {enabled: true, time_constant_s: 10.0, limit_v2: 30.0, derate_start: 0.8}
+      guard: {enabled: true, time_constant_s: 5.93, limit_v2: 8.87, derate_start: 0.8}
     index:
       channel: 1               # DACB
       amplifier_gain: 4.0
       amplifier_offset_v: 0.0
       v_ceiling_v: 8.0
-      guard: {enabled: true, time_constant_s: 10.0, limit_v2: 30.0, derate_start: 0.8}
+      guard: {enabled: true, time_constant_s: 5.93, limit_v2: 8.87, derate_start: 0.8}
     middle:
       channel: 2               # DACC
       amplifier_gain: 4.0
       amplifier_offset_v: 0.0
       v_ceiling_v: 8.0
-      guard: {enabled: true, time_constant_s: 10.0, limit_v2: 30.0, derate_start: 0.8}
+      guard: {enabled: true, time_constant_s: 5.93, limit_v2: 8.87, derate_start: 0.8}
     ring:
       channel: 3               # DACD
       amplifier_gain: 4.0
       amplifier_offset_v: 0.0
       v_ceiling_v: 8.0
-      guard: {enabled: true, time_constant_s: 10.0, limit_v2: 30.0, derate_start: 0.8}
+      guard: {enabled: true, time_constant_s: 5.93, limit_v2: 8.87, derate_start: 0.8}
     little:
       channel: 4               # DACE (REF2)
       amplifier_gain: 4.0
       amplifier_offset_v: 0.0
       v_ceiling_v: 8.0
-      guard: {enabled: true, time_constant_s: 10.0, limit_v2: 30.0, derate_start: 0.8}
+      guard: {enabled: true, time_constant_s: 5.93, limit_v2: 8.87, derate_start: 0.8}
 
 # The PCA9685 PWM driver (doc/pwm_driver.md), used instead of the DAC driver with
 # `hand --muscle-driver pwm` or `ros2 launch ... muscle_driver:=pwm`: one low-side MOSFET per

@@ -28,6 +28,14 @@ tested without ROS.
 from dataclasses import dataclass
 import math
 
+# Derived from the thermo-electric muscle model (tcp_muscle_control.sim.thermal_plant, the
+# seed's 110 mm muscle; doc/thermal_plant.md): the cold thermal time constant C / H_0, and
+# H_0 R_0 theta_max, the limit that keeps the muscle at or below theta_max = 100 K above the
+# ambient whatever the demand (R(theta) >= R_0 makes the muscle heat no faster than this
+# estimate). test_thermal_guard checks both against the model.
+GUARD_TIME_CONSTANT_S = 5.93
+GUARD_LIMIT_V2 = 8.87
+
 GUARD_OK = 'ok'
 GUARD_DERATING = 'derating'
 GUARD_LIMITED = 'limited'
@@ -46,8 +54,8 @@ class ThermalGuardParams:
     :param enabled: when false the guard only tracks the estimate and never derates.
     """
 
-    time_constant_s: float = 10.0
-    limit_v2: float = 30.0
+    time_constant_s: float = GUARD_TIME_CONSTANT_S
+    limit_v2: float = GUARD_LIMIT_V2
     derate_start: float = 0.8
     ceiling_v: float = 8.0
     enabled: bool = True

@@ -22,7 +22,8 @@ Defaults and why:
 from dataclasses import dataclass
 import math
 
-from tcp_muscle_control.control.guard import ThermalGuardParams
+from tcp_muscle_control.control.guard import (GUARD_LIMIT_V2, GUARD_TIME_CONSTANT_S,
+                                              ThermalGuardParams)
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.hw.tlv5628 import (AmplifierCalibration, ChannelOutput, CHANNELS,
                                            UPDATE_INDIVIDUAL, UPDATE_SIMULTANEOUS)
@@ -84,10 +85,12 @@ FINGER_DAC_PARAMS = (
        'whatever the controller asks (0 disables the channel).', 0.0, 30.0),
     ParamSpec('guard.enabled', True, 'Thermal guard on (false: tracked and reported, never '
               'derates).'),
-    _f('guard.time_constant_s', 10.0, 'Thermal time constant of the heat estimate, s.', 0.0,
+    _f('guard.time_constant_s', GUARD_TIME_CONSTANT_S, 'Thermal time constant of the heat '
+       'estimate, s (default: C/H_0 of the thermal muscle model, doc/thermal_plant.md).', 0.0,
        3600.0, positive=True),
-    _f('guard.limit_v2', 30.0, 'Largest sustained v**2, V**2: the heat estimate is held '
-       'at or below it.', 0.0, 900.0, positive=True),
+    _f('guard.limit_v2', GUARD_LIMIT_V2, 'Largest sustained v**2, V**2: the heat estimate is '
+       'held at or below it (default: H_0 R_0 theta_max of the thermal muscle model, which '
+       'keeps it at or below 100 K above the ambient).', 0.0, 900.0, positive=True),
     _f('guard.derate_start', 0.8, 'Fraction of guard.limit_v2 at which derating starts.',
        0.0, 1.0, positive=True),
 )
