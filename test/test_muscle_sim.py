@@ -215,6 +215,43 @@ def test_sim_refuses_bad_parameters(processes, bus, tmp_path, params, names):
         assert name in output, output
 
 
+@pytest.mark.parametrize('params, names', [
+    ({'thermal.resistance_ohm': -11.0}, ["'thermal.resistance_ohm'", '(0, 1000]']),
+    ({'thermal.heat_capacity_j_per_k': 0.0}, ["'thermal.heat_capacity_j_per_k'", '(0, 100]']),
+    ({'thermal.force_peak_k': 80.0},
+     ["'thermal.force_peak_k'", 'thermal.max_temperature_rise_k = 100 K']),
+])
+def test_sim_refuses_an_impossible_thermal_muscle_with_exit_2(
+        processes, bus, tmp_path, params, names):
+    proc = start_sim(processes, bus, tmp_path, plant='thermal', **params)
+    assert proc.wait(30.0) == 2, processes.output(proc)
+    output = processes.output(proc)
+    for name in names:
+        assert name in output, output
+
+
+def test_thermal_plant_node_settles_at_the_thermal_models_steady_force(
+        processes, bus, probe, tmp_path):
+    from tcp_muscle_control.sim.thermal_plant import ThermalMuscleParams
+    proc = start_sim(processes, bus, tmp_path, plant='thermal', **{
+        'index.model.a_c': FAST_A_C, 'index.model.b_c': FAST_B_C})
+    assert probe.spin_until(lambda: all(probe.true[f] for f in FINGERS)), \
+        processes.output(proc)
+    dac_v = 0.2
+    u = (4.0 * dac_v) ** 2
+    expected = float(ThermalMuscleParams.calibrated(FAST_A_C, FAST_B_C).steady_force(u))
+    linear = -FAST_B_C / FAST_A_C * u
+    # Not the linear model's force: the thermal muscle near rest is more sensitive (only a
+    # little for this fast muscle, whose large loss keeps its temperature rise small).
+    assert expected > 1.01 * linear
+    bus.set_dac_voltage(1, dac_v)
+
+    def settled():
+        return probe.true['index'] and abs(probe.true['index'][-1] - expected) < 1e-4 * expected
+    assert probe.spin_until(settled), (probe.true['index'][-3:], expected)
+    assert all(bus.force(f) == 0.0 for f in ('thumb', 'middle', 'ring', 'little'))
+
+
 @pytest.mark.system
 def test_v2_command_through_dac_sim_and_adc_comes_back_as_force(processes, bus, probe, tmp_path):
     # The three sim-backend nodes in their own processes with their default wiring: a V**2

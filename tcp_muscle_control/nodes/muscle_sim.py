@@ -4,7 +4,8 @@
 Every ``step_period_s`` it reads the eight DAC channel voltages the TLV5628 emulator wrote to
 the sim bus (or, with ``muscle_driver`` ``pwm``, the sixteen duties of the PCA9685 emulator),
 steps :class:`~tcp_muscle_control.sim.muscle_plant.HandPlant` (amplifier, supply
-rail, Table 2 muscle discretised at the step, the paper's noise and disturbance when enabled)
+rail, Table 2 muscle discretised at the step, the paper's noise and disturbance when enabled;
+with ``plant`` ``thermal``, :class:`~tcp_muscle_control.sim.thermal_plant.ThermalHandPlant`)
 as many times as wall time requires, writes each finger's force for the HX711 emulator, and
 beats the bus heartbeat. It talks to the drivers only through the bus, so they run unchanged.
 
@@ -27,6 +28,7 @@ from tcp_muscle_control.params.muscle_sim import (check_muscle_sim_values, finge
                                                   MUSCLE_SIM_PARAMS, simulated_continuous)
 from tcp_muscle_control.sim.muscle_plant import FingerPlant, HandPlant
 from tcp_muscle_control.sim.sim_bus import SimBus
+from tcp_muscle_control.sim.thermal_plant import thermal_air, thermal_muscles, ThermalHandPlant
 
 # Steps the simulator will replay at most in one tick after a stall, so a suspended
 # process does not spend seconds catching up; the rest of the gap is dropped.
@@ -48,10 +50,14 @@ class MuscleSim(Node):
             specs.extend(fspecs)
         check_muscle_sim_values(values, self.get_fully_qualified_name())
         self.values = values
-        self.plant = HandPlant(
-            {f: self._finger_plant(values, f) for f in FINGERS},
-            values['step_period_s'], rng=np.random.default_rng(values['seed']),
-            drive=values['muscle_driver'])
+        fingers = {f: self._finger_plant(values, f) for f in FINGERS}
+        kwargs = dict(rng=np.random.default_rng(values['seed']), drive=values['muscle_driver'])
+        if values['plant'] == 'thermal':
+            self.plant = ThermalHandPlant(fingers, values['step_period_s'],
+                                          thermal=thermal_muscles(values, FINGERS),
+                                          air=thermal_air(values), **kwargs)
+        else:
+            self.plant = HandPlant(fingers, values['step_period_s'], **kwargs)
         self._apply(values)
         self.bus = SimBus(values['sim_bus'])
         for finger in FINGERS:
@@ -68,7 +74,8 @@ class MuscleSim(Node):
         self.create_timer(values['step_period_s'], self._tick)
         self.get_logger().info(
             f'simulating 5 muscles at {values["step_period_s"]:g} s steps on sim bus '
-            f'{values["sim_bus"]!r} (noise {"on" if values["noise_enabled"] else "off"}, '
+            f'{values["sim_bus"]!r} ({values["plant"]} plant, '
+            f'noise {"on" if values["noise_enabled"] else "off"}, '
             f'disturbance {"on" if values["disturbance_enabled"] else "off"})')
 
     @staticmethod
@@ -96,7 +103,11 @@ class MuscleSim(Node):
                for f in FINGERS):
             fresh = HandPlant(rebuilt, plant.step_s)
             plant.models = fresh.models
+            if isinstance(plant, ThermalHandPlant):
+                plant.set_thermal(thermal_muscles(values, FINGERS))
         plant.fingers = rebuilt
+        if isinstance(plant, ThermalHandPlant):
+            plant.air = thermal_air(values)
 
     def _on_change(self, changed, values):
         self.values = values

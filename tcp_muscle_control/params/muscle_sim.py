@@ -31,8 +31,47 @@ MODEL_PARAMS = (
 _DAC = spec_table(FINGER_DAC_PARAMS)
 
 
+#: The thermo-electric muscle's constants (``plant: thermal``), shared by every finger. Their
+#: sources are in :mod:`tcp_muscle_control.sim.thermal_plant` and doc/thermal_plant.md; the
+#: still-air loss and the force per kelvin are not parameters but solved per finger, so its
+#: linearisation at 70 mN is that finger's model (A_C, B_C, Deltas).
+THERMAL_PARAMS = (
+    _f('thermal.resistance_ohm', 11.0, 'Thermal plant: resistance R_0 at the reference '
+       'ambient, Ohm (Table 2).', 0.0, 1000.0, positive=True, read_only=True),
+    _f('thermal.resistance_tempco_per_k', 0.0038, 'Thermal plant: temperature coefficient '
+       'alpha of the resistance, 1/K, R = R_0 (1 + alpha theta) (silver); must keep R > 0 up '
+       'to thermal.max_temperature_rise_k.', -1.0, 1.0, read_only=True),
+    _f('thermal.heat_capacity_j_per_k', 0.047762, 'Thermal plant: heat capacity C, J/K (the '
+       "seed's 28.6 mg of nylon 6,6 at 1670 J/(kg K)).", 0.0, 100.0, positive=True,
+       read_only=True),
+    _f('thermal.force_peak_k', 150.0, 'Thermal plant: temperature rise at which the '
+       'saturating force curve F = g_0 theta (1 - theta / (2 theta_peak)) would peak, K; must '
+       'lie above thermal.max_temperature_rise_k so the force rises with heat over the whole '
+       'operating range.', 0.0, 10000.0, positive=True, read_only=True),
+    _f('thermal.max_temperature_rise_k', 100.0, 'Thermal plant: operating ceiling theta_max, '
+       'K above the ambient (the thermal guard is derived from it).', 0.0, 1000.0,
+       positive=True, read_only=True),
+    _f('thermal.coil_diameter_m', 0.0008, 'Thermal plant: outer coil diameter, m (the '
+       'surface the air flows across).', 0.0, 0.1, positive=True, read_only=True),
+    _f('thermal.length_m', 0.110, "Thermal plant: the muscle's length, m.", 0.0, 10.0,
+       positive=True, read_only=True),
+    _f('thermal.fan_air_speed_m_s', 0.0, 'Thermal plant: steady air speed across the '
+       'muscles, m/s (a fan switching on is a step of it; it raises the convective loss).',
+       0.0, 20.0),
+    _f('thermal.gust_air_speed_m_s', 0.15, 'Thermal plant: largest random gust, m/s, drawn '
+       'uniform on [0, it] per finger and held sample_period_s when disturbance_enabled (the '
+       "air-flow disturbance; 0.15 m/s takes about the paper's mean 25 mN from 70 mN).",
+       0.0, 20.0),
+    _f('thermal.ambient_offset_k', 0.0, 'Thermal plant: ambient temperature above the '
+       'reference ambient of the tare, K.', -50.0, 50.0),
+)
+
 MUSCLE_SIM_PARAMS = (
     SIM_BUS_PARAM,
+    ParamSpec('plant', 'linear', 'The simulated muscle: linear (the first-order model '
+              'itself, Table 2 with the Deltas: the figures of the paper) or thermal (the '
+              'thermo-electric muscle of doc/thermal_plant.md, linearised at 70 mN to the same '
+              'model; thermal.*).', choices=('linear', 'thermal'), read_only=True),
     ParamSpec('muscle_driver', 'dac', 'Which emulated driver the muscles are wired to: dac '
               '(TLV5628 voltages through the amplifiers) or pwm (PCA9685 duties: the muscle '
               'sees duty * supply_v**2).', choices=('dac', 'pwm'), read_only=True),
@@ -59,7 +98,8 @@ MUSCLE_SIM_PARAMS = (
        read_only=True),
 ) + tuple(dataclasses.replace(spec, read_only=True, description=(
     f'{spec.description} Shared by all fingers; the start-up default of each '
-    f'<finger>.{spec.name}, which is what changes at run time.')) for spec in MODEL_PARAMS)
+    f'<finger>.{spec.name}, which is what changes at run time.')) for spec in MODEL_PARAMS) \
+    + THERMAL_PARAMS
 
 
 def finger_specs(finger, model_defaults):
@@ -122,6 +162,39 @@ def check_muscle_sim_values(values, context=''):
             raise ParameterError(f"{prefix}parameter '{finger}.model.a_c': got "
                                  f'{values[f"{finger}.model.a_c"]!r}, expected < 0 (a stable '
                                  'muscle)')
+    check_thermal_values(values, context)
+
+
+def check_thermal_values(values, context=''):
+    """
+    Check the thermal plant's physical rules that span parameters.
+
+    A resistance that stays positive up to ``thermal.max_temperature_rise_k``, and a force
+    that rises with heat over the whole operating range (``thermal.force_peak_k`` above it).
+
+    :raises ParameterError: naming the parameter and its range.
+    """
+    prefix = f'{context}: ' if context else ''
+    ceiling = values['thermal.max_temperature_rise_k']
+    alpha = values['thermal.resistance_tempco_per_k']
+    if not alpha > -1.0 / ceiling:
+        raise ParameterError(
+            f"{prefix}parameter 'thermal.resistance_tempco_per_k': got {alpha!r}, expected > "
+            f'{-1.0 / ceiling:.6g} (the resistance must stay > 0 up to '
+            f'thermal.max_temperature_rise_k = {ceiling:g} K)')
+    peak = values['thermal.force_peak_k']
+    if not peak > ceiling:
+        raise ParameterError(
+            f"{prefix}parameter 'thermal.force_peak_k': got {peak!r}, expected > "
+            f'thermal.max_temperature_rise_k = {ceiling:g} K (above its peak the force falls '
+            'with heat, inside the operating range)')
+
+
+def thermal_physical(values):
+    """Return the ``thermal.*`` constants as keyword arguments of the thermal plant."""
+    keys = ('resistance_ohm', 'resistance_tempco_per_k', 'heat_capacity_j_per_k',
+            'force_peak_k', 'max_temperature_rise_k', 'coil_diameter_m', 'length_m')
+    return {k: values[f'thermal.{k}'] for k in keys}
 
 
 def load_model(path, node_name='/hand/muscle_sim', finger=None):

@@ -83,6 +83,8 @@ import math
 import numpy as np
 
 from tcp_muscle_control.control.model import TABLE2_A_C, TABLE2_B_C
+from tcp_muscle_control.params.muscle_sim import simulated_continuous, thermal_physical
+from tcp_muscle_control.params.spec import ParameterError
 from tcp_muscle_control.sim.muscle_plant import HandPlant
 
 # --- the seed's numbers (section 2, section 3, Table 2) and handbook values -----------------
@@ -108,7 +110,7 @@ FORCE_PEAK_K = 150.0
 MAX_TEMPERATURE_RISE_K = 100.0
 
 
-class ThermalParameterError(ValueError):
+class ThermalParameterError(ParameterError):
     """A physically impossible thermal-plant parameter; the message names it and its range."""
 
     def __init__(self, name, value, expected):
@@ -451,3 +453,30 @@ class ThermalHandPlant(HandPlant):
     def temperature_rise_k(self, finger):
         """Return ``finger``'s muscle temperature above the reference ambient, K."""
         return float(self.muscles[finger].theta)
+
+
+def thermal_muscles(values, fingers):
+    """
+    Return ``{finger: ThermalMuscleParams}`` from ``muscle_sim``'s parameter values.
+
+    Each finger's muscle is calibrated to its model with its Deltas
+    (:func:`~tcp_muscle_control.params.muscle_sim.simulated_continuous`).
+
+    :raises ThermalParameterError: naming the ``thermal.*`` parameter and its range.
+    """
+    physical = thermal_physical(values)
+    names = {key: f'thermal.{key}' for key in physical}
+    out = {}
+    for finger in fingers:
+        a_c, b_c = simulated_continuous(values, finger)
+        out[finger] = ThermalMuscleParams.calibrated(
+            a_c, b_c, names={**names, 'a_c': f'{finger}.model.a_c',
+                             'b_c': f'{finger}.model.b_c'}, **physical)
+    return out
+
+
+def thermal_air(values):
+    """Return the :class:`ThermalDisturbance` of ``muscle_sim``'s ``thermal.*`` values."""
+    return ThermalDisturbance(values['thermal.fan_air_speed_m_s'],
+                              values['thermal.gust_air_speed_m_s'],
+                              values['thermal.ambient_offset_k'])
