@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-unit test-dds test-system bench lint colcon-check tune-live stress-sigint clean
+.PHONY: demo test test-unit test-dds test-system bench lint colcon-check tune-live thermal-workflow stress-sigint clean
 
 $(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -45,6 +45,10 @@ bench: $(STAMP)
 # Live CMA-ES fine-tuning against the sim hand with a perturbed muscle (about 12 minutes).
 tune-live: $(STAMP)
 	$(PY) -m pytest test/test_tune_live.py -m slow -s $(PYTEST_ARGS)
+
+# Record, identify, tune and switch to MPC on the thermal muscle of the sim hand (minutes).
+thermal-workflow: $(STAMP)
+	$(PY) -m pytest test/test_thermal_workflow.py -m slow -s $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(PY) -m pytest test/test_lint.py

@@ -30,7 +30,8 @@ import numpy as np
 
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.offline.robust_pi import family
-from tcp_muscle_control.offline.simulation import minimum_settling_time_s, PAPER_STEPS_N, simulate
+from tcp_muscle_control.offline.simulation import (minimum_settling_time_s, PAPER_STEPS_N,
+                                                   SETTLING_BAND_N, simulate)
 from tcp_muscle_control.offline.tuning import make_scenario, settling_times
 from tcp_muscle_control.params.controller import (controller_node_name, controller_values,
                                                   FingerConfig)
@@ -141,11 +142,13 @@ def finger_rows(model, finger, configs, settings):
         settle = settling_times(res.force_n, steps, model.period_s)
         overshoot = np.maximum(np.max(res.force_n, axis=1) - steps, 0.0)
         ratio = settle / np.maximum(bounds, model.period_s)
-        robust = []
+        robust, landing, delta_over = [], [], []
         for _, _, pm in fam:
             pres = plain_steps(pm, cfg)
             psettle = settling_times(pres.force_n, steps, model.period_s)
             robust.append(psettle / np.maximum(settle, model.period_s))
+            landing.append(landing_overshoot(pres.force_n, steps))
+            delta_over.append(np.maximum(np.max(pres.force_n, axis=1) - steps, 0.0))
         robust = np.array(robust)
         mc = simulate(model, cfg.make_controller(), scenario.refs, scenario.refs.shape[0],
                       noise_samples_n=scenario.noise, disturbance_samples_n=scenario.disturbance)
@@ -160,6 +163,8 @@ def finger_rows(model, finger, configs, settings):
             'delta_within_target': int(np.sum(robust <= DELTA_TARGET + 1e-9)),
             'delta_cases': int(robust.size),
             'delta_stable': bool(np.all(np.isfinite(robust))),
+            'delta_landing_overshoot_n': float(np.max(landing)),
+            'delta_overshoot_n': float(np.max(delta_over)),
             'eq11_n2': float(np.mean(np.square(err))),
             'mean_abs_error_n': float(np.mean(np.abs(err))),
         }
@@ -167,6 +172,19 @@ def finger_rows(model, finger, configs, settings):
             time_per_sample_s(cfg, model, settings.timing_steps, settings.seed)
         traces[label] = {'t_s': res.t_s[0], 'force_n': res.force_n, 'u_v2': res.u_v2}
     return rows, traces
+
+
+def landing_overshoot(force, final, band_n=SETTLING_BAND_N):
+    """
+    Overshoot on the sample where each step first reaches its band, N, shape (R,).
+
+    The move that lands on the setpoint comes before the muscle's gain error shows in the
+    force, so this is the overshoot the first moves cause (0 where a step never gets there).
+    """
+    reached = force >= final[:, None] - band_n
+    first = np.argmax(reached, axis=1)
+    at = force[np.arange(force.shape[0]), first] - final
+    return np.where(reached.any(axis=1), np.maximum(at, 0.0), 0.0)
 
 
 def run_mpc_targets(config_path, tuned_dir=None, settings=None):
@@ -204,7 +222,10 @@ def summary(rows):
            'delta_cases': int(sum(r['delta_cases'] for r in mpc)),
            'delta_within_target': int(sum(r['delta_within_target'] for r in mpc)),
            'delta_worst': float(max(r['delta_max'] for r in mpc)),
-           'delta_stable': bool(all(r['delta_stable'] for r in mpc))}
+           'delta_stable': bool(all(r['delta_stable'] for r in mpc)),
+           'delta_worst_landing_overshoot_n': float(max(r['delta_landing_overshoot_n']
+                                                        for r in mpc)),
+           'delta_worst_overshoot_n': float(max(r['delta_overshoot_n'] for r in mpc))}
     versus = []
     for r in mpc:
         tsk = next((t for t in rows if t['finger'] == r['finger']
@@ -264,8 +285,11 @@ def mpc_report(result):
         f'(worst {1000 * s["worst_overshoot_n"]:.2f} mN); Delta family '
         f'{"stable" if s["delta_stable"] else "NOT stable"}, {s["delta_within_target"]}/'
         f'{s["delta_cases"]} cases within {DELTA_TARGET}x nominal (worst '
-        f'{s["delta_worst"]:.2f}); cost a sample at most {1e6 * s["max_time_per_sample_s"]:.1f} '
-        f'us (fastest block), {1e6 * s["max_time_per_sample_median_s"]:.1f} us (median block).',
+        f'{s["delta_worst"]:.2f}), first-move (landing) overshoot at most '
+        f'{1000 * s["delta_worst_landing_overshoot_n"]:.2f} mN and any overshoot at most '
+        f'{1000 * s["delta_worst_overshoot_n"]:.2f} mN over the family; cost a sample at '
+        f'most {1e6 * s["max_time_per_sample_s"]:.1f} us (fastest block), '
+        f'{1e6 * s["max_time_per_sample_median_s"]:.1f} us (median block).',
         '### Delta family: the best possible (ratio of minimum-time bounds) against the MPC, '
         'worst member per step',
         table(['finger', 'bound ratio (40 55 70 85 100 mN)', 'MPC settling ratio'], phys)]

@@ -1,13 +1,15 @@
 """
 ``bench``: run the benchmarks, print their tables, write JSON, Markdown and PNG plots.
 
-    python -m tcp_muscle_control.tools.bench                 # both benchmarks
+    python -m tcp_muscle_control.tools.bench                 # every benchmark
     python -m tcp_muscle_control.tools.bench quality         # control quality only
+    python -m tcp_muscle_control.tools.bench thermal         # every controller, thermal plant
     python -m tcp_muscle_control.tools.bench pipeline        # ROS pipeline only
     python -m tcp_muscle_control.tools.bench --smoke         # seconds-long version
 
 Outputs go to ``--out`` (default ``bench_out/``): ``control_quality.json``,
-``control_quality.md``, ``pipeline.json``, ``pipeline.md`` and the plots. The machine the
+``control_quality.md``, ``thermal_plant.json``, ``thermal_plant.md``, ``pipeline.json``,
+``pipeline.md`` and the plots. The machine the
 run happened on is written into every JSON and Markdown file.
 """
 
@@ -77,6 +79,32 @@ def run_quality_bench(args, out_dir, command):
     return result
 
 
+def run_thermal_plant_bench(args, out_dir, command):
+    """Run the thermal-plant benchmark and write its outputs; return the result."""
+    from tcp_muscle_control.bench.thermal import (plot_thermal, run_thermal_bench,
+                                                  thermal_report, ThermalBenchSettings)
+
+    settings = ThermalBenchSettings(seed=args.seed, smoke=args.smoke)
+    start = time.perf_counter()
+    result, traces = run_thermal_bench(args.config, Path(args.config).parent / 'tuned',
+                                       settings)
+    elapsed = time.perf_counter() - start
+    info = machine_info()
+    write_json(out_dir / 'thermal_plant.json', {'machine': info, 'command': command,
+                                                'elapsed_s': elapsed, **result})
+    text = (f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n'
+            + thermal_report(result))
+    (out_dir / 'thermal_plant.md').write_text(text, encoding='utf-8')
+    if not args.no_plots:
+        plot_dir = Path(args.plots_dir) if args.plots_dir else out_dir
+        plot_thermal(traces, plot_dir / 'thermal_plant.png')
+    if args.doc:
+        update_doc(args.doc, 'thermal', text)
+    print(text)
+    print(f'thermal plant: {elapsed:.1f} s, outputs in {out_dir}/')
+    return result
+
+
 def run_pipeline_bench(args, out_dir, command):
     """Run the pipeline benchmark and write its outputs; return its rows."""
     from tcp_muscle_control.bench import plots
@@ -111,9 +139,9 @@ def run_pipeline_bench(args, out_dir, command):
 
 def build_parser():
     parser = argparse.ArgumentParser(
-        prog='bench', description='Control-quality and ROS-pipeline benchmarks.')
-    parser.add_argument('which', nargs='*', choices=('quality', 'pipeline', []),
-                        help='benchmarks to run (default: both)')
+        prog='bench', description='Control-quality, thermal-plant and ROS-pipeline benchmarks.')
+    parser.add_argument('which', nargs='*', choices=('quality', 'thermal', 'pipeline', []),
+                        help='benchmarks to run (default: all three)')
     parser.add_argument('--out', default='bench_out', help='output directory')
     parser.add_argument('--config', default=str(default_config()),
                         help='hand params file (rcl --params-file form)')
@@ -148,7 +176,7 @@ def main(argv=None):
     except NamespaceError as exc:
         print(f'bench: {exc}', file=sys.stderr)
         return 2
-    which = args.which or ['quality', 'pipeline']
+    which = args.which or ['quality', 'thermal', 'pipeline']
     # Plots need matplotlib, the pipeline's CPU figures psutil (both optional packages).
     needed = [] if args.no_plots else ['matplotlib']
     if 'pipeline' in which:
@@ -163,6 +191,8 @@ def main(argv=None):
     try:
         if 'quality' in which:
             run_quality_bench(args, out_dir, command.strip())
+        if 'thermal' in which:
+            run_thermal_plant_bench(args, out_dir, command.strip())
         if 'pipeline' in which:
             run_pipeline_bench(args, out_dir, command.strip())
     except KeyboardInterrupt:

@@ -20,7 +20,10 @@ writes ``<finger>.png`` (force against setpoint, and voltage) and ``hand.png`` i
 channel; the demo checks that on the sim bus.
 
     python -m tcp_muscle_control.tools.demo [--out demo_out] [--time-scale 1.0]
-        [--record BAG | --no-record] [--tuned]
+        [--record BAG | --no-record] [--tuned] [--plant linear|thermal]
+
+``--plant thermal`` runs the hand on the thermo-electric muscle (``muscle_sim``'s ``plant``
+parameter, doc/thermal_plant.md) instead of the Table 2 model; the table is the same.
 
 The run is recorded to the bag ``demo_out/bag`` (or ``--record BAG``) with
 ``tcp_muscle_control.tools.record``, started as a child process on the same domain and stopped
@@ -351,6 +354,9 @@ def parse_args(argv):
     parser.add_argument('--no-record', action='store_true', help='do not record a bag')
     parser.add_argument('--tuned', action='store_true',
                         help='run the tuned TSK sets of config/tuned/ instead of Table 6')
+    parser.add_argument('--plant', choices=('linear', 'thermal'), default='linear',
+                        help="the simulated muscle (muscle_sim's plant): the Table 2 model "
+                        '(default) or the thermo-electric muscle')
     parser.add_argument('--startup-timeout-s', type=float, default=30.0)
     parser.add_argument('--namespace', default=DEFAULT_NAMESPACE, metavar='NS',
                         help="the hand's namespace (default /hand)")
@@ -389,6 +395,12 @@ def main(args=None):
         fragments = sorted((REPO / 'config' / 'tuned').glob('*.yaml'))
         ros_args += [a for f in fragments for a in ('--params-file', str(f))]
         print('demo: TSK gains from ' + ', '.join(f.name for f in fragments))
+    if opts.plant != 'linear':
+        fragment = out_dir / 'plant.yaml'
+        fragment.write_text('/**/muscle_sim:\n  ros__parameters:\n'
+                            f'    plant: {opts.plant}\n')
+        ros_args += ['--params-file', str(fragment)]
+        print(f'demo: {opts.plant} muscle plant')
     if ros_args:
         cmd += ['--ros-args'] + ros_args
     hand = subprocess.Popen(cmd, env=env, stdout=hand_log, stderr=subprocess.STDOUT)
