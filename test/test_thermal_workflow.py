@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 import pytest
+from test_tune_live import bus_name, CONFIG, REPO, start_hand  # noqa: F401
 import yaml
 
 from tcp_muscle_control.offline.identify import load_identified_model
@@ -21,12 +22,15 @@ from tcp_muscle_control.params.controller import load_finger_config, mpc_model_v
 from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.tools.tune_live import LiveFinger
 
-from test_tune_live import bus_name, CONFIG, REPO, start_hand  # noqa: F401
-
 FINGER = 'index'
 EXCITATION_S = 90.0
-STEPS_N = (0.04, 0.07, 0.1, 0.055, 0.085, 0.04)
+# A staircase from rest, scored without the first sample of each level (no law can act on
+# it): a step down is as fast as the muscle cools, whatever the controller, so it would only
+# add the same error to both scores. The cool-down (about 4 time constants) starts both runs
+# from a cold muscle.
+STEPS_N = (0.0, 0.04, 0.055, 0.07, 0.085, 0.1)
 HOLD_S = 6.0
+COOLDOWN_S = 25.0
 
 
 def _run(processes, *args, timeout_s=300.0):
@@ -77,9 +81,11 @@ def test_record_identify_tune_and_mpc_beat_table6_on_the_thermal_muscle(
         assert load_finger_config(ParamFile(tuned_dir / f'{FINGER}.yaml'), FINGER).kind == 'tsk'
 
         # 4. Table 6 against the MPC on the identified model, live, on the same steps.
-        base, _, _ = finger.episode({'controller': 'tsk'}, STEPS_N, HOLD_S, 3.0)
+        base, _, _ = finger.episode({'controller': 'tsk'}, STEPS_N, HOLD_S, COOLDOWN_S,
+                                    skip_first=True)
         mpc_values = {'controller': 'mpc', **mpc_model_values(fitted)}
-        score, samples, max_u = finger.episode(mpc_values, STEPS_N, HOLD_S, 3.0)
+        score, samples, max_u = finger.episode(mpc_values, STEPS_N, HOLD_S, COOLDOWN_S,
+                                               skip_first=True)
         assert samples >= len(STEPS_N[1:]) * HOLD_S / 0.2 * 0.9
         assert max_u <= 5.0 ** 2 + 1e-9
         assert score <= 0.5 * base, (score, base)
