@@ -31,16 +31,15 @@ gives offset-free tracking: a constant force disturbance (the paper's mean of -2
 gain error is estimated as ``d`` and the input compensates it, so the steady-state error is
 zero.
 
-**A cautious landing.** The first moves come before the muscle's gain has been measured: a
-muscle more sensitive than the model (a DC gain 25 % high in the Delta family; the
-thermo-electric plant at rest, about 30 % more sensitive than Table 2 linearised at 70 mN)
-would overshoot on the move that is sized to land on the setpoint. So every rise is capped so
-that, with the gain at the upper end of what the observer still believes possible,
-``1 + g + CAUTION_SIGMAS sigma_g``, the force predicted one sample ahead does not pass the
-setpoint. The cap only limits the *increase* over the last command by the part that lands, so
-it never binds at a steady state (no offset) nor while the plan is V_max**2 far from the
-setpoint; once a move has measured the gain, ``sigma_g`` is small and the cap is the nominal
-landing.
+**A cautious first move.** The first move of a rise from no drive (last command 0) comes
+before the muscle's gain has been measured: a muscle more sensitive than the model (a DC gain
+25 % high in the Delta family; the thermo-electric plant at rest, about 30 % more sensitive
+than Table 2 linearised at 70 mN) would overshoot on it when it is sized to land on the
+setpoint. So that move is capped: with the gain at the upper end of what the observer
+believes possible, ``1 + g + CAUTION_SIGMAS sigma_g``, the force predicted one sample ahead
+passes the setpoint by at most ``CAUTION_TOLERANCE_N``. A move at V_max**2 far from the
+setpoint is not touched, and once a move has been applied the QP's moves are used
+unchanged. The price is one more sample on a step whose minimum-time bound is one sample.
 
 **Reset and switching.** After :meth:`MpcController.reset` the first sample initialises
 the estimate at rest at the measured force with ``d = 0``. :meth:`bumpless_transfer` sets
@@ -62,8 +61,10 @@ MAX_CONTROL_MOVES = 6
 MAX_MODEL_ORDER = 5
 # The gain estimate 1 + g is kept in this range.
 GAIN_RANGE = (0.25, 4.0)
-# A rise lands as if the gain were this many standard deviations above its estimate.
+# A first move lands as if the gain were this many standard deviations above its estimate,
+# and may then pass the setpoint by at most this much, N.
 CAUTION_SIGMAS = 2.0
+CAUTION_TOLERANCE_N = 0.0005
 
 
 @dataclass(frozen=True)
@@ -440,18 +441,19 @@ class MpcController(ForceController):
         return u.reshape(shape)
 
     def _cautious(self, r, u):
-        """Cap each rise so that the pessimistic gain's one-step force stays <= r."""
+        """Cap a first move from no drive: its one-step force under the high gain <= r."""
         n, z, u_prev = self._n, self.z, self.u_prev
-        rising = u > u_prev
-        if not np.any(rising):
+        wary = (u > u_prev) & (u_prev <= 0.0)
+        if not np.any(wary):
             return u
         g = z[:, n]
         sigma = np.sqrt(np.maximum(self.cov[:, n, n], 0.0))
         cb = float(self._c @ self._b)
         # The force one sample ahead if the last command were held (nominal gain estimate).
         y_hold = (z[:, :n] @ self._a_t) @ self._c + cb * ((1.0 + g) * u_prev + z[:, -1])
-        cap = u_prev + np.maximum(r - y_hold, 0.0) / (cb * (1.0 + g + CAUTION_SIGMAS * sigma))
-        return np.where(rising, np.minimum(u, cap), u)
+        cap = u_prev + np.maximum(r + CAUTION_TOLERANCE_N - y_hold, 0.0) \
+            / (cb * (1.0 + g + CAUTION_SIGMAS * sigma))
+        return np.where(wary, np.minimum(u, cap), u)
 
     def _start(self, y, disturbance_v2, u_prev):
         self.z = self._at_rest(y, disturbance_v2)
