@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
+from tcp_muscle_control.bench.thermal import excitation
 from tcp_muscle_control.control.model import TABLE2_A_C, TABLE2_B_C
-from tcp_muscle_control.offline.identify import identify, IoData, NotExcitingError
+from tcp_muscle_control.offline.identify import (IdentificationError, identify, IoData,
+                                                 NotExcitingError)
 from tcp_muscle_control.sim.thermal_plant import (PAPER_GUST_AIR_SPEED_M_S, ThermalMuscle,
                                                   ThermalMuscleParams, ThermalParameterError)
 
@@ -55,33 +57,27 @@ def test_steady_state_v2_is_linear_to_5_12_percent_and_power_to_5(params):
     assert _deviation_from_line(power, force) <= 0.05
 
 
-def _recording(params, seconds, rng, gust_m_s=0.0, level_v2=(0.0, 5.0)):
-    n = int(seconds / T)
-    u = []
-    while len(u) < n:
-        u += [rng.uniform(*level_v2)] * int(rng.uniform(1.0, 10.0) / T)
-    u = np.array(u[:n])
-    muscle = ThermalMuscle(params)
-    y = np.empty(n)
-    for k in range(n):
-        y[k] = float(muscle.force_n) + rng.uniform(-0.002, 0.002)
-        gust = rng.uniform(0.0, gust_m_s)
-        muscle.step(u[k], T, gust)
-    return u, y
-
-
 @pytest.mark.parametrize('gust_m_s', [0.0, PAPER_GUST_AIR_SPEED_M_S])
 def test_first_order_identify_scores_85_to_95_percent_held_out(params, gust_m_s):
-    u, y = _recording(params, 400.0, np.random.default_rng(3), gust_m_s)
-    result = identify(IoData(u, y, T), orders=[1])
+    data = excitation(params, 400.0, np.random.default_rng(3), T, gust_m_s=gust_m_s)
+    result = identify(data, orders=[1])
     fitness = result.models[0].fitness_validation_pct
     assert 85.0 <= fitness <= 95.0
 
 
 def test_identify_refuses_a_thermal_recording_that_does_not_excite(params):
-    u, y = _recording(params, 120.0, np.random.default_rng(4), level_v2=(3.0, 3.0))
+    data = excitation(params, 120.0, np.random.default_rng(4), T, level_v2=(3.0, 3.0))
     with pytest.raises(NotExcitingError):
-        identify(IoData(u, y, T), orders=[1])
+        identify(data, orders=[1])
+
+
+def test_identify_refuses_a_thermal_recording_that_is_too_short(params):
+    # Eight samples across one change of level: exciting, but far too few to fit.
+    data = excitation(params, 60.0, np.random.default_rng(5), T)
+    change = int(np.flatnonzero(np.diff(data.u_v2))[0]) + 1
+    short = IoData(data.u_v2[change - 4:change + 4], data.y_n[change - 4:change + 4], T)
+    with pytest.raises(IdentificationError, match='too few samples'):
+        identify(short, orders=[1])
 
 
 def _pulse_train(params, period_s, cycles, v2=36.0, on_s=0.2, dt=0.02):
