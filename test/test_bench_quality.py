@@ -147,3 +147,6 @@ def test_command_writes_outputs(tmp_path, capsys):
         assert row['time_per_sample_s'] > 0.0 and row['eq11_n2'] > 0.0
     # Noise-free nominal steps: the MPC lands within the target on these two fingers.
     assert mpc['summary']['steps_within_settling_target'] == mpc['summary']['step_cases']
+    # The first move comes before the gain is measured: no muscle of the Delta family is
+    # overshot by more than 1 mN after it.
+    assert mpc['summary']['delta_worst_first_move_overshoot_n'] <= 0.001

@@ -123,3 +123,26 @@ def test_physically_impossible_muscles_are_refused_naming_the_parameter(
 def test_guard_limit_keeps_a_muscle_held_at_it_below_the_ceiling(params):
     # Held at the guard's limit forever, the muscle settles at or below theta_max.
     assert float(params.steady_theta(params.guard_limit_v2())) <= params.max_temperature_rise_k
+
+
+def test_muscle_sim_defaults_are_the_thermal_plants():
+    from tcp_muscle_control.params.muscle_sim import THERMAL_PARAMS, thermal_physical
+    defaults = {spec.name: spec.default for spec in THERMAL_PARAMS}
+    plant = ThermalMuscleParams(loss_w_per_k=1.0, force_n_per_k=1.0)
+    for key, value in thermal_physical(defaults).items():
+        assert value == pytest.approx(getattr(plant, key), rel=1e-4), key
+
+
+def test_paper_gusts_take_about_the_papers_mean_disturbance_from_70_mN(params):
+    # Open loop at the V**2 that holds 70 mN in still air; the paper's disturbance has a mean
+    # of -25 mN.
+    muscles = ThermalMuscle(params, (100,))
+    muscles.reset(0.070)
+    u = float(params.steady_v2_for_force(0.070))
+    rng = np.random.default_rng(7)
+    forces = []
+    for k in range(400):
+        muscles.step(u, T, rng.uniform(0.0, PAPER_GUST_AIR_SPEED_M_S, 100))
+        if k >= 150:
+            forces.append(np.mean(muscles.force_n))
+    assert 0.018 < 0.070 - np.mean(forces) < 0.030

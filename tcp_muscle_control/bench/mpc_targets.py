@@ -142,11 +142,12 @@ def finger_rows(model, finger, configs, settings):
         settle = settling_times(res.force_n, steps, model.period_s)
         overshoot = np.maximum(np.max(res.force_n, axis=1) - steps, 0.0)
         ratio = settle / np.maximum(bounds, model.period_s)
-        robust, landing, delta_over = [], [], []
+        robust, first, landing, delta_over = [], [], [], []
         for _, _, pm in fam:
             pres = plain_steps(pm, cfg)
             psettle = settling_times(pres.force_n, steps, model.period_s)
             robust.append(psettle / np.maximum(settle, model.period_s))
+            first.append(np.maximum(pres.force_n[:, 1] - steps, 0.0))
             landing.append(landing_overshoot(pres.force_n, steps))
             delta_over.append(np.maximum(np.max(pres.force_n, axis=1) - steps, 0.0))
         robust = np.array(robust)
@@ -163,6 +164,7 @@ def finger_rows(model, finger, configs, settings):
             'delta_within_target': int(np.sum(robust <= DELTA_TARGET + 1e-9)),
             'delta_cases': int(robust.size),
             'delta_stable': bool(np.all(np.isfinite(robust))),
+            'delta_first_move_overshoot_n': float(np.max(first)),
             'delta_landing_overshoot_n': float(np.max(landing)),
             'delta_overshoot_n': float(np.max(delta_over)),
             'eq11_n2': float(np.mean(np.square(err))),
@@ -223,6 +225,8 @@ def summary(rows):
            'delta_within_target': int(sum(r['delta_within_target'] for r in mpc)),
            'delta_worst': float(max(r['delta_max'] for r in mpc)),
            'delta_stable': bool(all(r['delta_stable'] for r in mpc)),
+           'delta_worst_first_move_overshoot_n': float(max(
+               r['delta_first_move_overshoot_n'] for r in mpc)),
            'delta_worst_landing_overshoot_n': float(max(r['delta_landing_overshoot_n']
                                                         for r in mpc)),
            'delta_worst_overshoot_n': float(max(r['delta_overshoot_n'] for r in mpc))}
@@ -285,8 +289,9 @@ def mpc_report(result):
         f'(worst {1000 * s["worst_overshoot_n"]:.2f} mN); Delta family '
         f'{"stable" if s["delta_stable"] else "NOT stable"}, {s["delta_within_target"]}/'
         f'{s["delta_cases"]} cases within {DELTA_TARGET}x nominal (worst '
-        f'{s["delta_worst"]:.2f}), first-move (landing) overshoot at most '
-        f'{1000 * s["delta_worst_landing_overshoot_n"]:.2f} mN and any overshoot at most '
+        f'{s["delta_worst"]:.2f}), overshoot after the first move at most '
+        f'{1000 * s["delta_worst_first_move_overshoot_n"]:.2f} mN, on landing at most '
+        f'{1000 * s["delta_worst_landing_overshoot_n"]:.2f} mN and anywhere at most '
         f'{1000 * s["delta_worst_overshoot_n"]:.2f} mN over the family; cost a sample at '
         f'most {1e6 * s["max_time_per_sample_s"]:.1f} us (fastest block), '
         f'{1e6 * s["max_time_per_sample_median_s"]:.1f} us (median block).',
