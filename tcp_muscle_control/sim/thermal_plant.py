@@ -39,13 +39,13 @@ specific heat of nylon 6,6          1670 J/kg/K  handbook value for polyamide 6,
                                                  Niemeyer (ICRA 2015, IEEE T-RO 33:689, 2017)
                                                  model the same silver-coated nylon thread as a
                                                  Joule-heated first-order thermal system.
-``H_0``, still-air loss              9.4 mW/K     calibrated: the linearisation at 70 mN has
+``H_0``, still-air loss              8.06 mW/K    calibrated: the linearisation at 70 mN has
                                                  Table 2's time constant, 1/0.1837 s.
-``g_0``, force per K at rest         3.5 mN/K     calibrated: the linearisation at 70 mN has
+``g_0``, force per K at rest         3.00 mN/K    calibrated: the linearisation at 70 mN has
                                                  Table 2's DC gain, 0.02348 N/V**2.
-``theta_peak``                       135 K        chosen so that the steady-state power ->
+``theta_peak``                       150 K        chosen so that the steady-state power ->
                                                  force curve is linear to about 4 % over 0-110
-                                                 mN and V**2 -> force to about 7 % (section 3:
+                                                 mN and V**2 -> force to about 8 % (section 3:
                                                  "about 5 %" and "10 %").
 ``theta_max``, operating ceiling     100 K        125 degC in a 25 degC room: below the
                                                  temperatures at which nylon 6,6 coiled
