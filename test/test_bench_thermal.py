@@ -13,6 +13,8 @@ from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.sim.thermal_plant import ThermalMuscleParams
 from tcp_muscle_control.tools import bench
 
+pytestmark = pytest.mark.system
+
 
 def test_thermal_bench_smoke_writes_its_outputs_and_the_mpc_holds_its_targets(tmp_path):
     code = bench.main(['thermal', '--smoke', '--out', str(tmp_path), '--config', str(CONFIG)])

@@ -215,6 +215,7 @@ def test_sim_refuses_bad_parameters(processes, bus, tmp_path, params, names):
         assert name in output, output
 
 
+@pytest.mark.system
 @pytest.mark.parametrize('params, names', [
     ({'thermal.resistance_ohm': -11.0}, ["'thermal.resistance_ohm'", '(0, 1000]']),
     ({'thermal.heat_capacity_j_per_k': 0.0}, ["'thermal.heat_capacity_j_per_k'", '(0, 100]']),
@@ -230,6 +231,7 @@ def test_sim_refuses_an_impossible_thermal_muscle_with_exit_2(
         assert name in output, output
 
 
+@pytest.mark.system
 def test_thermal_plant_node_settles_at_the_thermal_models_steady_force(
         processes, bus, probe, tmp_path):
     from tcp_muscle_control.sim.thermal_plant import ThermalMuscleParams

@@ -5,6 +5,8 @@ import pytest
 from tcp_muscle_control.control.guard import ThermalGuard, ThermalGuardParams
 from tcp_muscle_control.sim.thermal_plant import ThermalMuscle, ThermalMuscleParams
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.fixture(scope='module')
 def muscle_params():

@@ -10,6 +10,8 @@ from tcp_muscle_control.offline.identify import (IdentificationError, identify, 
 from tcp_muscle_control.sim.thermal_plant import (PAPER_GUST_AIR_SPEED_M_S, ThermalMuscle,
                                                   ThermalMuscleParams, ThermalParameterError)
 
+pytestmark = pytest.mark.unit
+
 TABLE2_TAU_S = -1.0 / TABLE2_A_C
 TABLE2_GAIN = -TABLE2_B_C / TABLE2_A_C
 T = 0.2

@@ -22,6 +22,8 @@ from tcp_muscle_control.params.controller import load_finger_config, mpc_model_v
 from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.tools.tune_live import LiveFinger
 
+pytestmark = pytest.mark.system
+
 FINGER = 'index'
 EXCITATION_S = 90.0
 # A staircase from rest, scored without the first sample of each level (no law can act on
