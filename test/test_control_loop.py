@@ -1,0 +1,244 @@
+"""
+The composed hand's control loop thread (nodes/control_loop.py) with real nodes in-process.
+
+* With the executor blocked for 1 s in a service callback, samples keep being read, stepped
+  and answered by DAC words, and no finger goes stale.
+* A parameter change, an e-stop and a setpoint arriving from another thread while the loop
+  steps are applied between two steps, never during one (1000 repetitions).
+* A 50 ms stall of the loop at 80 samples/s is counted as an overrun, reported on
+  /diagnostics, and no sample read before the stall is published after it.
+* Tare works under the default executor; a parameter change the loop cannot take is refused
+  whole.
+"""
+
+from pathlib import Path
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from std_msgs.msg import Bool, Float64
+from std_srvs.srv import Trigger
+import yaml
+
+from conftest import call_service, CONFIG, spin_until
+from tcp_muscle_control.bench.pipeline import overlay_params, PipelineCase
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.nodes.hand import Hand
+
+INDEX_CHANNEL = FINGERS.index('index')
+
+
+class Spinner:
+    """Spin an executor in a thread of its own, as ``hand`` spins its executor."""
+
+    def __init__(self, context, nodes):
+        self.executor = SingleThreadedExecutor(context=context)
+        for node in nodes:
+            self.executor.add_node(node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(5.0)
+        self.executor.shutdown()
+
+
+def wait_for(predicate, timeout_s=10.0):
+    """Poll ``predicate`` (the executor spins elsewhere) until true or the timeout passes."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return bool(predicate())
+
+
+@pytest.fixture
+def context_80sps(domain_id, tmp_path, bus):
+    """An rclpy context whose nodes get the hand config at 80 samples/s."""
+    overlay = Path(tmp_path) / 'rate80.yaml'
+    overlay.write_text(yaml.safe_dump(overlay_params(
+        PipelineCase('hand', FINGERS, 80), bus.name)), encoding='utf-8')
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id, args=[
+        'test', '--ros-args', '--params-file', str(CONFIG), '--params-file', str(overlay)])
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def client(rclpy_context):
+    """A node of its own executor, to call the hand's services from the test thread."""
+    node = rclpy.create_node('loop_test_client', context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    node.spin = lambda predicate, timeout_s: spin_until(executor, predicate, timeout_s)
+    yield node
+    executor.shutdown()
+    node.destroy_node()
+
+
+def test_samples_are_answered_while_the_executor_is_blocked(rclpy_context, bus, client):
+    hand = Hand('sim', bus.name, context=rclpy_context, fingers=('index',))
+    seen = {}
+
+    def stall(request, response):
+        seen['start'] = (bus.conversions('index'), bus.dac_writes(INDEX_CHANNEL))
+        time.sleep(1.0)
+        seen['end'] = (bus.conversions('index'), bus.dac_writes(INDEX_CHANNEL))
+        response.success = True
+        return response
+
+    staller = rclpy.create_node('staller', context=rclpy_context)
+    staller.create_service(Trigger, 'stall', stall)
+    spinner = Spinner(rclpy_context, hand.nodes + [staller])
+    try:
+        assert wait_for(lambda: hand.loop.rounds >= 3)
+        assert call_service(client, client.spin, Trigger, '/stall', Trigger.Request()).success
+        conversions = seen['end'][0] - seen['start'][0]
+        writes = seen['end'][1] - seen['start'][1]
+        # 1 s at T = 0.2 s: five rounds; the index finger's every sample is answered.
+        assert conversions >= 3, seen
+        assert writes >= conversions - 1, seen
+        loop = hand.controllers['index'].loop
+        assert loop.counts['stale_events'] == 0
+        assert not loop.stale
+    finally:
+        spinner.close()
+        staller.destroy_node()
+        hand.shutdown()
+    assert bus.dac_voltages() == [0.0] * 8
+
+
+def test_commands_are_applied_between_steps_never_during_one(context_80sps, bus):
+    hand = Hand('sim', bus.name, context=context_80sps, fingers=('index',))
+    node = hand.controllers['index']
+    loop = node.loop
+    state = {'in_step': False, 'steps': 0, 'overlaps': 0, 'calls': 0}
+    on_sample = loop.on_sample
+
+    def slow_step(*args, **kwargs):
+        # Held for 1 ms, so a change that did not wait for the step would land inside it.
+        state['in_step'] = True
+        try:
+            before = (loop.estopped, loop.setpoint_n, loop.controller)
+            time.sleep(0.001)
+            u = on_sample(*args, **kwargs)
+            after_apply = (loop.estopped, loop.setpoint_n, loop.controller)
+            time.sleep(0.0005)
+            if (loop.estopped, loop.setpoint_n, loop.controller) != after_apply:
+                state['overlaps'] += 1
+            del before
+            state['steps'] += 1
+            return u
+        finally:
+            state['in_step'] = False
+
+    def checked(method):
+        def call(*args, **kwargs):
+            state['calls'] += 1
+            if state['in_step']:
+                state['overlaps'] += 1
+            return method(*args, **kwargs)
+        return call
+
+    loop.on_sample = slow_step
+    for name in ('set_estop', 'set_setpoint', 'reconfigure'):
+        setattr(loop, name, checked(getattr(loop, name)))
+    subs = {s.topic_name: s for s in node.subscriptions}
+    estop = subs['/hand/estop'].callback
+    setpoint = subs['/hand/index/force_setpoint'].callback
+    spinner = Spinner(context_80sps, hand.nodes)
+    try:
+        assert wait_for(lambda: state['steps'] >= 3)
+        for i in range(1000):
+            result = node.set_parameters([Parameter('tsk.kp', value=300.0 + i % 2)])[0]
+            assert result.successful, result.reason
+            estop(Bool(data=i % 2 == 0))
+            setpoint(Float64(data=0.05))
+        assert state['calls'] >= 3000
+        assert state['overlaps'] == 0
+        assert state['steps'] >= 3
+        assert hand.loop.errors == 0, hand.loop.last_error
+    finally:
+        spinner.close()
+        hand.shutdown()
+
+
+def test_a_stall_is_an_overrun_and_no_stale_sample_is_published(context_80sps, bus):
+    hand = Hand('sim', bus.name, context=context_80sps, fingers=('index',))
+    probe = rclpy.create_node('loop_probe', context=context_80sps)
+    forces, reports = [], []
+    probe.create_subscription(
+        WrenchStamped, '/hand/index/force',
+        lambda msg: forces.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9),
+        qos_profile_sensor_data)
+
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.name == '/hand/control_loop':
+                reports.append({kv.key: kv.value for kv in status.values})
+    probe.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    stall = {}
+    start_round = hand.load_cell.start_round
+
+    def stalled_round():
+        if 'end' not in stall and hand.loop.rounds >= 20:
+            stall['start'] = probe.get_clock().now().nanoseconds * 1e-9
+            time.sleep(0.05)
+            stall['end'] = probe.get_clock().now().nanoseconds * 1e-9
+        return start_round()
+
+    hand.load_cell.start_round = stalled_round
+    spinner = Spinner(context_80sps, hand.nodes + [probe])
+    try:
+        assert wait_for(lambda: 'end' in stall and hand.loop.overruns >= 1)
+        assert wait_for(lambda: any(int(r['overruns']) >= 1 for r in reports), 5.0)
+        assert wait_for(lambda: any(t > stall['end'] for t in forces), 5.0)
+        # Nothing read during the stall; the first sample after it was read after it.
+        assert not [t for t in forces if stall['start'] < t < stall['end']]
+        assert hand.controllers['index'].loop.counts['missed_samples'] >= 2
+    finally:
+        spinner.close()
+        probe.destroy_node()
+        hand.shutdown()
+
+
+def test_tare_and_a_refused_change_with_the_loop_thread(rclpy_context, bus, client):
+    hand = Hand('sim', bus.name, context=rclpy_context, fingers=('index',))
+    spinner = Spinner(rclpy_context, hand.nodes)
+    driver = hand.load_cell
+    try:
+        bus.set_force('index', 0.0)
+        answer = call_service(client, client.spin, Trigger, '/hand/index/tare',
+                              Trigger.Request())
+        assert answer.success, answer.message
+        assert driver.get_parameter('index.offset_counts').value == pytest.approx(0.0, abs=2)
+        # Both or neither: a data-ready wait beyond the new period is refused whole.
+        result = driver.set_parameters_atomically([
+            Parameter('sample_period_s', value=0.1),
+            Parameter('data_ready_timeout_s', value=0.15)])
+        assert not result.successful
+        assert hand.loop.sample_period_s == 0.2
+        assert driver.get_parameter('data_ready_timeout_s').value == 0.12
+        result = driver.set_parameters_atomically([Parameter('sample_period_s', value=0.1)])
+        assert result.successful
+        rounds = hand.loop.rounds
+        assert wait_for(lambda: hand.loop.rounds >= rounds + 5, 5.0)
+        assert hand.loop.sample_period_s == 0.1
+    finally:
+        spinner.close()
+        hand.shutdown()
