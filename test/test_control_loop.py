@@ -134,14 +134,12 @@ def test_commands_are_applied_between_steps_never_during_one(context_80sps, bus)
         # Held for 1 ms, so a change that did not wait for the step would land inside it.
         state['in_step'] = True
         try:
-            before = (loop.estopped, loop.setpoint_n, loop.controller)
             time.sleep(0.001)
             u = on_sample(*args, **kwargs)
             after_apply = (loop.estopped, loop.setpoint_n, loop.controller)
             time.sleep(0.0005)
             if (loop.estopped, loop.setpoint_n, loop.controller) != after_apply:
                 state['overlaps'] += 1
-            del before
             state['steps'] += 1
             return u
         finally:
@@ -227,15 +225,16 @@ def test_tare_and_a_refused_change_with_the_loop_thread(rclpy_context, bus, clie
                               Trigger.Request())
         assert answer.success, answer.message
         assert driver.get_parameter('index.offset_counts').value == pytest.approx(0.0, abs=2)
-        # Both or neither: a data-ready wait beyond the new period is refused whole.
+        # Both or neither: a period shorter than the data-ready wait is refused whole.
         result = driver.set_parameters_atomically([
-            Parameter('sample_period_s', value=0.1),
-            Parameter('data_ready_timeout_s', value=0.15)])
+            Parameter('sample_period_s', value=0.1), Parameter('tare_samples', value=5)])
         assert not result.successful
         assert hand.loop.sample_period_s == 0.2
-        assert driver.get_parameter('data_ready_timeout_s').value == 0.12
-        result = driver.set_parameters_atomically([Parameter('sample_period_s', value=0.1)])
-        assert result.successful
+        assert driver.get_parameter('tare_samples').value == 10
+        result = driver.set_parameters_atomically([
+            Parameter('sample_period_s', value=0.1),
+            Parameter('data_ready_timeout_s', value=0.08)])
+        assert result.successful, result.reason
         rounds = hand.loop.rounds
         assert wait_for(lambda: hand.loop.rounds >= rounds + 5, 5.0)
         assert hand.loop.sample_period_s == 0.1

@@ -272,9 +272,11 @@ def test_hand_composes_a_subset_and_wires_it_directly(rclpy_context, domain_id):
                 # Samples come by direct call only; setpoints and e-stop still over DDS.
                 assert f'/hand/{finger}/force' not in topics
                 assert {f'/hand/{finger}/force_setpoint', '/hand/estop'} <= topics
-            # One watchdog timer for both controllers, none of their own.
+            # One stale watchdog for both controllers, none of their own: a job of the
+            # control loop thread, and no timer of any node but the hand's diagnostics.
             assert all(node._watchdog is None for node in hand.controllers.values())
-            assert hand._watchdog is not None
+            assert 'stale' in {job.name for job in hand.loop.jobs}
+            assert [len(list(n.timers)) for n in hand.nodes] == [1] + [0] * (len(hand.nodes) - 1)
         finally:
             hand.shutdown()
         topics_hand = Hand('sim', bus.name, context=rclpy_context, wiring='topics')

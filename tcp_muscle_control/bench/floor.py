@@ -5,8 +5,8 @@ For the same fingers, rate and parameters as a pipeline case, one process does w
 sample needs and nothing else: the same emulated SPI transfers to the five HX711s (the
 driver always reads all five; :class:`~tcp_muscle_control.hw.hx711.CellPoller`, one probe
 byte and one 27-pulse frame per conversion), the same controller step per driven finger
-(:class:`~tcp_muscle_control.core.finger_loop.FingerLoop` from the hand config), the same
-DAC words (:class:`~tcp_muscle_control.core.dac_supervisor.DacSupervisor` over the
+(:class:`~tcp_muscle_control.control.finger_loop.FingerLoop` from the hand config), the same
+DAC words (:class:`~tcp_muscle_control.control.output_supervisor.DacSupervisor` over the
 TLV5628 emulator) and the same publishes (``<f>/force``, ``<f>/voltage_squared``,
 ``<f>/applied_voltage_squared``, ``force_states`` per round and ``force_status`` when due,
 with the nodes' message types and QoS). It runs in a plain loop that sleeps until the next
@@ -15,7 +15,7 @@ one rclpy node for the publishers and no executor: no timers, no wait sets, no
 diagnostics, no parameter services.
 
 With ``--plant`` (the default) the simulated muscles are advanced in the same loop exactly
-when they are read (:meth:`~tcp_muscle_control.hw.muscle_plant.HandPlant.advance`), which
+when they are read (:meth:`~tcp_muscle_control.sim.muscle_plant.HandPlant.advance`), which
 is the least a simulated hand can do; ``--no-plant`` leaves the plant to another process
 (``muscle_sim``), the reference of the control path alone.
 
@@ -41,23 +41,24 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from tcp_muscle_control.core import dac_params
-from tcp_muscle_control.core.config import load_finger_config, ParamFile
-from tcp_muscle_control.core.dac_supervisor import DacSupervisor
-from tcp_muscle_control.core.finger_loop import FingerLoop
-from tcp_muscle_control.core.load_cell_params import all_specs, check_load_cell_values
-from tcp_muscle_control.core.muscle_sim_params import (finger_specs, MUSCLE_SIM_PARAMS,
-                                                       simulated_continuous)
-from tcp_muscle_control.core.names import DEFAULT_NAMESPACE, join, node_name
-from tcp_muscle_control.core.params import FINGERS, node_values
+from tcp_muscle_control.backends.dac import open_backend
+from tcp_muscle_control.control.finger_loop import FingerLoop
+from tcp_muscle_control.control.output_supervisor import DacSupervisor
+from tcp_muscle_control.hand_names import DEFAULT_NAMESPACE, FINGERS, join, node_name
 from tcp_muscle_control.hw.hx711 import CellPoller
-from tcp_muscle_control.hw.muscle_plant import FingerPlant, HandPlant
-from tcp_muscle_control.hw.sim_bus import SimBus
-from tcp_muscle_control.hw.stamp_ring import StampRing
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
 from tcp_muscle_control.nodes.common import COMMAND_QOS, STATUS_QOS
-from tcp_muscle_control.nodes.dac_driver import open_backend
-from tcp_muscle_control.nodes.load_cell_driver import make_sim_cells
+from tcp_muscle_control.nodes.load_cell_driver import make_cells, sim_ports
+from tcp_muscle_control.params import dac as dac_params
+from tcp_muscle_control.params.controller import load_finger_config
+from tcp_muscle_control.params.files import ParamFile
+from tcp_muscle_control.params.load_cell import all_specs, check_load_cell_values
+from tcp_muscle_control.params.muscle_sim import (finger_specs, MUSCLE_SIM_PARAMS,
+                                                  simulated_continuous)
+from tcp_muscle_control.params.spec import node_values
+from tcp_muscle_control.sim.muscle_plant import FingerPlant, HandPlant
+from tcp_muscle_control.sim.sim_bus import SimBus
+from tcp_muscle_control.sim.stamp_ring import StampRing
 
 #: Between two data-ready probes of a cell not ready yet, s (the driver's retry period).
 PROBE_S = 0.001
@@ -104,7 +105,7 @@ class Floor:
         self.values = values
         self.bus = SimBus(sim_bus)
         self.stamps = StampRing.attach(sim_bus)
-        self.cells = make_sim_cells(values, self.bus, self.stamps)
+        self.cells = make_cells(values, sim_ports(values, self.bus, self.stamps))
         self.poller = CellPoller(self.cells)
         dac_name = node_name(namespace, 'dac_driver')
         dac_values = dac_params.dac_values(pfile.node_params(dac_name), dac_name)

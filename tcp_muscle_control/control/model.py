@@ -34,6 +34,7 @@ Fig. 9's perturbations are multiplicative, as :meth:`MuscleModel.perturbed` appl
 """
 
 from dataclasses import dataclass, field
+import functools
 from typing import Optional
 
 import numpy as np
@@ -114,9 +115,13 @@ class MuscleModel:
         """Number of states."""
         return self.a.shape[0]
 
-    @property
+    @functools.cached_property
     def dc_gain(self):
-        """Steady-state force per unit input, N/V**2: ``C (I - A)^-1 B + D``."""
+        """
+        Steady-state force per unit input, N/V**2: ``C (I - A)^-1 B + D``.
+
+        Computed once: the model is frozen, and the simulator divides by it at every step.
+        """
         eye = np.eye(self.order)
         return float((self.c @ np.linalg.solve(eye - self.a, self.b) + self.d)[0, 0])
 

@@ -16,12 +16,14 @@ Small helpers shared by the nodes: QoS, quiet QoS events, the sim bus default, m
 
 import faulthandler
 import functools
+import os
 import signal
 import sys
+import threading
 
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control import contract
@@ -75,9 +77,11 @@ class QuietEvents:
         return super().create_subscription(*args, **kwargs)
 
 
-#: Longest wait of one ``spin_once`` in :func:`spin_until_stopped`, s: a signal ends the loop
-#: within this time.
-SPIN_ONCE_S = 0.1
+#: Longest wait of one ``spin_once`` in :func:`spin_until_stopped`, s. A signal wakes the
+#: wait at once (:class:`StopSignals`), and so does a context shut down elsewhere (the
+#: executor's shutdown hook); the bound is only a safety net, long so that an idle process
+#: does not rebuild its wait set ten times a second.
+SPIN_ONCE_S = 1.0
 
 
 #: A process still alive this long after its first SIGINT or SIGTERM prints the stack of
@@ -91,22 +95,61 @@ class StopSignals:
     SIGINT and SIGTERM set :attr:`received` (the signal number) instead of raising.
 
     Python runs the handler in the main thread between two bytecodes, so it never interrupts
-    a callback or a hardware write; :func:`spin_until_stopped` sees the flag within
-    :data:`SPIN_ONCE_S`. Use with ``rclpy.init(signal_handler_options=SignalHandlerOptions.NO)``.
-    The first signal also arms :data:`EXIT_DEADLINE_S` (``faulthandler``, whose own thread
-    works while the main thread is blocked in C).
+    a callback or a hardware write. A main thread blocked in the executor's wait runs no
+    bytecode, so the signal also reaches a small relay thread through
+    ``signal.set_wakeup_fd`` (written by the C-level handler at once): it sets
+    :attr:`received` and calls every function given to :meth:`wake_on_signal`, which
+    :func:`spin_until_stopped` uses to end its wait. Use with
+    ``rclpy.init(signal_handler_options=SignalHandlerOptions.NO)``. The first signal also
+    arms :data:`EXIT_DEADLINE_S` (``faulthandler``, whose own thread works while the main
+    thread is blocked in C).
     """
 
     def __init__(self, deadline_s=EXIT_DEADLINE_S):
         self.received = None
         self.deadline_s = deadline_s
+        self._armed = False
+        self._wakers = []
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
+        if threading.current_thread() is threading.main_thread():
+            read_fd, write_fd = os.pipe()
+            os.set_blocking(write_fd, False)
+            signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+            threading.Thread(target=self._relay, args=(read_fd,), name='stop_signals',
+                             daemon=True).start()
 
     def _on_signal(self, signum, frame):
-        if self.received is None and self.deadline_s is not None:
+        if not self._armed and self.deadline_s is not None:
+            self._armed = True
             faulthandler.dump_traceback_later(self.deadline_s, exit=True)
         self.received = signum
+
+    def _relay(self, read_fd):
+        while True:
+            try:
+                data = os.read(read_fd, 16)
+            except OSError:
+                return
+            if not data:
+                return
+            for signum in data:
+                if signum in (signal.SIGINT, signal.SIGTERM) and self.received is None:
+                    self.received = signum
+            for wake in list(self._wakers):
+                try:
+                    wake()
+                except Exception:  # a waker of a torn-down executor: nothing left to wake
+                    pass
+
+    def wake_on_signal(self, wake):
+        """Call ``wake()`` from the relay thread when a signal arrives."""
+        self._wakers.append(wake)
+
+    def forget(self, wake):
+        """Stop calling ``wake``."""
+        if wake in self._wakers:
+            self._wakers.remove(wake)
 
     @staticmethod
     def ignore():
@@ -115,10 +158,31 @@ class StopSignals:
             signal.signal(sig, signal.SIG_IGN)
 
 
+#: The wait bound for an executor that cannot wait on a guard condition (rclpy's
+#: EventsExecutor): a signal ends its loop within this time.
+POLL_SPIN_ONCE_S = 0.1
+
+
 def spin_until_stopped(executor, stop, context=None):
-    """Spin ``executor`` in bounded waits until ``stop`` has a signal or the context ends."""
-    while stop.received is None and rclpy.ok(context=context):
-        executor.spin_once(timeout_sec=SPIN_ONCE_S)
+    """
+    Spin ``executor`` until ``stop`` has a signal or the context ends.
+
+    A signal ends the current wait at once: a guard condition on the executor's first node
+    is triggered from :class:`StopSignals`'s relay thread. An executor that supports no
+    guard conditions (the EventsExecutor) waits at most :data:`POLL_SPIN_ONCE_S` at a time.
+    """
+    nodes = executor.get_nodes() if isinstance(executor, Executor) else []
+    guard = nodes[0].create_guard_condition(lambda: None) if nodes else None
+    timeout_s = SPIN_ONCE_S if guard is not None else POLL_SPIN_ONCE_S
+    if guard is not None:
+        stop.wake_on_signal(guard.trigger)
+    try:
+        while stop.received is None and rclpy.ok(context=context):
+            executor.spin_once(timeout_sec=timeout_s)
+    finally:
+        if guard is not None:
+            # The guard goes with its node.
+            stop.forget(guard.trigger)
 
 
 def run(make_node, args=None, executor=None, on_stop=None):

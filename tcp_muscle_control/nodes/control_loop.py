@@ -21,10 +21,11 @@ an e-stop or a setpoint is applied between two steps, never during one.
 
 **A blocked executor** (a slow service callback) does not stop the loop: samples keep being
 read, stepped and answered. **A late loop** (the thread descheduled, a long pause) is
-counted: a round that begins more than half a period after it was due is an overrun
-(``overruns``, ``late_max_ms`` on ``/diagnostics``, status ``<ns>/control_loop``); the
-rounds it missed are not made up, and the next one reads the conversion the chip holds then,
-stamped with its own read time, so no sample is ever published as fresher than it is.
+counted: a round that begins more than half a period after it was due, or that runs past the
+next round's time, is an overrun (``overruns``, ``missed_rounds``, ``late_max_ms`` on
+``/diagnostics``, status ``<ns>/control_loop``); the rounds it missed are not made up, and
+the next one reads the conversion the chip holds then, stamped with its own read time, so no
+sample is ever published as fresher than it is.
 
 This module never touches rclpy itself; it calls the nodes' methods.
 """
@@ -64,16 +65,21 @@ class ControlLoop:
         whose rounds the loop runs (its own timers released).
     :param jobs: further :class:`Job` objects (watchdogs, the simulator's publishes).
     :param logger: an rclpy logger for the exceptions of a job.
+    :param before_read: optional callable run before every round and re-probe (the
+        in-process simulator advances its plant to the moment of the read).
     :param clock: monotonic time source, s.
     """
 
-    def __init__(self, load_cell, jobs=(), logger=None, clock=time.monotonic):
+    def __init__(self, load_cell, jobs=(), logger=None, before_read=None,
+                 clock=time.monotonic):
         self.load_cell = load_cell
+        self.before_read = before_read
         self.jobs = list(jobs)
         self.logger = logger
         self.clock = clock
         self.rounds = 0
         self.overruns = 0
+        self.missed_rounds = 0
         self.late_max_s = 0.0
         self.last_late_s = 0.0
         self.work_max_s = 0.0
@@ -124,7 +130,7 @@ class ControlLoop:
             now = self.clock()
             self.last_run_s = now
             if retry_due is not None and now >= retry_due:
-                rephase = self._guarded('retry', self.load_cell.poll_round)
+                rephase = self._guarded('retry', self._poll_round)
                 if rephase is None and self.load_cell.round_pending:
                     retry_due = now + self.load_cell.retry_period_s
                 else:
@@ -136,23 +142,39 @@ class ControlLoop:
             if now >= round_due:
                 period = self.sample_period_s
                 late = now - round_due
-                self.last_late_s = late
-                self.late_max_s = max(self.late_max_s, late)
-                if late > LATE_FRACTION * period:
-                    self.overruns += 1
                 start = self.clock()
-                pending = self._guarded('round', self.load_cell.start_round)
-                self.work_max_s = max(self.work_max_s, self.clock() - start)
+                pending = self._guarded('round', self._start_round)
+                end = self.clock()
+                self.work_max_s = max(self.work_max_s, end - start)
                 self.rounds += 1
                 retry_due = start + self.load_cell.retry_period_s if pending else None
                 round_due += period
-                if round_due <= self.clock():
-                    # Missed rounds are not made up: the next one is a period from now.
-                    round_due = self.clock() + period
+                missed = 0
+                if round_due <= end:
+                    # The round ran past the next one's time (a stall): the missed rounds
+                    # are not made up, the next one keeps the phase.
+                    missed = int((end - round_due) / period) + 1
+                    round_due += missed * period
+                    late = max(late, end - start)
+                self.last_late_s = late
+                self.late_max_s = max(self.late_max_s, late)
+                if missed or late > LATE_FRACTION * period:
+                    self.overruns += 1
+                    self.missed_rounds += missed
             for job in self.jobs:
                 if now >= job.due_s:
                     self._guarded(job.name, job.run)
                     job.due_s = max(job.due_s + job.period_s(), now)
+
+    def _start_round(self):
+        if self.before_read is not None:
+            self.before_read()
+        return self.load_cell.start_round()
+
+    def _poll_round(self):
+        if self.before_read is not None:
+            self.before_read()
+        return self.load_cell.poll_round()
 
     def _guarded(self, name, run):
         try:
@@ -176,6 +198,7 @@ class ControlLoop:
             'alive': str(self.alive).lower(),
             'rounds': str(self.rounds),
             'overruns': str(self.overruns),
+            'missed_rounds': str(self.missed_rounds),
             'late_max_ms': f'{self.late_max_s * 1e3:.3f}',
             'last_late_ms': f'{self.last_late_s * 1e3:.3f}',
             'work_max_ms': f'{self.work_max_s * 1e3:.3f}',

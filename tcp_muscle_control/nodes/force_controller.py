@@ -146,7 +146,9 @@ class ForceControllerNode(QuietEvents, Node):
         self._watchdog_period_s = None
         self._watchdog = None
         self._arm_watchdog()
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        # The composed hand runs one diagnostics timer for all its nodes instead.
+        self.diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
+                                                   self.publish_diagnostics)
         self.get_logger().info(
             f'{self.finger}: controller {self.loop.config.kind}, T = '
             f'{self.loop.config.period_s:g} s, max setpoint {self.loop.config.max_force_n:g} N')
@@ -336,7 +338,7 @@ class ForceControllerNode(QuietEvents, Node):
             self._command_sink(msg)
         self._command_pub.publish(msg)
 
-    def wire_direct(self, load_cell_driver, dac_driver):
+    def wire_direct(self, load_cell_driver, dac_driver, before_command=None):
         """
         Take samples from, and give commands to, drivers in this process by direct calls.
 
@@ -352,6 +354,8 @@ class ForceControllerNode(QuietEvents, Node):
             LoadCellDriver`, or None to keep the force subscription.
         :param dac_driver: a :class:`~tcp_muscle_control.nodes.dac_driver.DacDriverNode`,
             or None to command over the topic only.
+        :param before_command: optional callable run before each command is handed to the
+            DAC driver (the in-process simulator advances its plant there).
         """
         if load_cell_driver is not None:
             if self._force_sub is not None:
@@ -360,7 +364,13 @@ class ForceControllerNode(QuietEvents, Node):
             load_cell_driver.wire_sample_sink(self.finger, self._on_force)
         if dac_driver is not None:
             finger = self.finger
-            self._command_sink = lambda msg: dac_driver.direct_command(finger, msg)
+            if before_command is None:
+                self._command_sink = lambda msg: dac_driver.direct_command(finger, msg)
+            else:
+                def sink(msg):
+                    before_command()
+                    dac_driver.direct_command(finger, msg)
+                self._command_sink = sink
 
     @locked
     def publish_zero(self, ack_timeout_s=0.0):
@@ -451,7 +461,8 @@ class ForceControllerNode(QuietEvents, Node):
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         self._status_pub.publish(msg)
 
-    def _publish_diagnostics(self):
+    def publish_diagnostics(self):
+        """Publish this finger's status on ``/diagnostics``."""
         self.qos_watch.poll()
         msg = DiagnosticArray(status=[self.diagnostic_status()])
         msg.header.stamp = self.get_clock().now().to_msg()

@@ -28,6 +28,18 @@ setpoints, the e-stop and V**2 commands from other publishers still arrive over 
 ``--fingers`` composes the controllers of a subset of the fingers only (the load-cell and
 DAC drivers always serve all five).
 
+``--control-loop thread`` (the default) runs the control path in a thread of its own
+(:mod:`~tcp_muscle_control.nodes.control_loop`): the sampling rounds, each sample's control
+step and DAC word, the DAC watchdog, the controllers' stale watchdog and the simulator's
+``true_force`` publishes; the in-process simulator has no step timer and advances its plant
+exactly when the load cells are read and before each DAC word. The executor wakes only for
+setpoints, the e-stop, commands of other publishers, services, parameters and the hand's one
+diagnostics timer, which also publishes the loop's status (``<ns>/control_loop`` on
+``/diagnostics``: rounds, overruns, lateness) and zeroes every output when the loop thread
+has stopped. ``--control-loop executor`` keeps the nodes' own timers, as separate processes
+run them. ``--external-sim`` (sim backend) leaves the muscle simulator out: run ``muscle_sim``
+as a process of its own on the same sim bus (the control path alone, as on a robot).
+
 ``--muscle-driver dac|pwm`` (default dac) chooses the muscle driver; with ``pwm`` and
 ``--backend spidev`` the PWM driver's backend is ``i2c`` (the PCA9685 is an I2C chip), and
 the muscle simulator is told to read the PWM duties.
@@ -53,7 +65,9 @@ import argparse
 import gc
 from pathlib import Path
 import sys
+import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
 from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
@@ -71,6 +85,9 @@ BACKENDS = ('sim', 'spidev')
 EXECUTORS = ('single', 'events', 'multi')
 MUSCLE_DRIVERS = ('dac', 'pwm')
 WIRINGS = ('direct', 'topics')
+CONTROL_LOOPS = ('thread', 'executor')
+#: The hand zeroes every output when its control loop has not run for this long, s.
+LOOP_DEAD_S = 1.0
 CONFIG_NAME = 'hbs2_hand.yaml'
 # How long the executor's threads get to finish their callbacks at shutdown, s.
 EXECUTOR_JOIN_S = 5.0
@@ -161,6 +178,13 @@ def parse_args(argv):
     parser.add_argument('--muscle-driver', choices=MUSCLE_DRIVERS, default='dac',
                         help='dac (TLV5628 over SPI, default) or pwm (PCA9685 over I2C, '
                              'one MOSFET per muscle)')
+    parser.add_argument('--control-loop', choices=CONTROL_LOOPS, default='thread',
+                        help='thread (default): sampling, control steps, DAC words and '
+                             'watchdogs in a thread of their own; executor: in the '
+                             'timers of the nodes')
+    parser.add_argument('--external-sim', action='store_true',
+                        help='sim backend without the in-process muscle simulator (run '
+                             'muscle_sim as its own process on the same sim bus)')
     parser.add_argument('--fingers', nargs='+', choices=FINGERS, default=list(FINGERS),
                         metavar='FINGER',
                         help='compose the controllers of these fingers only (default: all '
@@ -208,6 +232,10 @@ class Hand:
     :param namespace: the hand namespace ``<ns>``: drivers in ``<ns>``, controllers in
         ``<ns>/<finger>``.
     :param muscle_driver: ``dac`` (TLV5628, default) or ``pwm`` (PCA9685).
+    :param control_loop: ``thread`` (default: the control path in a thread of its own,
+        started at once, see :mod:`~tcp_muscle_control.nodes.control_loop`) or
+        ``executor`` (the nodes' own timers).
+    :param simulator: with the sim backend, compose the muscle simulator (default True).
     :raises ParameterError: when a node refuses its parameters (the nodes already built are
         destroyed, the DAC zeroed).
     :raises NamespaceError: on an invalid namespace, before any node is built.
@@ -215,7 +243,9 @@ class Hand:
 
     def __init__(self, backend='sim', sim_bus=None, context=None, fingers=FINGERS,
                  wiring='direct', executor='single', namespace=names.DEFAULT_NAMESPACE,
-                 muscle_driver='dac'):
+                 muscle_driver='dac', control_loop='thread', simulator=True):
+        if control_loop not in CONTROL_LOOPS:
+            raise ValueError(f'control_loop {control_loop!r}: expected thread or executor')
         if wiring not in WIRINGS:
             raise ValueError(f'wiring {wiring!r}: expected one of {", ".join(WIRINGS)}')
         if muscle_driver not in MUSCLE_DRIVERS:
@@ -235,6 +265,9 @@ class Hand:
         self.load_cell = None
         self.dac = None
         self.controllers = {}
+        self.sim = None
+        self.loop = None
+        self.threaded = control_loop == 'thread'
         backend_params = [Parameter('backend', value=backend)]
         driver_backend = 'i2c' if muscle_driver == 'pwm' and backend == 'spidev' else backend
         bus = [Parameter('sim_bus', value=sim_bus)] if sim_bus else []
@@ -245,10 +278,11 @@ class Hand:
             self.dac = self._add(DriverNode(
                 parameter_overrides=[Parameter('backend', value=driver_backend)] + bus,
                 **common))
-            if backend == 'sim':
+            if backend == 'sim' and simulator:
                 from tcp_muscle_control.nodes.muscle_sim import MuscleSim
-                self._add(MuscleSim(parameter_overrides=bus + [
-                    Parameter('muscle_driver', value=muscle_driver)], **common))
+                self.sim = self._add(MuscleSim(parameter_overrides=bus + [
+                    Parameter('muscle_driver', value=muscle_driver)],
+                    on_demand=self.threaded, **common))
             self.load_cell = self._add(LoadCellDriver(
                 parameter_overrides=backend_params + bus,
                 coroutine_services=executor != 'events', **common))
@@ -257,9 +291,10 @@ class Hand:
                     self.controllers[finger] = self._add(ForceControllerNode(
                         finger=finger, **dict(common, namespace=names.join(self.namespace,
                                                                            finger))))
+            advance = self.sim.advance if self.sim is not None and self.threaded else None
             if self.wiring == 'direct':
                 for node in self.controllers.values():
-                    node.wire_direct(self.load_cell, self.dac)
+                    node.wire_direct(self.load_cell, self.dac, before_command=advance)
             self._watchdog = None
             self._watchdog_period_s = None
             for node in self.controllers.values():
@@ -267,9 +302,70 @@ class Hand:
                 # In one process the controllers read each other's max_force_n directly.
                 node.share_limits(self._limits)
             self._arm_watchdog()
+            self._share_diagnostics()
+            self._listen_for_others()
+            if self.threaded:
+                self._start_loop(advance)
         except BaseException:
             self.shutdown()
             raise
+
+    def _share_diagnostics(self):
+        """One diagnostics timer for every node (and the loop), not one per node."""
+        timed = [n for n in self.nodes if getattr(n, 'diagnostics_timer', None) is not None]
+        period_ns = min(n.diagnostics_timer.timer_period_ns for n in timed)
+        for node in timed:
+            node.destroy_timer(node.diagnostics_timer)
+            node.diagnostics_timer = None
+        self._diagnosed = timed
+        host = self.nodes[0]
+        self._diag_pub = host.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_timer = host.create_timer(period_ns * 1e-9, self._publish_diagnostics)
+
+    def _start_loop(self, advance):
+        """Hand the periodic work of the control path to a thread of its own, and start it."""
+        from tcp_muscle_control.nodes.control_loop import ControlLoop, Job
+        self.load_cell.hand_over_timers()
+        dac = self.dac
+        period_s = dac.watchdog_timer.timer_period_ns * 1e-9
+        dac.destroy_timer(dac.watchdog_timer)
+        dac.watchdog_timer = None
+        jobs = [Job('watchdog', lambda: period_s, dac.watchdog_tick)]
+        if self.controllers:
+            jobs.append(Job('stale', lambda: self._watchdog_period_s, self._check_stale))
+        if self.sim is not None and self.sim.true_force_period_s is not None:
+            jobs.append(Job('true_force', lambda: self.sim.true_force_period_s,
+                            self.sim.publish_true_force))
+        # The load cells read the plant as it is at the moment of the read.
+        self.loop = ControlLoop(self.load_cell, jobs, logger=self.load_cell.get_logger(),
+                                before_read=advance)
+        self.loop.start()
+
+    def _listen_for_others(self):
+        if self.wiring == 'direct' and self.controllers:
+            self.dac.listen_for_others(list(self.controllers))
+
+    def _publish_diagnostics(self):
+        self._listen_for_others()
+        for node in self._diagnosed:
+            node.publish_diagnostics()
+        if self.loop is None:
+            return
+        level, message = DiagnosticStatus.OK, 'running'
+        since = self.loop.last_run_s
+        if not self.loop.alive or (since is not None
+                                   and time.monotonic() - since > LOOP_DEAD_S):
+            level, message = DiagnosticStatus.ERROR, 'control loop stopped: outputs at 0'
+            self.dac.make_safe()
+        elif self.loop.overruns:
+            level, message = DiagnosticStatus.WARN, f'{self.loop.overruns} overrun(s)'
+        host = self.nodes[0]
+        msg = DiagnosticArray(status=[DiagnosticStatus(
+            level=level, name=names.join(self.namespace, 'control_loop'), message=message,
+            hardware_id='control_loop',
+            values=[KeyValue(key=k, value=v) for k, v in self.loop.status_values().items()])])
+        msg.header.stamp = host.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
 
     def _arm_watchdog(self):
         """
@@ -282,6 +378,10 @@ class Hand:
             return
         period = min(node.watchdog_period_s for node in self.controllers.values())
         if period == self._watchdog_period_s:
+            return
+        if self.threaded:
+            # The control loop's stale job reads the period at every run.
+            self._watchdog_period_s = period
             return
         host = next(iter(self.controllers.values()))
         if self._watchdog is not None:
@@ -300,8 +400,14 @@ class Hand:
         self.nodes.append(node)
         return node
 
+    def stop_loop(self):
+        """Stop the control loop thread (no sample is read or answered after it returns)."""
+        if self.loop is not None and not self.loop.stop():
+            self.load_cell.get_logger().error('control loop thread did not stop')
+
     def make_safe(self):
-        """Write 0 to every DAC channel now."""
+        """Stop the control loop, then write 0 to every DAC channel now."""
+        self.stop_loop()
         if self.dac is not None:
             self.dac.make_safe()
 
@@ -338,7 +444,8 @@ def main(args=None):
     try:
         hand = Hand(opts.backend, opts.sim_bus, fingers=opts.fingers, wiring=opts.wiring,
                     executor=opts.executor, namespace=opts.namespace,
-                    muscle_driver=opts.muscle_driver)
+                    muscle_driver=opts.muscle_driver, control_loop=opts.control_loop,
+                    simulator=not opts.external_sim)
         executor = make_executor(opts.executor)
         for node in hand.nodes:
             executor.add_node(node)
@@ -348,7 +455,8 @@ def main(args=None):
             hand.nodes[0].create_timer(notifier.period_s, notifier.watchdog)
         text = (f'hand up in {opts.namespace}: {len(hand.nodes)} nodes, backend '
                 f'{opts.backend}, muscle driver {opts.muscle_driver}, {opts.executor} '
-                f'executor, {opts.wiring} wiring, parameters {opts.params_file}')
+                f'executor, {opts.wiring} wiring, control loop in the {opts.control_loop}, '
+                f'parameters {opts.params_file}')
         logger.info(text)
         notifier.ready(text)
         # Bounded waits for every executor: the events executor's spin() in this rclpy

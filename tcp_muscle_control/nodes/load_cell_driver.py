@@ -39,7 +39,10 @@ reading forces from the sim bus. See ``doc/load_cell_driver.md``.
 
 In the composed ``hand`` (``--wiring direct``) a finger's force message is also handed to
 its controller's force handler by a direct call (:meth:`LoadCellDriver.wire_sample_sink`),
-right after it is published.
+right after it is published. With the hand's control loop thread (``--control-loop thread``)
+the driver has no timers of its own (:meth:`LoadCellDriver.hand_over_timers`): the loop runs
+the rounds (:meth:`~LoadCellDriver.start_round`, :meth:`~LoadCellDriver.poll_round`), and
+the hand's one diagnostics timer calls :meth:`~LoadCellDriver.publish_diagnostics`.
 """
 
 import collections
@@ -121,24 +124,9 @@ class LoadCellDriver(QuietEvents, Node):
         self.ports = {}
         self.hardware_ids = {}
         self._open_backend(values)
-        self.cells = {}
-        gpio = values['backend'] in ('gpiod', 'sim_gpiod')
-        for finger in FINGERS:
-            if gpio:
-                chip = Hx711Gpio(self.ports[finger], gain=values[f'{finger}.gain'],
-                                 rate_sps=values['rate_sps'])
-            else:
-                chip = Hx711(self.ports[finger], gain=values[f'{finger}.gain'],
-                             rate_sps=values['rate_sps'], spi_hz=values[f'{finger}.spi_hz'])
-            try:
-                chip.reset()
-            except Hx711Fault as exc:
-                self.get_logger().error(f'{finger}: cannot reset the HX711: {exc}')
-            cell = LoadCell(chip, Calibration(values[f'{finger}.offset_counts'],
-                                              values[f'{finger}.scale_n_per_count']))
+        self.cells = make_cells(values, self.ports, self.get_logger())
+        for finger, cell in self.cells.items():
             cell.tap = self._make_tap(finger)
-            self.cells[finger] = cell
-        self._apply(values)
         self._published = {f: collections.deque() for f in FINGERS}
         self._last_force = {f: None for f in FINGERS}
         self._reported_faults = {f: 0 for f in FINGERS}
@@ -167,8 +155,9 @@ class LoadCellDriver(QuietEvents, Node):
         self._retry_timer = self.create_timer(RETRY_PERIOD_S, self._retry,
                                               callback_group=self._sample_group,
                                               autostart=False)
-        self.create_timer(values['diagnostics_period_s'], self._publish_diagnostics,
-                          callback_group=self._sample_group)
+        self.diagnostics_timer = self.create_timer(values['diagnostics_period_s'],
+                                                   self.publish_diagnostics,
+                                                   callback_group=self._sample_group)
         for finger in FINGERS:
             tare = self._make_tare(finger) if coroutine_services else self._no_tare
             self.create_service(Trigger, f'{finger}/tare', tare,
@@ -186,25 +175,13 @@ class LoadCellDriver(QuietEvents, Node):
 
     def _open_backend(self, values):
         if values['backend'] in ('sim', 'sim_gpiod'):
-            from tcp_muscle_control.sim.hx711_emulator import Hx711Emulator, Hx711LineEmulator
-            emulator = Hx711LineEmulator if values['backend'] == 'sim_gpiod' else Hx711Emulator
             from tcp_muscle_control.sim.sim_bus import SimBus
             from tcp_muscle_control.sim.stamp_ring import StampRing
             self._bus = SimBus(values['sim_bus'])
             # The timestamp hook is on only when someone (a benchmark) made the segment.
             self._stamps = StampRing.attach(values['sim_bus'])
-            for i, finger in enumerate(FINGERS):
-                offset = (values[f'{finger}.offset_counts']
-                          + values[f'{finger}.sim_offset_error_counts'])
-                self.ports[finger] = emulator(
-                    self._bus, finger, offset_counts=offset,
-                    scale_n_per_count=(values[f'{finger}.scale_n_per_count']
-                                       * values[f'{finger}.sim_scale_factor']),
-                    calibration_gain=values[f'{finger}.gain'], rate_sps=values['rate_sps'],
-                    **({} if emulator is Hx711LineEmulator else {
-                        'spi_hz': values[f'{finger}.spi_hz']}),
-                    noise_counts=values['sim_noise_counts'],
-                    rng=np.random.default_rng([values['sim_seed'], i]), stamps=self._stamps)
+            self.ports = sim_ports(values, self._bus, self._stamps)
+            for finger in FINGERS:
                 self.hardware_ids[finger] = (f'hx711 {values["backend"]}:{values["sim_bus"]}/'
                                              f'{finger}')
             return
@@ -233,19 +210,13 @@ class LoadCellDriver(QuietEvents, Node):
 
     def _apply(self, values):
         """Push run-time tunable values into the load cells."""
-        for finger, cell in self.cells.items():
-            cell.calibration = Calibration(values[f'{finger}.offset_counts'],
-                                           values[f'{finger}.scale_n_per_count'])
-            cell.plausible_force_n = values['plausible_force_n']
-            cell.spike_filter = values['spike_filter']
-            cell.fault_threshold = values['fault_threshold']
-            cell.clear_threshold = values['clear_threshold']
+        configure_cells(self.cells, values)
 
     def _on_change(self, changed, values):
         with self._lock:
             self.values = values
             self._apply(values)
-        if 'sample_period_s' in changed:
+        if 'sample_period_s' in changed and self._timer is not None:
             self._timer.cancel()
             self.destroy_timer(self._timer)
             self._timer = self.create_timer(values['sample_period_s'], self._tick,
@@ -286,7 +257,33 @@ class LoadCellDriver(QuietEvents, Node):
                 sink(msg)
         return emit
 
-    def _tick(self):
+    #: How often cells not ready at the start of a round are probed again, s.
+    retry_period_s = RETRY_PERIOD_S
+
+    def hand_over_timers(self):
+        """
+        Destroy the sampling and retry timers: the owner runs the rounds instead.
+
+        The owner (the hand's control loop) calls :meth:`start_round` every
+        ``sample_period_s`` and :meth:`poll_round` every :attr:`retry_period_s` while
+        :attr:`round_pending`.
+        """
+        for timer in (self._timer, self._retry_timer):
+            timer.cancel()
+            self.destroy_timer(timer)
+        self._timer = self._retry_timer = None
+
+    @property
+    def round_pending(self):
+        """True while cells of the current round are still to be read."""
+        return bool(self.poller.pending)
+
+    def start_round(self):
+        """
+        Begin a sampling round: probe every cell, publish the ready ones at once.
+
+        :return: True when cells are still pending (call :meth:`poll_round` again).
+        """
         emit = self._emitter()
         with self._lock:
             if self.poller.pending:
@@ -295,28 +292,46 @@ class LoadCellDriver(QuietEvents, Node):
                 self._publish_states()
             self.poller.start(self.values['data_ready_timeout_s'], emit)
             pending = bool(self.poller.pending)
-        if pending:
-            self._retry_timer.reset()
-        else:
+        if not pending:
             self._publish_states()
         self._expire_tares(time.monotonic())
         self.ticks += 1
+        return pending
 
-    def _retry(self):
+    def poll_round(self):
+        """
+        Probe the cells still pending once more.
+
+        :return: None while cells are pending; at the end of the round, True when the round
+            should be moved (its start came just before the chips' conversions were ready,
+            and every late cell then gave a sample), else False.
+        """
         emit = self._emitter()
         with self._lock:
             out = self.poller.poll(emit)
             done = not self.poller.pending
         self.retries += 1
         if not done:
-            return
-        self._retry_timer.cancel()
+            return None
         self._publish_states()
         if out and all(sample.fault is None for _, sample in out):
-            # The tick came just before the chips' conversions were ready: move it to just
-            # after them, so the next rounds find every cell ready at the first probe.
-            self._timer.reset()
             self.rephases += 1
+            return True
+        return False
+
+    def _tick(self):
+        if self.start_round():
+            self._retry_timer.reset()
+
+    def _retry(self):
+        rephase = self.poll_round()
+        if rephase is None:
+            return
+        self._retry_timer.cancel()
+        if rephase:
+            # Move the tick to just after the chips' conversions, so the next rounds find
+            # every cell ready at the first probe.
+            self._timer.reset()
 
     def _publish_states(self):
         """Publish the round's forces on ``force_states``, one message for the five cells."""
@@ -503,7 +518,8 @@ class LoadCellDriver(QuietEvents, Node):
             message=message, hardware_id=self.hardware_ids[finger],
             values=[KeyValue(key=k, value=v) for k, v in values.items()])
 
-    def _publish_diagnostics(self):
+    def publish_diagnostics(self):
+        """Publish every cell's and the driver's status on ``/diagnostics``."""
         now = time.monotonic()
         window_s = max(self.values['diagnostics_period_s'], self.values['sample_period_s'])
         msg = DiagnosticArray()
@@ -547,6 +563,68 @@ class LoadCellDriver(QuietEvents, Node):
             self._stamps.close()
             self._stamps = None
         return super().destroy_node()
+
+
+def sim_ports(values, bus, stamps=None):
+    """
+    Return ``{finger: emulator}``: the five emulated HX711s of the ``sim`` backends.
+
+    :param values: the driver's parameter values (``backend`` ``sim`` or ``sim_gpiod``).
+    :param bus: the :class:`~tcp_muscle_control.sim.sim_bus.SimBus` they read forces from.
+    :param stamps: the timestamp hook, or None.
+    """
+    from tcp_muscle_control.sim.hx711_emulator import Hx711Emulator, Hx711LineEmulator
+    emulator = Hx711LineEmulator if values['backend'] == 'sim_gpiod' else Hx711Emulator
+    ports = {}
+    for i, finger in enumerate(FINGERS):
+        offset = (values[f'{finger}.offset_counts']
+                  + values[f'{finger}.sim_offset_error_counts'])
+        ports[finger] = emulator(
+            bus, finger, offset_counts=offset,
+            scale_n_per_count=(values[f'{finger}.scale_n_per_count']
+                               * values[f'{finger}.sim_scale_factor']),
+            calibration_gain=values[f'{finger}.gain'], rate_sps=values['rate_sps'],
+            **({} if emulator is Hx711LineEmulator else {
+                'spi_hz': values[f'{finger}.spi_hz']}),
+            noise_counts=values['sim_noise_counts'],
+            rng=np.random.default_rng([values['sim_seed'], i]), stamps=stamps)
+    return ports
+
+
+def make_cells(values, ports, logger=None):
+    """
+    Return ``{finger: LoadCell}`` over ``ports``, each chip reset, calibrated from ``values``.
+
+    :param logger: where a chip that cannot be reset is reported (it stays, and faults).
+    """
+    cells = {}
+    gpio = values['backend'] in ('gpiod', 'sim_gpiod')
+    for finger in FINGERS:
+        if gpio:
+            chip = Hx711Gpio(ports[finger], gain=values[f'{finger}.gain'],
+                             rate_sps=values['rate_sps'])
+        else:
+            chip = Hx711(ports[finger], gain=values[f'{finger}.gain'],
+                         rate_sps=values['rate_sps'], spi_hz=values[f'{finger}.spi_hz'])
+        try:
+            chip.reset()
+        except Hx711Fault as exc:
+            if logger is not None:
+                logger.error(f'{finger}: cannot reset the HX711: {exc}')
+        cells[finger] = LoadCell(chip)
+    configure_cells(cells, values)
+    return cells
+
+
+def configure_cells(cells, values):
+    """Set the run-time tunable values (calibration, bounds, thresholds) of ``cells``."""
+    for finger, cell in cells.items():
+        cell.calibration = Calibration(values[f'{finger}.offset_counts'],
+                                       values[f'{finger}.scale_n_per_count'])
+        cell.plausible_force_n = values['plausible_force_n']
+        cell.spike_filter = values['spike_filter']
+        cell.fault_threshold = values['fault_threshold']
+        cell.clear_threshold = values['clear_threshold']
 
 
 def main(args=None):

@@ -26,7 +26,10 @@ to the namespace's own (``hand_names.default_sim_bus``):
 In the composed ``hand`` (``--wiring direct``) a controller hands its command to
 :meth:`MuscleDriverNode.direct_command` before publishing it; the copy that then arrives on
 the topic is recognised and dropped, so a command is applied once, while commands from any
-other publisher on the topic are still applied.
+other publisher on the topic are still applied. So that the copies do not wake the executor
+at every sample, the hand keeps such a finger's ``voltage_squared`` subscription only while
+another publisher is on the topic (:meth:`MuscleDriverNode.listen_for_others`, checked
+every diagnostics period).
 """
 
 import collections
@@ -151,8 +154,7 @@ class MuscleDriverNode(QuietEvents, Node):
         self.dropped_echoes = 0
 
         ep = contract.endpoint
-        applied, estop, command = ep('applied_voltage_squared'), ep('estop'), \
-            ep('voltage_squared')
+        applied, estop = ep('applied_voltage_squared'), ep('estop')
         self._applied_pubs = {
             f: self.create_publisher(Float64, f'{f}/{applied.name}', profile(applied.writer))
             for f in FINGERS}
@@ -161,17 +163,19 @@ class MuscleDriverNode(QuietEvents, Node):
         self._estop_pub = self.create_publisher(Bool, estop.name, profile(estop.writer))
         # The command inputs: any publisher's QoS reaches them (doc/qos.md).
         self.qos_watch = QosWatch(self)
+        self._command_inputs = {}
         for finger in FINGERS:
-            self.qos_watch.add(CommandInput(
-                self, Float64, f'{finger}/{command.name}',
-                lambda msg, f=finger: self._on_topic_command(f, msg), command.readers),
-                command.type)
+            self._listen(finger, True)
         self.qos_watch.add(CommandInput(self, Bool, estop.name, self._on_estop, estop.readers,
                                         always=lambda msg: msg.data), estop.type)
         self._estop_srv = self.create_service(SetBool, ep('estop', 'service').name,
                                               self._on_estop_service)
-        self.create_timer(values['watchdog_period_s'], self._on_tick)
-        self.create_timer(values['diagnostics_period_s'], self._publish_diagnostics)
+        # The composed hand's control loop runs the watchdog, and its diagnostics timer the
+        # diagnostics, instead of these two (nodes/control_loop.py).
+        self.watchdog_timer = self.create_timer(values['watchdog_period_s'],
+                                                self.watchdog_tick)
+        self.diagnostics_timer = self.create_timer(values['diagnostics_period_s'],
+                                                   self.publish_diagnostics)
 
     # -- hardware -----------------------------------------------------------------------
 
@@ -242,6 +246,36 @@ class MuscleDriverNode(QuietEvents, Node):
                                           if more else ''))
 
     @locked
+    def _listen(self, finger, listen):
+        current = self._command_inputs.get(finger)
+        if listen and current is None:
+            # Copies of direct commands published while nobody listened never arrive.
+            self._echoes.pop(finger, None)
+            command = contract.endpoint('voltage_squared')
+            self._command_inputs[finger] = self.qos_watch.add(CommandInput(
+                self, Float64, f'{finger}/{command.name}',
+                lambda msg, f=finger: self._on_topic_command(f, msg), command.readers),
+                command.type)
+        elif not listen and current is not None:
+            del self._command_inputs[finger]
+            current.destroy()
+
+    def listen_for_others(self, fingers):
+        """
+        Subscribe to ``<finger>/voltage_squared`` only while another publisher is on it.
+
+        For the fingers whose commands come by :meth:`direct_command` from one publisher
+        in this process: their own copies need no subscription. The owner calls this again
+        whenever publishers may have come or gone (the hand: every diagnostics period), so
+        commands of another publisher are applied from then on.
+
+        :param fingers: the fingers wired directly.
+        """
+        for finger in fingers:
+            topic = self.resolve_topic_name(f'{finger}/voltage_squared')
+            self._listen(finger, self.count_publishers(topic) > 1)
+
+    @locked
     def direct_command(self, finger, msg):
         """
         Apply a command handed over in-process; its copy on the topic will be dropped.
@@ -278,7 +312,8 @@ class MuscleDriverNode(QuietEvents, Node):
             self._log_throttled(('write', finger), f'{finger}: not applied: {result.ignored}')
 
     @locked
-    def _on_tick(self):
+    def watchdog_tick(self):
+        """Run the command watchdog and the thermal guard once (every watchdog_period_s)."""
         channels = self.supervisor.channels
         before = {f for f, ch in channels.items() if ch.timed_out}
         writes = self.supervisor.tick(time.monotonic())
@@ -352,7 +387,8 @@ class MuscleDriverNode(QuietEvents, Node):
                 ('unheard_publishers', self.qos_watch.count)]]))
         return statuses
 
-    def _publish_diagnostics(self):
+    def publish_diagnostics(self):
+        """Publish the driver's and every finger's status on ``/diagnostics``."""
         self.qos_watch.poll()
         msg = DiagnosticArray(status=self.diagnostic_statuses())
         msg.header.stamp = self.get_clock().now().to_msg()

@@ -9,11 +9,19 @@ with ``plant`` ``thermal``, :class:`~tcp_muscle_control.sim.thermal_plant.Therma
 as many times as wall time requires, writes each finger's force for the HX711 emulator, and
 beats the bus heartbeat. It talks to the drivers only through the bus, so they run unchanged.
 
+In the composed ``hand`` (``on_demand``) it has no step timer: the hand's control loop
+calls :meth:`MuscleSim.advance` when the load cells are read and before each DAC word of the
+direct path, and the plant is advanced exactly over the interval since the last call
+(:meth:`~tcp_muscle_control.sim.muscle_plant.HandPlant.advance`), so the simulator costs
+nothing between samples; writes from elsewhere (an e-stop, the watchdog's zero, commands of
+other publishers) take effect in the simulation from the previous call.
+
 Optionally publishes the noise-free force on ``<ns>/<finger>/true_force``
 (std_msgs/Float64, N, reliable KEEP_LAST 10) every ``true_force_period_s``. See
 ``doc/simulation.md``.
 """
 
+import threading
 import time
 
 import numpy as np
@@ -38,9 +46,18 @@ MAX_CATCH_UP_STEPS = 200
 class MuscleSim(Node):
     """The muscle simulator node."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, on_demand=False, **kwargs):
+        """
+        Build the simulator.
+
+        :param on_demand: no timers: the owner calls :meth:`advance` (and
+            :meth:`publish_true_force` every ``true_force_period_s``).
+        :param kwargs: passed to ``rclpy.node.Node``.
+        """
         kwargs.setdefault('namespace', '/hand')
         super().__init__('muscle_sim', **kwargs)
+        # advance() comes from the control loop and from parameter changes.
+        self._lock = threading.Lock()
         values = resolve_sim_bus(self, declare_parameters(self, MUSCLE_SIM_PARAMS,
                                                           sim_bus_default(self)))
         specs = list(MUSCLE_SIM_PARAMS)
@@ -66,12 +83,16 @@ class MuscleSim(Node):
             self, specs, values, check=lambda candidate, _: check_muscle_sim_values(candidate),
             apply=lambda changes, candidate, _: self._on_change(set(changes), candidate))
         self._start = time.monotonic()
+        self._advanced_s = self._start
+        self.on_demand = bool(on_demand)
         self._pubs = {}
         if values['publish_true_force']:
             self._pubs = {f: self.create_publisher(Float64, f'{f}/true_force', 10)
                           for f in FINGERS}
-            self.create_timer(values['true_force_period_s'], self._publish_true_force)
-        self.create_timer(values['step_period_s'], self._tick)
+            if not self.on_demand:
+                self.create_timer(values['true_force_period_s'], self._publish_true_force)
+        if not self.on_demand:
+            self.create_timer(values['step_period_s'], self._tick)
         self.get_logger().info(
             f'simulating 5 muscles at {values["step_period_s"]:g} s steps on sim bus '
             f'{values["sim_bus"]!r} ({values["plant"]} plant, '
@@ -110,8 +131,12 @@ class MuscleSim(Node):
             plant.air = thermal_air(values)
 
     def _on_change(self, changed, values):
-        self.values = values
-        self._apply(values)
+        if self.on_demand:
+            # The old values hold up to now.
+            self.advance()
+        with self._lock:
+            self.values = values
+            self._apply(values)
         self.get_logger().info('parameters changed: ' + ', '.join(sorted(changed)))
 
     def _tick(self):
@@ -131,14 +156,45 @@ class MuscleSim(Node):
                                self.plant.true_force(finger))
         self.bus.beat()
 
+    def advance(self, now_s=None):
+        """
+        Advance the plant exactly to ``now_s`` (default: now) and write the forces (on demand).
+
+        The DAC voltages (or PWM duties) on the bus are taken as held since the last call.
+        """
+        with self._lock:
+            now = time.monotonic() if now_s is None else float(now_s)
+            bus = self.bus
+            if bus is None or now <= self._advanced_s:
+                return
+            duties = bus.pwm_duties() if self.plant.drive == 'pwm' else None
+            self.plant.advance(now - self._advanced_s, bus.dac_voltages(), duties)
+            self._advanced_s = now
+            for finger in FINGERS:
+                bus.set_force(finger, self.plant.measured_force(finger),
+                              self.plant.true_force(finger))
+            bus.beat(now)
+
+    def publish_true_force(self):
+        """Publish ``<finger>/true_force`` now (advanced to now first when on demand)."""
+        if self.on_demand:
+            self.advance()
+        self._publish_true_force()
+
+    @property
+    def true_force_period_s(self):
+        """The period of the ``true_force`` publishes, s, or None when they are off."""
+        return self.values['true_force_period_s'] if self._pubs else None
+
     def _publish_true_force(self):
         for finger, pub in self._pubs.items():
             pub.publish(Float64(data=self.plant.true_force(finger)))
 
     def destroy_node(self):
         if getattr(self, 'bus', None) is not None:
-            self.bus.close()
-            self.bus = None
+            with self._lock:
+                self.bus.close()
+                self.bus = None
         return super().destroy_node()
 
 

@@ -18,6 +18,13 @@ Noise and disturbance are the paper's, as :mod:`tcp_muscle_control.control.model
   control period T by default, as the paper draws one per sample) and held in between, so
   refining the simulator's step does not average it away.
 
+Two ways to advance it: :meth:`HandPlant.step`, one fixed step of ``step_s`` (the simulator
+process's timer), and :meth:`HandPlant.advance`, exactly over any interval: each muscle is
+linear and first order, and its input is constant between two writes of the chips, so
+``x <- e^(A_C h) x + (e^(A_C h) - 1) / A_C * B_C * u`` is exact for any ``h`` (the composed
+hand advances it when the load cells are read and before each DAC word). Both hold one
+disturbance draw for ``hold_steps * step_s`` of simulated time.
+
 This module never imports rclpy.
 """
 
@@ -74,6 +81,9 @@ class HandPlant:
         self.models = {f: MuscleModel.from_continuous(p.a_c, p.b_c, 1.0, 0.0, self.step_s)
                        for f, p in self.fingers.items()}
         self.steps = 0
+        #: Simulated time advanced by :meth:`advance`, s.
+        self.time_s = 0.0
+        self._draw_s = 0.0
         self.x = {f: np.zeros(m.order) for f, m in self.models.items()}
         self.disturbance = {f: 0.0 for f in self.fingers}
         self.muscle_v = {f: 0.0 for f in self.fingers}
@@ -101,16 +111,53 @@ class HandPlant:
             for finger in self.fingers:
                 self.disturbance[finger] = self.rng.uniform(-self.disturbance_n, 0.0)
         for finger, plant in self.fingers.items():
-            if self.drive == 'pwm':
-                duty = min(max(float(pwm_duties[plant.pwm_channel]), 0.0), 1.0)
-                v = self.supply_v * math.sqrt(duty)
-            else:
-                v = self.muscle_volts(finger, dac_volts[plant.channel])
-            self.muscle_v[finger] = v
+            v = self._input_volts(finger, plant, dac_volts, pwm_duties)
             model = self.models[finger]
             u = v * v + self.disturbance[finger] / model.dc_gain
             self.x[finger] = model.a @ self.x[finger] + model.b[:, 0] * u
         self.steps += 1
+
+    def _input_volts(self, finger, plant, dac_volts, pwm_duties):
+        if self.drive == 'pwm':
+            duty = min(max(float(pwm_duties[plant.pwm_channel]), 0.0), 1.0)
+            v = self.supply_v * math.sqrt(duty)
+        else:
+            v = self.muscle_volts(finger, dac_volts[plant.channel])
+        self.muscle_v[finger] = v
+        return v
+
+    def advance(self, dt_s, dac_volts, pwm_duties=None):
+        """
+        Hold the DAC voltages (or PWM duties) for ``dt_s`` and advance every muscle exactly.
+
+        :param dt_s: the interval, s (nothing happens for ``dt_s <= 0``).
+        :param dac_volts: sequence of the eight DAC channel voltages, V (drive ``dac``).
+        :param pwm_duties: sequence of the sixteen PWM duties, 0..1 (drive ``pwm``).
+        """
+        if not dt_s > 0.0:
+            return
+        volts = {f: self._input_volts(f, p, dac_volts, pwm_duties)
+                 for f, p in self.fingers.items()}
+        hold_s = self.hold_steps * self.step_s
+        end_s = self.time_s + dt_s
+        while self.time_s < end_s:
+            stop_s = end_s
+            if self.disturbance_n > 0.0:
+                if self.time_s >= self._draw_s:
+                    for finger in self.fingers:
+                        self.disturbance[finger] = self.rng.uniform(-self.disturbance_n, 0.0)
+                    while self._draw_s <= self.time_s:
+                        self._draw_s += hold_s
+                stop_s = min(end_s, self._draw_s)
+            h = stop_s - self.time_s
+            for finger, plant in self.fingers.items():
+                a_c, b_c = plant.a_c, plant.b_c
+                phi = math.exp(a_c * h)
+                # The DC gain of the muscle is -B_C / A_C: the disturbance scaled to force.
+                u = volts[finger] ** 2 - self.disturbance[finger] * a_c / b_c
+                x = self.x[finger]
+                x[0] = phi * x[0] + (phi - 1.0) / a_c * b_c * u
+            self.time_s = stop_s
 
     def true_force(self, finger):
         """Return the noise-free force of ``finger`` (with its external force), N."""
