@@ -7,6 +7,7 @@ end-to-end test starts the real executables for a couple of seconds and checks t
 and sanity of what the benchmark reports, never its speed.
 """
 
+from dataclasses import asdict
 import json
 
 import pytest
@@ -14,7 +15,8 @@ import pytest
 from conftest import CONFIG
 from tcp_muscle_control.bench.bus_probe import (BusProbe, latency_stats, match_latencies,
                                                 match_tagged, period_jitter, read_stamps)
-from tcp_muscle_control.bench.pipeline import default_cases, PipelineCase, ratios
+from tcp_muscle_control.bench.pipeline import (default_cases, floor_case, floor_ratios,
+                                               PipelineCase, ratios)
 from tcp_muscle_control.hw.hx711 import Hx711
 from tcp_muscle_control.hw.tlv5628 import Tlv5628
 from tcp_muscle_control.sim.hx711_emulator import Hx711Emulator
@@ -159,7 +161,11 @@ def test_cases_cover_the_matrix():
     assert len(names) == len(cases)
     assert {c.executor for c in cases if c.composition == 'hand'} == {'single', 'events',
                                                                       'multi'}
-    assert {c.composition for c in cases} == {'hand', 'separate'}
+    assert {c.composition for c in cases} == {'hand', 'separate', 'floor'}
+    assert {c.control_loop for c in cases if c.composition == 'hand'} == {'thread', 'executor'}
+    # Every case has its floor in the run.
+    assert {floor_case(asdict(c)).name for c in cases} <= names
+    assert {c.simulator for c in cases} == {'inprocess', 'process'}
     assert {c.wiring for c in cases if c.composition == 'hand'} == {'direct', 'topics'}
     assert {len(c.fingers) for c in cases} == {1, 5}
     assert {c.rate_sps for c in cases} == {10, 80}
@@ -198,15 +204,41 @@ def test_pipeline_smoke_run(domain_id, tmp_path):
         assert row['latency_answered']['count'] > 0
         assert row['conversions'] >= lat['count']
         assert row['cpu']['total_percent'] > 0.0
-        assert set(row['cpu']['per_process_percent']) >= (
-            {'hand'} if row['composition'] == 'hand'
-            else {'load_cell_driver', 'dac_driver', 'force_controller_index'})
+        assert set(row['cpu']['per_process_percent']) >= {
+            'hand': {'hand'}, 'floor': {'floor'}}.get(
+            row['composition'], {'load_cell_driver', 'dac_driver', 'force_controller_index'})
     assert (tmp_path / 'pipeline.md').read_text().count('|') > 10
+    # Every case is also a ratio to the floor of the same run.
+    assert {x['case'] for x in data['floor_ratios']} == set(rows) - {
+        PipelineCase('floor', ('index',), 80).name}
+    assert all(x['cpu_ratio'] > 0.0 for x in data['floor_ratios'])
     # The planner case measured the delay of force_states (its value is not asserted).
     planner = next(r for r in rows.values() if r['planner'])
     assert planner['force_states']['count'] > 0
     assert planner['force_states']['p50_ms'] > 0.0
     assert planner['force_status_per_s'] > 0.0
+
+
+@pytest.mark.unit
+def test_floor_ratios_compare_the_control_path_without_its_simulator():
+    def row(case, cpu, control, p99=1.0):
+        return {'case': case.name, **asdict(case), 'fingers': list(case.fingers),
+                'latency': {'count': 10, 'p99_ms': p99},
+                'cpu': {'total_percent': cpu, 'control_percent': control}}
+    five = ('thumb', 'index', 'middle', 'ring', 'little')
+    floor = PipelineCase('floor', five, 80)
+    apart = PipelineCase('floor', five, 80, simulator='process')
+    hand = PipelineCase('hand', five, 80)
+    alone = PipelineCase('hand', five, 80, simulator='process')
+    out = {x['case']: x for x in floor_ratios([
+        row(floor, 10.0, 10.0), row(apart, 12.0, 8.0), row(hand, 15.0, 15.0, 2.0),
+        row(alone, 14.0, 12.0)])}
+    assert set(out) == {hand.name, alone.name}
+    assert out[hand.name]['reference'] == floor.name
+    assert out[hand.name]['cpu_ratio'] == pytest.approx(1.5)
+    assert out[hand.name]['p99_ratio'] == pytest.approx(2.0)
+    assert out[alone.name]['reference'] == apart.name
+    assert out[alone.name]['cpu_ratio'] == pytest.approx(1.5)
 
 
 @pytest.mark.unit

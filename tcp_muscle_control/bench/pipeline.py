@@ -13,6 +13,14 @@ in-process path or with every hop over DDS, against one process per node), the n
 fingers, the sample rate and the executor; all run in one invocation so their ratios compare
 like with like.
 
+The **floor** cases (:mod:`tcp_muscle_control.bench.floor`) do only the work each sample
+physically needs, in a plain loop without an executor, for the same fingers and rate; every
+case is also given as a ratio to the floor of its fingers and rate in the same run. The
+``control only`` cases run the simulator as a process of its own (``hand --external-sim``, or
+the floor with ``--no-plant``), and their ratio is the control process's CPU alone over the
+floor's: what a robot, which runs no simulator, would pay. ``executor loop`` is the hand with
+``--control-loop executor`` (every job in the nodes' timers, as before the loop thread).
+
 The planner-interface cases (``+planner``) add a subscriber in the benchmark process to
 ``<ns>/force_states`` and ``<ns>/force_status``, as a grasp planner would: it measures the
 delay from a sample (the message's ``header.stamp``, the round's last read) to the arrival of
@@ -22,7 +30,6 @@ ratio within the run.
 """
 
 from dataclasses import asdict, dataclass, field
-import importlib.util
 import os
 from pathlib import Path
 import signal
@@ -48,6 +55,8 @@ FLOOD_HZ = 10000
 FLOOD_WINDOW_S = 10.0
 TARGET_P99_MS = 1.0
 TARGET_CPU_PERCENT = 30.0
+#: The composed hand's CPU over the floor's, 5 fingers, by samples/s (issue: near the floor).
+FLOOR_TARGETS = {10: 2.0, 80: 1.5}
 
 
 @dataclass(frozen=True)
@@ -72,6 +81,9 @@ class PipelineCase:
     :param flood_hz: flood the first finger's ``force_setpoint`` at this rate through the
         window (default QoS, the case's setpoint value): the sample-to-command delay of a
         hand whose command input is flooded (:mod:`~tcp_muscle_control.bench.flood`).
+    :param control_loop: ``hand`` only: ``thread`` (its default) or ``executor``.
+    :param simulator: ``inprocess`` (the hand's own simulator, the floor's plant) or
+        ``process`` (a ``muscle_sim`` process beside the hand or the floor).
     """
 
     composition: str
@@ -83,12 +95,16 @@ class PipelineCase:
     state_topics: bool = True
     planner: bool = False
     flood_hz: int = 0
+    control_loop: str = 'thread'
+    simulator: str = 'inprocess'
 
     @property
     def name(self):
-        ex = f'/{self.executor}' if self.composition != 'separate' else ''
+        ex = f'/{self.executor}' if self.composition == 'hand' else ''
         extra = f' T={self.sample_period_s * 1e3:g}ms' if self.sample_period_s else ''
         extra += ' topics' if self.composition == 'hand' and self.wiring == 'topics' else ''
+        extra += ' executor loop' if self.control_loop == 'executor' else ''
+        extra += ' control only' if self.simulator == 'process' else ''
         extra += '' if self.state_topics else ' no-state'
         extra += ' +planner' if self.planner else ''
         extra += f' flood {self.flood_hz / 1e3:g} kHz' if self.flood_hz else ''
@@ -103,23 +119,31 @@ def default_cases(smoke=False):
     """
     Return the cases of one run.
 
-    Full: for 1 and 5 fingers at 10 and 80 samples/s, the ``hand`` with each executor
-    (direct wiring, its default), the ``hand`` with every hop over DDS (``topics``, the
-    wiring before the direct path), and separate processes; plus one diagnostic case, the
-    load-cell timer 4 % slower than the chip. Smoke: one finger at 80 sps, the hand direct
-    and over topics, and separate processes.
+    Full: for 1 and 5 fingers at 10 and 80 samples/s, the floor, the ``hand`` with each
+    executor (direct wiring and the control loop thread, its defaults), the ``hand`` with its
+    control path in the executor (``executor loop``), the ``hand`` with every hop over DDS
+    (``topics``), and separate processes; for 5 fingers, the floor and the hand with the
+    simulator in a process of its own (``control only``); plus one diagnostic case, the
+    load-cell timer 4 % slower than the chip, and the state topics' pair. Smoke: one finger at
+    80 sps, the floor, the hand direct and over topics, and separate processes.
     """
     if smoke:
-        return [PipelineCase('hand', ('index',), 80, 'single', planner=True),
+        return [PipelineCase('floor', ('index',), 80),
+                PipelineCase('hand', ('index',), 80, 'single', planner=True),
                 PipelineCase('hand', ('index',), 80, 'single', wiring='topics'),
                 PipelineCase('separate', ('index',), 80)]
     cases = []
     for fingers in (('index',), FINGERS):
         for rate in (10, 80):
+            cases.append(PipelineCase('floor', fingers, rate))
             for executor in EXECUTORS:
                 cases.append(PipelineCase('hand', fingers, rate, executor))
+            cases.append(PipelineCase('hand', fingers, rate, 'single', control_loop='executor'))
             cases.append(PipelineCase('hand', fingers, rate, 'single', wiring='topics'))
             cases.append(PipelineCase('separate', fingers, rate))
+            if len(fingers) == len(FINGERS):
+                cases.append(PipelineCase('floor', fingers, rate, simulator='process'))
+                cases.append(PipelineCase('hand', fingers, rate, simulator='process'))
     cases.append(PipelineCase('hand', FINGERS, 80, 'single', 0.013))
     # The state topics' cost: with them, and at their minimum, both with a planner listening.
     cases.append(PipelineCase('hand', FINGERS, 80, 'single', planner=True))
@@ -215,18 +239,26 @@ def process_commands(case, settings, bus_name, profile_path=None):
     common = _common_args(case, settings, bus_name, overlay)
     head = py + (['-m', 'cProfile', '-o', str(profile_path)] if profile_path else [])
     ns = settings.namespace
+    in_hand = ['-r', f'__ns:={ns}']
+    sim = [('muscle_sim', py + ['-m', 'tcp_muscle_control.nodes.muscle_sim', '--ros-args',
+                                *common, *in_hand])]
+    external = sim if case.simulator == 'process' else []
+    if case.composition == 'floor':
+        return external + [('floor', head + [
+            '-m', 'tcp_muscle_control.bench.floor', '--params-file', str(settings.config),
+            '--params-file', str(overlay), '--sim-bus', bus_name, '--namespace', ns,
+            '--fingers', *case.fingers, '--setpoint-n', str(settings.setpoint_n),
+            '--plant' if case.simulator == 'inprocess' else '--no-plant'])]
     if case.composition == 'hand':
         moved = [] if ns == DEFAULT_NAMESPACE else ['-r', f'__ns:={ns}']
-        return [('hand', head + ['-m', 'tcp_muscle_control.nodes.hand', '--backend', 'sim',
-                                 '--params-file', str(settings.config),
-                                 '--executor', case.executor, '--sim-bus', bus_name,
-                                 '--wiring', case.wiring, '--fingers', *case.fingers,
-                                 '--ros-args', *common[2:], *moved])]
-    in_hand = ['-r', f'__ns:={ns}']
-    out = []
-    if importlib.util.find_spec('tcp_muscle_control.nodes.muscle_sim') is not None:
-        out.append(('muscle_sim', py + ['-m', 'tcp_muscle_control.nodes.muscle_sim',
-                                        '--ros-args', *common, *in_hand]))
+        return external + [('hand', head + [
+            '-m', 'tcp_muscle_control.nodes.hand', '--backend', 'sim',
+            '--params-file', str(settings.config), '--executor', case.executor,
+            '--sim-bus', bus_name, '--wiring', case.wiring,
+            '--control-loop', case.control_loop,
+            *(['--external-sim'] if external else []), '--fingers', *case.fingers,
+            '--ros-args', *common[2:], *moved])]
+    out = list(sim)
     # The driver always samples all five load cells (one timer, one deadline).
     out.append(('load_cell_driver', py + ['-m', 'tcp_muscle_control.nodes.load_cell_driver',
                                           '--ros-args', *common, *in_hand]))
@@ -444,7 +476,10 @@ def run_case(case, settings, profile_path=None):
         conversions, writes, lost = read_stamps(stamps, finger_idx, sorted(set(channels)),
                                                 start_ns, end_ns)
         row.update(_analyse(case, conversions, writes, finger_idx, channels))
-        row['cpu'] = {'per_process_percent': cpu, 'total_percent': sum(cpu.values()),
+        total = sum(cpu.values())
+        # The control path alone: everything but a simulator process.
+        row['cpu'] = {'per_process_percent': cpu, 'total_percent': total,
+                      'control_percent': total - cpu.get('muscle_sim', 0.0),
                       'bench_percent': 100.0 * own / wall}
         row['stamps'] = {'lost': lost}
         row['window_s'] = wall
@@ -580,8 +615,11 @@ def run_pipeline(cases, settings, progress=None):
         rows.append(row)
         if progress:
             progress(_progress_line(row))
-    extra = {'ratios': ratios(rows), 'targets': {'p99_ms': TARGET_P99_MS,
-                                                 'cpu_percent_of_one_core': TARGET_CPU_PERCENT}}
+    extra = {'ratios': ratios(rows), 'floor_ratios': floor_ratios(rows),
+             'simulator_share': simulator_share(rows),
+             'targets': {'p99_ms': TARGET_P99_MS,
+                         'cpu_percent_of_one_core': TARGET_CPU_PERCENT,
+                         'floor_cpu_ratio': FLOOR_TARGETS}}
     states = state_topics_summary(rows)
     if states is not None:
         extra['state_topics'] = states
@@ -621,6 +659,59 @@ def ratios(rows):
                     'p50_ratio': _ratio(r['latency']['p50_ms'], base['latency']['p50_ms']),
                     'cpu_ratio': _ratio(r['cpu']['total_percent'],
                                         base['cpu']['total_percent'])})
+    return out
+
+
+def floor_case(row):
+    """Return the floor case a row is compared with: same fingers and rate, same simulator."""
+    r = row
+    return PipelineCase('floor', tuple(r['fingers']), r['rate_sps'],
+                        simulator=r.get('simulator', 'inprocess'))
+
+
+def floor_ratios(rows):
+    """
+    Ratios within one run: each case's CPU and p99 latency over the floor of its fingers and rate.
+
+    A ``control only`` case and its floor are compared without their simulator processes
+    (``cpu.control_percent``); every other case by its total CPU, against the floor that
+    advances the plant itself.
+    """
+    ok = {r['case']: r for r in rows if 'error' not in r and r['latency'].get('count')}
+    out = []
+    for r in ok.values():
+        if r['composition'] == 'floor':
+            continue
+        ref = floor_case(r).name
+        if ref not in ok:
+            continue
+        base = ok[ref]
+        key = 'control_percent' if r.get('simulator') == 'process' else 'total_percent'
+        out.append({'case': r['case'], 'reference': ref, 'cpu_percent': r['cpu'][key],
+                    'floor_cpu_percent': base['cpu'][key],
+                    'cpu_ratio': _ratio(r['cpu'][key], base['cpu'][key]),
+                    'p99_ratio': _ratio(r['latency']['p99_ms'], base['latency']['p99_ms'])})
+    return out
+
+
+def simulator_share(rows):
+    """
+    The in-process simulator's CPU: the hand with it minus the hand whose simulator runs apart.
+
+    :return: per rate, ``{'case', 'with_percent', 'without_percent', 'share_percent',
+        'process_percent'}`` (the last: the separate ``muscle_sim`` process, on its timer).
+    """
+    ok = {r['case']: r for r in rows if 'error' not in r}
+    out = []
+    for rate in (10, 80):
+        with_sim = PipelineCase('hand', FINGERS, rate).name
+        apart = PipelineCase('hand', FINGERS, rate, simulator='process').name
+        if with_sim in ok and apart in ok:
+            a, b = ok[with_sim]['cpu'], ok[apart]['cpu']
+            out.append({'case': with_sim, 'with_percent': a['total_percent'],
+                        'without_percent': b['control_percent'],
+                        'share_percent': a['total_percent'] - b['control_percent'],
+                        'process_percent': b['per_process_percent'].get('muscle_sim')})
     return out
 
 
@@ -685,6 +776,29 @@ def pipeline_report(rows, extra):
                         [[x['case'], x['reference'], fmt(x['p50_ratio']),
                           fmt(x['p99_ratio']), fmt(x['cpu_ratio'])]
                          for x in extra['ratios']])]
+    if extra.get('floor_ratios'):
+        parts += ['### Ratios to the floor within this run (the floor: only the work each '
+                  'sample needs, no executor; same fingers and rate; `control only` cases '
+                  'without their simulator process)',
+                  table(['case', 'floor', 'CPU %', 'floor CPU %', 'CPU ratio', 'p99 ratio'],
+                        [[x['case'], x['reference'], fmt(x['cpu_percent'], 1, 1),
+                          fmt(x['floor_cpu_percent'], 1, 1), fmt(x['cpu_ratio']),
+                          fmt(x['p99_ratio'])] for x in extra['floor_ratios']])]
+        by_case = {x['case']: x for x in extra['floor_ratios']}
+        for rate, limit in FLOOR_TARGETS.items():
+            x = by_case.get(PipelineCase('hand', FINGERS, rate).name)
+            if x is not None:
+                verdict = 'met' if x['cpu_ratio'] <= limit else 'missed'
+                parts.append(f'Target (composed hand, 5 fingers, {rate} sps): CPU '
+                             f'{x["cpu_ratio"]:.2f}x the floor (target <= {limit:g}x: '
+                             f'{verdict}).')
+    if extra.get('simulator_share'):
+        parts += ['### Share of the simulator (composed hand, 5 fingers)',
+                  table(['case', 'hand with its simulator %', 'hand, simulator apart %',
+                         'share %', 'muscle_sim process (100 Hz timer) %'],
+                        [[x['case'], fmt(x['with_percent'], 1, 1),
+                          fmt(x['without_percent'], 1, 1), fmt(x['share_percent'], 1, 1),
+                          fmt(x['process_percent'], 1, 1)] for x in extra['simulator_share']])]
     target = next((r for r in rows if r['case'] == PipelineCase(
         'hand', FINGERS, 80, 'single').name and 'error' not in r), None)
     if target is not None:
