@@ -48,7 +48,7 @@ from tcp_muscle_control.hand_names import DEFAULT_NAMESPACE, FINGERS, join, node
 from tcp_muscle_control.hw.hx711 import CellPoller
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
 from tcp_muscle_control.nodes.common import COMMAND_QOS, STATUS_QOS
-from tcp_muscle_control.nodes.load_cell_driver import make_cells, sim_ports
+from tcp_muscle_control.nodes.load_cell_driver import make_cells, sim_ports, states_message
 from tcp_muscle_control.params import dac as dac_params
 from tcp_muscle_control.params.controller import load_finger_config
 from tcp_muscle_control.params.files import ParamFile
@@ -187,13 +187,8 @@ class Floor:
 
     def _publish_states(self):
         got, self._round = self._round, {}
-        if not got or self.states_pub is None:
-            return
-        msg = JointState(name=list(FINGERS))
-        msg.effort = [float(got[f][0]) if f in got else float('nan') for f in FINGERS]
-        stamp_ns = max(stamp for _, stamp in got.values())
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        self.states_pub.publish(msg)
+        if got and self.states_pub is not None:
+            self.states_pub.publish(states_message(got))
 
     def round(self):
         """

@@ -338,11 +338,7 @@ class LoadCellDriver(QuietEvents, Node):
         got, self._round = self._round, {}
         if not got or self._states_pub is None or not self.context.ok():
             return
-        msg = JointState(name=list(FINGERS))
-        msg.effort = [float(got[f][0]) if f in got else float('nan') for f in FINGERS]
-        stamp_ns = max(stamp for _, stamp in got.values())
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        self._states_pub.publish(msg)
+        self._states_pub.publish(states_message(got))
 
     # -- tare -------------------------------------------------------------------------
 
@@ -563,6 +559,20 @@ class LoadCellDriver(QuietEvents, Node):
             self._stamps.close()
             self._stamps = None
         return super().destroy_node()
+
+
+def states_message(got):
+    """
+    Return the ``force_states`` JointState of one round.
+
+    :param got: ``{finger: (force_n, stamp_ns)}`` of the cells read in the round; the others
+        are NaN, and the stamp is the latest read.
+    """
+    msg = JointState(name=list(FINGERS))
+    msg.effort = [float(got[f][0]) if f in got else float('nan') for f in FINGERS]
+    stamp_ns = max(stamp for _, stamp in got.values())
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    return msg
 
 
 def sim_ports(values, bus, stamps=None):
