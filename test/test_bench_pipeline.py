@@ -223,7 +223,7 @@ def test_pipeline_smoke_run(domain_id, tmp_path):
 def test_floor_ratios_compare_the_control_path_without_its_simulator():
     def row(case, cpu, control, p99=1.0):
         return {'case': case.name, **asdict(case), 'fingers': list(case.fingers),
-                'latency': {'count': 10, 'p99_ms': p99},
+                'latency': {'count': 10, 'p99_ms': p99}, 'conversions': 100,
                 'cpu': {'total_percent': cpu, 'control_percent': control}}
     five = ('thumb', 'index', 'middle', 'ring', 'little')
     floor = PipelineCase('floor', five, 80)
@@ -239,6 +239,7 @@ def test_floor_ratios_compare_the_control_path_without_its_simulator():
     assert out[hand.name]['p99_ratio'] == pytest.approx(2.0)
     assert out[alone.name]['reference'] == apart.name
     assert out[alone.name]['cpu_ratio'] == pytest.approx(1.5)
+    assert out[alone.name]['cpu_per_sample_ratio'] == pytest.approx(1.5)
 
 
 @pytest.mark.unit

@@ -687,9 +687,15 @@ def floor_ratios(rows):
             continue
         base = ok[ref]
         key = 'control_percent' if r.get('simulator') == 'process' else 'total_percent'
+        # On a loaded machine a process may read fewer samples than the rate: the CPU per
+        # sample read compares the work done, not the time it was given.
+        per_sample = _ratio(r['cpu'][key] / max(r.get('conversions', 0), 1),
+                            base['cpu'][key] / max(base.get('conversions', 0), 1))
         out.append({'case': r['case'], 'reference': ref, 'cpu_percent': r['cpu'][key],
                     'floor_cpu_percent': base['cpu'][key],
                     'cpu_ratio': _ratio(r['cpu'][key], base['cpu'][key]),
+                    'cpu_per_sample_ratio': per_sample,
+                    'samples': r.get('conversions'), 'floor_samples': base.get('conversions'),
                     'p99_ratio': _ratio(r['latency']['p99_ms'], base['latency']['p99_ms'])})
     return out
 
@@ -780,18 +786,22 @@ def pipeline_report(rows, extra):
         parts += ['### Ratios to the floor within this run (the floor: only the work each '
                   'sample needs, no executor; same fingers and rate; `control only` cases '
                   'without their simulator process)',
-                  table(['case', 'floor', 'CPU %', 'floor CPU %', 'CPU ratio', 'p99 ratio'],
+                  table(['case', 'floor', 'CPU %', 'floor CPU %', 'CPU ratio', 'samples',
+                         'floor samples', 'CPU per sample ratio', 'p99 ratio'],
                         [[x['case'], x['reference'], fmt(x['cpu_percent'], 1, 1),
                           fmt(x['floor_cpu_percent'], 1, 1), fmt(x['cpu_ratio']),
-                          fmt(x['p99_ratio'])] for x in extra['floor_ratios']])]
+                          str(x['samples']), str(x['floor_samples']),
+                          fmt(x['cpu_per_sample_ratio']), fmt(x['p99_ratio'])]
+                         for x in extra['floor_ratios']])]
         by_case = {x['case']: x for x in extra['floor_ratios']}
         for rate, limit in FLOOR_TARGETS.items():
             x = by_case.get(PipelineCase('hand', FINGERS, rate).name)
             if x is not None:
                 verdict = 'met' if x['cpu_ratio'] <= limit else 'missed'
                 parts.append(f'Target (composed hand, 5 fingers, {rate} sps): CPU '
-                             f'{x["cpu_ratio"]:.2f}x the floor (target <= {limit:g}x: '
-                             f'{verdict}).')
+                             f'{x["cpu_ratio"]:.2f}x the floor, '
+                             f'{x["cpu_per_sample_ratio"]:.2f}x per sample read (target '
+                             f'<= {limit:g}x: {verdict}).')
     if extra.get('simulator_share'):
         parts += ['### Share of the simulator (composed hand, 5 fingers)',
                   table(['case', 'hand with its simulator %', 'hand, simulator apart %',

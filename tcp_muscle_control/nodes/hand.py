@@ -55,10 +55,11 @@ checks of ``<ns>/force_setpoints`` and ``<ns>/force_trajectory`` (separate proce
 them from ``<ns>/force_status``).
 
 Safety: the DAC driver is created first, so its start-up zero is written before anything
-else runs; on SIGINT or SIGTERM (which end the spin loop within 0.1 s, see
-:class:`~tcp_muscle_control.nodes.common.StopSignals`) every channel is written to 0 before
-any node is destroyed, and again when the DAC node itself is destroyed. Under systemd it
-sends READY, WATCHDOG and STOPPING notifications (:mod:`.systemd_notify`).
+else runs; on SIGINT or SIGTERM (which end the spin loop at once, see
+:class:`~tcp_muscle_control.nodes.common.StopSignals`) the control loop thread is stopped and
+every channel is written to 0 before any node is destroyed, and again when the DAC node
+itself is destroyed. Under systemd it sends READY, WATCHDOG and STOPPING notifications
+(:mod:`.systemd_notify`).
 """
 
 import argparse
