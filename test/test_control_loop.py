@@ -91,6 +91,7 @@ def client(rclpy_context):
     node.destroy_node()
 
 
+@pytest.mark.dds
 def test_samples_are_answered_while_the_executor_is_blocked(rclpy_context, bus, client):
     hand = Hand('sim', bus.name, context=rclpy_context, fingers=('index',))
     seen = {}
@@ -123,6 +124,7 @@ def test_samples_are_answered_while_the_executor_is_blocked(rclpy_context, bus, 
     assert bus.dac_voltages() == [0.0] * 8
 
 
+@pytest.mark.dds
 def test_commands_are_applied_between_steps_never_during_one(context_80sps, bus):
     hand = Hand('sim', bus.name, context=context_80sps, fingers=('index',))
     node = hand.controllers['index']
@@ -154,7 +156,9 @@ def test_commands_are_applied_between_steps_never_during_one(context_80sps, bus)
         return call
 
     loop.on_sample = slow_step
-    for name in ('set_estop', 'set_setpoint', 'reconfigure'):
+    # What the callbacks change: a parameter change is installed (validated before), then
+    # taken at the next sample.
+    for name in ('set_estop', 'set_setpoint', 'reconfigure', 'install'):
         setattr(loop, name, checked(getattr(loop, name)))
     subs = {s.topic_name: s for s in node.subscriptions}
     estop = subs['/hand/estop'].callback
@@ -176,6 +180,7 @@ def test_commands_are_applied_between_steps_never_during_one(context_80sps, bus)
         hand.shutdown()
 
 
+@pytest.mark.dds
 def test_a_stall_is_an_overrun_and_no_stale_sample_is_published(context_80sps, bus):
     hand = Hand('sim', bus.name, context=context_80sps, fingers=('index',))
     probe = rclpy.create_node('loop_probe', context=context_80sps)
@@ -215,6 +220,7 @@ def test_a_stall_is_an_overrun_and_no_stale_sample_is_published(context_80sps, b
         hand.shutdown()
 
 
+@pytest.mark.dds
 def test_tare_and_a_refused_change_with_the_loop_thread(rclpy_context, bus, client):
     hand = Hand('sim', bus.name, context=rclpy_context, fingers=('index',))
     spinner = Spinner(rclpy_context, hand.nodes)
