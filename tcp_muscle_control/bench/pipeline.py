@@ -702,7 +702,7 @@ def floor_ratios(rows):
 
 def simulator_share(rows):
     """
-    The in-process simulator's CPU: the hand with it minus the hand whose simulator runs apart.
+    Return the in-process simulator's CPU: the hand with it minus the hand with it apart.
 
     :return: per rate, ``{'case', 'with_percent', 'without_percent', 'share_percent',
         'process_percent'}`` (the last: the separate ``muscle_sim`` process, on its timer).
