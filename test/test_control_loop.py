@@ -160,9 +160,8 @@ def test_commands_are_applied_between_steps_never_during_one(context_80sps, bus)
     # taken at the next sample.
     for name in ('set_estop', 'set_setpoint', 'reconfigure', 'install'):
         setattr(loop, name, checked(getattr(loop, name)))
-    subs = {s.topic_name: s for s in node.subscriptions}
-    estop = subs['/hand/estop'].callback
-    setpoint = subs['/hand/index/force_setpoint'].callback
+    # The handlers the command inputs call for each message taken (the executor's thread).
+    estop, setpoint = node._on_estop, node._on_setpoint
     spinner = Spinner(context_80sps, hand.nodes)
     try:
         assert wait_for(lambda: state['steps'] >= 3)
