@@ -148,3 +148,27 @@ def test_paper_gusts_take_about_the_papers_mean_disturbance_from_70_mN(params):
         if k >= 150:
             forces.append(np.mean(muscles.force_n))
     assert 0.018 < 0.070 - np.mean(forces) < 0.030
+
+
+def test_hand_plant_advanced_on_demand_follows_its_fixed_steps():
+    # The composed hand advances its simulator when the load cells are read, not on a timer:
+    # the thermal plant must heat the same over one long interval as over its fixed steps.
+    from tcp_muscle_control.sim.muscle_plant import FingerPlant
+    from tcp_muscle_control.sim.thermal_plant import ThermalHandPlant
+    from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
+
+    def plant():
+        fingers = {'index': FingerPlant(1, AmplifierCalibration(4.0, 0.0), TABLE2_A_C,
+                                        TABLE2_B_C, 1)}
+        return ThermalHandPlant(fingers, 0.01)
+
+    dac = [0.0, 1.25, 0, 0, 0, 0, 0, 0]  # 5 V at the muscle
+    stepped, advanced = plant(), plant()
+    for _ in range(300):
+        stepped.step(dac)
+    for _ in range(15):
+        advanced.advance(0.2, dac)
+    force = stepped.true_force('index')
+    assert force > 0.05
+    assert abs(advanced.true_force('index') - force) < 1e-6 * force
+    assert abs(advanced.time_s - 3.0) < 1e-9

@@ -431,19 +431,34 @@ class ThermalHandPlant(HandPlant):
 
     def step(self, dac_volts, pwm_duties=None):
         """Hold the DAC voltages (or PWM duties) for one step and advance every muscle."""
+        self._step(dac_volts, pwm_duties, self.step_s)
+
+    def advance(self, dt_s, dac_volts, pwm_duties=None):
+        """
+        Hold the DAC voltages (or PWM duties) for ``dt_s`` and advance every muscle.
+
+        The thermal muscle is not linear, so there is no exact step over a long interval: the
+        interval is cut into equal sub-steps no longer than ``step_s`` (a call every sample
+        of the composed hand's control loop is a few sub-steps).
+
+        :param dt_s: the interval, s (nothing happens for ``dt_s <= 0``).
+        """
+        if not dt_s > 0.0:
+            return
+        count = max(1, math.ceil(dt_s / self.step_s - 1e-9))
+        for _ in range(count):
+            self._step(dac_volts, pwm_duties, dt_s / count)
+        self.time_s += dt_s
+
+    def _step(self, dac_volts, pwm_duties, h_s):
         gusting = self.disturbance_n > 0.0 and self.air.gust_air_speed_m_s > 0.0
         if gusting and self.steps % self.hold_steps == 0:
             for finger in self.fingers:
                 self.gust[finger] = self.rng.uniform(0.0, self.air.gust_air_speed_m_s)
         for finger, plant in self.fingers.items():
-            if self.drive == 'pwm':
-                duty = min(max(float(pwm_duties[plant.pwm_channel]), 0.0), 1.0)
-                v = self.supply_v * math.sqrt(duty)
-            else:
-                v = self.muscle_volts(finger, dac_volts[plant.channel])
-            self.muscle_v[finger] = v
+            v = self._input_volts(finger, plant, dac_volts, pwm_duties)
             air = self.air.fan_air_speed_m_s + (self.gust[finger] if gusting else 0.0)
-            self.muscles[finger].step(v * v, self.step_s, air, self.air.ambient_k)
+            self.muscles[finger].step(v * v, h_s, air, self.air.ambient_k)
         self.steps += 1
 
     def true_force(self, finger):
