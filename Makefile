@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-unit test-dds test-system bench lint colcon-check tune-live thermal-workflow stress-sigint clean
+.PHONY: demo test test-unit test-dds test-system bench bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
 
 $(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -49,6 +49,15 @@ tune-live: $(STAMP)
 # Record, identify, tune and switch to MPC on the thermal muscle of the sim hand (minutes).
 thermal-workflow: $(STAMP)
 	$(PY) -m pytest test/test_thermal_workflow.py -m slow -s $(PYTEST_ARGS)
+
+# SIGKILL each muscle driver (dac, pwm, hand) 20 times; worst time to 0 V on the emulated chip.
+REPEATS ?= 20
+bench-guardian: $(STAMP)
+	$(PY) -m tcp_muscle_control.bench.guardian --repeats $(REPEATS) $(BENCH_ARGS)
+
+# Start-up and late-joiner discovery times of the hand against a plain rclpy pair (20 tries).
+bench-startup: $(STAMP)
+	$(PY) -m tcp_muscle_control.bench.startup --tries $(REPEATS) $(BENCH_ARGS)
 
 lint: $(STAMP)
 	$(PY) -m pytest test/test_lint.py

@@ -43,6 +43,7 @@ from typing import Dict, Optional
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.task import Future
@@ -145,6 +146,8 @@ class HandClient:
         self.status: Dict[str, FingerStatus] = {}
         self.forces: Dict[str, float] = {}
         self.forces_stamp_s: Optional[float] = None
+        #: The fingers whose ``<ns>/<finger>/force`` has delivered a sample here.
+        self.sampled = set()
         # The stamp of the last command this client sent each finger.
         self._sent: Dict[str, float] = {}
         self._waits = []
@@ -165,6 +168,12 @@ class HandClient:
             node.create_subscription(JointState, topic('force_states'), self._on_states,
                                      profile(contract.endpoint('force_states').writer),
                                      callback_group=callback_group)]
+        # The first sample of each finger's force is what "ready" waits for.
+        force = contract.endpoint('force')
+        self._subs += [node.create_subscription(
+            WrenchStamped, names.finger_topic(self.namespace, f, force.name),
+            lambda msg, f=f: self._on_force(f), profile(force.readers[0]),
+            callback_group=callback_group) for f in FINGERS]
 
     # ------------------------------------------------------------------ commands
 
@@ -236,6 +245,10 @@ class HandClient:
 
     # ------------------------------------------------------------------ state
 
+    def _on_force(self, finger):
+        with self._lock:
+            self.sampled.add(finger)
+
     def _on_states(self, msg):
         with self._lock:
             self.forces = dict(zip(msg.name, msg.effort))
@@ -253,29 +266,51 @@ class HandClient:
         for wait in finished:
             self._finish(wait)
 
-    def ready(self, fingers=FINGERS):
-        """Say whether every finger in ``fingers`` has reported and the commands have readers."""
-        with self._lock:
-            heard = all(f in self.status for f in fingers)
-        return (heard and self._trajectory_pub.get_subscription_count() > 0
-                and self._setpoints_pub.get_subscription_count() > 0)
+    def not_ready(self, fingers=FINGERS, samples=True):
+        """
+        Return what :meth:`ready` still waits for, as text ('' when ready).
 
-    def wait_ready(self, fingers=FINGERS, timeout_s=10.0, spin=True):
+        Ready: a first ``<ns>/<finger>/force`` sample of every finger in ``fingers`` has
+        arrived here (unless ``samples`` is False: a controller the caller feeds itself),
+        every such finger has reported on ``<ns>/force_status``, and ``<ns>/force_setpoints``
+        and ``<ns>/force_trajectory`` have readers (the controllers). The start-up figures in
+        doc/performance.md time the same first sample.
+        """
+        with self._lock:
+            unsampled = [f for f in fingers if samples and f not in self.sampled]
+            silent = [f for f in fingers if f not in self.status]
+        parts = []
+        if unsampled:
+            parts.append('a first sample of ' + ', '.join(
+                names.finger_topic(self.namespace, f, 'force') for f in unsampled))
+        if silent:
+            parts.append(f'a status of {", ".join(silent)} on '
+                         + names.hand_topic(self.namespace, 'force_status'))
+        for pub in (self._setpoints_pub, self._trajectory_pub):
+            if pub.get_subscription_count() == 0:
+                parts.append(f'a reader of {pub.topic_name}')
+        return '; '.join(parts)
+
+    def ready(self, fingers=FINGERS, samples=True):
+        """Say whether every finger has sampled and reported and the commands have readers."""
+        return not self.not_ready(fingers, samples)
+
+    def wait_ready(self, fingers=FINGERS, timeout_s=10.0, spin=True, samples=True):
         """
         Block until :meth:`ready` (spinning the node's executor unless ``spin`` is False).
 
-        :return: True when ready in time.
+        :return: True when ready in time; else :meth:`not_ready` says what is missing.
         """
         deadline = time.monotonic() + timeout_s
         executor = self.spin_executor() if spin else None
         while time.monotonic() < deadline:
-            if self.ready(fingers):
+            if self.ready(fingers, samples):
                 return True
             if executor is not None:
                 executor.spin_once(timeout_sec=0.05)
             else:
                 time.sleep(0.02)
-        return self.ready(fingers)
+        return self.ready(fingers, samples)
 
     def _settled_for_us(self, finger):
         st = self.status.get(finger)

@@ -184,8 +184,10 @@ ENDPOINTS = (
     Endpoint('force', 'finger', 'topic', 'geometry_msgs/msg/WrenchStamped', _LC + _FC,
              writer=SENSOR_DATA, readers=(SENSOR_DATA,),
              meaning='measured force, `force.z` N, stamp = sample time'),
-    Endpoint('applied_voltage_squared', 'finger', 'topic', 'std_msgs/msg/Float64', _MD,
-             writer=COMMAND, meaning='the V**2 actually applied after clamping and quantisation'),
+    Endpoint('applied_voltage_squared', 'finger', 'topic', 'std_msgs/msg/Float64', _MD + _FC,
+             writer=COMMAND, readers=(COMMAND,),
+             meaning='the V**2 actually applied after clamping and quantisation; the '
+                     'controller integrates only while it matches its command'),
     Endpoint('force_states', 'hand', 'topic', 'sensor_msgs/msg/JointState', _LC,
              writer=COMMAND, when='publish_force_states',
              meaning='all five measured forces per sampling round, `effort` = N'),

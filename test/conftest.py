@@ -101,15 +101,15 @@ class ProcessGroup:
         self.log_dir = Path(log_dir)
         self.procs = []
 
-    def start(self, module, *ros_args, name=None, env=None):
+    def start(self, module, *ros_args, name=None, env=None, args=()):
         """
-        Run ``python -m module --ros-args *ros_args`` and return the Popen.
+        Run ``python -m module *args --ros-args *ros_args`` and return the Popen.
 
         Output goes to a log file named after the process, shown when a test fails.
         """
         name = name or module.rsplit('.', 1)[-1]
         log = open(self.log_dir / f'{name}.log', 'w+b')
-        cmd = [sys.executable, '-m', module]
+        cmd = [sys.executable, '-m', module, *map(str, args)]
         if ros_args:
             cmd += ['--ros-args', *ros_args]
         proc = subprocess.Popen(cmd, env=env or self.env, stdout=log, stderr=subprocess.STDOUT,

@@ -462,19 +462,16 @@ def test_stale_measurement_zeroes_the_finger_and_recovers(processes, bus, probe,
 
 
 @pytest.mark.timeout(120)
-def test_sigkill_of_the_dac_leaves_the_last_code_until_a_new_driver_zeroes_it(
+def test_sigkill_of_the_dac_is_zeroed_by_its_guardian_and_a_new_driver_zeroes_first(
         processes, bus, probe, tmp_path):
-    # What no software guard covers (doc/safety.md): the chip keeps its last code.
+    # The chip keeps its last code (it has no watchdog); the driver's guardian zeroes it.
     chain, hw = start(processes, bus, probe, tmp_path)
     probe.send_setpoint('index', SETPOINT_N)
     regulating(probe, hw, 'index')
     chain.dac.kill()
     chain.dac.wait(10.0)
-    left_v = hw.muscle_v('index')
-    assert left_v > 0.0
-    probe.spin_for(2.0 * DAC_TIMEOUT_S + 0.5)
-    assert hw.muscle_v('index') == left_v  # no watchdog of its own on the chip
-    # A new driver zeroes the leftover before it accepts a command, then resumes.
+    assert probe.spin_until(hw.all_zero, 5.0), bus.dac_voltages()
+    # A new driver zeroes the chip before it accepts a command, then resumes.
     record = tmp_path / 'dac_writes.txt'
     chain.dac = start_recorded(processes, record, f'{NODES}.dac_driver', '--ros-args',
                                '--params-file', str(CONFIG), '--params-file', chain.overlay,

@@ -17,9 +17,9 @@ import time
 import pytest
 from test_fault_injection import Hand, SETPOINT_N
 from test_fault_injection import probe_fixture  # noqa: F401 (the probe fixture)
-from test_launch_static import console_scripts
 
 from conftest import CONFIG, REPO
+from tcp_muscle_control.bench.launch_prefix import LAUNCH_FILE, make_prefix, RUNNER
 from tcp_muscle_control.params.dac import build_config, DAC_NODE_NAME, dac_values
 from tcp_muscle_control.params.files import ParamFile
 
@@ -29,40 +29,9 @@ pytestmark = pytest.mark.system
 pytest.importorskip('launch_ros', reason='launch_ros is not installed (it is not on PyPI)')
 psutil = pytest.importorskip('psutil')
 
-PACKAGE = 'tcp_muscle_control'
-LAUNCH_FILE = REPO / 'launch' / 'hand.launch.py'
-RUNNER = '''\
-import sys
-from launch import LaunchDescription, LaunchService
-from launch.actions import IncludeLaunchDescription
-from launch.launch_description_sources import PythonLaunchDescriptionSource
-path, args = sys.argv[1], [tuple(a.split(':=', 1)) for a in sys.argv[2:]]
-service = LaunchService(argv=sys.argv[2:])
-service.include_launch_description(LaunchDescription([IncludeLaunchDescription(
-    PythonLaunchDescriptionSource(path), launch_arguments=args)]))
-sys.exit(service.run())
-'''
-
-
-def make_prefix(root):
-    """An ament prefix whose executables run this source tree's modules."""
-    (root / 'share' / 'ament_index' / 'resource_index' / 'packages').mkdir(parents=True)
-    (root / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE).touch()
-    (root / 'share' / PACKAGE / 'config').mkdir(parents=True)
-    (root / 'share' / PACKAGE / 'config' / CONFIG.name).write_bytes(CONFIG.read_bytes())
-    lib = root / 'lib' / PACKAGE
-    lib.mkdir(parents=True)
-    for name, target in console_scripts().items():
-        module, func = target.split(':')
-        script = lib / name
-        script.write_text(f'#!{sys.executable}\nimport sys\nfrom {module} import {func}\n'
-                          f'sys.exit({func}())\n')
-        script.chmod(0o755)
-    return root
-
 
 def start_launch(processes, tmp_path, bus, *args):
-    prefix = make_prefix(tmp_path / 'prefix')
+    prefix = make_prefix(tmp_path / 'prefix', CONFIG)
     runner = tmp_path / 'run_launch.py'
     runner.write_text(RUNNER)
     env = dict(processes.env, AMENT_PREFIX_PATH=str(prefix),

@@ -13,6 +13,7 @@ import py_compile
 
 import pytest
 
+from tcp_muscle_control.bench.launch_prefix import console_scripts
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.params.controller import load_hand_config
 
@@ -21,18 +22,6 @@ pytestmark = pytest.mark.unit
 
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH = REPO / 'launch' / 'hand.launch.py'
-
-
-def console_scripts():
-    """Return ``{name: 'module:function'}`` from setup.py's entry points."""
-    tree = ast.parse((REPO / 'setup.py').read_text(encoding='utf-8'))
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Dict):
-            for key, value in zip(node.keys, node.values):
-                if isinstance(key, ast.Constant) and key.value == 'console_scripts':
-                    entries = [e.value for e in value.elts]
-                    return dict((p.strip() for p in e.split('=', 1)) for e in entries)
-    raise AssertionError('setup.py declares no console_scripts')
 
 
 def launch_tree():

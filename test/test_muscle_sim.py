@@ -156,7 +156,9 @@ def test_sim_node_drives_forces_from_dac_voltages(processes, bus, probe, tmp_pat
     proc = start_sim(processes, bus, tmp_path, **{
         'index.model.a_c': FAST_A_C, 'index.model.b_c': FAST_B_C, 'index.channel': 6,
         'index.amplifier_gain': 3.0, 'ring.channel': 1})
-    assert probe.spin_until(lambda: all(probe.true[f] for f in FINGERS)), \
+    # true_force is published before the simulator's first step (zeros): wait for that
+    # step too, the heartbeat, before asking whether the simulator is alive.
+    assert probe.spin_until(lambda: all(probe.true[f] for f in FINGERS) and bus.sim_seq > 0), \
         processes.output(proc)
     seq = bus.sim_seq
     assert bus.sim_alive(max_age_s=5.0)

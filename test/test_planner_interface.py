@@ -450,7 +450,9 @@ def test_settled_never_while_stale_or_faulted(processes, rclpy_context):
                     name='force_controller')
     muscle = Muscle(rclpy_context)
     client = muscle.client
-    assert client.wait_ready(['index'], timeout_s=30.0)
+    # The test is the load cell: no force sample before it sends one.
+    assert client.wait_ready(['index'], timeout_s=30.0, samples=False), client.not_ready(
+        ['index'], samples=False)
     assert spin_until(muscle.exe, lambda: muscle.pub.get_subscription_count() > 0)
     stamp = client.set_forces({'index': 0.05})
     t = 100.0

@@ -1,12 +1,13 @@
 """
 Recovery after a node dies, over DDS with every node in its own process (sim backend).
 
-* A SIGKILL of the DAC driver leaves the TLV5628 at its last code; the zeroing step
-  (``zero_outputs``, what the launch file's OnProcessExit handler and the systemd unit's
-  ExecStopPost run) brings every channel to 0, and a respawned driver writes 0 first and
+* A SIGKILL of the DAC driver: its guardian zeroes the TLV5628 (the chip itself keeps its
+  last code); the second line, the zeroing step (``zero_outputs``, what the launch file's
+  OnProcessExit handler and the systemd unit's ExecStopPost run), brings every channel to 0
+  too, and a respawned driver writes 0 first and
   applies the controllers' commands again only once a fresh force sample produced them.
-* A restarted load-cell driver: the controller resumes from stale bumplessly, at the last
-  command that drove the finger before the samples stopped.
+* A restarted load-cell driver: the controller resumes from stale with the integral it held
+  through the outage (test_outage_recovery.py checks the overshoot).
 
 The launch file's own handler is exercised in ``test_launch_recovery.py`` (needs launch_ros).
 """
@@ -48,15 +49,19 @@ def test_dac_sigkill_is_zeroed_and_the_respawned_driver_starts_at_0_then_resumes
     chain.dac.kill()
     killed = time.monotonic()
     chain.dac.wait(10.0)
-    assert hw.muscle_v('index') > 0.0, 'the killed driver left the channel at 0'
+    # The first line, the driver's guardian, zeroed the chip (test_guardian.py times it);
+    # the second, zero_outputs, must work too: the channels are driven again as if both had
+    # died.
+    assert probe.spin_until(hw.all_zero, 5.0), bus.dac_voltages()
+    for channel in range(CHANNELS):
+        bus.set_dac_voltage(channel, 0.5)
     files = ('--params-file', str(CONFIG), '--params-file', chain.overlay)
     result = run_zero_outputs(ros_env, *files)
     assert result.returncode == 0, result.stderr
     assert hw.all_zero(), bus.dac_voltages()
     bound_s = time.monotonic() - killed
     assert f'all {CHANNELS} channels at code 0' in result.stderr
-    print(f'SIGKILL of the DAC driver -> every channel at 0 V in {bound_s:.2f} s '
-          '(zero_outputs run right after the kill)')
+    print(f'SIGKILL of the DAC driver -> zero_outputs done {bound_s:.2f} s after the kill')
 
     # Freeze the samples: the controller goes stale and commands 0 only.
     bus.set_adc_fault('index', 'no_data_ready')
@@ -89,7 +94,7 @@ def test_dac_sigkill_is_zeroed_and_the_respawned_driver_starts_at_0_then_resumes
 
 
 @pytest.mark.timeout(180)
-def test_load_cell_restart_resumes_bumplessly_from_the_last_command(
+def test_load_cell_restart_resumes_from_the_held_integral(
         processes, bus, probe, tmp_path):
     chain, hw = start(processes, bus, probe, tmp_path, index={'controller': 'pi'})
     probe.send_setpoint('index', SETPOINT_N)
@@ -114,9 +119,10 @@ def test_load_cell_restart_resumes_bumplessly_from_the_last_command(
         chain.logs()
     after = probe.commands['index'][resumed_from:]
     u_first = next(v for v in after if v > 0.0)
-    # Bumpless: the first command after the outage is the last one before it, although the
-    # force fell while the muscle was at 0 V (a zero integral would give K_p e instead).
-    assert u_first == pytest.approx(u_before, rel=1e-9), (u_before, after[:10])
+    # The integral was held through the outage (the driver reported the 0 V it applied):
+    # the first command is the last one before it plus K_p times the force the muscle lost
+    # at 0 V (a reset integral would give K_p e alone, a preset the old command alone).
+    assert u_first > u_before, (u_before, after[:10])
     st = regulating(probe, hw, 'index', 30.0)
     assert values_of(st)['stale'] == 'false'
 

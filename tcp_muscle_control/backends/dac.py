@@ -17,9 +17,12 @@ from tcp_muscle_control.sim.stamp_ring import StampRing
 from tcp_muscle_control.sim.tlv5628_emulator import Tlv5628Emulator
 
 
-def open_backend(values):
+def open_backend(values, stamps=True):
     """
     Open the chip the parameters describe.
+
+    :param stamps: attach the timestamp hook when a benchmark made its segment (the output
+        guardian, a second writer of the same chip, does not).
 
     :return: ``(device, emulator, bus)``; ``emulator`` and ``bus`` are None on spidev.
     :raises SpiError: when the SPI device or a GPIO line cannot be opened.
@@ -31,7 +34,7 @@ def open_backend(values):
     if values['backend'] == 'sim':
         bus = SimBus(values['sim_bus'])
         # The timestamp hook is on only when someone (a benchmark) made the segment.
-        stamps = StampRing.attach(values['sim_bus'])
+        stamps = StampRing.attach(values['sim_bus']) if stamps else None
         answers = {spec.channel: FINGERS.index(f) for f, spec in dac_params.build_config(
             values).fingers.items()}
         emu = Tlv5628Emulator(bus, values['ref1_v'], values['ref2_v'], bits,

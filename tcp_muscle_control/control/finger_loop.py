@@ -86,6 +86,19 @@ RECENT_S = 2.0
 RATE_WINDOW_S = 2.0
 # A stamp gap above this many nominal periods counts missed samples.
 GAP_PERIODS = 1.5
+#: A report of the applied V**2 this far below the command means the command was not
+#: applied (ceiling, thermal guard, the driver's own zeroing): the larger of the share of
+#: the command and the absolute V**2 (quantisation stays well inside both).
+APPLIED_REL_TOL = 0.1
+APPLIED_ABS_TOL_V2 = 0.2
+#: Consecutive steps without a report after which the actuator counts as lost (a dead or
+#: restarting driver, an e-stop latched at the driver), not merely late.
+LOST_STEPS = 2
+#: Re-acquisition after a loss ends once the error is within this share of
+#: ``settle_band_n`` (the integral then takes up the last of it), or changes sign, or after
+#: :data:`REACQUIRE_MAX_S` of sample time.
+REACQUIRE_BAND_SHARE = 0.25
+REACQUIRE_MAX_S = 5.0
 
 
 class SetpointError(ValueError):
@@ -184,6 +197,16 @@ class FingerLoop:
         # The last _active before a stale measurement: where control resumes from.
         self._resume: Optional[tuple] = None
         self._received = collections.deque()
+        # The actuator's reports (on_applied): None until the first one arrives.
+        self.applied_v2: Optional[float] = None
+        self._reported = False
+        self._lost_steps = 0
+        self.actuator_lost = False
+        # Sample time since which the integral is held while control is re-acquired.
+        self._reacquire_s: Optional[float] = None
+        self._reacquire_error: Optional[float] = None
+        # Stale with a reporting actuator: the law kept its state through the outage.
+        self._stale_hold = False
 
     # ----------------------------------------------------------------- configuration
 
@@ -311,6 +334,8 @@ class FingerLoop:
         self.target_stamp_s = None if stamp_s is None else float(stamp_s)
         self.counts['targets'] += 1
         self.settle.reset()
+        self._reacquire_s = None
+        self._reacquire_error = None
 
     def _refuse(self, reason, error=SetpointError):
         self.counts['rejected_trajectories' if error is TrajectoryError
@@ -376,6 +401,85 @@ class FingerLoop:
         self._resume = None
         self.last_u_v2 = 0.0
         self.settle.reset()
+        self._stale_hold = False
+        self._reacquire_s = None
+        self._reacquire_error = None
+
+    # ----------------------------------------------------------------- the actuator
+
+    def on_applied(self, voltage_squared):
+        """
+        Take the driver's report of what it applied to this finger, V**2.
+
+        From the first report on, :meth:`on_sample` checks at every step that the previous
+        command was applied (see :meth:`_check_actuator`); a loop that never gets a report
+        (an offline replay, a driver that does not report) runs its law as before.
+        """
+        try:
+            value = float(voltage_squared)
+        except (TypeError, ValueError):
+            return
+        if not math.isfinite(value):
+            return
+        self.applied_v2 = value
+        self._reported = True
+
+    def _check_actuator(self, stamp_s):
+        """
+        Decide whether the last command was applied; hold the law where it was not.
+
+        Not applied: no report since the command for :data:`LOST_STEPS` steps (lost: a dead
+        or restarting driver, or an e-stop latched there), or a report below the command by
+        more than the tolerance (a ceiling, the thermal guard, the driver's watchdog zero).
+        Then the integral of an integrating law (pi, tsk) does not advance at this step,
+        and the MPC's estimator predicts with what was applied (0 when nothing was
+        reported). After a loss the integral stays held until the error is within
+        :data:`REACQUIRE_BAND_SHARE` of ``settle_band_n`` (or changes sign, or
+        :data:`REACQUIRE_MAX_S` passes, or a new target arrives): it still holds the command
+        that kept the finger at its target, and the proportional part brings the force back
+        without winding it up.
+        """
+        if self.applied_v2 is None:
+            return
+        commanded = self.last_u_v2
+        if self._reported:
+            self._lost_steps = 0
+            applied = self.applied_v2
+        else:
+            self._lost_steps += 1
+            applied = 0.0 if self._lost_steps >= LOST_STEPS else commanded
+        self._reported = False
+        lost = self._lost_steps >= LOST_STEPS
+        short = applied < commanded - max(APPLIED_REL_TOL * commanded, APPLIED_ABS_TOL_V2)
+        if lost and not self.actuator_lost:
+            self.counts['actuator_losses'] += 1
+            self._fault('actuator lost: no applied_voltage_squared report for '
+                        f'{self._lost_steps} steps: integral held', stamp_s)
+        self.actuator_lost = lost
+        if lost:
+            self._reacquire_s = stamp_s
+        if lost or short:
+            self.counts['not_applied_steps'] += 1
+            self.controller.actuator_applied(applied)
+            self.controller.hold_integral()
+
+    def _reacquiring(self, measured_n, stamp_s):
+        """Return True (and hold the integral) while control is re-acquired after a loss."""
+        if self._reacquire_s is None or self.actuator_lost:
+            return False
+        error = None if self.setpoint_n is None else self.setpoint_n - float(measured_n)
+        if (error is None or not math.isfinite(error)
+                or abs(error) <= REACQUIRE_BAND_SHARE * self.config.values['settle_band_n']
+                or stamp_s - self._reacquire_s > REACQUIRE_MAX_S
+                or (self._reacquire_error is not None
+                    and (error > 0.0) != (self._reacquire_error > 0.0))):
+            self._reacquire_s = None
+            self._reacquire_error = None
+            return False
+        if self._reacquire_error is None:
+            self._reacquire_error = error
+        self.controller.hold_integral()
+        return True
 
     # ----------------------------------------------------------------- the step
 
@@ -417,7 +521,12 @@ class FingerLoop:
         if self.track is not None:
             self.setpoint_n = self.track.value(stamp)
         if resume is not None:
-            self._preset_resume(resume[2], measured_n)
+            if self._stale_hold:
+                self._resume_held(measured_n, stamp)
+            else:
+                self._preset_resume(resume[2], measured_n)
+        self._check_actuator(stamp)
+        self._reacquiring(measured_n, stamp)
         u = self._step(measured_n, received)
         self.last_u_v2 = u
         self._update_settle(stamp)
@@ -430,6 +539,20 @@ class FingerLoop:
         error = (math.nan if not driven or self.last_measured_n is None
                  else self.setpoint_n - self.last_measured_n)
         self.settle.update(stamp_s, error, still, driven)
+
+    def _resume_held(self, measured_n, stamp_s):
+        """After a stale period with the law held: re-anchor it and re-acquire control."""
+        self._stale_hold = False
+        try:
+            measured = float(measured_n)
+        except (TypeError, ValueError):
+            return
+        if not math.isfinite(measured) or self.setpoint_n is None:
+            return
+        self.controller.resume(measured)
+        self._reacquire_s = stamp_s
+        self._reacquire_error = None
+        self.counts['held_resumes'] += 1
 
     def _preset_resume(self, u_v2, measured_n):
         """
@@ -509,7 +632,15 @@ class FingerLoop:
             self.counts['stale_events'] += 1
             self._fault(reason, now)
             resume = self._active
-            self._zero()
+            if self.applied_v2 is not None and resume is not None:
+                # The actuator reports what it applies: the law keeps its state (held, as
+                # the muscle gets 0 now) and re-acquires control with the next sample.
+                self.last_u_v2 = 0.0
+                self._active = None
+                self.settle.reset()
+                self._stale_hold = True
+            else:
+                self._zero()
             self._resume = resume
         return reason
 

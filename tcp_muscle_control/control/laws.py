@@ -143,6 +143,15 @@ class ForceController:
     def bumpless_transfer(self, u_v2, setpoint_n, measured_n):
         """Preset internal state so the next output with these inputs equals ``u_v2``."""
 
+    def hold_integral(self):
+        """Do not advance the integral at the next step (the actuator is not applying)."""
+
+    def actuator_applied(self, u_v2):
+        """Take ``u_v2``, not the last output, as what the muscle got over the last period."""
+
+    def resume(self, measured_n):
+        """Re-anchor state after steps without samples (the muscle got 0 meanwhile)."""
+
 
 class OpenLoopController(ForceController):
     """``u = K r``; the gain defaults to the inverse DC gain of the muscle (about 43)."""
@@ -199,12 +208,21 @@ class _IntegratingController(ForceController):
         self.anti_windup = anti_windup
         self.tracking_time_s = float(tracking_time_s)
         self.integral_n_s = 0.0
+        self._held = False
 
     def reset(self):
         self.integral_n_s = 0.0
+        self._held = False
+
+    def hold_integral(self):
+        self._held = True
 
     def _integrate(self, error, consequent, ki):
         """Advance h by e[n] T, with the configured anti-windup on ``consequent``."""
+        if self._held:
+            # The actuator is not applying the commands (see FingerLoop): h stays.
+            self._held = False
+            return
         if self.anti_windup == 'none' or ki <= 0.0:
             self.integral_n_s = self.integral_n_s + error * self.period_s
             return

@@ -34,6 +34,7 @@ Fig. 9's perturbations are multiplicative, as :meth:`MuscleModel.perturbed` appl
 """
 
 from dataclasses import dataclass, field
+import math
 from typing import Optional
 
 import numpy as np
@@ -51,7 +52,8 @@ def zoh_discretize(a_c, b_c, period_s):
     Discretise ``dx/dt = A x + B u`` with a zero-order hold, exactly.
 
     Uses the block-matrix exponential ``expm([[A, B], [0, 0]] T)``, which also holds for a
-    singular A.
+    singular A; a first-order model in closed form, ``A_D = exp(a T)``,
+    ``B_D = b expm1(a T) / a`` (``b T`` for ``a = 0``).
 
     :param a_c: continuous state matrix, shape (n, n) or a scalar for first order.
     :param b_c: continuous input matrix, shape (n, 1) or a scalar.
@@ -66,6 +68,12 @@ def zoh_discretize(a_c, b_c, period_s):
     n, m = a.shape[0], b.shape[1]
     if a.shape != (n, n):
         raise ValueError(f'A must be square, got shape {a.shape}')
+    if n == 1 and m == 1:
+        # First order (Table 2's muscle) in closed form, without scipy: importing
+        # scipy.linalg is the largest single item of a simulated hand's start-up.
+        a_t = float(a[0, 0]) * period_s
+        b_d = float(b[0, 0]) * (period_s if a_t == 0.0 else math.expm1(a_t) / float(a[0, 0]))
+        return np.array([[math.exp(a_t)]]), np.array([[b_d]])
     block = np.zeros((n + m, n + m))
     block[:n, :n] = a
     block[:n, n:] = b

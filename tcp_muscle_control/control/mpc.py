@@ -314,6 +314,28 @@ class MpcController(ForceController):
         self.u_prev = None
         self._hold = False
 
+    def actuator_applied(self, u_v2):
+        """Predict the next estimate with ``u_v2``: what the muscle really got."""
+        if self.u_prev is not None:
+            self.u_prev = np.full_like(self.u_prev, min(max(float(u_v2), 0.0), self.u_max_v2))
+
+    def resume(self, measured_n):
+        """
+        Restart the state estimate at rest at ``measured_n``, keeping gain and disturbance.
+
+        After steps without samples the estimate of the force state is stale; the muscle's
+        gain and disturbance estimates still hold. The last input is 0 (the loop output 0).
+        """
+        if self.z is None:
+            return
+        y = np.broadcast_to(np.asarray(measured_n, dtype=float), (self.z.shape[0],))
+        z = self._at_rest(np.array(y), 0.0)
+        z[:, self._n:] = self.z[:, self._n:]
+        self.z = z
+        self.cov = np.repeat(self._p0[None], y.size, axis=0)
+        self.u_prev = np.zeros(y.size)
+        self._hold = True
+
     @property
     def disturbance_n(self):
         """Estimated additive disturbance as a force, N (0 before the first sample)."""

@@ -25,10 +25,12 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control import contract
+from tcp_muscle_control.backends.guardian import GuardianError, prestart
 from tcp_muscle_control.backends.pwm import I2cError
 from tcp_muscle_control.contract_ros import profile
 from tcp_muscle_control.hand_names import default_sim_bus
 from tcp_muscle_control.hw.spi import SpiError
+from tcp_muscle_control.nodes import dds_profile
 from tcp_muscle_control.params.spec import ParameterError
 from tcp_muscle_control.sim.sim_bus import SimBusError
 
@@ -108,6 +110,10 @@ class StopSignals:
             faulthandler.dump_traceback_later(self.deadline_s, exit=True)
         self.received = signum
 
+    def request(self):
+        """Stop as SIGTERM would, from any thread (a driver that lost its guardian)."""
+        self._on_signal(signal.SIGTERM, None)
+
     @staticmethod
     def ignore():
         """Ignore SIGINT and SIGTERM from now on (while the outputs are being zeroed)."""
@@ -131,8 +137,14 @@ def run(make_node, args=None, executor=None, on_stop=None):
     :param on_stop: optional callable taking the node, run once the spin loop has ended and
         while the context is still valid (a controller's last 0 V**2 command goes out there).
     :return: 0 on a normal or signalled exit, 1 when its hardware (SPI or I2C device, sim bus)
-        cannot be opened, 2 when the node refused its parameters.
+        cannot be opened or a muscle driver lost its output guardian, 2 when the node refused
+        its parameters or its output guardian could not be armed.
     """
+    chip = getattr(getattr(make_node, 'CHIP', None), 'guardian', None)
+    if chip is not None:
+        # A muscle driver: its output guardian's Python start overlaps this one's.
+        prestart(chip)
+    dds_profile.prepare()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopSignals()
     node = None
@@ -140,12 +152,18 @@ def run(make_node, args=None, executor=None, on_stop=None):
     code = 0
     try:
         node = make_node()
+        if hasattr(node, 'stop_request'):
+            node.stop_request = stop.request
         spinner = executor() if executor is not None else SingleThreadedExecutor()
         spinner.add_node(node)
         spin_until_stopped(spinner, stop)
     except ParameterError as exc:
         rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
             f'refusing to start: {exc}')
+        code = 2
+    except GuardianError as exc:
+        rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
+            f'refusing to start without an output guardian: {exc}')
         code = 2
     except (SpiError, I2cError, SimBusError) as exc:
         rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
@@ -169,7 +187,7 @@ def run(make_node, args=None, executor=None, on_stop=None):
             node.destroy_node()
         del spinner
         rclpy.try_shutdown()
-    return code
+    return getattr(node, 'exit_code', 0) or code
 
 
 def locked(method):

@@ -44,7 +44,7 @@ class DacDriverNode(MuscleDriverNode):
     """
 
     CHIP = Chip('dac_driver', 'tlv5628', f'all {CHANNELS} channels at code 0', dac_params,
-                open_backend)
+                open_backend, guardian='tlv5628')
 
     def write_codes(self, codes):
         self.device.write(codes, self.config.rng)

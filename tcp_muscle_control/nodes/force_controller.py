@@ -113,6 +113,10 @@ class ForceControllerNode(QuietEvents, Node):
                                                    self._on_force,
                                                    profile(ep('force').readers[0]))
         self._command_sink = None
+        # What the muscle driver applied: the loop integrates only while it applies.
+        applied = ep('applied_voltage_squared')
+        self.create_subscription(Float64, applied.name, self._on_applied,
+                                 profile(applied.readers[0]))
         # The command inputs: any publisher's QoS reaches them (doc/qos.md).
         self.qos_watch = QosWatch(self)
 
@@ -218,6 +222,10 @@ class ForceControllerNode(QuietEvents, Node):
             return
         self._publish(u)
         self._publish_status(now, stamp)
+
+    @locked
+    def _on_applied(self, msg):
+        self.loop.on_applied(msg.data)
 
     def _apply_setpoint(self, value, source, stamp_s=None):
         try:

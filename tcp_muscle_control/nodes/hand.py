@@ -61,8 +61,10 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control import hand_names as names
+from tcp_muscle_control.backends.guardian import GuardianError, prestart
 from tcp_muscle_control.contract_ros import use_message_info
 from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.nodes import dds_profile
 from tcp_muscle_control.nodes.common import spin_until_stopped, StopSignals
 from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
 from tcp_muscle_control.params.spec import ParameterError
@@ -82,18 +84,7 @@ def default_params_file():
 
     :return: the path, or None when neither exists.
     """
-    here = Path(__file__).resolve()
-    candidates = [here.parents[2] / 'config' / CONFIG_NAME]
-    # <prefix>/lib/pythonX.Y/site-packages/tcp_muscle_control/nodes/hand.py
-    if len(here.parents) > 5:
-        candidates.append(here.parents[5] / 'share' / 'tcp_muscle_control' / 'config'
-                          / CONFIG_NAME)
-    candidates.append(Path(sys.prefix) / 'share' / 'tcp_muscle_control' / 'config'
-                      / CONFIG_NAME)
-    for path in candidates:
-        if path.is_file():
-            return path
-    return None
+    return dds_profile.package_file(CONFIG_NAME)
 
 
 def take_namespace_remap(ros_args):
@@ -328,6 +319,9 @@ def main(args=None):
     # SIGINT and SIGTERM alike end the spin loop; the context is shut down after it, not by
     # the signal (nodes.common.StopSignals says why).
     stop = StopSignals()
+    # The muscle driver's output guardian starts now, so its Python start overlaps the hand's.
+    prestart('pca9685' if opts.muscle_driver == 'pwm' else 'tlv5628')
+    dds_profile.prepare()
     rclpy.init(args=rcl_args, signal_handler_options=SignalHandlerOptions.NO)
     logger = rclpy.logging.get_logger('hand')
     notifier = ServiceNotifier()
@@ -339,6 +333,7 @@ def main(args=None):
         hand = Hand(opts.backend, opts.sim_bus, fingers=opts.fingers, wiring=opts.wiring,
                     executor=opts.executor, namespace=opts.namespace,
                     muscle_driver=opts.muscle_driver)
+        hand.dac.stop_request = stop.request
         executor = make_executor(opts.executor)
         for node in hand.nodes:
             executor.add_node(node)
@@ -357,6 +352,9 @@ def main(args=None):
     except ParameterError as exc:
         logger.fatal(f'refusing to start: {exc}')
         code = 2
+    except GuardianError as exc:
+        logger.fatal(f'refusing to start without an output guardian: {exc}')
+        code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
@@ -374,6 +372,7 @@ def main(args=None):
         notifier.stopping('zeroing the outputs')
         if hand is not None:
             hand.make_safe()
+            code = (hand.dac.exit_code if hand.dac is not None else 0) or code
         # close_down() must hold the last references, so that it decides when they go.
         parts = [executor, hand]
         executor = hand = node = None

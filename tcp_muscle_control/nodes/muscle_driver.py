@@ -35,12 +35,14 @@ import sys
 import threading
 import time
 
+from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool
 
 from tcp_muscle_control import contract
+from tcp_muscle_control.backends import guardian as output_guardian
 from tcp_muscle_control.contract_ros import CommandInput, profile, QosWatch
 from tcp_muscle_control.control.output_supervisor import DacSupervisor
 from tcp_muscle_control.hand_names import FINGERS
@@ -60,6 +62,7 @@ class Chip:
         (raises ParameterError) and ``build_config(values)`` (the supervisor's config).
     :param open_backend: ``open_backend(values)`` returns ``(device, emulator, bus)`` and
         writes nothing.
+    :param guardian: the chip kind of its output guardian (``backends.guardian.CHIPS``).
     """
 
     node_name: str
@@ -67,6 +70,7 @@ class Chip:
     safe_text: str
     params: object
     open_backend: object
+    guardian: str
 
 
 class MuscleDriverNode(QuietEvents, Node):
@@ -79,6 +83,8 @@ class MuscleDriverNode(QuietEvents, Node):
     :raises ParameterError: on a bad parameter, naming it and its range (nothing written).
     :raises OSError: when the hardware cannot be opened or made safe.
     :raises SimBusError: when the sim bus cannot be opened.
+    :raises GuardianError: when the output guardian cannot be armed (nothing written by the
+        driver; see :mod:`~tcp_muscle_control.backends.guardian`).
     """
 
     CHIP = None
@@ -115,20 +121,35 @@ class MuscleDriverNode(QuietEvents, Node):
         self.bus = None
         self.emulator = None
         self._closed = False
+        self.guardian = None
+        #: Why the output guardian was lost while the driver ran (None: it was not).
+        self.guardian_lost = None
+        #: Called (from any thread) to end the process when the guardian is lost; ``run()``
+        #: and the hand set it. The exit status is then :attr:`exit_code`.
+        self.stop_request = None
+        self.exit_code = 0
         # The hand's direct path calls direct_command from the controllers' callbacks.
         self._lock = threading.RLock()
         specs = chip.params.all_specs()
         values = resolve_sim_bus(self, declare_parameters(self, specs, sim_bus_default(self)))
         chip.params.check_values(values, self.get_fully_qualified_name())
         self.config = chip.params.build_config(values)
-        self.device, self.emulator, self.bus = chip.open_backend(values)
+        # The guardian (prestarted by run() or the hand, else started now) arms while the port
+        # is opened; it holds the chip and has zeroed it once before the driver writes.
+        self.guardian = output_guardian.take(chip.guardian, values)
         try:
+            self.device, self.emulator, self.bus = chip.open_backend(values)
+            self.guardian.wait_ready()
             self._setup(specs, values)
+            self.guardian.watch(self._on_guardian_lost)
+            self.get_logger().info(f'output guardian armed (pid {self.guardian.pid}): '
+                                   f'{self.guardian.label}')
         except BaseException:
             # A half-built node must still leave the hardware at 0 V and released.
             self.make_safe()
             self._close_hardware()
             self._closed = True
+            self.guardian.release(zeroed=False)
             raise
 
     def _setup(self, specs, values):
@@ -198,10 +219,13 @@ class MuscleDriverNode(QuietEvents, Node):
             return False
 
     def destroy_node(self):
-        """Zero every output, release the hardware, then destroy the node."""
+        """Zero every output, release the hardware and the guardian, destroy the node."""
         if not self._closed:
             self._closed = True
-            if self.make_safe():
+            zeroed = self.make_safe()
+            # Zeroed: the guardian goes without writing; else it writes the zeros itself.
+            self.guardian.release(zeroed=zeroed)
+            if zeroed:
                 text = f'{self.CHIP.safe_text}; exiting'
                 if self.context.ok():
                     self.get_logger().info(text)
@@ -288,9 +312,30 @@ class MuscleDriverNode(QuietEvents, Node):
             if ch.timed_out and finger not in before:
                 self._log_throttled(('timeout', finger), f'{finger}: {ch.last_fault}')
 
+    def _on_guardian_lost(self, reason):
+        """Zero, report and exit: the guardian died while the driver ran (watcher thread)."""
+        with self._lock:
+            if self._closed:
+                return
+            self.guardian_lost = reason
+            self.exit_code = 1
+            self.get_logger().error(f'{reason}: every output to 0; the driver stops, it never '
+                                    'runs unguarded')
+            self.set_estop(True, 'output guardian lost')
+            self._publish_diagnostics()
+        try:
+            self._diag_pub.wait_for_all_acked(Duration(sec=1))
+        except Exception:  # noqa: B902 - the context may already be going down
+            pass
+        if self.stop_request is not None:
+            self.stop_request()
+
     @locked
     def set_estop(self, latched, source):
         """Latch or release the e-stop; publish the new state on ``estop``."""
+        if self.guardian_lost:
+            # Without a guardian the outputs stay at 0 until the process exits.
+            latched = True
         was = self.supervisor.estop
         writes = self.supervisor.set_estop(latched, time.monotonic(), source)
         self._publish_applied(writes)
@@ -339,12 +384,17 @@ class MuscleDriverNode(QuietEvents, Node):
                 values=[KeyValue(key=k, value=v) for k, v in st.values.items()]))
         worst = max((s.level[0] for s in statuses), default=0)
         v = self._guard.values
+        if self.guardian_lost:
+            worst, message = DiagnosticStatus.ERROR[0], (
+                f'output guardian lost: every output at 0, exiting ({self.guardian_lost})')
+        else:
+            message = 'e-stop latched' if sup.estop else ('ok' if worst == 0 else
+                                                          'see the finger entries')
         statuses.insert(0, DiagnosticStatus(
-            level=bytes([worst]), name=self.get_fully_qualified_name(),
-            message='e-stop latched' if sup.estop else ('ok' if worst == 0 else
-                                                        'see the finger entries'),
+            level=bytes([worst]), name=self.get_fully_qualified_name(), message=message,
             hardware_id=self.CHIP.hardware_id,
             values=[KeyValue(key=k, value=str(x)) for k, x in self.summary_values(v) + [
+                ('guardian_pid', self.guardian.pid),
                 ('writes', sup.writes), ('write_failures', sup.write_failures),
                 ('estop', 'true' if sup.estop else 'false'),
                 ('estop_source', sup.estop_source),

@@ -49,7 +49,7 @@ class PwmDriverNode(MuscleDriverNode):
     """
 
     CHIP = Chip('pwm_driver', 'pca9685', f'all {CHANNELS} outputs full off', pwm_params,
-                open_pwm_backend)
+                open_pwm_backend, guardian='pca9685')
 
     def channel_label(self, channel):
         return f'LED{channel}'

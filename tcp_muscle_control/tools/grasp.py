@@ -164,8 +164,9 @@ def main(args=None):
         client = HandClient(node, namespace=opts.namespace)
         fingers = list(opts.forces)
         if not client.wait_ready(fingers, timeout_s=opts.ready_timeout_s):
-            print(f'grasp: no status from {", ".join(fingers)} in {opts.namespace} within '
-                  f'{opts.ready_timeout_s:g} s', file=sys.stderr)
+            print(f'grasp: the hand in {opts.namespace} was not ready within '
+                  f'{opts.ready_timeout_s:g} s: still waiting for '
+                  f'{client.not_ready(fingers)}', file=sys.stderr)
             return 1
         code = run(client, opts)
     except KeyboardInterrupt:
