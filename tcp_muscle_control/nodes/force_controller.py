@@ -113,6 +113,10 @@ class ForceControllerNode(QuietEvents, Node):
                                                    self._on_force,
                                                    profile(ep('force').readers[0]))
         self._command_sink = None
+        # What the muscle driver applied: the loop integrates only while it applies.
+        applied = ep('applied_voltage_squared')
+        self._applied_sub = self.create_subscription(Float64, applied.name, self._on_applied,
+                                                     profile(applied.readers[0]))
         # The command inputs: any publisher's QoS reaches them (doc/qos.md).
         self.qos_watch = QosWatch(self)
 
@@ -220,6 +224,10 @@ class ForceControllerNode(QuietEvents, Node):
             return
         self._publish(u)
         self._publish_status(now, stamp)
+
+    @locked
+    def _on_applied(self, msg):
+        self.loop.on_applied(msg.data)
 
     def _apply_setpoint(self, value, source, stamp_s=None):
         try:
@@ -347,7 +355,8 @@ class ForceControllerNode(QuietEvents, Node):
         force subscription is dropped (no sample is handled twice); each command goes to
         the DAC driver's command handler first and is then published on
         ``voltage_squared`` as before, for observers and bags (the DAC driver ignores that
-        copy, see :meth:`~tcp_muscle_control.nodes.dac_driver.DacDriverNode.direct_command`).
+        copy, see :meth:`~tcp_muscle_control.nodes.dac_driver.DacDriverNode.direct_command`),
+        and what the driver applied comes back by a direct call (``wire_applied_sink``).
         Setpoints, e-stop and services are unchanged.
 
         :param load_cell_driver: a :class:`~tcp_muscle_control.nodes.load_cell_driver.
@@ -364,6 +373,12 @@ class ForceControllerNode(QuietEvents, Node):
             load_cell_driver.wire_sample_sink(self.finger, self._on_force)
         if dac_driver is not None:
             finger = self.finger
+            # What was applied comes back by a direct call too (FingerLoop.on_applied only
+            # stores a value), so no report waits for the executor.
+            if self._applied_sub is not None:
+                self.destroy_subscription(self._applied_sub)
+                self._applied_sub = None
+            dac_driver.wire_applied_sink(finger, self.loop.on_applied)
             if before_command is None:
                 self._command_sink = lambda msg: dac_driver.direct_command(finger, msg)
             else:
