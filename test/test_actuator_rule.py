@@ -96,7 +96,9 @@ def test_an_integral_is_held_while_the_driver_applies_less():
     # Ceiling or thermal guard: 1 V**2 at most reaches the muscle.
     closed_loop(loop, 5, sim, applied=lambda k, u: min(u, 1.0))
     held = loop.controller.integral_n_s
-    assert loop.counts['not_applied_steps'] >= 4
+    # A report may answer the command before the last one, so the first step from 0 V**2
+    # is never judged short.
+    assert loop.counts['not_applied_steps'] >= 3
     closed_loop(loop, 20, sim, 5 * period, applied=lambda k, u: min(u, 1.0))
     assert loop.controller.integral_n_s == pytest.approx(held, abs=0.2 * period * SETPOINT_N)
     # Applied again: it integrates again.

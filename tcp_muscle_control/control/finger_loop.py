@@ -182,6 +182,8 @@ class FingerLoop:
         self.estopped = False
         self.stale = False
         self.last_u_v2 = 0.0
+        # The command before the last one: a report may still answer it (see _check_actuator).
+        self._previous_u_v2 = 0.0
         self.last_measured_n: Optional[float] = None
         self.last_stamp_s: Optional[float] = None
         self.last_received_s: Optional[float] = None
@@ -399,7 +401,7 @@ class FingerLoop:
         self.controller.reset()
         self._active = None
         self._resume = None
-        self.last_u_v2 = 0.0
+        self.last_u_v2 = self._previous_u_v2 = 0.0
         self.settle.reset()
         self._stale_hold = False
         self._reacquire_s = None
@@ -450,7 +452,11 @@ class FingerLoop:
             applied = 0.0 if self._lost_steps >= LOST_STEPS else commanded
         self._reported = False
         lost = self._lost_steps >= LOST_STEPS
-        short = applied < commanded - max(APPLIED_REL_TOL * commanded, APPLIED_ABS_TOL_V2)
+        # A report on its way may still answer the command before the last one (it crossed
+        # this sample): short only when below both, so a rising command is not mistaken
+        # for one the driver cut.
+        expected = min(commanded, self._previous_u_v2)
+        short = applied < expected - max(APPLIED_REL_TOL * expected, APPLIED_ABS_TOL_V2)
         if lost and not self.actuator_lost:
             self.counts['actuator_losses'] += 1
             self._fault('actuator lost: no applied_voltage_squared report for '
@@ -460,7 +466,11 @@ class FingerLoop:
             self._reacquire_s = stamp_s
         if lost or short:
             self.counts['not_applied_steps'] += 1
-            self.controller.actuator_applied(applied)
+            if lost:
+                # Nothing reached the muscle: a model-based law predicts with 0. A command the
+                # driver cut (ceiling, guard) is left to the law's own estimate: fed the cut
+                # value, the MPC's estimator overshot a live step (test_tune_live).
+                self.controller.actuator_applied(applied)
             self.controller.hold_integral()
 
     def _reacquiring(self, measured_n, stamp_s):
@@ -528,7 +538,7 @@ class FingerLoop:
         self._check_actuator(stamp)
         self._reacquiring(measured_n, stamp)
         u = self._step(measured_n, received)
-        self.last_u_v2 = u
+        self._previous_u_v2, self.last_u_v2 = self.last_u_v2, u
         self._update_settle(stamp)
         return u
 
@@ -635,7 +645,7 @@ class FingerLoop:
             if self.applied_v2 is not None and resume is not None:
                 # The actuator reports what it applies: the law keeps its state (held, as
                 # the muscle gets 0 now) and re-acquires control with the next sample.
-                self.last_u_v2 = 0.0
+                self.last_u_v2 = self._previous_u_v2 = 0.0
                 self._active = None
                 self.settle.reset()
                 self._stale_hold = True
