@@ -28,7 +28,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.hand_names import DEFAULT_NAMESPACE, finger_topic, FINGERS
 from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS
 from tcp_muscle_control.sim.sim_bus import SimBus
 
@@ -50,17 +50,22 @@ def _outputs(bus, kind):
     return bus.pwm_duties() if kind == 'pwm' else bus.dac_voltages()
 
 
-def kill_once(node, executor, kind, workdir, timeout_s=120.0):
-    """Start, drive, SIGKILL one driver; return ``(from_signal_s, from_death_s)``."""
+def kill_once(node, executor, kind, workdir, timeout_s=120.0, namespace=DEFAULT_NAMESPACE):
+    """
+    Start, drive, SIGKILL one driver; return ``(from_signal_s, from_death_s)``.
+
+    :param namespace: the hand namespace the driver runs in (its default).
+    """
     with SimBus.for_test(f'guardian_bench_{kind}') as bus:
         proc = subprocess.Popen(_command(kind, bus.name, Path(workdir) / f'{kind}.yaml'),
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        pubs = [node.create_publisher(Float64, f'/hand/{f}/voltage_squared', COMMAND_QOS)
+        pubs = [node.create_publisher(
+                    Float64, finger_topic(namespace, f, 'voltage_squared'), COMMAND_QOS)
                 for f in FINGERS if kind != 'hand' or f != 'index']
         setpoint = None
         if kind == 'hand':
-            setpoint = node.create_publisher(Float64, '/hand/index/force_setpoint',
-                                             LATCHED_QOS)
+            setpoint = node.create_publisher(
+                Float64, finger_topic(namespace, 'index', 'force_setpoint'), LATCHED_QOS)
             setpoint.publish(Float64(data=0.1))
         try:
             deadline = time.monotonic() + timeout_s
