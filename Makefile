@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-unit test-dds test-system bench bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
+.PHONY: demo test test-random test-unit test-dds test-system bench bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
 
 $(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -25,8 +25,19 @@ $(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml
 demo: $(STAMP)
 	$(PY) -m tcp_muscle_control.tools.demo $(DEMO_ARGS)
 
+# Two test files at a time (TEST_JOBS=1: one process, in file order). The package's modules
+# are compiled first: every process a test starts then reads them instead of compiling them.
+TEST_JOBS ?= 2
+XDIST = $(if $(filter-out 0 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile,)
 test: $(STAMP)
-	$(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m compileall -q tcp_muscle_control
+	$(PY) -m pytest $(XDIST) $(PYTEST_ARGS)
+
+# The same suite in a random order of files and of tests within each file (the seed is
+# printed; RANDOM_ORDER_ARGS=--random-order-seed=N repeats one).
+test-random: $(STAMP)
+	$(PY) -m compileall -q tcp_muscle_control
+	$(PY) -m pytest $(XDIST) --random-order-bucket=global $(RANDOM_ORDER_ARGS) $(PYTEST_ARGS)
 
 # One test layer at a time (markers in setup.cfg): pure code; nodes over DDS in the test
 # process; the executables as processes and launch.

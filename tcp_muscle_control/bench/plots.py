@@ -2,7 +2,8 @@
 PNG plots of the benchmarks (matplotlib, Agg backend: no display needed).
 
 Each function takes the traces or rows a benchmark returned and a directory, writes one PNG
-and returns its path.
+and returns its path; ``draft=True`` (the benchmarks' ``--smoke``) writes the same plot
+coarser and faster.
 """
 
 from pathlib import Path
@@ -15,18 +16,23 @@ import numpy as np
 matplotlib.use('Agg')
 
 MN = 1000.0
+#: Resolution of a plot, dots per inch; a draft (``--smoke``) is coarser and skips the
+#: tight layout, which together are most of the time a plot takes.
+DPI = 90
+DRAFT_DPI = 30
 
 
-def _save(fig, out_dir, name):
+def _save(fig, out_dir, name, draft=False):
     path = Path(out_dir) / name
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    if not draft:
+        fig.tight_layout()
+    fig.savefig(path, dpi=DRAFT_DPI if draft else DPI)
     plt.close(fig)
     return path
 
 
-def plot_fig7_steps(traces, out_dir):
+def plot_fig7_steps(traces, out_dir, draft=False):
     """Fig. 7 left: one panel per controller, the five steps (nominal and MC mean)."""
     labels = sorted({k[0] for k in traces}, key=lambda s: (s.startswith('tuned'), s))
     cols = 3
@@ -54,10 +60,10 @@ def plot_fig7_steps(traces, out_dir):
         ax.set_ylabel('force (mN)')
     fig.suptitle('Fig. 7 left: MC mean +- std (solid), nominal (dashed), setpoint (dotted)',
                  fontsize=10)
-    return _save(fig, out_dir, 'fig7_steps.png')
+    return _save(fig, out_dir, 'fig7_steps.png', draft)
 
 
-def plot_fig7_sweeps(traces, out_dir):
+def plot_fig7_sweeps(traces, out_dir, draft=False):
     """Fig. 7 right: one panel per swept parameter, MC mean force at 100 mN."""
     names = list(dict.fromkeys(k[0] for k in traces))
     fig, axes = plt.subplots(len(names), 2, figsize=(10, 2.4 * len(names)), squeeze=False,
@@ -78,10 +84,10 @@ def plot_fig7_sweeps(traces, out_dir):
     for ax in axes[-1]:
         ax.set_xlabel('t (s)')
     fig.suptitle('Fig. 7 right: gain sweeps at 100 mN (MC mean)', fontsize=10)
-    return _save(fig, out_dir, 'fig7_sweeps.png')
+    return _save(fig, out_dir, 'fig7_sweeps.png', draft)
 
 
-def plot_fig8(traces, out_dir):
+def plot_fig8(traces, out_dir, draft=False):
     """Fig. 8: force (one MC trajectory) against the setpoint, and voltage, per controller."""
     labels = list(traces)
     fig, axes = plt.subplots(len(labels), 2, figsize=(11, 1.9 * len(labels)), squeeze=False,
@@ -98,10 +104,10 @@ def plot_fig8(traces, out_dir):
     for ax in axes[-1]:
         ax.set_xlabel('t (s)')
     fig.suptitle('Fig. 8: tracking a smooth trajectory (first Monte-Carlo run)', fontsize=10)
-    return _save(fig, out_dir, 'fig8_tracking.png')
+    return _save(fig, out_dir, 'fig8_tracking.png', draft)
 
 
-def plot_fig9(traces, out_dir):
+def plot_fig9(traces, out_dir, draft=False):
     """Fig. 9: force per controller for each Delta, one column per perturbed parameter."""
     params = list(dict.fromkeys(k[0] for k in traces))
     labels = list(dict.fromkeys(k[2] for k in traces))
@@ -123,10 +129,10 @@ def plot_fig9(traces, out_dir):
     for ax in axes[:, 0]:
         ax.set_ylabel('force (mN)')
     fig.suptitle('Fig. 9: sensitivity, no noise or disturbance, 100 mN step', fontsize=10)
-    return _save(fig, out_dir, 'fig9_sensitivity.png')
+    return _save(fig, out_dir, 'fig9_sensitivity.png', draft)
 
 
-def plot_bound_ratio(rows, out_dir):
+def plot_bound_ratio(rows, out_dir, draft=False):
     """Nominal settling time over the minimum-time bound, per controller and step."""
     labels = list(dict.fromkeys(r['controller'] for r in rows))
     steps = sorted({r['step_n'] for r in rows})
@@ -148,10 +154,10 @@ def plot_bound_ratio(rows, out_dir):
                  "controller's ceiling (missing bar: never settles)", fontsize=9)
     ax.legend(fontsize=7, ncol=5)
     ax.grid(alpha=0.3, axis='y')
-    return _save(fig, out_dir, 'bound_ratio.png')
+    return _save(fig, out_dir, 'bound_ratio.png', draft)
 
 
-def plot_latency(rows, out_dir):
+def plot_latency(rows, out_dir, draft=False):
     """Pipeline: p50/p99/max latency per case (log scale)."""
     labels = [r['case'] for r in rows]
     fig, ax = plt.subplots(figsize=(10, 0.4 * len(labels) + 1.5))
@@ -166,10 +172,10 @@ def plot_latency(rows, out_dir):
     ax.set_xlabel('ADC sample -> DAC word latency (ms)')
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    return _save(fig, out_dir, 'pipeline_latency.png')
+    return _save(fig, out_dir, 'pipeline_latency.png', draft)
 
 
-def plot_mpc_targets(result, traces, out_dir, finger='middle'):
+def plot_mpc_targets(result, traces, out_dir, finger='middle', draft=False):
     """MPC beside TSK and PI: one finger's plain steps, settling ratios, Delta family."""
     rows = result['rows']
     fingers = [f for f in ('thumb', 'index', 'middle', 'ring', 'little') if f in traces]
@@ -217,4 +223,4 @@ def plot_mpc_targets(result, traces, out_dir, finger='middle'):
     ax.set_title('Delta family (9 models x 5 steps); target 1.5', fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis='y')
-    return _save(fig, out_dir, 'mpc_targets.png')
+    return _save(fig, out_dir, 'mpc_targets.png', draft)

@@ -66,12 +66,12 @@ def run_quality_bench(args, out_dir, command):
     (out_dir / 'control_quality.md').write_text(text, encoding='utf-8')
     if not args.no_plots:
         plot_dir = Path(args.plots_dir) if args.plots_dir else out_dir
-        plots.plot_fig7_steps(result.traces['fig7_steps'], plot_dir)
-        plots.plot_fig7_sweeps(result.traces['fig7_sweeps'], plot_dir)
-        plots.plot_fig8(result.traces['fig8'], plot_dir)
-        plots.plot_fig9(result.traces['fig9'], plot_dir)
-        plots.plot_bound_ratio(result.fig7_steps, plot_dir)
-        plots.plot_mpc_targets(mpc_result, mpc_traces, plot_dir)
+        plots.plot_fig7_steps(result.traces['fig7_steps'], plot_dir, draft=args.smoke)
+        plots.plot_fig7_sweeps(result.traces['fig7_sweeps'], plot_dir, draft=args.smoke)
+        plots.plot_fig8(result.traces['fig8'], plot_dir, draft=args.smoke)
+        plots.plot_fig9(result.traces['fig9'], plot_dir, draft=args.smoke)
+        plots.plot_bound_ratio(result.fig7_steps, plot_dir, draft=args.smoke)
+        plots.plot_mpc_targets(mpc_result, mpc_traces, plot_dir, draft=args.smoke)
     if args.doc:
         update_doc(args.doc, 'quality', text)
     print(text)
@@ -129,7 +129,8 @@ def run_pipeline_bench(args, out_dir, command):
             + pipeline_report(rows, extra))
     (out_dir / 'pipeline.md').write_text(text, encoding='utf-8')
     if not args.no_plots and rows:
-        plots.plot_latency(rows, Path(args.plots_dir) if args.plots_dir else out_dir)
+        plots.plot_latency(rows, Path(args.plots_dir) if args.plots_dir else out_dir,
+                           draft=args.smoke)
     if args.doc:
         update_doc(args.doc, 'pipeline', text)
     print(text)
