@@ -28,7 +28,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from tcp_muscle_control.hand_names import DEFAULT_NAMESPACE, finger_topic, FINGERS
+from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
+                                           FINGERS, node_name)
 from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS
 from tcp_muscle_control.sim.sim_bus import SimBus
 
@@ -36,14 +37,17 @@ CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'hbs2_hand.yaml'
 KINDS = ('dac', 'pwm', 'hand')
 
 
-def _command(kind, bus_name, overlay):
+def _command(kind, bus_name, overlay, namespace=DEFAULT_NAMESPACE):
     if kind == 'hand':
         return [sys.executable, '-m', 'tcp_muscle_control.nodes.hand', '--params-file',
-                str(CONFIG), '--backend', 'sim', '--sim-bus', bus_name, '--fingers', 'index']
+                str(CONFIG), '--backend', 'sim', '--sim-bus', bus_name, '--fingers', 'index',
+                '--namespace', namespace]
     module = {'dac': 'dac_driver', 'pwm': 'pwm_driver'}[kind]
-    overlay.write_text(f'/hand/{module}:\n  ros__parameters:\n    sim_bus: {bus_name}\n')
+    overlay.write_text(f'{node_name(namespace, module)}:\n  ros__parameters:\n'
+                       f'    sim_bus: {bus_name}\n')
     return [sys.executable, '-m', f'tcp_muscle_control.nodes.{module}', '--ros-args',
-            '--params-file', str(CONFIG), '--params-file', str(overlay)]
+            '-r', f'__ns:={namespace}', '--params-file', str(CONFIG), '--params-file',
+            str(overlay)]
 
 
 def _outputs(bus, kind):
@@ -57,8 +61,8 @@ def kill_once(node, executor, kind, workdir, timeout_s=120.0, namespace=DEFAULT_
     :param namespace: the hand namespace the driver runs in (its default).
     """
     with SimBus.for_test(f'guardian_bench_{kind}') as bus:
-        proc = subprocess.Popen(_command(kind, bus.name, Path(workdir) / f'{kind}.yaml'),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        command = _command(kind, bus.name, Path(workdir) / f'{kind}.yaml', namespace)
+        proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         pubs = [node.create_publisher(
                     Float64, finger_topic(namespace, f, 'voltage_squared'), COMMAND_QOS)
                 for f in FINGERS if kind != 'hand' or f != 'index']
@@ -98,8 +102,12 @@ def kill_once(node, executor, kind, workdir, timeout_s=120.0, namespace=DEFAULT_
                 node.destroy_publisher(pub)
 
 
-def run(repeats=20, kinds=KINDS):
-    """Return ``{kind: {'from_signal_s': [...], 'from_death_s': [...], summary...}}``."""
+def run(repeats=20, kinds=KINDS, namespace=DEFAULT_NAMESPACE):
+    """
+    Return ``{kind: {'from_signal_s': [...], 'from_death_s': [...], summary...}}``.
+
+    :param namespace: the hand namespace every driver is started in.
+    """
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     context = Context()
     rclpy.init(context=context)
@@ -110,7 +118,8 @@ def run(repeats=20, kinds=KINDS):
     try:
         with tempfile.TemporaryDirectory() as workdir:
             for kind in kinds:
-                times = [kill_once(node, executor, kind, workdir) for _ in range(repeats)]
+                times = [kill_once(node, executor, kind, workdir, namespace=namespace)
+                         for _ in range(repeats)]
                 sig = [t[0] for t in times]
                 death = [t[1] for t in times]
                 result[kind] = {
@@ -142,9 +151,11 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description='SIGKILL each muscle driver; time 0 V.')
     parser.add_argument('--repeats', type=int, default=20)
     parser.add_argument('--kind', action='append', choices=KINDS)
+    parser.add_argument('--namespace', default=DEFAULT_NAMESPACE,
+                        help='the hand namespace the drivers run in')
     parser.add_argument('--json', help='also write the figures here')
     opts = parser.parse_args(argv)
-    result = run(opts.repeats, opts.kind or KINDS)
+    result = run(opts.repeats, opts.kind or KINDS, check_namespace(opts.namespace))
     print(format_table(result))
     if opts.json:
         Path(opts.json).write_text(json.dumps(result, indent=1), encoding='utf-8')

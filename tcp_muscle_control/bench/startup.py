@@ -8,6 +8,9 @@ Three figures, each over ``tries`` tries (doc/performance.md, "Start-up and disc
   :mod:`~tcp_muscle_control.bench.launch_prefix`) to the first ``<ns>/index/force`` sample
   at a subscriber that was already waiting; a fresh namespace and sim bus per try, the
   process stopped after;
+* **start_plain**: the same for the plain rclpy publisher process below, alternating with
+  the composed hand's tries: what discovery alone costs a process that starts while its
+  subscriber waits;
 * **join**: on a hand that is up, from a new subscriber's creation (a new rclpy Context, so a
   new DDS participant, as a planner process would be) to its first sample;
 * **join_plain**: the same for a plain rclpy publisher process of the same message type and
@@ -159,17 +162,24 @@ class StartupBench:
                 proc.kill()
                 proc.wait()
 
-    def start_once(self, launch=False):
-        """Return the seconds from a hand's start to the first sample here (None: none)."""
-        namespace = self._namespace('launch' if launch else 'hand')
+    def start_once(self, launch=False, plain=False):
+        """
+        Return the seconds from a hand's start to the first sample here (None: none).
+
+        :param plain: start the plain rclpy publisher instead of a hand.
+        """
+        namespace = self._namespace('launch' if launch else 'plain' if plain else 'hand')
         first = _FirstSample(self.node, f'{namespace}/index/force')
         # Discovery of the subscription itself is local; let it settle before the clock runs.
         self.executor.spin_once(timeout_sec=0.05)
+        if plain:
+            command, env = [sys.executable, '-c', _PLAIN_PUBLISHER, namespace], self.plain_env
+        else:
+            command = self.hand_command(namespace, launch)
+            env = self.launch_env if launch else self.env
         t0 = time.monotonic()
-        command = self.hand_command(namespace, launch)
-        proc = subprocess.Popen(command, env=self.launch_env if launch else self.env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                start_new_session=launch)
+        proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, start_new_session=launch)
         try:
             got = _spin_until(self.executor, lambda: first.at is not None, TRY_TIMEOUT_S)
             return first.at - t0 if got else None
@@ -205,8 +215,12 @@ class StartupBench:
         :param launch_tries: tries of the launch file (default ``tries``).
         """
         result = {}
-        starts = [self.start_once() for _ in range(tries)]
+        starts, plain_starts = [], []
+        for _ in range(tries):
+            starts.append(self.start_once())
+            plain_starts.append(self.start_once(plain=True))
         result['start_hand'] = dict(summary(starts), values=starts)
+        result['start_plain'] = dict(summary(plain_starts), values=plain_starts)
         if launch is None:
             launch = _have_launch()
         if launch:
