@@ -21,6 +21,7 @@ import signal
 import sys
 import threading
 
+from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
@@ -273,3 +274,10 @@ LATCHED_QOS = profile(contract.LATCHED)
 COMMAND_QOS = profile(contract.COMMAND)
 STATUS_QOS = profile(contract.STATUS)
 STATUS_SUB_QOS = profile(contract.STATUS_READER)
+
+
+def publish_statuses(node, publisher, statuses):
+    """Publish ``statuses`` as one ``DiagnosticArray`` stamped with ``node``'s clock."""
+    msg = DiagnosticArray(status=list(statuses))
+    msg.header.stamp = node.get_clock().now().to_msg()
+    publisher.publish(msg)

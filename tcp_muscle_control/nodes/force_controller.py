@@ -42,7 +42,7 @@ from tcp_muscle_control.control.finger_loop import joint_setpoints_problem, Setp
 from tcp_muscle_control.control.trajectory import (parse_profile, trajectory_content,
                                                    trajectory_start_s, TrajectoryError)
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.nodes.common import locked, QuietEvents, run
+from tcp_muscle_control.nodes.common import locked, publish_statuses, QuietEvents, run
 from tcp_muscle_control.nodes.parameters import (declare_checked, given_value, ParameterBinding,
                                                  start_up_values)
 from tcp_muscle_control.params.controller import (CONTROLLER_PARAMS, finger_config,
@@ -476,12 +476,14 @@ class ForceControllerNode(QuietEvents, Node):
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         self._status_pub.publish(msg)
 
+    def collect_diagnostics(self):
+        """Check the graph for unheard publishers; return ``[`` this finger's status ``]``."""
+        self.qos_watch.poll()
+        return [self.diagnostic_status()]
+
     def publish_diagnostics(self):
         """Publish this finger's status on ``/diagnostics``."""
-        self.qos_watch.poll()
-        msg = DiagnosticArray(status=[self.diagnostic_status()])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+        publish_statuses(self, self._diag_pub, self.collect_diagnostics())
 
 
 def parse_args(argv):

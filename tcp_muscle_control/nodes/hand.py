@@ -34,8 +34,8 @@ step and DAC word, the DAC watchdog, the controllers' stale watchdog and the sim
 ``true_force`` publishes; the in-process simulator has no step timer and advances its plant
 exactly when the load cells are read and before each DAC word. The executor wakes only for
 setpoints, the e-stop, commands of other publishers, services, parameters and the hand's one
-diagnostics timer, which also publishes the loop's status (``<ns>/control_loop`` on
-``/diagnostics``: rounds, overruns, lateness) and zeroes every output when the loop thread
+diagnostics timer, which publishes every node's statuses in one ``/diagnostics`` message and
+adds the loop's status (``<ns>/control_loop``: rounds, overruns, lateness), and zeroes every output when the loop thread
 has stopped. ``--control-loop executor`` keeps the nodes' own timers, as separate processes
 run them. ``--external-sim`` (sim backend) leaves the muscle simulator out: run ``muscle_sim``
 as a process of its own on the same sim bus (the control path alone, as on a robot).
@@ -80,7 +80,7 @@ from tcp_muscle_control.backends.guardian import GuardianError, prestart
 from tcp_muscle_control.contract_ros import use_message_info
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes import dds_profile
-from tcp_muscle_control.nodes.common import spin_until_stopped, StopSignals
+from tcp_muscle_control.nodes.common import publish_statuses, spin_until_stopped, StopSignals
 from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
 from tcp_muscle_control.params.spec import ParameterError
 
@@ -338,11 +338,15 @@ class Hand:
             self.dac.listen_for_others(list(self.controllers))
 
     def _publish_diagnostics(self):
+        """Every node's statuses, and the control loop's, in one ``/diagnostics`` message."""
         self._listen_for_others()
-        for node in self._diagnosed:
-            node.publish_diagnostics()
-        if self.loop is None:
-            return
+        statuses = [s for node in self._diagnosed for s in node.collect_diagnostics()]
+        if self.loop is not None:
+            statuses.append(self._loop_status())
+        publish_statuses(self.nodes[0], self._diag_pub, statuses)
+
+    def _loop_status(self):
+        """The control loop's status; a dead loop zeroes every output first."""
         level, message = DiagnosticStatus.OK, 'running'
         since = self.loop.last_run_s
         if not self.loop.alive or (since is not None
@@ -351,13 +355,10 @@ class Hand:
             self.dac.make_safe()
         elif self.loop.overruns:
             level, message = DiagnosticStatus.WARN, f'{self.loop.overruns} overrun(s)'
-        host = self.nodes[0]
-        msg = DiagnosticArray(status=[DiagnosticStatus(
+        return DiagnosticStatus(
             level=level, name=names.join(self.namespace, 'control_loop'), message=message,
             hardware_id='control_loop',
-            values=[KeyValue(key=k, value=v) for k, v in self.loop.status_values().items()])])
-        msg.header.stamp = host.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+            values=[KeyValue(key=k, value=v) for k, v in self.loop.status_values().items()])
 
     def _arm_watchdog(self):
         """

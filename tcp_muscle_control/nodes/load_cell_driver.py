@@ -65,8 +65,8 @@ from tcp_muscle_control.hw.hx711 import (Calibration, CellPoller, Hx711, Hx711Fa
                                          SpiFault)
 from tcp_muscle_control.hw.hx711_gpio import GpiodLines, GpioError, Hx711Gpio
 from tcp_muscle_control.hw.spi import open_spidev, SpiError
-from tcp_muscle_control.nodes.common import (COMMAND_QOS, QuietEvents, resolve_sim_bus, run,
-                                             sim_bus_default)
+from tcp_muscle_control.nodes.common import (COMMAND_QOS, publish_statuses, QuietEvents,
+                                             resolve_sim_bus, run, sim_bus_default)
 from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBinding
 from tcp_muscle_control.params.calibration import (calibrate_scale, fragment_text,
                                                    reference_force_n, write_fragment)
@@ -516,10 +516,12 @@ class LoadCellDriver(QuietEvents, Node):
 
     def publish_diagnostics(self):
         """Publish every cell's and the driver's status on ``/diagnostics``."""
+        publish_statuses(self, self._diag_pub, self.collect_diagnostics())
+
+    def collect_diagnostics(self):
+        """Return every cell's status and the driver's, as ``/diagnostics`` carries them."""
         now = time.monotonic()
         window_s = max(self.values['diagnostics_period_s'], self.values['sample_period_s'])
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
         with self._lock:
             statuses = [self._cell_status(f, now, window_s) for f in FINGERS]
         level, message = OK, 'ok'
@@ -543,8 +545,7 @@ class LoadCellDriver(QuietEvents, Node):
             level=level, name=self.get_fully_qualified_name(), message=message,
             hardware_id='hx711 x5',
             values=[KeyValue(key=k, value=v) for k, v in values.items()]))
-        msg.status = statuses
-        self._diag_pub.publish(msg)
+        return statuses
 
     def destroy_node(self):
         for port in self.ports.values():

@@ -49,7 +49,8 @@ from tcp_muscle_control.backends import guardian as output_guardian
 from tcp_muscle_control.contract_ros import CommandInput, profile, QosWatch
 from tcp_muscle_control.control.output_supervisor import DacSupervisor
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.nodes.common import locked, QuietEvents, resolve_sim_bus, sim_bus_default
+from tcp_muscle_control.nodes.common import (locked, publish_statuses, QuietEvents,
+                                             resolve_sim_bus, sim_bus_default)
 from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBinding
 
 
@@ -452,9 +453,11 @@ class MuscleDriverNode(QuietEvents, Node):
                 ('unheard_publishers', self.qos_watch.count)]]))
         return statuses
 
+    def collect_diagnostics(self):
+        """Check the graph for unheard publishers; return :meth:`diagnostic_statuses`."""
+        self.qos_watch.poll()
+        return self.diagnostic_statuses()
+
     def publish_diagnostics(self):
         """Publish the driver's and every finger's status on ``/diagnostics``."""
-        self.qos_watch.poll()
-        msg = DiagnosticArray(status=self.diagnostic_statuses())
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+        publish_statuses(self, self._diag_pub, self.collect_diagnostics())
