@@ -34,11 +34,12 @@ step and DAC word, the DAC watchdog, the controllers' stale watchdog and the sim
 ``true_force`` publishes; the in-process simulator has no step timer and advances its plant
 exactly when the load cells are read and before each DAC word. The executor wakes only for
 setpoints, the e-stop, commands of other publishers, services, parameters and the hand's one
-diagnostics timer, which publishes every node's statuses in one ``/diagnostics`` message and
-adds the loop's status (``<ns>/control_loop``: rounds, overruns, lateness), and zeroes every output when the loop thread
-has stopped. ``--control-loop executor`` keeps the nodes' own timers, as separate processes
-run them. ``--external-sim`` (sim backend) leaves the muscle simulator out: run ``muscle_sim``
-as a process of its own on the same sim bus (the control path alone, as on a robot).
+diagnostics timer, which publishes every node's statuses in one ``/diagnostics`` message,
+the loop's among them (``<ns>/control_loop``: rounds, overruns, lateness), and zeroes every
+output when the loop thread has stopped. ``--control-loop executor`` keeps the nodes' own
+timers, as separate processes run them. ``--external-sim`` (sim backend) leaves the muscle
+simulator out: run ``muscle_sim`` as a process of its own on the same sim bus (the control
+path alone, as on a robot).
 
 ``--muscle-driver dac|pwm`` (default dac) chooses the muscle driver; with ``pwm`` and
 ``--backend spidev`` the PWM driver's backend is ``i2c`` (the PCA9685 is an I2C chip), and
@@ -63,6 +64,7 @@ itself is destroyed. Under systemd it sends READY, WATCHDOG and STOPPING notific
 """
 
 import argparse
+import functools
 import gc
 from pathlib import Path
 import sys
@@ -285,8 +287,11 @@ class Hand:
                                                                            finger))))
             advance = self.sim.advance if self.sim is not None and self.threaded else None
             if self.wiring == 'direct':
+                # Before a DAC word the plant only needs to reach the moment the voltage
+                # changes; the load cells' forces are written before the next read.
+                hold = None if advance is None else functools.partial(advance, forces=False)
                 for node in self.controllers.values():
-                    node.wire_direct(self.load_cell, self.dac, before_command=advance)
+                    node.wire_direct(self.load_cell, self.dac, before_command=hold)
             self._watchdog = None
             self._watchdog_period_s = None
             for node in self.controllers.values():

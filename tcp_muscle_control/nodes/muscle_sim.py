@@ -84,6 +84,7 @@ class MuscleSim(Node):
             apply=lambda changes, candidate, _: self._on_change(set(changes), candidate))
         self._start = time.monotonic()
         self._advanced_s = self._start
+        self._forces_due = False
         self.on_demand = bool(on_demand)
         self._pubs = {}
         if values['publish_true_force']:
@@ -156,24 +157,31 @@ class MuscleSim(Node):
                                self.plant.true_force(finger))
         self.bus.beat()
 
-    def advance(self, now_s=None):
+    def advance(self, now_s=None, forces=True):
         """
         Advance the plant exactly to ``now_s`` (default: now) and write the forces (on demand).
 
         The DAC voltages (or PWM duties) on the bus are taken as held since the last call.
+
+        :param forces: write the load cells' forces to the bus (False: just before a DAC
+            word, when the next read writes them).
         """
         with self._lock:
             now = time.monotonic() if now_s is None else float(now_s)
             bus = self.bus
-            if bus is None or now <= self._advanced_s:
+            if bus is None:
                 return
-            duties = bus.pwm_duties() if self.plant.drive == 'pwm' else None
-            self.plant.advance(now - self._advanced_s, bus.dac_voltages(), duties)
-            self._advanced_s = now
-            for finger in FINGERS:
-                bus.set_force(finger, self.plant.measured_force(finger),
-                              self.plant.true_force(finger))
-            bus.beat(now)
+            if now > self._advanced_s:
+                duties = bus.pwm_duties() if self.plant.drive == 'pwm' else None
+                self.plant.advance(now - self._advanced_s, bus.dac_voltages(), duties)
+                self._advanced_s = now
+                self._forces_due = True
+                bus.beat(now)
+            if forces and self._forces_due:
+                for finger in FINGERS:
+                    bus.set_force(finger, self.plant.measured_force(finger),
+                                  self.plant.true_force(finger))
+                self._forces_due = False
 
     def publish_true_force(self):
         """Publish ``<finger>/true_force`` now (advanced to now first when on demand)."""
