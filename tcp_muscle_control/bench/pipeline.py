@@ -164,7 +164,9 @@ class PipelineSettings:
     :param warmup_s: time after the chain is live before the window opens, s.
     :param config: the hand's params file.
     :param setpoint_n: force every driven finger is asked for, N.
-    :param start_timeout_s: how long to wait for the chain to come alive, s.
+    :param start_timeout_s: how long to wait for the chain to come alive, s (a deadline,
+        not a wait: nine interpreters starting at once on a loaded 2-core machine took more
+        than 15 s).
     :param profile: also run the composed 5-finger 80 sps case under cProfile.
     :param log_dir: where the processes' output goes.
     :param namespace: the hand's namespace.
@@ -174,7 +176,7 @@ class PipelineSettings:
     warmup_s: float = 1.5
     config: str = 'config/hbs2_hand.yaml'
     setpoint_n: float = 0.05
-    start_timeout_s: float = 15.0
+    start_timeout_s: float = 60.0
     profile: bool = False
     log_dir: str = 'bench_out/pipeline_logs'
     extra_env: dict = field(default_factory=dict)
@@ -410,7 +412,7 @@ def _wait_live(bus, fingers, channels, procs, timeout_s):
                 bus.dac_writes(c) > start_write[c] + 2 for c in channels):
             return None
         time.sleep(0.05)
-    return 'no conversions or DAC writes within the start timeout'
+    return f'no conversions or DAC writes within the start timeout ({timeout_s:g} s)'
 
 
 def run_case(case, settings, profile_path=None):
