@@ -11,6 +11,8 @@ Three figures, each over ``tries`` tries (doc/performance.md, "Start-up and disc
 * **start_plain**: the same for the plain rclpy publisher process below, alternating with
   the composed hand's tries: what discovery alone costs a process that starts while its
   subscriber waits;
+* **start_profiled**: the composed hand's start again, the waiting subscriber in a process
+  of its own on the package's Fast DDS profile (a planner that opts in to it);
 * **join**: on a hand that is up, from a new subscriber's creation (a new rclpy Context, so a
   new DDS participant, as a planner process would be) to its first sample;
 * **join_plain**: the same for a plain rclpy publisher process of the same message type and
@@ -38,7 +40,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 
 from tcp_muscle_control.bench.launch_prefix import LAUNCH_FILE, make_prefix, REPO, RUNNER
-from tcp_muscle_control.nodes.dds_profile import DDS_PROFILE_ENV
+from tcp_muscle_control.nodes.dds_profile import DDS_PROFILE_ENV, package_file, PROFILE_NAME
 
 #: How long one try may take before it counts as a failure, s.
 TRY_TIMEOUT_S = 20.0
@@ -59,6 +61,24 @@ try:
     rclpy.spin(node)
 except Exception:
     pass
+'''
+
+
+_PROFILED_SUBSCRIBER = '''
+import sys, time, rclpy
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from geometry_msgs.msg import WrenchStamped
+rclpy.init()
+node = Node('startup_subscriber')
+got = []
+node.create_subscription(WrenchStamped, sys.argv[1],
+                         lambda m: got or got.append(time.monotonic()), qos_profile_sensor_data)
+print('ready', flush=True)
+deadline = time.monotonic() + float(sys.argv[2])
+while not got and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.01)
+print(got[0] if got else 'none', flush=True)
 '''
 
 
@@ -162,6 +182,31 @@ class StartupBench:
                 proc.kill()
                 proc.wait()
 
+    def start_profiled_once(self):
+        """Return the seconds from a hand's start to the first sample at a profiled reader."""
+        namespace = self._namespace('profiled')
+        env = dict(self.plain_env)
+        env[DDS_PROFILE_ENV] = str(package_file(PROFILE_NAME))
+        reader = subprocess.Popen(
+            [sys.executable, '-c', _PROFILED_SUBSCRIBER, f'{namespace}/index/force',
+             str(TRY_TIMEOUT_S)], env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+            text=True)
+        proc = None
+        try:
+            if reader.stdout.readline().strip() != 'ready':
+                return None
+            t0 = time.monotonic()
+            proc = subprocess.Popen(self.hand_command(namespace), env=self.env,
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            line = reader.stdout.readline().strip()
+            return float(line) - t0 if line not in ('', 'none') else None
+        finally:
+            for p in (proc, reader):
+                if p is not None:
+                    self._stop(p)
+            from tcp_muscle_control.sim.sim_bus import SimBus
+            SimBus.unlink(f'startup_{namespace.strip("/")}')
+
     def start_once(self, launch=False, plain=False):
         """
         Return the seconds from a hand's start to the first sample here (None: none).
@@ -215,12 +260,14 @@ class StartupBench:
         :param launch_tries: tries of the launch file (default ``tries``).
         """
         result = {}
-        starts, plain_starts = [], []
+        starts, plain_starts, profiled = [], [], []
         for _ in range(tries):
             starts.append(self.start_once())
             plain_starts.append(self.start_once(plain=True))
+            profiled.append(self.start_profiled_once())
         result['start_hand'] = dict(summary(starts), values=starts)
         result['start_plain'] = dict(summary(plain_starts), values=plain_starts)
+        result['start_profiled'] = dict(summary(profiled), values=profiled)
         if launch is None:
             launch = _have_launch()
         if launch:
