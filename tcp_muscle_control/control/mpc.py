@@ -41,6 +41,17 @@ passes the setpoint by at most ``CAUTION_TOLERANCE_N``. A move at V_max**2 far f
 setpoint is not touched, and once a move has been applied the QP's moves are used
 unchanged. The price is one more sample on a step whose minimum-time bound is one sample.
 
+**The gain's prior.** After a reset the gain error g starts at 0 with the standard deviation
+``gain_uncertainty`` (0.25 by default: the muscles met so far are within about 25 % of their
+model in their first-sample sensitivity, the Delta family by construction and the
+thermo-electric plant between 0.73 and 1.32 times Table 2). The cap above then sits at
+``1 + 1.2 * 0.25 = 1.3`` times the model's gain at the start. A prior narrower than the
+muscles (0.15 with 2 sigmas gave the same cap) makes the first measured move a weak update of
+g: after a V_max sample on a muscle 25 % more sensitive the estimate had found only about
+0.2 of the 0.25, so the move that lands on the setpoint was sized for too weak a muscle and
+passed it (1.9 mN in the Delta family). With the prior as wide as the muscles the first
+sample finds nearly all of the gain error and that landing stays within 1 mN.
+
 **Reset and switching.** After :meth:`MpcController.reset` the first sample initialises
 the estimate at rest at the measured force with ``d = 0``. :meth:`bumpless_transfer` sets
 the estimate at rest at the measured force, takes the given command as the last one and
@@ -63,7 +74,7 @@ MAX_MODEL_ORDER = 5
 GAIN_RANGE = (0.25, 4.0)
 # A first move lands as if the gain were this many standard deviations above its estimate,
 # and may then pass the setpoint by at most this much, N.
-CAUTION_SIGMAS = 2.0
+CAUTION_SIGMAS = 1.2
 CAUTION_TOLERANCE_N = 0.0005
 
 
@@ -95,7 +106,7 @@ class MpcParams:
     measurement_noise_n: float = PAPER_NOISE_N / math.sqrt(12.0)
     process_noise_n: float = PAPER_DISTURBANCE_N / math.sqrt(12.0)
     disturbance_drift_n: float = 0.0003
-    gain_uncertainty: float = 0.15
+    gain_uncertainty: float = 0.25
     gain_drift: float = 0.03
 
     def __post_init__(self):

@@ -90,7 +90,7 @@ CONTROLLER_PARAMS = (
     _f('mpc.disturbance_drift_n', 0.0003, 'MPC observer: standard deviation of the '
        'per-sample change of the slow (offset) disturbance, N; larger is faster and noisier.',
        0.0, 10.0, positive=True),
-    _f('mpc.gain_uncertainty', 0.15, 'MPC observer: prior standard deviation of the '
+    _f('mpc.gain_uncertainty', 0.25, 'MPC observer: prior standard deviation of the '
        "muscle's relative gain error at start, dimensionless; 0 trusts the model's gain.",
        0.0, 2.0),
     _f('mpc.gain_drift', 0.03, 'MPC observer: standard deviation of the per-sample change of '
