@@ -187,6 +187,38 @@ def test_a_step_from_a_decaying_muscle_more_sensitive_than_the_model(start_n):
     assert all(abs(y - 0.07) < 0.002 for y in forces[2:])
 
 
+@pytest.mark.parametrize('late_s', [0.04, -0.04])
+def test_a_late_or_early_sample_is_not_taken_for_a_gain_error(late_s):
+    # On a loaded machine a sample may be read 40 ms late (or the next one early): the last
+    # command was held for that interval. The finger loop passes the stamps' interval and
+    # the estimator predicts over it, so the model's own muscle keeps its gain of 1 (read
+    # as one period, the same force meant a gain of 1.18 or 0.82 and a wrong next move).
+    a_c, b_c = MODEL.continuous()
+    cfg = load_finger_config(CONFIG, 'index')
+    loop = FingerLoop(cfg)
+    loop.reconfigure({'controller': 'mpc'})
+    loop.set_setpoint(0.1)
+    u = loop.on_sample(0.0, 10.0)
+    assert u == pytest.approx(cfg.values['mpc.v_max_v'] ** 2)
+    _, b_d = zoh_discretize(a_c, b_c, cfg.period_s + late_s)
+    loop.on_sample(float(b_d[0, 0] * u), 10.0 + cfg.period_s + late_s)
+    assert loop.controller.gain_factor == pytest.approx(1.0, abs=1e-6)
+    assert loop.controller.disturbance_n == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_sample_interval_near_one_period_or_a_gap_uses_the_sampled_model():
+    def second_move(interval):
+        ctrl = MpcController(MpcParams(v_max_v=5.0), MODEL)
+        ctrl.step(0.1, 0.0)
+        ctrl.sample_interval(interval)
+        return ctrl.step(0.1, 0.02), ctrl.gain_factor
+
+    on_time = second_move(None)
+    for interval in (0.2, 0.201, 0.01, 5.0, float('nan'), 'late'):
+        assert second_move(interval) == on_time
+    assert second_move(0.24)[1] < on_time[1]
+
+
 def test_config_builds_mpc_at_the_fingers_v_max():
     for finger, v_max in zip(('thumb', 'index', 'middle', 'ring', 'little'), V_MAX):
         cfg = load_finger_config(CONFIG, finger)

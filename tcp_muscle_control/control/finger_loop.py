@@ -54,6 +54,9 @@ Rules the loop enforces (the node documents them to users):
   e-stop, a disable or an integral reset during the outage cancels that (the law starts from
   zero); a law without state (open_loop, p, fp) and a TSK law whose small-error rule has no
   weight at the fresh error cannot be preset.
+* **Sample intervals.** Before each step the law is told the time since the previous
+  sample's stamp (``ForceController.sample_interval``): the last command was held that long.
+  The MPC's estimator predicts over it; the other laws ignore it.
 * **Reconfiguration** is validated in full (:func:`~tcp_muscle_control.params.files.
   controller_values`, plus: ``finger`` is read-only and ``max_force_n`` may not drop below the
   active setpoint) and refused as a whole or accepted as a whole; an accepted change takes
@@ -511,8 +514,9 @@ class FingerLoop:
                         f'{self.last_stamp_s:.3f} s: dropped', received)
             return None
         period = self._config.period_s
+        interval = None
         if self.last_stamp_s is not None:
-            gap = stamp - self.last_stamp_s
+            gap = interval = stamp - self.last_stamp_s
             if gap > GAP_PERIODS * period:
                 missed = max(int(round(gap / period)) - 1, 1)
                 self.counts['missed_samples'] += missed
@@ -537,6 +541,9 @@ class FingerLoop:
                 self._preset_resume(resume[2], measured_n)
         self._check_actuator(stamp)
         self._reacquiring(measured_n, stamp)
+        if interval is not None:
+            # The last command was held this long (a model-based law predicts over it).
+            self.controller.sample_interval(interval)
         u = self._step(measured_n, received)
         self._previous_u_v2, self.last_u_v2 = self.last_u_v2, u
         self._update_settle(stamp)

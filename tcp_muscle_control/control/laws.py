@@ -152,6 +152,9 @@ class ForceController:
     def resume(self, measured_n):
         """Re-anchor state after steps without samples (the muscle got 0 meanwhile)."""
 
+    def sample_interval(self, interval_s):
+        """Take the time since the last sample, s, before the next step (a model's law)."""
+
 
 class OpenLoopController(ForceController):
     """``u = K r``; the gain defaults to the inverse DC gain of the muscle (about 43)."""

@@ -52,6 +52,16 @@ g: after a V_max sample on a muscle 25 % more sensitive the estimate had found o
 passed it (1.9 mN in the Delta family). With the prior as wide as the muscles the first
 sample finds nearly all of the gain error and that landing stays within 1 mN.
 
+**Late and early samples.** A sampled loop on a loaded machine does not read its samples
+exactly one period apart, and the last command is held until the next one: a sample read
+40 ms late follows 0.24 s of that command, not 0.2 s. When the loop passes the time since the
+last sample (:meth:`MpcController.sample_interval`, the finger loop does from the sample
+stamps), the filter predicts over that interval (the model's continuous equivalent, held
+input), so a long or short interval is not taken for a gain error: read as one, it made the
+next move too large (a step passed its setpoint by 4 mN with rounds up to 50 ms late,
+against 1 mN on time). Intervals within ``INTERVAL_TOLERANCE`` of the period, or outside
+``INTERVAL_RANGE`` periods, use the model as sampled.
+
 **Reset and switching.** After :meth:`MpcController.reset` the first sample initialises
 the estimate at rest at the measured force with ``d = 0``. :meth:`bumpless_transfer` sets
 the estimate at rest at the measured force, takes the given command as the last one and
@@ -66,7 +76,8 @@ from typing import Optional
 import numpy as np
 
 from tcp_muscle_control.control.laws import ForceController, scalar_or_array
-from tcp_muscle_control.control.model import MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N
+from tcp_muscle_control.control.model import (MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N,
+                                              zoh_discretize)
 
 MAX_CONTROL_MOVES = 6
 MAX_MODEL_ORDER = 5
@@ -76,6 +87,10 @@ GAIN_RANGE = (0.25, 4.0)
 # and may then pass the setpoint by at most this much, N.
 CAUTION_SIGMAS = 1.2
 CAUTION_TOLERANCE_N = 0.0005
+# A sample interval within this fraction of the period is taken as one period; one outside
+# this range (periods) is a gap the finger loop handles, and is taken as one period too.
+INTERVAL_TOLERANCE = 0.02
+INTERVAL_RANGE = (0.25, 3.0)
 
 
 @dataclass(frozen=True)
@@ -310,10 +325,14 @@ class MpcController(ForceController):
         f0[:n, n + 1] = self._b
         self._f0 = f0
         # x+ = A x + B ((1 + g) u + d): f0 carries A x + B d; the Jacobian adds B u to g.
-        self._f0_t = f0.T.copy()
         self._jac_u = np.zeros_like(f0)
         self._jac_u[:n, n] = self._b
         self._ca = np.append(self._c, [0.0, 0.0])
+        try:
+            self._continuous = model.continuous()
+        except ValueError:
+            self._continuous = None
+        self._interval_s = None
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -324,6 +343,36 @@ class MpcController(ForceController):
         self.cov = None
         self.u_prev = None
         self._hold = False
+        self._interval_s = None
+
+    def sample_interval(self, interval_s):
+        """
+        Take the time since the last sample, s: the last command was held that long.
+
+        Used by the next step's prediction only; a model without a continuous equivalent,
+        or an interval near one period or outside ``INTERVAL_RANGE`` periods, uses the
+        model as sampled.
+        """
+        self._interval_s = None
+        try:
+            ratio = float(interval_s) / self.period_s
+        except (TypeError, ValueError):
+            return
+        if (self._continuous is not None and math.isfinite(ratio)
+                and abs(ratio - 1.0) > INTERVAL_TOLERANCE
+                and INTERVAL_RANGE[0] <= ratio <= INTERVAL_RANGE[1]):
+            self._interval_s = ratio * self.period_s
+
+    def _transition(self):
+        """Return ``(F, B)`` of the filter's prediction over the pending sample interval."""
+        interval, self._interval_s = self._interval_s, None
+        if interval is None:
+            return self._f0, self._b
+        a_d, b_d = zoh_discretize(*self._continuous, interval)
+        f = self._f0.copy()
+        f[:self._n, :self._n] = a_d
+        f[:self._n, self._n + 1] = b_d[:, 0]
+        return f, b_d[:, 0]
 
     def actuator_applied(self, u_v2):
         """Predict the next estimate with ``u_v2``: what the muscle really got."""
@@ -434,9 +483,14 @@ class MpcController(ForceController):
     def _update(self, y):
         """Advance the extended Kalman filter: predict with the last command, correct with y."""
         n, z, u = self._n, self.z, self.u_prev
-        prior = z @ self._f0_t
-        prior[:, :n] += ((1.0 + z[:, n]) * u)[:, None] * self._b
-        jac = self._f0 + u[:, None, None] * self._jac_u
+        f0, b = self._transition()
+        prior = z @ f0.T
+        prior[:, :n] += ((1.0 + z[:, n]) * u)[:, None] * b
+        jac_u = self._jac_u
+        if b is not self._b:
+            jac_u = np.zeros_like(f0)
+            jac_u[:n, n] = b
+        jac = f0 + u[:, None, None] * jac_u
         cov = jac @ self.cov @ jac.transpose(0, 2, 1) + self._q
         pc = cov @ self._ca
         s = pc @ self._ca + self._r
@@ -467,6 +521,7 @@ class MpcController(ForceController):
             self._hold = False
         else:
             self._update(y)
+        self._interval_s = None
         u = self._cautious(r, self.solve(r, self.z, self.u_prev))
         self.u_prev = u
         if not shape:
