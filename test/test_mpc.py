@@ -251,8 +251,7 @@ def test_an_identified_model_of_any_order_is_used_from_the_config(tmp_path):
     res = simulate(model, ctrl, np.full(200, 0.08), 1, PAPER_NOISE_N, PAPER_DISTURBANCE_N,
                    np.random.default_rng(5))
     assert abs(np.mean(0.08 - res.force_n[0, -100:])) < 5e-4
-    # One draw of the paper's noise and disturbance (3.1 mN on this one).
-    assert np.max(res.force_n) < 0.08 + 0.0035
+    assert np.max(res.force_n) < 0.08 + 0.003
 
 
 def test_bad_models_and_horizons_are_refused(tmp_path):

@@ -29,7 +29,12 @@ disturbance entering through the input path as in :mod:`tcp_muscle_control.contr
 (std, N) and the drift of the slow disturbance (std per sample, N). The disturbance state
 gives offset-free tracking: a constant force disturbance (the paper's mean of -25 mN) or a
 gain error is estimated as ``d`` and the input compensates it, so the steady-state error is
-zero.
+zero. Beside these, the effect of each sample's input is uncertain by a white
+``INPUT_NOISE_SHARE`` of it (5 %: the seed's power -> force relation is linear to about
+that): large moves then leave the force estimate closer to the measurement, so a muscle
+whose response to a large move differs from the model's (the thermo-electric plant's gain
+falls from 1.3 to 0.73 times the model's between rest and 100 mN) is not regulated from a
+lagging estimate, and small moves, at a hold, filter the noise as before.
 
 **A cautious first move.** The first move of a rise from no drive (last command 0) comes
 before the muscle's gain has been measured: a muscle more sensitive than the model (a DC gain
@@ -57,10 +62,12 @@ exactly one period apart, and the last command is held until the next one: a sam
 40 ms late follows 0.24 s of that command, not 0.2 s. When the loop passes the time since the
 last sample (:meth:`MpcController.sample_interval`, the finger loop does from the sample
 stamps), the filter predicts over that interval (the model's continuous equivalent, held
-input), so a long or short interval is not taken for a gain error: read as one, it made the
-next move too large (a step passed its setpoint by 4 mN with rounds up to 50 ms late,
-against 1 mN on time). Intervals within ``INTERVAL_TOLERANCE`` of the period, or outside
-``INTERVAL_RANGE`` periods, use the model as sampled.
+input), so a long or short interval is not taken for a gain error (a sample 40 ms late
+after a V_max**2 move read as one period means a gain of 1.18, and a next move sized for
+it). The interval still to come is not known: a move held longer than planned passes the
+setpoint by what it adds, which no law that lands in one move avoids. Intervals within
+``INTERVAL_TOLERANCE`` of the period, or outside ``INTERVAL_RANGE`` periods, use the model
+as sampled.
 
 **Reset and switching.** After :meth:`MpcController.reset` the first sample initialises
 the estimate at rest at the measured force with ``d = 0``. :meth:`bumpless_transfer` sets
@@ -91,6 +98,10 @@ CAUTION_TOLERANCE_N = 0.0005
 # this range (periods) is a gap the finger loop handles, and is taken as one period too.
 INTERVAL_TOLERANCE = 0.02
 INTERVAL_RANGE = (0.25, 3.0)
+# The share of a sample's input whose effect on the force the model does not know, beyond the
+# slowly drifting gain: white, standard deviation this share of the effective input (the
+# seed: power -> force is linear to about 5 %).
+INPUT_NOISE_SHARE = 0.05
 
 
 @dataclass(frozen=True)
@@ -492,6 +503,8 @@ class MpcController(ForceController):
             jac_u[:n, n] = b
         jac = f0 + u[:, None, None] * jac_u
         cov = jac @ self.cov @ jac.transpose(0, 2, 1) + self._q
+        spread = (INPUT_NOISE_SHARE * (1.0 + z[:, n]) * u)[:, None] * b
+        cov[:, :n, :n] += spread[:, :, None] * spread[:, None, :]
         pc = cov @ self._ca
         s = pc @ self._ca + self._r
         self.z = prior + ((y - prior @ self._ca) / s)[:, None] * pc
