@@ -206,6 +206,31 @@ def test_a_late_or_early_sample_is_not_taken_for_a_gain_error(late_s):
     assert loop.controller.disturbance_n == pytest.approx(0.0, abs=1e-9)
 
 
+def test_a_late_round_then_an_early_one_is_not_a_muscle_without_gain():
+    # The live-tuning smoke test under load: the round that takes the 70 mN setpoint is read
+    # 180 ms late and the next one, on schedule, 20 ms after it, on a muscle with gain and
+    # pole 1.25 decaying from 46 mN. Read as one period, the 2.6 mN rise of those 20 ms
+    # meant almost no gain, and the next move held V_max**2 for a period: 47 -> 76 mN.
+    plant = MODEL.perturbed(1.25, 1.25)
+    a_c, b_c = plant.continuous()
+    cfg = load_finger_config(CONFIG, 'index')
+    loop = FingerLoop(cfg)
+    loop.reconfigure({'controller': 'mpc'})
+    x, last, u, forces = 0.046, 0.0, 0.0, []
+    for k, stamp in enumerate([0.0, 0.2, 0.38, 0.4] + [0.4 + 0.2 * i for i in range(1, 20)]):
+        if k:
+            a_d, b_d = zoh_discretize(a_c, b_c, stamp - last)
+            x = float(a_d[0, 0] * x + b_d[0, 0] * u)
+        last = stamp
+        if k == 2:
+            loop.set_setpoint(0.07)
+        forces.append(x)
+        u = loop.on_sample(x, stamp)
+    assert forces[3] < 0.05 and loop.controller.kind == 'mpc'
+    assert max(forces) < 0.07 + 0.002
+    assert all(abs(y - 0.07) < 0.002 for y in forces[5:])
+
+
 def test_a_sample_interval_near_one_period_or_a_gap_uses_the_sampled_model():
     def second_move(interval):
         ctrl = MpcController(MpcParams(v_max_v=5.0), MODEL)
@@ -214,9 +239,9 @@ def test_a_sample_interval_near_one_period_or_a_gap_uses_the_sampled_model():
         return ctrl.step(0.1, 0.02), ctrl.gain_factor
 
     on_time = second_move(None)
-    for interval in (0.2, 0.201, 0.01, 5.0, float('nan'), 'late'):
+    for interval in (0.2, 0.201, 0.0, -0.2, 5.0, float('nan'), 'late'):
         assert second_move(interval) == on_time
-    assert second_move(0.24)[1] < on_time[1]
+    assert second_move(0.24)[1] < on_time[1] < second_move(0.02)[1]
 
 
 def test_config_builds_mpc_at_the_fingers_v_max():

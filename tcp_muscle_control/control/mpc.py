@@ -62,12 +62,15 @@ exactly one period apart, and the last command is held until the next one: a sam
 40 ms late follows 0.24 s of that command, not 0.2 s. When the loop passes the time since the
 last sample (:meth:`MpcController.sample_interval`, the finger loop does from the sample
 stamps), the filter predicts over that interval (the model's continuous equivalent, held
-input), so a long or short interval is not taken for a gain error (a sample 40 ms late
-after a V_max**2 move read as one period means a gain of 1.18, and a next move sized for
-it). The interval still to come is not known: a move held longer than planned passes the
-setpoint by what it adds, which no law that lands in one move avoids. Intervals within
-``INTERVAL_TOLERANCE`` of the period, or outside ``INTERVAL_RANGE`` periods, use the model
-as sampled.
+input), so a long or short interval is not taken for a gain error. A sample 40 ms late
+after a V_max**2 move, read as one period, means a gain of 1.18. Worse, a loop that wakes
+late keeps its schedule, so a late round is followed by one only a few tens of ms later:
+read as one period, the small rise since the first move meant a muscle with almost no gain,
+and the next move went to V_max**2 for a whole period (the live-tuning smoke test under
+load: 47 -> 78 mN on a 70 mN step). The interval still to come is not known: a move held
+longer than planned passes the setpoint by what it adds, which no law that lands in one move
+avoids. Intervals within ``INTERVAL_TOLERANCE`` of the period, or longer than
+``INTERVAL_MAX_PERIODS`` periods, use the model as sampled.
 
 **Reset and switching.** After :meth:`MpcController.reset` the first sample initialises
 the estimate at rest at the measured force with ``d = 0``. :meth:`bumpless_transfer` sets
@@ -94,10 +97,10 @@ GAIN_RANGE = (0.25, 4.0)
 # and may then pass the setpoint by at most this much, N.
 CAUTION_SIGMAS = 1.2
 CAUTION_TOLERANCE_N = 0.0005
-# A sample interval within this fraction of the period is taken as one period; one outside
-# this range (periods) is a gap the finger loop handles, and is taken as one period too.
+# A sample interval within this fraction of the period is taken as one period; one longer
+# than this many periods is a gap the finger loop handles, and is taken as one period too.
 INTERVAL_TOLERANCE = 0.02
-INTERVAL_RANGE = (0.25, 3.0)
+INTERVAL_MAX_PERIODS = 3.0
 # The share of a sample's input whose effect on the force the model does not know, beyond the
 # slowly drifting gain: white, standard deviation this share of the effective input (the
 # seed: power -> force is linear to about 5 %).
@@ -361,8 +364,8 @@ class MpcController(ForceController):
         Take the time since the last sample, s: the last command was held that long.
 
         Used by the next step's prediction only; a model without a continuous equivalent,
-        or an interval near one period or outside ``INTERVAL_RANGE`` periods, uses the
-        model as sampled.
+        or an interval near one period, not positive or longer than
+        ``INTERVAL_MAX_PERIODS`` periods, uses the model as sampled.
         """
         self._interval_s = None
         try:
@@ -371,7 +374,7 @@ class MpcController(ForceController):
             return
         if (self._continuous is not None and math.isfinite(ratio)
                 and abs(ratio - 1.0) > INTERVAL_TOLERANCE
-                and INTERVAL_RANGE[0] <= ratio <= INTERVAL_RANGE[1]):
+                and 0.0 < ratio <= INTERVAL_MAX_PERIODS):
             self._interval_s = ratio * self.period_s
 
     def _transition(self):
