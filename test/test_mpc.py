@@ -154,6 +154,96 @@ def test_live_switch_is_bumpless(old, new):
     assert u_new == pytest.approx(u, rel=1e-6)
 
 
+@pytest.mark.parametrize('start_n', [0.040, 0.046, 0.050])
+def test_a_step_from_a_decaying_muscle_more_sensitive_than_the_model(start_n):
+    # The live-tuning smoke test's last step, on time: the index loop, after an e-stop, is
+    # switched to mpc while idle and steps to 70 mN on a muscle with gain and pole 1.25
+    # while the force still decays, without drive, from where the e-stop left it.
+    plant = MODEL.perturbed(1.25, 1.25)
+    cfg = load_finger_config(CONFIG, 'index')
+    loop = FingerLoop(cfg)
+    loop.set_setpoint(0.06)
+    assert loop.set_estop(True) == 0.0
+    loop.set_estop(False)
+    x, t = start_n, 0.0
+    for _ in range(5):
+        assert loop.on_sample(x, t) == 0.0
+        x, t = float(plant.a[0, 0] * x), t + cfg.period_s
+    loop.reconfigure({'controller': 'mpc'})
+    assert loop.on_sample(x, t) == 0.0
+    x, t = float(plant.a[0, 0] * x), t + cfg.period_s
+    loop.set_setpoint(0.07)
+    forces = []
+    for _ in range(40):
+        forces.append(x)
+        u = loop.on_sample(x, t)
+        assert 0.0 <= u <= cfg.values['mpc.v_max_v'] ** 2
+        x, t = float(plant.a[0, 0] * x + plant.b[0, 0] * u), t + cfg.period_s
+    assert loop.controller.kind == 'mpc'
+    # The first move stays below the setpoint (the cautious cap), and the move that lands
+    # after it, sized with the gain the first sample measured, passes it by at most 1 mN.
+    assert forces[1] <= 0.07
+    assert max(forces) < 0.07 + 0.001
+    assert all(abs(y - 0.07) < 0.002 for y in forces[2:])
+
+
+@pytest.mark.parametrize('late_s', [0.04, -0.04])
+def test_a_late_or_early_sample_is_not_taken_for_a_gain_error(late_s):
+    # On a loaded machine a sample may be read 40 ms late (or the next one early): the last
+    # command was held for that interval. The finger loop passes the stamps' interval and
+    # the estimator predicts over it, so the model's own muscle keeps its gain of 1 (read
+    # as one period, the same force meant a gain of 1.18 or 0.82 and a wrong next move).
+    a_c, b_c = MODEL.continuous()
+    cfg = load_finger_config(CONFIG, 'index')
+    loop = FingerLoop(cfg)
+    loop.reconfigure({'controller': 'mpc'})
+    loop.set_setpoint(0.1)
+    u = loop.on_sample(0.0, 10.0)
+    assert u == pytest.approx(cfg.values['mpc.v_max_v'] ** 2)
+    _, b_d = zoh_discretize(a_c, b_c, cfg.period_s + late_s)
+    loop.on_sample(float(b_d[0, 0] * u), 10.0 + cfg.period_s + late_s)
+    assert loop.controller.gain_factor == pytest.approx(1.0, abs=1e-6)
+    assert loop.controller.disturbance_n == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_late_round_then_an_early_one_is_not_a_muscle_without_gain():
+    # The live-tuning smoke test under load: the round that takes the 70 mN setpoint is read
+    # 180 ms late and the next one, on schedule, 20 ms after it, on a muscle with gain and
+    # pole 1.25 decaying from 46 mN. Read as one period, the 2.6 mN rise of those 20 ms
+    # meant almost no gain, and the next move held V_max**2 for a period: 47 -> 76 mN.
+    plant = MODEL.perturbed(1.25, 1.25)
+    a_c, b_c = plant.continuous()
+    cfg = load_finger_config(CONFIG, 'index')
+    loop = FingerLoop(cfg)
+    loop.reconfigure({'controller': 'mpc'})
+    x, last, u, forces = 0.046, 0.0, 0.0, []
+    for k, stamp in enumerate([0.0, 0.2, 0.38, 0.4] + [0.4 + 0.2 * i for i in range(1, 20)]):
+        if k:
+            a_d, b_d = zoh_discretize(a_c, b_c, stamp - last)
+            x = float(a_d[0, 0] * x + b_d[0, 0] * u)
+        last = stamp
+        if k == 2:
+            loop.set_setpoint(0.07)
+        forces.append(x)
+        u = loop.on_sample(x, stamp)
+    assert forces[3] < 0.05 and loop.controller.kind == 'mpc'
+    assert max(forces) < 0.07 + 0.002
+    assert all(abs(y - 0.07) < 0.002 for y in forces[5:])
+
+
+def test_a_sample_interval_near_one_period_or_a_gap_uses_the_sampled_model():
+    def second_move(interval):
+        ctrl = MpcController(MpcParams(v_max_v=5.0), MODEL)
+        ctrl.step(0.1, 0.0)
+        ctrl.sample_interval(interval)
+        return ctrl.step(0.1, 0.02), ctrl.gain_factor
+
+    on_time = second_move(None)
+    for interval in (0.2, 0.201, 0.0, -0.2, 5.0, float('nan'), 'late'):
+        assert second_move(interval) == on_time
+    assert second_move(0.24)[1] < on_time[1] < second_move(0.02)[1]
+
+
 def test_config_builds_mpc_at_the_fingers_v_max():
     for finger, v_max in zip(('thumb', 'index', 'middle', 'ring', 'little'), V_MAX):
         cfg = load_finger_config(CONFIG, finger)

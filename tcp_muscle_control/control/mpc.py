@@ -29,7 +29,12 @@ disturbance entering through the input path as in :mod:`tcp_muscle_control.contr
 (std, N) and the drift of the slow disturbance (std per sample, N). The disturbance state
 gives offset-free tracking: a constant force disturbance (the paper's mean of -25 mN) or a
 gain error is estimated as ``d`` and the input compensates it, so the steady-state error is
-zero.
+zero. Beside these, the effect of each sample's input is uncertain by a white
+``INPUT_NOISE_SHARE`` of it (5 %: the seed's power -> force relation is linear to about
+that): large moves then leave the force estimate closer to the measurement, so a muscle
+whose response to a large move differs from the model's (the thermo-electric plant's gain
+falls from 1.3 to 0.73 times the model's between rest and 100 mN) is not regulated from a
+lagging estimate, and small moves, at a hold, filter the noise as before.
 
 **A cautious first move.** The first move of a rise from no drive (last command 0) comes
 before the muscle's gain has been measured: a muscle more sensitive than the model (a DC gain
@@ -40,6 +45,32 @@ believes possible, ``1 + g + CAUTION_SIGMAS sigma_g``, the force predicted one s
 passes the setpoint by at most ``CAUTION_TOLERANCE_N``. A move at V_max**2 far from the
 setpoint is not touched, and once a move has been applied the QP's moves are used
 unchanged. The price is one more sample on a step whose minimum-time bound is one sample.
+
+**The gain's prior.** After a reset the gain error g starts at 0 with the standard deviation
+``gain_uncertainty`` (0.25 by default: the muscles met so far are within about 25 % of their
+model in their first-sample sensitivity, the Delta family by construction and the
+thermo-electric plant between 0.73 and 1.32 times Table 2). The cap above then sits at
+``1 + 1.2 * 0.25 = 1.3`` times the model's gain at the start. A prior narrower than the
+muscles (0.15 with 2 sigmas gave the same cap) makes the first measured move a weak update of
+g: after a V_max sample on a muscle 25 % more sensitive the estimate had found only about
+0.2 of the 0.25, so the move that lands on the setpoint was sized for too weak a muscle and
+passed it (1.9 mN in the Delta family). With the prior as wide as the muscles the first
+sample finds nearly all of the gain error and that landing stays within 1 mN.
+
+**Late and early samples.** A sampled loop on a loaded machine does not read its samples
+exactly one period apart, and the last command is held until the next one: a sample read
+40 ms late follows 0.24 s of that command, not 0.2 s. When the loop passes the time since the
+last sample (:meth:`MpcController.sample_interval`, the finger loop does from the sample
+stamps), the filter predicts over that interval (the model's continuous equivalent, held
+input), so a long or short interval is not taken for a gain error. A sample 40 ms late
+after a V_max**2 move, read as one period, means a gain of 1.18. Worse, a loop that wakes
+late keeps its schedule, so a late round is followed by one only a few tens of ms later:
+read as one period, the small rise since the first move meant a muscle with almost no gain,
+and the next move went to V_max**2 for a whole period (the live-tuning smoke test under
+load: 47 -> 78 mN on a 70 mN step). The interval still to come is not known: a move held
+longer than planned passes the setpoint by what it adds, which no law that lands in one move
+avoids. Intervals within ``INTERVAL_TOLERANCE`` of the period, or longer than
+``INTERVAL_MAX_PERIODS`` periods, use the model as sampled.
 
 **Reset and switching.** After :meth:`MpcController.reset` the first sample initialises
 the estimate at rest at the measured force with ``d = 0``. :meth:`bumpless_transfer` sets
@@ -55,7 +86,8 @@ from typing import Optional
 import numpy as np
 
 from tcp_muscle_control.control.laws import ForceController, scalar_or_array
-from tcp_muscle_control.control.model import MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N
+from tcp_muscle_control.control.model import (MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N,
+                                              zoh_discretize)
 
 MAX_CONTROL_MOVES = 6
 MAX_MODEL_ORDER = 5
@@ -63,8 +95,16 @@ MAX_MODEL_ORDER = 5
 GAIN_RANGE = (0.25, 4.0)
 # A first move lands as if the gain were this many standard deviations above its estimate,
 # and may then pass the setpoint by at most this much, N.
-CAUTION_SIGMAS = 2.0
+CAUTION_SIGMAS = 1.2
 CAUTION_TOLERANCE_N = 0.0005
+# A sample interval within this fraction of the period is taken as one period; one longer
+# than this many periods is a gap the finger loop handles, and is taken as one period too.
+INTERVAL_TOLERANCE = 0.02
+INTERVAL_MAX_PERIODS = 3.0
+# The share of a sample's input whose effect on the force the model does not know, beyond the
+# slowly drifting gain: white, standard deviation this share of the effective input (the
+# seed: power -> force is linear to about 5 %).
+INPUT_NOISE_SHARE = 0.05
 
 
 @dataclass(frozen=True)
@@ -95,7 +135,7 @@ class MpcParams:
     measurement_noise_n: float = PAPER_NOISE_N / math.sqrt(12.0)
     process_noise_n: float = PAPER_DISTURBANCE_N / math.sqrt(12.0)
     disturbance_drift_n: float = 0.0003
-    gain_uncertainty: float = 0.15
+    gain_uncertainty: float = 0.25
     gain_drift: float = 0.03
 
     def __post_init__(self):
@@ -299,10 +339,14 @@ class MpcController(ForceController):
         f0[:n, n + 1] = self._b
         self._f0 = f0
         # x+ = A x + B ((1 + g) u + d): f0 carries A x + B d; the Jacobian adds B u to g.
-        self._f0_t = f0.T.copy()
         self._jac_u = np.zeros_like(f0)
         self._jac_u[:n, n] = self._b
         self._ca = np.append(self._c, [0.0, 0.0])
+        try:
+            self._continuous = model.continuous()
+        except ValueError:
+            self._continuous = None
+        self._interval_s = None
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -313,6 +357,36 @@ class MpcController(ForceController):
         self.cov = None
         self.u_prev = None
         self._hold = False
+        self._interval_s = None
+
+    def sample_interval(self, interval_s):
+        """
+        Take the time since the last sample, s: the last command was held that long.
+
+        Used by the next step's prediction only; a model without a continuous equivalent,
+        or an interval near one period, not positive or longer than
+        ``INTERVAL_MAX_PERIODS`` periods, uses the model as sampled.
+        """
+        self._interval_s = None
+        try:
+            ratio = float(interval_s) / self.period_s
+        except (TypeError, ValueError):
+            return
+        if (self._continuous is not None and math.isfinite(ratio)
+                and abs(ratio - 1.0) > INTERVAL_TOLERANCE
+                and 0.0 < ratio <= INTERVAL_MAX_PERIODS):
+            self._interval_s = ratio * self.period_s
+
+    def _transition(self):
+        """Return ``(F, B)`` of the filter's prediction over the pending sample interval."""
+        interval, self._interval_s = self._interval_s, None
+        if interval is None:
+            return self._f0, self._b
+        a_d, b_d = zoh_discretize(*self._continuous, interval)
+        f = self._f0.copy()
+        f[:self._n, :self._n] = a_d
+        f[:self._n, self._n + 1] = b_d[:, 0]
+        return f, b_d[:, 0]
 
     def actuator_applied(self, u_v2):
         """Predict the next estimate with ``u_v2``: what the muscle really got."""
@@ -423,10 +497,17 @@ class MpcController(ForceController):
     def _update(self, y):
         """Advance the extended Kalman filter: predict with the last command, correct with y."""
         n, z, u = self._n, self.z, self.u_prev
-        prior = z @ self._f0_t
-        prior[:, :n] += ((1.0 + z[:, n]) * u)[:, None] * self._b
-        jac = self._f0 + u[:, None, None] * self._jac_u
+        f0, b = self._transition()
+        prior = z @ f0.T
+        prior[:, :n] += ((1.0 + z[:, n]) * u)[:, None] * b
+        jac_u = self._jac_u
+        if b is not self._b:
+            jac_u = np.zeros_like(f0)
+            jac_u[:n, n] = b
+        jac = f0 + u[:, None, None] * jac_u
         cov = jac @ self.cov @ jac.transpose(0, 2, 1) + self._q
+        spread = (INPUT_NOISE_SHARE * (1.0 + z[:, n]) * u)[:, None] * b
+        cov[:, :n, :n] += spread[:, :, None] * spread[:, None, :]
         pc = cov @ self._ca
         s = pc @ self._ca + self._r
         self.z = prior + ((y - prior @ self._ca) / s)[:, None] * pc
@@ -456,6 +537,7 @@ class MpcController(ForceController):
             self._hold = False
         else:
             self._update(y)
+        self._interval_s = None
         u = self._cautious(r, self.solve(r, self.z, self.u_prev))
         self.u_prev = u
         if not shape:
