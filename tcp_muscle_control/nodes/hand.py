@@ -351,7 +351,7 @@ class Hand:
         publish_statuses(self.nodes[0], self._diag_pub, statuses)
 
     def _loop_status(self):
-        """The control loop's status; a dead loop zeroes every output first."""
+        """Return the control loop's status (a dead loop zeroes every output first)."""
         level, message = DiagnosticStatus.OK, 'running'
         since = self.loop.last_run_s
         if not self.loop.alive or (since is not None
