@@ -237,6 +237,28 @@ def test_reconfigure_applies_at_next_step(cfg):
     assert u == pytest.approx(100.0 * (0.05 - 0.01))
 
 
+def test_a_new_law_is_built_when_installed_not_at_the_sample(cfg, monkeypatch):
+    # An MPC's set-up (Riccati equation, prediction matrices, scipy's first import) must run
+    # in the thread that installs the configuration, never inside the sample's step.
+    loop = FingerLoop(cfg)
+    loop.set_setpoint(0.05)
+    loop.on_sample(0.0, 0.0)
+    new = loop.config.revised({'controller': 'mpc'}, 'index')
+    built = []
+    original = type(new).make_controller
+    monkeypatch.setattr(type(new), 'make_controller',
+                        lambda self, *a, **k: built.append(1) or original(self, *a, **k))
+    loop.install(new)
+    assert built == [1]
+    loop.on_sample(0.01, 0.2)
+    assert built == [1] and loop.controller.kind == 'mpc'
+    # A law built beforehand (the node builds it outside its lock) is the one swapped in.
+    law = loop.config.revised({'controller': 'pi'}, 'index').make_controller()
+    loop.install(loop.config.revised({'controller': 'pi'}, 'index'), law)
+    loop.on_sample(0.02, 0.4)
+    assert loop.controller is law and built == [1, 1]
+
+
 @pytest.mark.parametrize('old,new', [('pi', 'tsk'), ('tsk', 'pi'), ('pi', 'pi')])
 def test_switch_is_bumpless(cfg, old, new):
     loop = FingerLoop(cfg)

@@ -218,7 +218,7 @@ class FingerLoop:
     @property
     def config(self):
         """The latest accepted configuration (pending until the next sample)."""
-        return self._pending or self._config
+        return self._pending[0] if self._pending is not None else self._config
 
     @property
     def finger(self):
@@ -235,20 +235,27 @@ class FingerLoop:
         return self.install(self.config.revised(values, self.node_name,
                                                 self.highest_target_n()))
 
-    def install(self, config):
+    def install(self, config, controller=None):
         """
         Take a configuration already validated (``FingerConfig.revised``) at the next sample.
 
+        The new law is built here, in the caller's thread, not at the sample boundary: an MPC
+        solves its Riccati equation and builds its prediction matrices (and imports scipy the
+        first time), which took over a second of a loaded machine, a second the control loop
+        would not have sampled. The sample only swaps it in.
+
+        :param controller: the law of ``config``, built already (default: built here).
         :return: ``config``.
         """
-        self._pending = config
+        if controller is None:
+            controller = config.make_controller()
+        self._pending = (config, controller)
         return config
 
     def _apply_pending(self):
         if self._pending is None:
             return
-        self._config, self._pending = self._pending, None
-        self.controller = self._config.make_controller()
+        (self._config, self.controller), self._pending = self._pending, None
         self.settle.band_n = self._config.values['settle_band_n']
         self.settle.dwell_s = self._config.values['settle_dwell_s']
         if self._active is not None:

@@ -197,9 +197,12 @@ class ForceControllerNode(QuietEvents, Node):
         return self.loop.config.revised(changes, self.get_fully_qualified_name(),
                                         self.loop.highest_target_n())
 
-    @locked
     def _apply_parameters(self, changes, _candidate, config):
-        self.loop.install(config)
+        # The new law is built before the node lock is taken: the control loop keeps
+        # sampling while an MPC is set up, and only swaps the law in at the next sample.
+        controller = config.make_controller()
+        with self._lock:
+            self.loop.install(config, controller)
         self.get_logger().info(
             'parameters accepted, applied at the next sample: '
             + ', '.join(f'{k}={v!r}' for k, v in sorted(changes.items())))
