@@ -282,8 +282,12 @@ def test_trajectory_is_followed(hand, qos_name):
     modes = set()
 
     def followed():
+        # This trajectory's, not the last one's: the status keeps `source: trajectory` after
+        # a trajectory ends, and a lost best-effort copy must be sent again.
         st = hand.status['index']
-        if st.values.get('source') == 'trajectory' or st.mode == 'tracking':
+        ours = st.values.get('final_target_n') not in (None, 'none') and math.isclose(
+            float(st.values['final_target_n']), final, abs_tol=1e-9)
+        if ours and (st.values.get('source') == 'trajectory' or st.mode == 'tracking'):
             modes.add(st.mode)
         return modes
     pub = publisher(hand, JointTrajectory, f'{NS}/force_trajectory', qos_name)
