@@ -142,9 +142,17 @@ def test_hand_guard_and_estop_then_sigterm(processes, bus, probe, tmp_path):
                            20.0)
     assert st is not None and st.level == WARN and 'thermal guard' in st.message
     assert float(values_of(st)['allowed_v']) < hw.config.fingers['little'].ceiling_v
-    # Held near the sustained limit once the estimate has reached it.
-    probe.spin_for(1.5)
-    assert 0.0 < hw.muscle_v('little') <= math.sqrt(limit_v2) + hw.lsb_v('little')
+    # Held near the sustained limit once the estimate has reached it (waited for: the
+    # estimate's time constant is 1 s, and a loaded machine delays the words that follow it).
+    ceiling_v = math.sqrt(limit_v2) + hw.lsb_v('little')
+    assert probe.spin_until(lambda: 0.0 < hw.muscle_v('little') <= ceiling_v, 20.0), \
+        hw.muscle_v('little')
+
+    def held():
+        assert hw.muscle_v('little') <= ceiling_v, hw.muscle_v('little')
+    probe.watch = held
+    probe.spin_for(1.0)
+    probe.watch = None
 
     resp = probe.call(SetBool, '/hand/estop', SetBool.Request(data=True))
     assert resp.success, resp.message
