@@ -186,6 +186,28 @@ def pytest_collection_modifyitems(config, items):
         raise pytest.UsageError(
             f'every test needs exactly one layer marker ({", ".join(LAYERS)}; see '
             'setup.cfg):\n  ' + '\n  '.join(wrong))
+    _heaviest_files_first(items)
+
+
+#: Rough cost of one test of each layer, for ordering the files only.
+_LAYER_WEIGHT = {'unit': 1, 'dds': 10, 'system': 100}
+
+
+def _heaviest_files_first(items):
+    """
+    Order the files by their tests' layers, heaviest first; keep each file's own order.
+
+    ``make test`` hands whole files to two processes (``--dist loadfile``) in this order, so
+    the long runs start first and the short unit files fill the end, instead of one long file
+    starting last while the other process idles. A random order (``make test-random``) is
+    drawn after this.
+    """
+    weight = {}
+    for item in items:
+        layer = next(mark.name for mark in item.iter_markers() if mark.name in LAYERS)
+        weight[item.path] = weight.get(item.path, 0) + _LAYER_WEIGHT[layer]
+    first_seen = {path: i for i, path in enumerate(dict.fromkeys(i.path for i in items))}
+    items.sort(key=lambda item: (-weight[item.path], first_seen[item.path]))
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
