@@ -77,6 +77,46 @@ def test_derating_is_linear_between_start_and_limit():
     assert guard.allowed_v2() == pytest.approx(PARAMS.limit_v2)
 
 
+@pytest.mark.parametrize('period_s', [0.05, 0.1, 0.25])
+def test_a_quantised_output_does_not_chatter_above_the_limit(period_s):
+    # The test_dac_driver case: a 0.3 s time constant, a 4 V**2 limit under a 6.5 V ceiling,
+    # updates every period, and each output one DAC step (0.039 V) at or below what is
+    # allowed. Without hysteresis, a code just under the limit let the estimate sag below it,
+    # the steep derating line allowed several V**2 more, and the output cycled above 2 V.
+    params = ThermalGuardParams(time_constant_s=0.3, limit_v2=4.0, derate_start=0.8,
+                                ceiling_v=6.5)
+    lsb_v = 0.0390625
+    guard = ThermalGuard(params, 0.0)
+    worst_v = 0.0
+    for k in range(1, 400):
+        t = k * period_s
+        guard.advance(t)
+        volts = math.floor(guard.allowed_v() / lsb_v) * lsb_v
+        guard.set_applied(volts * volts, t)
+        if t > 5.0:
+            worst_v = max(worst_v, volts)
+            assert guard.state == GUARD_LIMITED
+    assert worst_v <= math.sqrt(params.limit_v2)
+    assert guard.heat_v2 <= params.limit_v2
+
+
+def test_limited_until_the_estimate_falls_to_the_derating_start():
+    guard = ThermalGuard(PARAMS, 0.0)
+    start = PARAMS.derate_start * PARAMS.limit_v2
+    guard.set_applied(PARAMS.limit_v2 * 1.5, 0.0)
+    guard.advance(60.0)
+    assert guard.state == GUARD_LIMITED
+    guard.set_applied(0.0, 60.0)
+    # Below the limit but above the start: still limited (no jump back up the line).
+    t = 60.0 + PARAMS.time_constant_s * math.log(guard.heat_v2 / ((start + PARAMS.limit_v2) / 2))
+    guard.advance(t)
+    assert start < guard.heat_v2 < PARAMS.limit_v2
+    assert guard.state == GUARD_LIMITED and guard.allowed_v2() == pytest.approx(PARAMS.limit_v2)
+    guard.advance(t + 30.0)
+    assert guard.heat_v2 < start and guard.state == GUARD_OK
+    assert guard.allowed_v2() == pytest.approx(PARAMS.ceiling_v ** 2)
+
+
 def test_cooling_restores_the_ceiling():
     guard = ThermalGuard(PARAMS, 0.0)
     guard.heat_v2 = PARAMS.limit_v2

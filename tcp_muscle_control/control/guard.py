@@ -20,6 +20,12 @@ Derating, with ``start = derate_start * limit_v2``:
 * ``heat_v2 >= limit_v2``: only ``limit_v2`` is allowed (state ``limited``). Then
   ``u <= heat_v2``, the estimate cannot rise, and it settles at the limit while the demand
   stays high; it falls again as soon as the demand does.
+* **Hysteresis**: once the estimate has reached the limit, the guard stays ``limited`` until
+  the estimate falls back to ``start``. Without it the output chattered around the limit: a
+  code a little below ``limit_v2`` lets the estimate sag just below it, where the steep
+  derating line (``ceiling_v**2`` down to ``limit_v2`` over the band) allowed several volts
+  squared more; updated every 50-100 ms against a short time constant, that feedback is
+  unstable, and the output cycled above the limit (2.07 V held against a 2 V limit).
 
 Time is injected (``now_s`` arguments, any monotonic clock), so the guard is pure and is
 tested without ROS.
@@ -83,11 +89,20 @@ class ThermalGuard:
         self.params = params
         self.heat_v2 = 0.0
         self._applied_v2 = 0.0
+        self._limited = False
         self._last_s = float(now_s)
 
     def reconfigure(self, params):
         """Take new settings, keeping the heat estimate (the muscle does not cool on it)."""
         self.params = params
+        self._update_limited()
+
+    def _update_limited(self):
+        p = self.params
+        if self.heat_v2 >= p.limit_v2:
+            self._limited = True
+        elif self.heat_v2 <= p.derate_start * p.limit_v2:
+            self._limited = False
 
     def advance(self, now_s):
         """
@@ -101,6 +116,7 @@ class ThermalGuard:
         self._last_s = float(now_s)
         decay = math.exp(-dt / self.params.time_constant_s)
         self.heat_v2 = self._applied_v2 + (self.heat_v2 - self._applied_v2) * decay
+        self._update_limited()
 
     def set_applied(self, voltage_squared, now_s):
         """
@@ -131,10 +147,10 @@ class ThermalGuard:
         if not p.enabled:
             return ceiling_v2
         start = p.derate_start * p.limit_v2
-        if self.heat_v2 <= start:
-            allowed = ceiling_v2
-        elif self.heat_v2 >= p.limit_v2:
+        if self._limited or self.heat_v2 >= p.limit_v2:
             allowed = p.limit_v2
+        elif self.heat_v2 <= start:
+            allowed = ceiling_v2
         else:
             frac = (self.heat_v2 - start) / (p.limit_v2 - start)
             allowed = ceiling_v2 + (p.limit_v2 - ceiling_v2) * frac
@@ -151,7 +167,7 @@ class ThermalGuard:
         p = self.params
         if not p.enabled:
             return GUARD_DISABLED
-        if self.heat_v2 >= p.limit_v2:
+        if self._limited or self.heat_v2 >= p.limit_v2:
             return GUARD_LIMITED
         if self.heat_v2 > p.derate_start * p.limit_v2:
             return GUARD_DERATING
