@@ -222,6 +222,9 @@ def send_and_settle(hand, qos_name, pub, msg, finger, target_n):
 
 def refused(hand, qos_name, pub, bad, target_n):
     """Send a malformed message: it is counted as refused and the target stays."""
+    # The count comes with the controller's diagnostics (1 Hz): the first one may be due.
+    assert hand.spin_until(lambda: hand.controller_diag('index', 'rejected_setpoints')
+                           is not None), 'no diagnostics from the index controller'
     rejected = int(hand.controller_diag('index', 'rejected_setpoints'))
     hand.send(qos_name, pub, bad,
               lambda: int(hand.controller_diag('index', 'rejected_setpoints')) > rejected)

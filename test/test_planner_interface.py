@@ -188,6 +188,14 @@ def test_force_states_carry_all_fingers_per_round(planner):
 
 def test_ramp_is_tracked_within_band_after_first_second(planner):
     client = planner.client
+    # The ramp starts at 0 N: from a muscle another test of this module left loaded, it could
+    # only be tracked once the muscle has cooled (in any order of the tests).
+    stamp = client.set_forces({'index': 0.0, 'middle': 0.0})
+    for finger in ('index', 'middle'):
+        planner.wait_target(finger, stamp)
+        assert planner.spin_until(
+            lambda: planner.latest(finger) is not None and planner.latest(finger).force_n
+            is not None and planner.latest(finger).force_n < 0.002, 30.0), planner.latest(finger)
     start = client.now_s() + 0.3
     ramp_s = 5.0
     stamp = client.follow(parse_profile(['index', 'middle'], [0.0, ramp_s],
@@ -388,8 +396,10 @@ def test_trajectory_is_recorded_and_regressed(planner, tmp_path):
     client = planner.client
     # The replay must be able to know ring's state at the bag's start: idle (an e-stop
     # forgets every target and zeroes the integral), and no latched command of a live
-    # publisher that would give it a target (the planner's last profile names thumb only).
+    # publisher that would give it a target: the planner's last profile and its last
+    # setpoints name thumb only (another test of this module may have set ring last).
     planner.wait_target('thumb', client.follow([(0.0, {'thumb': 0.0})]))
+    planner.wait_target('thumb', client.set_forces({'thumb': 0.0}))
     client.estop(True)
     assert planner.spin_until(lambda: planner.latest('ring').mode == 'estop')
     client.estop(False)
