@@ -37,6 +37,16 @@ from tcp_muscle_control.hand_names import controller_node, DEFAULT_NAMESPACE, FI
 
 #: A contract :class:`~tcp_muscle_control.contract.Qos` as an rclpy ``QoSProfile``.
 rclpy_qos = profile
+#: The history each of the recorder's readers keeps, at least: a recorder that is held up
+#: (its start-up parameter snapshot, a loaded machine) must not drop what DDS delivered to it.
+#: With the sensor-data depth of 5 it lost force samples but no (reliable) commands, and the
+#: offline regress then paired each later command with the wrong sample.
+READER_DEPTH = 1000
+
+
+def reader_qos(qos):
+    """Return ``qos`` with a history of at least :data:`READER_DEPTH` (matching unchanged)."""
+    return replace(qos, depth=max(qos.depth, READER_DEPTH))
 
 
 def spec_of_rclpy(qos):
@@ -134,11 +144,12 @@ class Recorder(Node):
                     # A command input: every publisher's messages, each once.
                     self._subs.extend(CommandInput(
                         self, msg_class, spec.name, self._make_callback(spec),
-                        spec.subscriptions, newest_only=False, raw=True).subscriptions)
+                        tuple(reader_qos(q) for q in spec.subscriptions), newest_only=False,
+                        raw=True).subscriptions)
                 else:
                     self._subs.append(self.create_subscription(
                         msg_class, spec.name, self._make_callback(spec),
-                        rclpy_qos(spec.subscriptions[0]), raw=True))
+                        rclpy_qos(reader_qos(spec.subscriptions[0])), raw=True))
             except (ValueError, BagError, NameValidationException) as exc:
                 self.refused.append(f'not recording {spec.name} ({spec.msgtype}): '
                                     + str(exc).splitlines()[0])
