@@ -25,7 +25,7 @@ $(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml
 demo: $(STAMP)
 	$(PY) -m tcp_muscle_control.tools.demo $(DEMO_ARGS)
 
-# Two test files at a time (TEST_JOBS=1: one process, in file order). The package's modules
+# Two test files at a time (TEST_JOBS=1: all in one process). The package's modules
 # are compiled first: every process a test starts then reads them instead of compiling them.
 TEST_JOBS ?= 2
 XDIST = $(if $(filter-out 0 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile,)
