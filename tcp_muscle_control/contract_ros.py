@@ -197,6 +197,10 @@ def unheard(info, msg_type_name, readers):
     return 'QoS: ' + ' '.join(dict.fromkeys(reasons))
 
 
+#: The node name rmw gives an endpoint whose node is not known yet.
+_UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
+
+
 class QosWatch:
     """
     Log and count the publishers on a node's command topics that the node cannot hear.
@@ -209,6 +213,8 @@ class QosWatch:
         self._inputs = []
         self._counts = {}
         self._unheard = {}
+        # Topics with an unheard publisher whose node the graph has not named yet.
+        self._unnamed = set()
 
     def add(self, command_input, msg_type_name):
         """Watch ``command_input`` (a :class:`CommandInput`) of contract type ``msg_type_name``."""
@@ -227,7 +233,7 @@ class QosWatch:
                 continue
             topic = command_input.topic_name
             count = self.node.count_publishers(topic)
-            if self._counts.get(topic) != count:
+            if self._counts.get(topic) != count or topic in self._unnamed:
                 self._counts[topic] = count
                 self.check(topic, type_name, command_input.readers)
         return self.count
@@ -235,11 +241,16 @@ class QosWatch:
     def check(self, topic, type_name, readers):
         """Read the publishers of ``topic`` and report each one no reader hears."""
         found = 0
+        unnamed = False
         for info in self.node.get_publishers_info_by_topic(topic):
             reason = unheard(info, type_name, readers)
             if not reason:
                 continue
             found += 1
+            if not info.node_name or info.node_name == _UNKNOWN_NODE_NAME:
+                # The endpoint is known before its node's name: logged at a later poll, named.
+                unnamed = True
+                continue
             key = (topic, bytes(info.endpoint_gid))
             with _REPORTED_LOCK:
                 if key in _REPORTED:
@@ -250,3 +261,7 @@ class QosWatch:
                 f'{topic}: publisher {publisher or "(unknown node)"} cannot reach '
                 f'{self.node.get_fully_qualified_name()}: {reason}')
         self._unheard[topic] = found
+        if unnamed:
+            self._unnamed.add(topic)
+        else:
+            self._unnamed.discard(topic)

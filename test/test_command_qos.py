@@ -353,11 +353,17 @@ def test_unheard_publisher_is_logged_once_and_counted(hand):
         assert hand.spin_until(
             lambda: hand.controller_diag('index', 'unheard_publishers') == '1', 30.0), \
             hand.logs()
+
+        def logged():
+            return [line for p in hand.group.procs
+                    for line in hand.group.output(p).splitlines()
+                    if topic in line and name in line]
+        # The log line reaches the process's output file in its own time: waited for.
+        assert hand.spin_until(lambda: logged(), 10.0), hand.logs()
         # Diagnostics again, a second later: still one line.
         seen = hand.diagnostics.pop(f'{NS}/index/force_controller')
         assert hand.spin_until(lambda: hand.controller_diag('index', 'unheard_publishers'))
-        lines = [line for p in hand.group.procs for line in hand.group.output(p).splitlines()
-                 if topic in line and name in line]
+        lines = logged()
         assert len(lines) == 1, lines
         assert 'std_msgs/msg/Float32' in lines[0] and 'force_controller' in lines[0], lines
         assert seen['unheard_publishers'] == '1'
