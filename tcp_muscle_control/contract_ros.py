@@ -258,7 +258,7 @@ class QosWatch:
                 _REPORTED.add(key)
             publisher = '/'.join(p for p in (info.node_namespace.rstrip('/'), info.node_name))
             self.node.get_logger().error(
-                f'{topic}: publisher {publisher or "(unknown node)"} cannot reach '
+                f'{topic}: publisher {publisher} cannot reach '
                 f'{self.node.get_fully_qualified_name()}: {reason}')
         self._unheard[topic] = found
         if unnamed:

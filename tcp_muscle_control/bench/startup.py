@@ -41,6 +41,7 @@ from rclpy.qos import qos_profile_sensor_data
 
 from tcp_muscle_control.bench.launch_prefix import LAUNCH_FILE, make_prefix, REPO, RUNNER
 from tcp_muscle_control.nodes.dds_profile import DDS_PROFILE_ENV, package_file, PROFILE_NAME
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 #: How long one try may take before it counts as a failure, s.
 TRY_TIMEOUT_S = 20.0
@@ -80,6 +81,11 @@ while not got and time.monotonic() < deadline:
     rclpy.spin_once(node, timeout_sec=0.01)
 print(got[0] if got else 'none', flush=True)
 '''
+
+
+def _bus_name(namespace):
+    """Return the sim bus name of the hand a try starts in ``namespace``."""
+    return f'startup_{namespace.strip("/")}'
 
 
 def summary(values):
@@ -153,7 +159,7 @@ class StartupBench:
 
     def hand_command(self, namespace, launch=False):
         """Return the command that starts a simulated hand in ``namespace``."""
-        bus = f'startup_{namespace.strip("/")}'
+        bus = _bus_name(namespace)
         if launch:
             return [sys.executable, str(self._launch_runner()), str(LAUNCH_FILE),
                     'backend:=sim', f'namespace:={namespace.strip("/")}', f'sim_bus:={bus}',
@@ -204,8 +210,7 @@ class StartupBench:
             for p in (proc, reader):
                 if p is not None:
                     self._stop(p)
-            from tcp_muscle_control.sim.sim_bus import SimBus
-            SimBus.unlink(f'startup_{namespace.strip("/")}')
+            SimBus.unlink(_bus_name(namespace))
 
     def start_once(self, launch=False, plain=False):
         """
@@ -231,8 +236,7 @@ class StartupBench:
         finally:
             self._stop(proc)
             self.node.destroy_subscription(first.sub)
-            from tcp_muscle_control.sim.sim_bus import SimBus
-            SimBus.unlink(f'startup_{namespace.strip("/")}')
+            SimBus.unlink(_bus_name(namespace))
 
     @staticmethod
     def join_once(topic):
@@ -296,8 +300,7 @@ class StartupBench:
         finally:
             self._stop(hand)
             self._stop(plain)
-            from tcp_muscle_control.sim.sim_bus import SimBus
-            SimBus.unlink(f'startup_{hand_ns.strip("/")}')
+            SimBus.unlink(_bus_name(hand_ns))
         return result
 
 
