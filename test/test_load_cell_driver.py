@@ -187,8 +187,10 @@ def test_adc_faults_are_never_forces_and_show_in_diagnostics(processes, bus, lis
         assert values_of(status)['state'] == 'fault'
         assert values_of(status)['last_fault'].startswith(kind)
         t_clear = listener.now_ns()
-        # The other fingers kept publishing while the ring finger failed.
-        assert listener.after('middle', t_clear - 200_000_000)
+        # The other fingers keep publishing while the ring finger fails: a middle sample
+        # taken after the fault was reported arrives before the fault is cleared.
+        assert listener.spin_until(lambda: listener.after('middle', t_clear), 5.0), mode
+        t_clear = listener.now_ns()
         bus.set_adc_fault('ring', 'none')
         # Allow for a sample already in flight when the fault was injected.
         published = [m for m in listener.after('ring', t_fault + 5_000_000)
