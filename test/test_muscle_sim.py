@@ -2,12 +2,14 @@
 
 import math
 import signal
+import time
 
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Float64
 import yaml
@@ -16,8 +18,10 @@ from conftest import CONFIG, spin_until
 from tcp_muscle_control.control.model import TABLE2_A_C, TABLE2_B_C
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
+from tcp_muscle_control.nodes.muscle_sim import MuscleSim
 from tcp_muscle_control.params.load_cell import DEFAULT_SCALE_N_PER_COUNT
 from tcp_muscle_control.sim.muscle_plant import FingerPlant, HandPlant
+from tcp_muscle_control.sim.thermal_plant import ThermalHandPlant
 
 SIM = 'tcp_muscle_control.nodes.muscle_sim'
 DRIVER = 'tcp_muscle_control.nodes.load_cell_driver'
@@ -142,6 +146,55 @@ class Probe:
     def close(self):
         self.executor.remove_node(self.node)
         self.node.destroy_node()
+
+
+@pytest.mark.unit
+def test_force_slopes_predict_the_next_step_of_both_plants():
+    volts = [1.0, 0.5, 0.0, 1.2, 0.8, 0.0, 0.0, 0.0]
+    linear = plant()
+    linear.advance(0.3, volts)
+    thermal = ThermalHandPlant(plant().fingers, 0.01)
+    thermal.advance(0.3, volts)
+    for hand in (linear, thermal):
+        before = {f: hand.true_force(f) for f in FINGERS}
+        slopes = hand.force_slopes(0.01, volts)
+        hand.advance(0.01, volts)
+        for finger in FINGERS:
+            moved = hand.true_force(finger) - before[finger]
+            assert before[finger] + slopes[finger] * 0.01 == pytest.approx(
+                hand.true_force(finger), abs=1e-9 + 1e-6 * abs(moved))
+
+
+@pytest.mark.unit
+def test_the_bus_force_follows_its_slope_for_its_span_only(bus):
+    bus.set_force('index', 0.05, slope_n_per_s=0.1, span_s=0.01, now_s=100.0)
+    assert bus.force('index') == 0.05
+    assert bus.force_at('index', 100.005) == pytest.approx(0.0505)
+    assert bus.force_at('index', 101.0) == pytest.approx(0.051)
+    assert bus.force_at('index', 99.0) == 0.05
+    # A force written without a slope is read as written.
+    bus.set_force('index', 0.02)
+    assert bus.force_at('index') == 0.02
+
+
+@pytest.mark.dds
+def test_the_simulator_applies_a_dac_update_from_the_moment_it_was_written(
+        bus, rclpy_context):
+    sim = MuscleSim(on_demand=True, context=rclpy_context, parameter_overrides=[
+        Parameter('sim_bus', value=bus.name)])
+    try:
+        t0 = time.monotonic()
+        sim.advance(t0)
+        channel = sim.plant.fingers['index'].channel
+        # Written 0.3 s into a 0.5 s advance: the muscle is driven for 0.2 s of it.
+        bus.set_dac_voltage(channel, 1.0, now_s=t0 + 0.3)
+        sim.advance(t0 + 0.5)
+        u = sim.plant.muscle_volts('index', 1.0) ** 2
+        expected = step_response(TABLE2_A_C, TABLE2_B_C, u, 0.2)
+        assert bus.true_force('index') == pytest.approx(expected, rel=1e-9)
+        assert bus.true_force('thumb') == 0.0
+    finally:
+        sim.destroy_node()
 
 
 @pytest.fixture

@@ -8,8 +8,18 @@ fingers step from rest to their setpoints (the reference step), then each outage
 three at once. After each, every finger must settle no later than the reference step did
 (plus 1 s for a live run's jitter), and pi and tsk must come back with at most 1 mN of
 overshoot (or, where the reference step itself overshot, no more than it plus 0.5 mN). The
-MPC's overshoot is printed, not asserted (doc/safety.md says why). The forces
-are read on the sim bus (noise-free), as a probe on the muscle would read them.
+MPC lands in one move, so a command that lands late passes the setpoint by what it adds:
+its target is 1 mN too, met in 18 of 20 judged outages with a busy loop beside the test and
+in 18 of 20 with another copy of this test beside it (worst 2.0 mN), so the test bounds it
+by ``MPC_MAX_OVERSHOOT_N``; before the MPC knew the actuation delay it came back 5 to 33 mN
+over. The forces are read on the sim bus (noise-free), as a probe on the muscle would read
+them.
+
+A command held longer than a period passes its target by what it adds, whatever the law: when
+the machine stalls the finger's pipeline during the recovery (on the sim bus, its
+conversions or its DAC writes, one each per sample, come two at once, or less than half or
+more than one and a half periods apart), that outage's overshoot is printed, not asserted;
+its settling still is.
 """
 
 import signal
@@ -23,10 +33,13 @@ import yaml
 
 from conftest import CONFIG
 from tcp_muscle_control.nodes.common import LATCHED_QOS
+from tcp_muscle_control.params.controller import load_finger_config
+from tcp_muscle_control.params.dac import load_dac_config
 
 pytestmark = pytest.mark.system
 
 KINDS = {'thumb': 'pi', 'index': 'tsk', 'middle': 'mpc'}
+PERIOD_S = load_finger_config(CONFIG, 'middle').period_s
 SETPOINTS_N = {'thumb': 0.06, 'index': 0.08, 'middle': 0.07}
 BAND_N = 0.002
 DWELL_S = 2.0
@@ -34,6 +47,9 @@ DWELL_S = 2.0
 DROP_N = 0.005
 MAX_OVERSHOOT_N = 0.001
 SLACK_N = 0.0005
+MPC_MAX_OVERSHOOT_N = 0.003
+#: Commands arriving closer or farther apart than these shares of the period: a stall.
+REGULAR_SHARES = (0.5, 1.5)
 
 
 @pytest.fixture
@@ -56,12 +72,16 @@ def overlay(path, bus):
 
 
 class Forces:
-    """The true forces on the bus, sampled while the test node spins."""
+    """The true forces on the bus, sampled while the test node spins, and its counters."""
 
     def __init__(self, ros, bus):
         self.node, self.executor = ros
         self.bus = bus
         self.trace = []
+        # (time, {finger: (conversions, DAC writes, DAC volts)}), one per trace entry.
+        self.counters = []
+        dac = load_dac_config(CONFIG)
+        self.channels = {f: dac.fingers[f].channel for f in KINDS}
 
     def spin_until(self, predicate, timeout_s, what):
         deadline = time.monotonic() + timeout_s
@@ -69,10 +89,41 @@ class Forces:
             self.executor.spin_once(timeout_sec=0.02)
             now = time.monotonic()
             self.trace.append((now, {f: self.bus.true_force(f) for f in KINDS}))
+            self.counters.append((now, {
+                f: (self.bus.conversions(f), self.bus.dac_writes(c), self.bus.dac_voltage(c))
+                for f, c in self.channels.items()}))
             if predicate(now):
                 return now
         raise AssertionError(f'timed out after {timeout_s:g} s waiting for {what}; last '
                              f'forces {self.trace[-1][1] if self.trace else None}')
+
+    def stall(self, finger, since_s, until_s):
+        """
+        Return how the pipeline of ``finger`` stalled in a recovery, or None.
+
+        The recovery runs from the first drive after ``since_s`` to ``until_s``. Each sample
+        is one conversion on the emulated ADC and one write on the emulated DAC; a stall is
+        two of either between two looks at the bus, or two in a row less than half or more
+        than one and a half periods apart.
+        """
+        window = [(t, c[finger]) for t, c in self.counters if since_s <= t <= until_s]
+        first = next((i for i, (_, c) in enumerate(window) if c[2] > 0.0), None)
+        if first is None:
+            return None
+        window = window[first:]
+        low, high = (share * PERIOD_S for share in REGULAR_SHARES)
+        for index, what in ((0, 'conversions'), (1, 'DAC writes')):
+            ticks = []
+            for (_, a), (t, b) in zip(window, window[1:]):
+                if b[index] - a[index] > 1:
+                    return f'{b[index] - a[index]} {what} at once'
+                if b[index] > a[index]:
+                    ticks.append(t)
+            gap = next((b - a for a, b in zip(ticks, ticks[1:]) if not low <= b - a <= high),
+                       None)
+            if gap is not None:
+                return f'{what} {gap:.3f} s apart'
+        return None
 
     def settled(self, since_s):
         """Predicate: every finger within the band for DWELL_S, counted from ``since_s``."""
@@ -123,22 +174,25 @@ def test_outages_end_without_overshoot(processes, bus, ros, tmp_path):
         before = dict(forces.trace[-1][1])
         forces.spin_until(lambda now: all(forces.trace[-1][1][k] < before[k] - DROP_N
                                           for k in KINDS), 30.0, f'the {what} to bite')
+        restarted = time.monotonic()
         proc = restart()
         back = forces.spin_until(
             lambda now: all(forces.trace[-1][1][k] > forces.trace[-2][1][k] for k in KINDS),
             60.0, f'the fingers to rise again after the {what}')
-        forces.spin_until(forces.settled(back), 60.0, f'the fingers to settle after the {what}')
+        done = forces.spin_until(forces.settled(back), 60.0,
+                                 f'the fingers to settle after the {what}')
         result = forces.metrics(back)
         print(f'{what}: (overshoot N, settling s) {result}; reference step {reference}')
         for k in KINDS:
             overshoot, settling = result[k]
             assert settling <= reference[k][1] + 1.0, (what, k, result, reference)
-            if KINDS[k] == 'mpc':
-                # Open (doc/safety.md): the MPC's model has no sample lag, so live it
-                # overshoots its own reference step by several mN, and after an outage by
-                # about as much; it must re-settle (above), its overshoot is reported.
+            stall = forces.stall(k, restarted, done)
+            if stall is not None:
+                print(f'{what}: {k} stalled ({stall}): overshoot {overshoot * 1e3:.2f} mN '
+                      'not judged')
                 continue
-            bound = max(MAX_OVERSHOOT_N, reference[k][0] + SLACK_N)
+            bound = (MPC_MAX_OVERSHOOT_N if KINDS[k] == 'mpc'
+                     else max(MAX_OVERSHOOT_N, reference[k][0] + SLACK_N))
             assert overshoot <= bound, (what, k, result, reference)
         return proc
 

@@ -57,6 +57,12 @@ Rules the loop enforces (the node documents them to users):
 * **Sample intervals.** Before each step the law is told the time since the previous
   sample's stamp (``ForceController.sample_interval``): the last command was held that long.
   The MPC's estimator predicts over it; the other laws ignore it.
+* **Actuation delay.** A command reaches the muscle some time after its sample was taken:
+  the sample's transport, the step, the command's transport and the DAC write (about 40 ms
+  between processes on the benchmark machine, a fifth of a period). When the actuator's
+  reports carry their arrival time (:meth:`on_applied`), the time from the last sample's stamp
+  to the first report after its command is passed on with the interval, and the MPC predicts
+  the command before it held until then. A replay without reports passes none.
 * **Reconfiguration** is validated in full (:func:`~tcp_muscle_control.params.files.
   controller_values`, plus: ``finger`` is read-only and ``max_force_n`` may not drop below the
   active setpoint) and refused as a whole or accepted as a whole; an accepted change takes
@@ -212,6 +218,8 @@ class FingerLoop:
         self._reacquire_error: Optional[float] = None
         # Stale with a reporting actuator: the law kept its state through the outage.
         self._stale_hold = False
+        # When the first report after the last step's command arrived (received clock).
+        self._applied_at_s: Optional[float] = None
 
     # ----------------------------------------------------------------- configuration
 
@@ -419,13 +427,17 @@ class FingerLoop:
 
     # ----------------------------------------------------------------- the actuator
 
-    def on_applied(self, voltage_squared):
+    def on_applied(self, voltage_squared, received_s=None):
         """
         Take the driver's report of what it applied to this finger, V**2.
 
         From the first report on, :meth:`on_sample` checks at every step that the previous
         command was applied (see :meth:`_check_actuator`); a loop that never gets a report
         (an offline replay, a driver that does not report) runs its law as before.
+
+        :param received_s: when the report arrived, s, on the clock of ``on_sample``'s
+            ``received_s``. The first report after a command tells when it reached the
+            muscle (see *Actuation delay*); None for unknown.
         """
         try:
             value = float(voltage_squared)
@@ -435,6 +447,8 @@ class FingerLoop:
             return
         self.applied_v2 = value
         self._reported = True
+        if received_s is not None and self._applied_at_s is None:
+            self._applied_at_s = float(received_s)
 
     def _check_actuator(self, stamp_s):
         """
@@ -460,6 +474,12 @@ class FingerLoop:
         else:
             self._lost_steps += 1
             applied = 0.0 if self._lost_steps >= LOST_STEPS else commanded
+            if self._lost_steps < LOST_STEPS:
+                # Not confirmed (yet): judged applied, but a model-based law predicts with
+                # what was last reported. A restarting driver reports its start-up zero
+                # before it hears commands; taken as applied, an unheard V_max**2 move read
+                # as a muscle with no gain, and the next moves overshot by 9 mN live.
+                self.controller.actuator_applied(self.applied_v2)
         self._reported = False
         lost = self._lost_steps >= LOST_STEPS
         # A report on its way may still answer the command before the last one (it crossed
@@ -522,6 +542,7 @@ class FingerLoop:
             return None
         period = self._config.period_s
         interval = None
+        delay = self._actuation_delay(period)
         if self.last_stamp_s is not None:
             gap = interval = stamp - self.last_stamp_s
             if gap > GAP_PERIODS * period:
@@ -549,12 +570,37 @@ class FingerLoop:
         self._check_actuator(stamp)
         self._reacquiring(measured_n, stamp)
         if interval is not None:
-            # The last command was held this long (a model-based law predicts over it).
-            self.controller.sample_interval(interval)
+            # The last command was held this long, from when it reached the muscle (a
+            # model-based law predicts over it).
+            self.controller.sample_interval(interval, delay)
         u = self._step(measured_n, received)
+        if self.actuator_lost and u > 0.0:
+            # Nothing reaches the muscle, and a driver that comes back would apply the last
+            # command it gets, made for a force it could not drive (held a whole start-up,
+            # it overshot by 20 mN live): 0 until a report shows the actuator back. The law
+            # was stepped, so its estimate follows the samples; it is told it output 0.
+            self.controller.actuator_applied(0.0)
+            u = 0.0
+        self._applied_at_s = None
         self._previous_u_v2, self.last_u_v2 = self.last_u_v2, u
         self._update_settle(stamp)
         return u
+
+    def _actuation_delay(self, period_s):
+        """
+        Return when the last command reached the muscle, s after its sample, or None.
+
+        The time from the last sample's arrival to the first report after its command, plus
+        that sample's own transport (arrival - stamp, when between 0 and one period: the
+        two clocks may differ).
+        """
+        if self._applied_at_s is None or self.last_received_s is None:
+            return None
+        delay = self._applied_at_s - self.last_received_s
+        transport = self.last_received_s - self.last_stamp_s
+        if 0.0 <= transport <= period_s:
+            delay += transport
+        return delay if delay >= 0.0 else None
 
     def _update_settle(self, stamp_s):
         driven = (self.setpoint_n is not None and self.enabled and not self.estopped

@@ -152,8 +152,13 @@ class ForceController:
     def resume(self, measured_n):
         """Re-anchor state after steps without samples (the muscle got 0 meanwhile)."""
 
-    def sample_interval(self, interval_s):
-        """Take the time since the last sample, s, before the next step (a model's law)."""
+    def sample_interval(self, interval_s, delay_s=None):
+        """
+        Take the time since the last sample, s, before the next step (a model's law).
+
+        ``delay_s``, when known, is when the last command reached the muscle, s after the
+        last sample.
+        """
 
 
 class OpenLoopController(ForceController):

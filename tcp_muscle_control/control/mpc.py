@@ -72,12 +72,26 @@ longer than planned passes the setpoint by what it adds, which no law that lands
 avoids. Intervals within ``INTERVAL_TOLERANCE`` of the period, or longer than
 ``INTERVAL_MAX_PERIODS`` periods, use the model as sampled.
 
+**Actuation delay.** A command reaches the muscle some tens of ms after its sample (the
+sample's transport, the step, the command's transport and the DAC write; about 40 ms between
+processes on the benchmark machine), and until then the command before it is held. When the
+finger loop passes that delay for the last command (``sample_interval(interval_s, delay_s)``,
+measured from the actuator's reports), the filter predicts the two inputs each for its part
+of the interval, and each move is planned from the state the muscle will have when it lands
+(:meth:`MpcController._ahead`: the estimate moved on by ``expected_delay_s``, the median of
+the last ``EXPECTED_DELAY_SAMPLES`` delays, at most ``EXPECTED_DELAY_MAX_PERIODS`` periods).
+A law that lands in one move but does not know the delay keeps driving after the landing
+sample: in simulation with 40 ms it overshot a plain step by 5 mN, live by 2 to 9 mN and
+after an outage by up to 33 mN; with the delay planned for, the step overshoots by 0.4 mN.
+A replay without reports passes no delay and runs as before.
+
 **Reset and switching.** After :meth:`MpcController.reset` the first sample initialises
 the estimate at rest at the measured force with ``d = 0``. :meth:`bumpless_transfer` sets
 the estimate at rest at the measured force, takes the given command as the last one and
 chooses ``d`` so that the next output for these inputs equals that command.
 """
 
+import collections
 from dataclasses import dataclass
 import itertools
 import math
@@ -101,6 +115,10 @@ CAUTION_TOLERANCE_N = 0.0005
 # than this many periods is a gap the finger loop handles, and is taken as one period too.
 INTERVAL_TOLERANCE = 0.02
 INTERVAL_MAX_PERIODS = 3.0
+# A measured actuation delay is planned for up to this share of the period, as the median of
+# this many measurements.
+EXPECTED_DELAY_MAX_PERIODS = 0.5
+EXPECTED_DELAY_SAMPLES = 5
 # The share of a sample's input whose effect on the force the model does not know, beyond the
 # slowly drifting gain: white, standard deviation this share of the effective input (the
 # seed: power -> force is linear to about 5 %).
@@ -347,6 +365,12 @@ class MpcController(ForceController):
         except ValueError:
             self._continuous = None
         self._interval_s = None
+        self._delay_s = None
+        # The median of the last measured actuation delays, s: the next command is planned
+        # to start then (a property of the pipeline, not of the muscle: kept through a
+        # reset; a median, so one slow write is not planned for).
+        self.expected_delay_s = 0.0
+        self._delays = collections.deque(maxlen=EXPECTED_DELAY_SAMPLES)
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -356,42 +380,75 @@ class MpcController(ForceController):
         self.z = None
         self.cov = None
         self.u_prev = None
+        # The command before u_prev: held until the last one reached the muscle.
+        self.u_before = None
         self._hold = False
         self._interval_s = None
+        self._delay_s = None
 
-    def sample_interval(self, interval_s):
+    def sample_interval(self, interval_s, delay_s=None):
         """
         Take the time since the last sample, s: the last command was held that long.
 
         Used by the next step's prediction only; a model without a continuous equivalent,
         or an interval near one period, not positive or longer than
         ``INTERVAL_MAX_PERIODS`` periods, uses the model as sampled.
+
+        :param delay_s: when the last command reached the muscle, s after the last sample
+            (the command before it was held until then); None or outside
+            ``(0, interval_s)`` for at once.
         """
         self._interval_s = None
+        self._delay_s = None
         try:
             ratio = float(interval_s) / self.period_s
         except (TypeError, ValueError):
             return
-        if (self._continuous is not None and math.isfinite(ratio)
-                and abs(ratio - 1.0) > INTERVAL_TOLERANCE
-                and 0.0 < ratio <= INTERVAL_MAX_PERIODS):
+        if (self._continuous is None or not math.isfinite(ratio)
+                or not 0.0 < ratio <= INTERVAL_MAX_PERIODS):
+            return
+        if abs(ratio - 1.0) > INTERVAL_TOLERANCE:
             self._interval_s = ratio * self.period_s
+        try:
+            delay = float(delay_s)
+        except (TypeError, ValueError):
+            return
+        interval = self.period_s if self._interval_s is None else self._interval_s
+        if math.isfinite(delay) and 0.0 < delay < interval:
+            self._delay_s = delay
+            self._delays.append(min(delay, EXPECTED_DELAY_MAX_PERIODS * self.period_s))
+            self.expected_delay_s = float(np.median(self._delays))
 
     def _transition(self):
-        """Return ``(F, B)`` of the filter's prediction over the pending sample interval."""
+        """
+        Return ``(F, B, B_late)`` of the filter's prediction over the pending interval.
+
+        ``B_late`` (None when the command applied at once) is the effect of the command
+        before the last one, held for the delay: the prediction is ``F z + B v + B_late
+        (v_before - v)`` with ``v`` the effective input.
+        """
         interval, self._interval_s = self._interval_s, None
+        delay, self._delay_s = self._delay_s, None
         if interval is None:
-            return self._f0, self._b
-        a_d, b_d = zoh_discretize(*self._continuous, interval)
-        f = self._f0.copy()
-        f[:self._n, :self._n] = a_d
-        f[:self._n, self._n + 1] = b_d[:, 0]
-        return f, b_d[:, 0]
+            f, b = self._f0, self._b
+        else:
+            a_d, b_d = zoh_discretize(*self._continuous, interval)
+            f = self._f0.copy()
+            f[:self._n, :self._n] = a_d
+            f[:self._n, self._n + 1] = b_d[:, 0]
+            b = b_d[:, 0]
+        if delay is None:
+            return f, b, None
+        span = self.period_s if interval is None else interval
+        a_rest, _ = zoh_discretize(*self._continuous, span - delay)
+        _, b_early = zoh_discretize(*self._continuous, delay)
+        return f, b, a_rest @ b_early[:, 0]
 
     def actuator_applied(self, u_v2):
         """Predict the next estimate with ``u_v2``: what the muscle really got."""
         if self.u_prev is not None:
             self.u_prev = np.full_like(self.u_prev, min(max(float(u_v2), 0.0), self.u_max_v2))
+            self.u_before = None
 
     def resume(self, measured_n):
         """
@@ -408,6 +465,7 @@ class MpcController(ForceController):
         self.z = z
         self.cov = np.repeat(self._p0[None], y.size, axis=0)
         self.u_prev = np.zeros(y.size)
+        self.u_before = None
         self._hold = True
 
     @property
@@ -497,7 +555,7 @@ class MpcController(ForceController):
     def _update(self, y):
         """Advance the extended Kalman filter: predict with the last command, correct with y."""
         n, z, u = self._n, self.z, self.u_prev
-        f0, b = self._transition()
+        f0, b, b_late = self._transition()
         prior = z @ f0.T
         prior[:, :n] += ((1.0 + z[:, n]) * u)[:, None] * b
         jac_u = self._jac_u
@@ -505,6 +563,11 @@ class MpcController(ForceController):
             jac_u = np.zeros_like(f0)
             jac_u[:n, n] = b
         jac = f0 + u[:, None, None] * jac_u
+        if b_late is not None and self.u_before is not None:
+            # The command before the last one was held until the last one arrived.
+            late = self.u_before - u
+            prior[:, :n] += ((1.0 + z[:, n]) * late)[:, None] * b_late
+            jac[:, :n, n] += late[:, None] * b_late
         cov = jac @ self.cov @ jac.transpose(0, 2, 1) + self._q
         spread = (INPUT_NOISE_SHARE * (1.0 + z[:, n]) * u)[:, None] * b
         cov[:, :n, :n] += spread[:, :, None] * spread[:, None, :]
@@ -538,15 +601,34 @@ class MpcController(ForceController):
         else:
             self._update(y)
         self._interval_s = None
-        u = self._cautious(r, self.solve(r, self.z, self.u_prev))
-        self.u_prev = u
+        self._delay_s = None
+        z = self._ahead(self.z, self.u_prev)
+        u = self._cautious(r, self.solve(r, z, self.u_prev), z)
+        self.u_before, self.u_prev = self.u_prev, u
         if not shape:
             return float(u[0])
         return u.reshape(shape)
 
-    def _cautious(self, r, u):
+    def _ahead(self, z, u_prev):
+        """
+        Return the estimates ``z`` moved on by the expected actuation delay.
+
+        The next command reaches the muscle ``expected_delay_s`` after the sample; until then
+        ``u_prev`` is held, so the move is planned from the state it will meet.
+        """
+        delay = self.expected_delay_s
+        if not delay:
+            return z
+        n = self._n
+        a_d, b_d = zoh_discretize(*self._continuous, delay)
+        ahead = z.copy()
+        ahead[:, :n] = z[:, :n] @ a_d.T + ((1.0 + z[:, n]) * u_prev + z[:, -1])[:, None] \
+            * b_d[:, 0]
+        return ahead
+
+    def _cautious(self, r, u, z):
         """Cap a first move from no drive: its one-step force under the high gain <= r."""
-        n, z, u_prev = self._n, self.z, self.u_prev
+        n, u_prev = self._n, self.u_prev
         wary = (u > u_prev) & (u_prev <= 0.0)
         if not np.any(wary):
             return u
@@ -563,6 +645,7 @@ class MpcController(ForceController):
         self.z = self._at_rest(y, disturbance_v2)
         self.cov = np.repeat(self._p0[None], y.size, axis=0)
         self.u_prev = u_prev
+        self.u_before = None
 
     def bumpless_transfer(self, u_v2, setpoint_n, measured_n):
         """
@@ -578,7 +661,7 @@ class MpcController(ForceController):
         u_prev = np.array([u_v2])
 
         def first_move(d):
-            return float(self.solve(r, self._at_rest(y, d), u_prev)[0])
+            return float(self.solve(r, self._ahead(self._at_rest(y, d), u_prev), u_prev)[0])
 
         d_best = float(y[0]) / self.dc_gain - u_v2
         if 0.0 < u_v2 < self.u_max_v2:

@@ -230,7 +230,7 @@ class ForceControllerNode(QuietEvents, Node):
 
     @locked
     def _on_applied(self, msg):
-        self.loop.on_applied(msg.data)
+        self.loop.on_applied(msg.data, self._now_s())
 
     def _apply_setpoint(self, value, source, stamp_s=None):
         try:
@@ -377,11 +377,12 @@ class ForceControllerNode(QuietEvents, Node):
         if dac_driver is not None:
             finger = self.finger
             # What was applied comes back by a direct call too (FingerLoop.on_applied only
-            # stores a value), so no report waits for the executor.
+            # stores a value and its time), so no report waits for the executor.
             if self._applied_sub is not None:
                 self.destroy_subscription(self._applied_sub)
                 self._applied_sub = None
-            dac_driver.wire_applied_sink(finger, self.loop.on_applied)
+            loop, now_s = self.loop, self._now_s
+            dac_driver.wire_applied_sink(finger, lambda v2: loop.on_applied(v2, now_s()))
             if before_command is None:
                 self._command_sink = lambda msg: dac_driver.direct_command(finger, msg)
             else:

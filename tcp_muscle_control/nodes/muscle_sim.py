@@ -2,19 +2,20 @@
 ``<ns>/muscle_sim``: the five simulated muscles between the emulated DAC and load cells.
 
 Every ``step_period_s`` it reads the eight DAC channel voltages the TLV5628 emulator wrote to
-the sim bus (or, with ``muscle_driver`` ``pwm``, the sixteen duties of the PCA9685 emulator),
-steps :class:`~tcp_muscle_control.sim.muscle_plant.HandPlant` (amplifier, supply
-rail, Table 2 muscle discretised at the step, the paper's noise and disturbance when enabled;
+the sim bus (or, with ``muscle_driver`` ``pwm``, the sixteen duties of the PCA9685 emulator)
+and the time of each update, advances :class:`~tcp_muscle_control.sim.muscle_plant.HandPlant`
+(amplifier, supply rail, Table 2 muscle, the paper's noise and disturbance when enabled;
 with ``plant`` ``thermal``, :class:`~tcp_muscle_control.sim.thermal_plant.ThermalHandPlant`)
-as many times as wall time requires, writes each finger's force for the HX711 emulator, and
-beats the bus heartbeat. It talks to the drivers only through the bus, so they run unchanged.
+exactly to now, each update applied from the moment it was written, writes each finger's
+force for the HX711 emulator, and beats the bus heartbeat. It talks to the drivers only
+through the bus, so they run unchanged.
 
 In the composed ``hand`` (``on_demand``) it has no step timer: the hand's control loop
 calls :meth:`MuscleSim.advance` when the load cells are read and before each DAC word of the
 direct path, and the plant is advanced exactly over the interval since the last call
 (:meth:`~tcp_muscle_control.sim.muscle_plant.HandPlant.advance`), so the simulator costs
 nothing between samples; writes from elsewhere (an e-stop, the watchdog's zero, commands of
-other publishers) take effect in the simulation from the previous call.
+other publishers) take effect in the simulation from the moment they were written.
 
 Optionally publishes the noise-free force on ``<ns>/<finger>/true_force``
 (std_msgs/Float64, N, reliable KEEP_LAST 10) every ``true_force_period_s``. See
@@ -82,8 +83,10 @@ class MuscleSim(Node):
         self.parameters = ParameterBinding(
             self, specs, values, check=lambda candidate, _: check_muscle_sim_values(candidate),
             apply=lambda changes, candidate, _: self._on_change(set(changes), candidate))
-        self._start = time.monotonic()
-        self._advanced_s = self._start
+        self._advanced_s = time.monotonic()
+        # The outputs the plant holds since _advanced_s (see _advance_to).
+        self._held = self._outputs()[0]
+        self._no_volts = [0.0] * len(self.bus.dac_voltages())
         self._forces_due = False
         self.on_demand = bool(on_demand)
         self._pubs = {}
@@ -141,21 +144,59 @@ class MuscleSim(Node):
         self.get_logger().info('parameters changed: ' + ', '.join(sorted(changed)))
 
     def _tick(self):
-        due = int((time.monotonic() - self._start) / self.plant.step_s) - self.plant.steps
-        if due <= 0:
-            return
-        if due > MAX_CATCH_UP_STEPS:
-            # Drop the part of the gap we will not replay: sim time slips, the loop stays live.
-            self._start += (due - MAX_CATCH_UP_STEPS) * self.plant.step_s
-            due = MAX_CATCH_UP_STEPS
-        volts = self.bus.dac_voltages()
-        duties = self.bus.pwm_duties() if self.plant.drive == 'pwm' else None
-        for _ in range(due):
-            self.plant.step(volts, duties)
+        with self._lock:
+            now = time.monotonic()
+            behind = now - self._advanced_s - MAX_CATCH_UP_STEPS * self.plant.step_s
+            if behind > 0.0:
+                # Drop the part of the gap we will not replay: sim time slips, the loop
+                # stays live.
+                self._advanced_s += behind
+            self._advance_to(now)
+            self._write_forces(now)
+            self.bus.beat(now)
+
+    def _write_forces(self, now):
+        """Write the forces at ``now`` and where the held inputs take them over one step."""
+        span = self.plant.step_s
+        if self.plant.drive == 'pwm':
+            slopes = self.plant.force_slopes(span, self._no_volts, self._held)
+        else:
+            slopes = self.plant.force_slopes(span, self._held)
         for finger in FINGERS:
             self.bus.set_force(finger, self.plant.measured_force(finger),
-                               self.plant.true_force(finger))
-        self.bus.beat()
+                               self.plant.true_force(finger), slopes[finger], span, now)
+        self._forces_due = False
+
+    def _outputs(self):
+        """Return the chip outputs on the bus and the times they were written."""
+        if self.plant.drive == 'pwm':
+            return self.bus.pwm_duties(), self.bus.pwm_write_times()
+        return self.bus.dac_voltages(), self.bus.dac_write_times()
+
+    def _hold(self, dt_s, outputs):
+        if self.plant.drive == 'pwm':
+            self.plant.advance(dt_s, self._no_volts, outputs)
+        else:
+            self.plant.advance(dt_s, outputs)
+
+    def _advance_to(self, now):
+        """
+        Advance the plant to ``now``, each output update applied from the time it was written.
+
+        Between two calls an output is taken as held at the value the last call left, up to
+        the ``written_s`` the chip's emulator stamped on its update (two updates of one
+        output between calls: the last one, from its time). Called with the lock held.
+        """
+        values, times = self._outputs()
+        held = self._held
+        since = self._advanced_s
+        for t in sorted({t for t in times if since < t < now}):
+            self._hold(t - since, held)
+            since = t
+            held = [v if w <= t else h for v, w, h in zip(values, times, held)]
+        self._hold(now - since, values)
+        self._held = list(values)
+        self._advanced_s = now
 
     def advance(self, now_s=None, forces=True):
         """
@@ -172,16 +213,11 @@ class MuscleSim(Node):
             if bus is None:
                 return
             if now > self._advanced_s:
-                duties = bus.pwm_duties() if self.plant.drive == 'pwm' else None
-                self.plant.advance(now - self._advanced_s, bus.dac_voltages(), duties)
-                self._advanced_s = now
+                self._advance_to(now)
                 self._forces_due = True
                 bus.beat(now)
             if forces and self._forces_due:
-                for finger in FINGERS:
-                    bus.set_force(finger, self.plant.measured_force(finger),
-                                  self.plant.true_force(finger))
-                self._forces_due = False
+                self._write_forces(self._advanced_s)
 
     def publish_true_force(self):
         """Publish ``<finger>/true_force`` now (advanced to now first when on demand)."""

@@ -125,7 +125,7 @@ class Hx711Emulator:
         if fault == 'saturate_low':
             return 0x800000
         every, value_n = self.bus.adc_fault(self.finger)[1:]
-        force = self.bus.force(self.finger)
+        force = self.bus.force_at(self.finger)
         if fault == 'spike' and count % max(every, 1) == 0:
             force += value_n
         chan, gain = _GAIN_OF[self.selection]

@@ -164,6 +164,24 @@ class HandPlant:
         return (float(self.models[finger].c[0] @ self.x[finger])
                 + self.external_force_n.get(finger, 0.0))
 
+    def force_slopes(self, dt_s, dac_volts, pwm_duties=None):
+        """
+        Return ``{finger: N/s}``: the mean rate of change of the force over the next ``dt_s``.
+
+        With the inputs and the disturbance held, as :meth:`advance` would take them; the
+        state is not changed.
+        """
+        slopes = {}
+        for finger, plant in self.fingers.items():
+            a_c, b_c = plant.a_c, plant.b_c
+            v = self._input_volts(finger, plant, dac_volts, pwm_duties)
+            u = v * v - self.disturbance[finger] * a_c / b_c
+            phi = math.exp(a_c * dt_s)
+            x = self.x[finger][0]
+            step = (phi - 1.0) * x + (phi - 1.0) / a_c * b_c * u
+            slopes[finger] = float(self.models[finger].c[0, 0]) * step / dt_s
+        return slopes
+
     def measured_force(self, finger):
         """Return the force the load cell sees now: true force plus one noise draw, N."""
         force = self.true_force(finger)

@@ -19,7 +19,7 @@ Layout, little-endian, version :data:`VERSION` (see ``doc/simulation.md``)::
     header   40 bytes: magic b'TCPB', u16 version, u16 n_fingers (5), u16 n_channels (8),
              u16 + u32 padding, u64 sim_seq (offset 16), f64 sim_time_s (24),
              u64 i2c_writes (32): I2C write transactions the PCA9685 emulator has seen
-    finger i (index in hand_names.FINGERS order), 40 bytes each:
+    finger i (index in hand_names.FINGERS order), 64 bytes each:
              f64 force_n       force at the load cell, N (the simulator's true force plus
                                its measurement noise, when enabled); read by the HX711 emulator
              f64 true_force_n  noise-free force, N, for plots and tests
@@ -27,16 +27,21 @@ Layout, little-endian, version :data:`VERSION` (see ``doc/simulation.md``)::
              u32 fault_every   spike: every k-th conversion is spiked (>= 1)
              f64 fault_value_n spike: force added to a spiked conversion, N
              u64 conversions   conversions the HX711 emulator has produced
-    channel c (0..7), 24 bytes each:
+             f64 slope_n_per_s the force's rate of change with the inputs held, N/s
+             f64 force_time_s  time.monotonic() at which force_n holds
+             f64 slope_until_s the slope holds up to this time (force_time_s + one step)
+    channel c (0..7), 32 bytes each:
              f64 voltage_v     DAC output voltage, V; written by the TLV5628 emulator
              u64 writes        DAC updates the emulator has applied to this channel
              u32 dac_fault     0 = none; other values are defined by the TLV5628 emulator
              u32 pad
-    PWM channel p (0..15), 24 bytes each:
+             f64 written_s     time.monotonic() of the last update (0 before the first)
+    PWM channel p (0..15), 32 bytes each:
              f64 duty          PCA9685 output duty in [0, 1]; written by the PCA9685 emulator
              u64 writes        duty updates the emulator has applied to this output
              u32 pwm_fault     0 = none; other values are defined by the PCA9685 emulator
              u32 pad
+             f64 written_s     time.monotonic() of the last update (0 before the first)
 
 Every 8-byte field sits at an 8-byte aligned offset, and each has one writer. Single fields
 are read and written in the host's native format (little-endian on the x86-64 and aarch64
@@ -44,7 +49,9 @@ hosts this runs on), which CPython copies with one fixed-size ``memcpy``: a sing
 8-byte access, so a reader never sees a torn value and no lock is needed. ``sim_seq`` is the
 simulator's heartbeat: it counts simulator updates, and ``sim_time_s`` is ``time.monotonic()``
 (system-wide CLOCK_MONOTONIC on Linux) at the last step, so any process can tell a live
-simulator from a dead one (:meth:`SimBus.sim_alive`).
+simulator from a dead one (:meth:`SimBus.sim_alive`). An output's ``written_s`` is written
+after its value, so a reader that reads the time first and sees a new time also sees the new
+value; the simulator applies each update from that time on (:meth:`SimBus.dac_write_times`).
 
 This module never imports rclpy.
 """
@@ -61,7 +68,7 @@ import uuid
 from tcp_muscle_control.hand_names import FINGERS
 
 MAGIC = b'TCPB'
-VERSION = 3
+VERSION = 4
 N_FINGERS = len(FINGERS)
 N_CHANNELS = 8
 N_PWM_CHANNELS = 16
@@ -72,8 +79,8 @@ ADC_FAULTS = ('none', 'saturate_high', 'saturate_low', 'no_data_ready', 'protoco
               'spike')
 
 _HEADER = struct.Struct('<4sHHHHIQdQ')
-_FINGER = struct.Struct('<ddIIdQ')
-_CHANNEL = struct.Struct('<dQII')
+_FINGER = struct.Struct('<ddIIdQddd')
+_CHANNEL = struct.Struct('<dQIId')
 _FINGER_BASE = _HEADER.size
 _CHANNEL_BASE = _FINGER_BASE + N_FINGERS * _FINGER.size
 _PWM_BASE = _CHANNEL_BASE + N_CHANNELS * _CHANNEL.size
@@ -84,7 +91,8 @@ _SEQ = 16
 _SIM_TIME = 24
 _I2C_WRITES = 32
 _F_FORCE, _F_TRUE, _F_FAULT, _F_EVERY, _F_VALUE, _F_CONV = 0, 8, 16, 20, 24, 32
-_C_VOLT, _C_WRITES, _C_FAULT = 0, 8, 16
+_F_SLOPE, _F_TIME, _F_UNTIL = 40, 48, 56
+_C_VOLT, _C_WRITES, _C_FAULT, _C_TIME = 0, 8, 16, 24
 
 if sys.byteorder != 'little':
     raise ImportError('the sim bus layout is little-endian; this host is not')
@@ -129,7 +137,8 @@ def _initial_bytes():
     data = bytearray(SIZE)
     _HEADER.pack_into(data, 0, MAGIC, VERSION, N_FINGERS, N_CHANNELS, 0, 0, 0, 0.0, 0)
     for i in range(N_FINGERS):
-        _FINGER.pack_into(data, _FINGER_BASE + i * _FINGER.size, 0.0, 0.0, 0, 1, 0.0, 0)
+        _FINGER.pack_into(data, _FINGER_BASE + i * _FINGER.size, 0.0, 0.0, 0, 1, 0.0, 0,
+                          0.0, 0.0, 0.0)
     return bytes(data)
 
 
@@ -283,19 +292,43 @@ class SimBus:
 
     # -- forces (simulator -> HX711 emulator) --------------------------------------------
 
-    def set_force(self, finger, force_n, true_force_n=None):
+    def set_force(self, finger, force_n, true_force_n=None, slope_n_per_s=0.0, span_s=0.0,
+                  now_s=None):
         """
         Write the force the load cell of ``finger`` (name or index) sees, N.
 
         :param true_force_n: the noise-free force; defaults to ``force_n``.
+        :param slope_n_per_s: how fast the force changes from ``now_s`` on, N/s, for
+            ``span_s`` (the simulator's next step): :meth:`force_at` follows it.
+        :param now_s: ``time.monotonic()`` at which ``force_n`` holds (default: now).
         """
+        now = time.monotonic() if now_s is None else float(now_s)
+        # The slope's window first: a read racing this write extrapolates the old force
+        # by at most one step's change.
+        self._put('@d', self._finger_offset(finger, _F_SLOPE), float(slope_n_per_s))
+        self._put('@d', self._finger_offset(finger, _F_TIME), now)
+        self._put('@d', self._finger_offset(finger, _F_UNTIL), now + max(float(span_s), 0.0))
         self._put('@d', self._finger_offset(finger, _F_FORCE), float(force_n))
         self._put('@d', self._finger_offset(finger, _F_TRUE),
                   float(force_n if true_force_n is None else true_force_n))
 
     def force(self, finger):
-        """Force at the load cell of ``finger``, N."""
+        """Force at the load cell of ``finger`` as written, N."""
         return self._get('@d', self._finger_offset(finger, _F_FORCE))
+
+    def force_at(self, finger, now_s=None):
+        """
+        Force at the load cell of ``finger`` at ``now_s`` (default: now), N.
+
+        The written force moved on along its slope, for at most the slope's span: a
+        simulator stepping every 10 ms writes where the force will be, not where it was.
+        """
+        now = time.monotonic() if now_s is None else float(now_s)
+        since = self._get('@d', self._finger_offset(finger, _F_TIME))
+        until = self._get('@d', self._finger_offset(finger, _F_UNTIL))
+        force = self._get('@d', self._finger_offset(finger, _F_FORCE))
+        slope = self._get('@d', self._finger_offset(finger, _F_SLOPE))
+        return force + slope * (min(max(now, since), until) - since)
 
     def true_force(self, finger):
         """Noise-free force of ``finger``, N."""
@@ -340,14 +373,21 @@ class SimBus:
 
     # -- DAC channels (TLV5628 emulator -> simulator) -------------------------------------
 
-    def _set_output(self, offset_of, channel, value):
+    def _set_output(self, offset_of, channel, value, now_s=None):
+        # The value before its time: see the module docstring.
         self._put('@d', offset_of(channel, _C_VOLT), float(value))
+        self._put('@d', offset_of(channel, _C_TIME),
+                  time.monotonic() if now_s is None else float(now_s))
         offset = offset_of(channel, _C_WRITES)
         self._put('@Q', offset, self._get('@Q', offset) + 1)
 
-    def set_dac_voltage(self, channel, voltage_v):
-        """Write DAC ``channel``'s output voltage, V, and count the update."""
-        self._set_output(self._channel_offset, channel, voltage_v)
+    def set_dac_voltage(self, channel, voltage_v, now_s=None):
+        """
+        Write DAC ``channel``'s output voltage, V, and count the update.
+
+        :param now_s: ``time.monotonic()`` of the update (default: now).
+        """
+        self._set_output(self._channel_offset, channel, voltage_v, now_s)
 
     def dac_voltage(self, channel):
         """DAC ``channel``'s output voltage, V."""
@@ -361,6 +401,10 @@ class SimBus:
         """Return how many updates DAC ``channel`` has received."""
         return self._get('@Q', self._channel_offset(channel, _C_WRITES))
 
+    def dac_write_times(self):
+        """``time.monotonic()`` of each DAC channel's last update, s (0 before the first)."""
+        return [self._get('@d', self._channel_offset(c, _C_TIME)) for c in range(N_CHANNELS)]
+
     def set_dac_fault(self, channel, code):
         """Set DAC ``channel``'s fault code (0 = none; meaning defined by the emulator)."""
         self._put('@I', self._channel_offset(channel, _C_FAULT), int(code))
@@ -371,9 +415,9 @@ class SimBus:
 
     # -- PWM outputs (PCA9685 emulator -> simulator) --------------------------------------
 
-    def set_pwm_duty(self, channel, duty):
-        """Write PWM output ``channel``'s duty (0..1) and count the update."""
-        self._set_output(self._pwm_offset, channel, duty)
+    def set_pwm_duty(self, channel, duty, now_s=None):
+        """Write PWM output ``channel``'s duty (0..1) and count the update (at ``now_s``)."""
+        self._set_output(self._pwm_offset, channel, duty, now_s)
 
     def pwm_duty(self, channel):
         """PWM output ``channel``'s duty, 0..1."""
@@ -386,6 +430,10 @@ class SimBus:
     def pwm_writes(self, channel):
         """Return how many updates PWM output ``channel`` has received."""
         return self._get('@Q', self._pwm_offset(channel, _C_WRITES))
+
+    def pwm_write_times(self):
+        """``time.monotonic()`` of each PWM output's last update, s (0 before the first)."""
+        return [self._get('@d', self._pwm_offset(c, _C_TIME)) for c in range(N_PWM_CHANNELS)]
 
     def set_pwm_fault(self, channel, code):
         """Set PWM output ``channel``'s fault code (0 = none; defined by the emulator)."""

@@ -465,6 +465,20 @@ class ThermalHandPlant(HandPlant):
         """Return the noise-free force of ``finger`` (with its external force), N."""
         return float(self.muscles[finger].force_n) + self.external_force_n.get(finger, 0.0)
 
+    def force_slopes(self, dt_s, dac_volts, pwm_duties=None):
+        """Return ``{finger: N/s}`` over the next ``dt_s``, inputs held (state unchanged)."""
+        slopes = {}
+        for finger, plant in self.fingers.items():
+            muscle = self.muscles[finger]
+            v = self._input_volts(finger, plant, dac_volts, pwm_duties)
+            gusting = self.disturbance_n > 0.0 and self.air.gust_air_speed_m_s > 0.0
+            air = self.air.fan_air_speed_m_s + (self.gust[finger] if gusting else 0.0)
+            ahead = ThermalMuscle(muscle.params)
+            ahead.theta = muscle.theta
+            ahead.step(v * v, dt_s, air, self.air.ambient_k)
+            slopes[finger] = float(ahead.force_n - muscle.force_n) / dt_s
+        return slopes
+
     def temperature_rise_k(self, finger):
         """Return ``finger``'s muscle temperature above the reference ambient, K."""
         return float(self.muscles[finger].theta)
