@@ -20,7 +20,8 @@ driver polling at the chip's rate therefore finds a conversion ready every perio
 polling slower reads the freshest one.
 
 The word is encoded from the force the muscle simulator writes into the
-:class:`~tcp_muscle_control.sim.sim_bus.SimBus`, through the inverse of the load cell's
+:class:`~tcp_muscle_control.sim.sim_bus.SimBus`, as it is at the read
+(:meth:`~tcp_muscle_control.sim.sim_bus.SimBus.force_at`), through the inverse of the load cell's
 calibration: ``counts = offset + force / scale``, scaled by the ratio of the selected gain
 to the calibration gain, plus optional Gaussian ADC noise, clamped to the 24-bit range (so an
 overload produces the saturation codes a real chip would).
