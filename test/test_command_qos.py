@@ -421,6 +421,13 @@ def test_restarted_controller_gets_a_latched_setpoint_once(hand):
             proc = hand.start_controller('middle')
             assert hand.spin_until(lambda: targets(hand, 'middle', target), 40.0), \
                 hand.logs()
+            # A diagnostics message sent before the latched setpoint arrived may still come
+            # in after the status that shows it: the count only grows, so wait for it.
+            assert hand.spin_until(
+                lambda: hand.controller_diag('middle', 'setpoints') not in (None, '0'))
+            assert hand.controller_diag('middle', 'setpoints') == '1'
+            # And the next one still counts one: the latched sample was not taken twice.
+            hand.diagnostics.pop(f'{NS}/middle/force_controller', None)
             assert hand.spin_until(
                 lambda: hand.controller_diag('middle', 'setpoints') is not None)
             assert hand.controller_diag('middle', 'setpoints') == '1'
