@@ -48,7 +48,7 @@ DROP_N = 0.005
 MAX_OVERSHOOT_N = 0.001
 SLACK_N = 0.0005
 MPC_MAX_OVERSHOOT_N = 0.003
-#: Commands arriving closer or farther apart than these shares of the period: a stall.
+#: Conversions or DAC writes closer or farther apart than these shares of the period: a stall.
 REGULAR_SHARES = (0.5, 1.5)
 
 
