@@ -83,6 +83,8 @@ def test_a_step_lands_within_1_mn_when_the_delay_is_measured(gain):
         assert abs(muscle.force() - SETPOINT_N) < 2e-4, (timed, muscle.force())
         if timed:
             assert loop.controller.expected_delay_s == pytest.approx(DELAY_S + REPORT_S)
+    print(f'gain {gain}: overshoot {overshoots[False] * 1e3:.2f} mN with the delay unknown, '
+          f'{overshoots[True] * 1e3:.2f} mN with it measured')
     # Planned for, the delay costs nothing; not known, a fifth of a period overshoots.
     assert overshoots[True] <= 0.001, overshoots
     assert overshoots[False] > 0.003, overshoots

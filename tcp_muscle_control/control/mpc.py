@@ -81,8 +81,9 @@ of the interval, and each move is planned from the state the muscle will have wh
 (:meth:`MpcController._ahead`: the estimate moved on by ``expected_delay_s``, the median of
 the last ``EXPECTED_DELAY_SAMPLES`` delays, at most ``EXPECTED_DELAY_MAX_PERIODS`` periods).
 A law that lands in one move but does not know the delay keeps driving after the landing
-sample: in simulation with 40 ms it overshot a plain step by 5 mN, live by 2 to 9 mN and
-after an outage by up to 33 mN; with the delay planned for, the step overshoots by 0.4 mN.
+sample: in simulation with 40 ms it overshot a plain step by 5.2 mN, live by 2 to 9 mN and
+after an outage by up to 33 mN; with the delay planned for, the simulated step overshoots by
+0.03 mN (``test/test_actuation_delay.py``).
 A replay without reports passes no delay and runs as before.
 
 **Reset and switching.** After :meth:`MpcController.reset` the first sample initialises

@@ -36,7 +36,7 @@ from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBin
 from tcp_muscle_control.params.muscle_sim import (check_muscle_sim_values, finger_specs,
                                                   MUSCLE_SIM_PARAMS, simulated_continuous)
 from tcp_muscle_control.sim.muscle_plant import FingerPlant, HandPlant
-from tcp_muscle_control.sim.sim_bus import SimBus
+from tcp_muscle_control.sim.sim_bus import N_CHANNELS, SimBus
 from tcp_muscle_control.sim.thermal_plant import thermal_air, thermal_muscles, ThermalHandPlant
 
 # Steps the simulator will replay at most in one tick after a stall, so a suspended
@@ -86,7 +86,7 @@ class MuscleSim(Node):
         self._advanced_s = time.monotonic()
         # The outputs the plant holds since _advanced_s (see _advance_to).
         self._held = self._outputs()[0]
-        self._no_volts = [0.0] * len(self.bus.dac_voltages())
+        self._no_volts = [0.0] * N_CHANNELS
         self._forces_due = False
         self.on_demand = bool(on_demand)
         self._pubs = {}
@@ -156,11 +156,16 @@ class MuscleSim(Node):
             self.bus.beat(now)
 
     def _write_forces(self, now):
-        """Write the forces at ``now`` and where the held inputs take them over one step."""
-        span = self.plant.step_s
-        if self.plant.drive == 'pwm':
+        """
+        Write the forces at ``now`` and where the held inputs take them over one step.
+
+        On demand the load cells are read right after the advance, so no slope is written.
+        """
+        span = 0.0 if self.on_demand else self.plant.step_s
+        slopes = dict.fromkeys(FINGERS, 0.0)
+        if span and self.plant.drive == 'pwm':
             slopes = self.plant.force_slopes(span, self._no_volts, self._held)
-        else:
+        elif span:
             slopes = self.plant.force_slopes(span, self._held)
         for finger in FINGERS:
             self.bus.set_force(finger, self.plant.measured_force(finger),
