@@ -634,9 +634,12 @@ def test_bad_input_on_topics_is_refused_logged_throttled_and_never_applied(
         probe.spin_for(0.02)
 
     total = len(bad_setpoints) + len(bad_joints)
-    st = probe.wait_status(ctl, lambda s: values_of(s)['rejected_setpoints'] == str(total))
+    # A sample gap under load shows as 'samples missed' for RECENT_S (2 s): the bad input
+    # changed nothing, so a status that says regulating follows within that.
+    st = probe.wait_status(ctl, lambda s: values_of(s)['rejected_setpoints'] == str(total)
+                           and s.message == 'regulating')
     assert st is not None, values_of(probe.status(ctl))
-    assert st.message == 'regulating' and st.level == OK
+    assert st.level == OK
     assert float(values_of(st)['setpoint_n']) == pytest.approx(SETPOINT_N, abs=1e-4)
     dac = probe.wait_status('/hand/dac_driver: middle',
                             lambda s: values_of(s)['rejected'] == str(len(bad_v2)))

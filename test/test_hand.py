@@ -14,10 +14,12 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
+import time
 import uuid
 
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
+from pipeline_watch import MISSED_SAMPLE_SHARES, PipelineWatch
 import pytest
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
@@ -31,6 +33,7 @@ from tcp_muscle_control.control.model import MuscleModel
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.hand import Hand
 from tcp_muscle_control.offline.simulation import simulate, step_metrics
+from tcp_muscle_control.params.dac import load_dac_config
 from tcp_muscle_control.sim.sim_bus import SimBus
 
 HAND = 'tcp_muscle_control.nodes.hand'
@@ -126,8 +129,13 @@ def measured_settling_s(samples, final_n, t0_s):
     return step_metrics(t, y, final_n, band_n=BAND_N, tail_s=1.0)['settling_time_s']
 
 
-def settle_index(harness, final_n, limit_s):
-    """Send the index setpoint and record forces until settled for 2 s or ``limit_s``."""
+def settle_index(harness, final_n, limit_s, bus=None, watch=None):
+    """
+    Send the index setpoint and record forces until settled for 2 s or ``limit_s``.
+
+    ``watch``: a :class:`PipelineWatch` that looks at ``bus`` (a ``SimBus``) at every spin.
+    :return: ``(settling time, s; whether the force held within the band for 2 s)``.
+    """
     t0 = harness.get_clock().now().nanoseconds * 1e-9
     harness.send_setpoint('index', final_n, confirm=False)
 
@@ -135,22 +143,52 @@ def settle_index(harness, final_n, limit_s):
         recent = [f for s, f in harness.forces['index'] if s >= t0]
         hold = int(2.0 / PERIOD_S)
         return len(recent) > hold and all(abs(f - final_n) <= BAND_N for f in recent[-hold:])
-    harness.spin_until(settled, limit_s)
-    return measured_settling_s(harness.forces['index'], final_n, t0)
+    held = harness.spin_until(settled if watch is None else watch.watching(bus, settled),
+                              limit_s)
+    return measured_settling_s(harness.forces['index'], final_n, t0), held
+
+
+@pytest.fixture
+def watch(bus_name):
+    """A :class:`PipelineWatch` of the index finger; the test starts the hand after it."""
+    watch = PipelineWatch(bus_name, {'index': load_dac_config(CONFIG).fingers['index'].channel},
+                          PERIOD_S)
+    yield watch
+    watch.close()
+
+
+def assert_settles_in_time(harness, bus_name, watch, final_n):
+    """
+    Step the index finger to ``final_n``: it settles, within the pure core's time plus slack.
+
+    The time is judged only if the machine missed none of the finger's samples
+    (``pipeline_watch``); otherwise it is printed with the stall, and the finger must still
+    settle within 3 s more.
+    """
+    predicted = predicted_settling_s(final_n)
+    assert math.isfinite(predicted)
+    limit = predicted * (1 + SETTLE_SLACK_REL) + SETTLE_SLACK_S
+    since = time.monotonic()
+    with SimBus(bus_name) as bus:
+        measured, held = settle_index(harness, final_n, limit + 3.0, bus, watch)
+    # Jitter within a period moves a settling time of seconds by little: only a missed
+    # sample keeps it from being judged.
+    stall = watch.stall('index', since, shares=MISSED_SAMPLE_SHARES)
+    print(f'index: settled in {measured:.2f} s, pure core predicts {predicted:.2f} s')
+    assert held, f'not settled within {limit + 3.0:.2f} s; predicted {predicted:.2f} s'
+    if stall is not None:
+        print(f'index: the pipeline stalled ({stall}): the settling time is not judged')
+        return
+    assert measured <= limit, f'settled in {measured:.2f} s, predicted {predicted:.2f} s'
 
 
 @pytest.mark.system
 @pytest.mark.timeout(120)
-def test_index_settles_within_the_predicted_time(processes, harness, bus_name, overrides):
+def test_index_settles_within_the_predicted_time(processes, harness, bus_name, overrides,
+                                                 watch):
     start_hand(processes, bus_name, overrides)
     harness.wait_hand()
-    final_n = 0.07
-    predicted = predicted_settling_s(final_n)
-    assert math.isfinite(predicted)
-    limit = predicted * (1 + SETTLE_SLACK_REL) + SETTLE_SLACK_S
-    measured = settle_index(harness, final_n, limit + 3.0)
-    print(f'index: settled in {measured:.2f} s, pure core predicts {predicted:.2f} s')
-    assert measured <= limit, f'settled in {measured:.2f} s, predicted {predicted:.2f} s'
+    assert_settles_in_time(harness, bus_name, watch, 0.07)
     # What the DAC applied is what the controller asked, in 8-bit steps.
     assert harness.applied['index'] and max(harness.applied['index']) > 0.0
 
@@ -232,7 +270,7 @@ def test_sigterm_zeroes_every_channel(processes, harness, bus_name, overrides, e
 
 @pytest.mark.system
 @pytest.mark.timeout(120)
-def test_separate_processes(processes, harness, bus_name, overrides):
+def test_separate_processes(processes, harness, bus_name, overrides, watch):
     # In the launch file's order: the DAC first.
     for module in ('dac_driver', 'muscle_sim', 'load_cell_driver'):
         processes.start(f'tcp_muscle_control.nodes.{module}', '--params-file', str(CONFIG),
@@ -243,11 +281,7 @@ def test_separate_processes(processes, harness, bus_name, overrides):
                         f'__ns:=/hand/{finger}', '--params-file', str(CONFIG),
                         '--params-file', overrides, name=f'fc_{finger}')
     harness.wait_hand(45.0)
-    final_n = 0.07
-    predicted = predicted_settling_s(final_n)
-    limit = predicted * (1 + SETTLE_SLACK_REL) + SETTLE_SLACK_S
-    measured = settle_index(harness, final_n, limit + 3.0)
-    assert measured <= limit, f'settled in {measured:.2f} s, predicted {predicted:.2f} s'
+    assert_settles_in_time(harness, bus_name, watch, 0.07)
 
 
 def sim_bus_file(directory, module, bus_name):

@@ -16,15 +16,15 @@ over. The forces are read on the sim bus (noise-free), as a probe on the muscle 
 them.
 
 A command held longer than a period passes its target by what it adds, whatever the law: when
-the machine stalls the finger's pipeline during the recovery (on the sim bus, its
-conversions or its DAC writes, one each per sample, come two at once, or less than half or
-more than one and a half periods apart), that outage's overshoot is printed, not asserted;
-its settling still is.
+the machine stalls the finger's pipeline during the recovery (``pipeline_watch``: on the sim
+bus, its conversions or its DAC writes come two at once, or irregularly), that outage's
+overshoot is printed, not asserted; its settling still is.
 """
 
 import signal
 import time
 
+from pipeline_watch import PipelineWatch
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -48,8 +48,6 @@ DROP_N = 0.005
 MAX_OVERSHOOT_N = 0.001
 SLACK_N = 0.0005
 MPC_MAX_OVERSHOOT_N = 0.003
-#: Conversions or DAC writes closer or farther apart than these shares of the period: a stall.
-REGULAR_SHARES = (0.5, 1.5)
 
 
 @pytest.fixture
@@ -78,10 +76,9 @@ class Forces:
         self.node, self.executor = ros
         self.bus = bus
         self.trace = []
-        # (time, {finger: (conversions, DAC writes, DAC volts)}), one per trace entry.
-        self.counters = []
         dac = load_dac_config(CONFIG)
-        self.channels = {f: dac.fingers[f].channel for f in KINDS}
+        self.watch = PipelineWatch(bus.name, {f: dac.fingers[f].channel for f in KINDS},
+                                   PERIOD_S)
 
     def spin_until(self, predicate, timeout_s, what):
         deadline = time.monotonic() + timeout_s
@@ -89,41 +86,11 @@ class Forces:
             self.executor.spin_once(timeout_sec=0.02)
             now = time.monotonic()
             self.trace.append((now, {f: self.bus.true_force(f) for f in KINDS}))
-            self.counters.append((now, {
-                f: (self.bus.conversions(f), self.bus.dac_writes(c), self.bus.dac_voltage(c))
-                for f, c in self.channels.items()}))
+            self.watch.look(self.bus, now)
             if predicate(now):
                 return now
         raise AssertionError(f'timed out after {timeout_s:g} s waiting for {what}; last '
                              f'forces {self.trace[-1][1] if self.trace else None}')
-
-    def stall(self, finger, since_s, until_s):
-        """
-        Return how the pipeline of ``finger`` stalled in a recovery, or None.
-
-        The recovery runs from the first drive after ``since_s`` to ``until_s``. Each sample
-        is one conversion on the emulated ADC and one write on the emulated DAC; a stall is
-        two of either between two looks at the bus, or two in a row less than half or more
-        than one and a half periods apart.
-        """
-        window = [(t, c[finger]) for t, c in self.counters if since_s <= t <= until_s]
-        first = next((i for i, (_, c) in enumerate(window) if c[2] > 0.0), None)
-        if first is None:
-            return None
-        window = window[first:]
-        low, high = (share * PERIOD_S for share in REGULAR_SHARES)
-        for index, what in ((0, 'conversions'), (1, 'DAC writes')):
-            ticks = []
-            for (_, a), (t, b) in zip(window, window[1:]):
-                if b[index] - a[index] > 1:
-                    return f'{b[index] - a[index]} {what} at once'
-                if b[index] > a[index]:
-                    ticks.append(t)
-            gap = next((b - a for a, b in zip(ticks, ticks[1:]) if not low <= b - a <= high),
-                       None)
-            if gap is not None:
-                return f'{what} {gap:.3f} s apart'
-        return None
 
     def settled(self, since_s):
         """Predicate: every finger within the band for DWELL_S, counted from ``since_s``."""
@@ -145,19 +112,21 @@ class Forces:
         return out
 
 
-def test_outages_end_without_overshoot(processes, bus, ros, tmp_path):
+def test_outages_end_without_overshoot(processes, bus, ros, tmp_path, request):
     params = overlay(tmp_path / 'outage.yaml', bus)
 
     def start(module, *extra, name):
         return processes.start(f'tcp_muscle_control.nodes.{module}', '--params-file',
                                str(CONFIG), '--params-file', params, *extra, name=name)
+    # Before the nodes: the emulators stamp their conversions and updates from their start.
+    forces = Forces(ros, bus)
+    request.addfinalizer(forces.watch.close)
     start('muscle_sim', name='muscle_sim')
     load_cell = start('load_cell_driver', name='load_cell_driver')
     dac = start('dac_driver', name='dac_driver')
     for finger in KINDS:
         start('force_controller', '-r', f'__ns:=/hand/{finger}', name=f'{finger}_controller')
     node, _ = ros
-    forces = Forces(ros, bus)
     # Nothing before the loop is closed: the load-cell driver samples and the chip is on.
     forces.spin_until(lambda now: bus.conversions('index') > 0 and bus.sim_seq > 0, 90.0,
                       'the simulator and the load-cell driver')
@@ -186,7 +155,7 @@ def test_outages_end_without_overshoot(processes, bus, ros, tmp_path):
         for k in KINDS:
             overshoot, settling = result[k]
             assert settling <= reference[k][1] + 1.0, (what, k, result, reference)
-            stall = forces.stall(k, restarted, done)
+            stall = forces.watch.stall(k, restarted, done)
             if stall is not None:
                 print(f'{what}: {k} stalled ({stall}): overshoot {overshoot * 1e3:.2f} mN '
                       'not judged')

@@ -181,8 +181,16 @@ def test_replay_remaps_selects_and_loops(rclpy_context, processes):
         node.destroy_node()
         executor.shutdown()
     assert commands == []
-    first = forces.index(sent[0])
-    assert forces[first:first + len(sent)] == sent[:len(forces[first:first + len(sent)])]
+    # In the recorded order, pass after pass. The topic is best effort (as recorded): a
+    # sample can be lost, before the subscription is matched or in a busy moment, so the
+    # samples received are checked as a subsequence of the loop, not as a copy of it.
+    assert _in_order_within(forces, sent * (len(forces) // len(sent) + 2))
+
+
+def _in_order_within(got, sequence):
+    """Return True if ``got`` is ``sequence`` with some items left out."""
+    remaining = iter(sequence)
+    return all(any(item == candidate for candidate in remaining) for item in got)
 
 
 def test_record_the_running_hand_then_regress_it(processes, rclpy_context, tmp_path):
