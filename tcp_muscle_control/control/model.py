@@ -199,7 +199,8 @@ class MuscleSimulator:
     model: MuscleModel
     noise_n: float = 0.0
     disturbance_n: float = 0.0
-    rng: Optional[np.random.Generator] = None
+    # Quoted: numpy.random is imported on first use (a controller's process needs none).
+    rng: Optional['np.random.Generator'] = None
     initial_force_n: float = 0.0
     x: np.ndarray = field(init=False)
 

@@ -28,14 +28,10 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.signals import SignalHandlerOptions
 
 from tcp_muscle_control import contract
-from tcp_muscle_control.backends.guardian import GuardianError, prestart
-from tcp_muscle_control.backends.pwm import I2cError
 from tcp_muscle_control.contract_ros import profile
 from tcp_muscle_control.hand_names import default_sim_bus
-from tcp_muscle_control.hw.spi import SpiError
 from tcp_muscle_control.nodes import dds_profile
 from tcp_muscle_control.params.spec import ParameterError
-from tcp_muscle_control.sim.sim_bus import SimBusError
 
 _INT_MAX = 2 ** 63 - 1
 _FLOAT_MAX = sys.float_info.max
@@ -212,6 +208,7 @@ def run(make_node, args=None, executor=None, on_stop=None):
     chip = getattr(getattr(make_node, 'CHIP', None), 'guardian', None)
     if chip is not None:
         # A muscle driver: its output guardian's Python start overlaps this one's.
+        from tcp_muscle_control.backends.guardian import prestart
         prestart(chip)
     dds_profile.prepare()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -230,21 +227,17 @@ def run(make_node, args=None, executor=None, on_stop=None):
         rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
             f'refusing to start: {exc}')
         code = 2
-    except GuardianError as exc:
-        rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
-            f'refusing to start without an output guardian: {exc}')
-        code = 2
-    except (SpiError, I2cError, SimBusError) as exc:
-        rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(
-            f'cannot open the hardware: {exc}')
-        code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception:
+    except Exception as exc:
+        refused = _refused_start(exc)
+        if refused is not None:
+            code, text = refused
+            rclpy.logging.get_logger(getattr(make_node, '__name__', 'node')).fatal(text)
         # A callback that was running when a signal shut the context down fails on its next
         # publish, and a signal between two waits makes rclpy raise RCLError (no valid
         # context for the wait set): that is the shutdown arriving, not a fault of the node.
-        if rclpy.ok():
+        elif rclpy.ok():
             raise
     finally:
         StopSignals.ignore()
@@ -257,6 +250,25 @@ def run(make_node, args=None, executor=None, on_stop=None):
         del spinner
         rclpy.try_shutdown()
     return getattr(node, 'exit_code', 0) or code
+
+
+def _refused_start(exc):
+    """
+    Return ``(exit code, message)`` when ``exc`` refuses a node's start, else None.
+
+    2: its output guardian could not be armed; 1: its hardware (SPI or I2C device, sim bus)
+    cannot be opened. The modules that define these errors are imported here, on a failure
+    only: a controller's process never loads the drivers' backends.
+    """
+    from tcp_muscle_control.backends.guardian import GuardianError
+    from tcp_muscle_control.backends.pwm import I2cError
+    from tcp_muscle_control.hw.spi import SpiError
+    from tcp_muscle_control.sim.sim_bus import SimBusError
+    if isinstance(exc, GuardianError):
+        return 2, f'refusing to start without an output guardian: {exc}'
+    if isinstance(exc, (SpiError, I2cError, SimBusError)):
+        return 1, f'cannot open the hardware: {exc}'
+    return None
 
 
 def locked(method):
