@@ -30,6 +30,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 from geometry_msgs.msg import WrenchStamped
@@ -81,6 +82,35 @@ while not got and time.monotonic() < deadline:
     rclpy.spin_once(node, timeout_sec=0.01)
 print(got[0] if got else 'none', flush=True)
 '''
+
+
+#: The launch file's processes on the sim backend: (executable, how many, the log line it
+#: prints once it is up). The DAC driver's output guardian is a process of its own.
+LAUNCH_PROCESSES = (
+    ('dac_driver', 1, 'output guardian armed'),
+    ('muscle_sim', 1, 'simulating'),
+    ('load_cell_driver', 1, 'sampling'),
+    ('force_controller', 5, 'controller '),
+)
+
+#: The least a Python ROS process of the hand does: rclpy, the force message, one node.
+_FLOOR_PROCESS = '''
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from geometry_msgs.msg import WrenchStamped
+rclpy.init()
+node = Node('floor_process')
+node.create_publisher(WrenchStamped, 'index/force', qos_profile_sensor_data)
+print('ready', flush=True)
+rclpy.spin(node)
+'''
+
+
+def process_cpu_s(pid):
+    """Return the CPU seconds (user and system) that process ``pid`` has used (Linux)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def _bus_name(namespace):
@@ -238,6 +268,61 @@ class StartupBench:
             self.node.destroy_subscription(first.sub)
             SimBus.unlink(_bus_name(namespace))
 
+    def cpu_to_ready_once(self, executable=None):
+        """
+        Return the CPU seconds a process uses from its start until it is up (None: never).
+
+        :param executable: one of :data:`LAUNCH_PROCESSES`, started alone on the sim
+            backend as the launch file starts it; None: the floor process (rclpy, the force
+            message and one node with a publisher, nothing of the package).
+        """
+        namespace = self._namespace('cpu')
+        bus = _bus_name(namespace)
+        if executable is None:
+            command, marker = [sys.executable, '-c', _FLOOR_PROCESS], 'ready'
+        else:
+            marker = next(m for name, _, m in LAUNCH_PROCESSES if name == executable)
+            node_ns = f'{namespace}/index' if executable == 'force_controller' else namespace
+            command = [sys.executable, '-m', f'tcp_muscle_control.nodes.{executable}',
+                       '--ros-args', '--params-file', self.config, '-r', f'__ns:={node_ns}']
+            if executable != 'force_controller':
+                command += ['-p', f'sim_bus:={bus}']
+        proc = subprocess.Popen(command, env=self.env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        # A process that never says it is up is killed, which ends the read below.
+        timer = threading.Timer(TRY_TIMEOUT_S, proc.kill)
+        timer.start()
+        try:
+            for line in proc.stdout:
+                if marker in line:
+                    return process_cpu_s(proc.pid)
+            return None
+        finally:
+            timer.cancel()
+            self._stop(proc)
+            proc.stdout.close()
+            SimBus.unlink(bus)
+
+    def cpu_to_ready(self, tries):
+        """
+        Return ``{name: summary}`` of :meth:`cpu_to_ready_once` per executable, and the floor.
+
+        Also ``launch_cpu_s``: the medians summed over the launch file's processes, and
+        ``launch_cpu_bound_s``: that over this machine's cores, the least wall time in which
+        all of them can be up when they start at once.
+        """
+        floor = [self.cpu_to_ready_once() for _ in range(tries)]
+        out = {'floor': dict(summary(floor), values=floor)}
+        total = 0.0
+        for name, count, _ in LAUNCH_PROCESSES:
+            values = [self.cpu_to_ready_once(name) for _ in range(tries)]
+            out[name] = dict(summary(values), values=values)
+            if out[name]['median_s'] is not None:
+                total += count * out[name]['median_s']
+        cores = os.cpu_count() or 1
+        return out, {'launch_cpu_s': total, 'cores': cores,
+                     'launch_cpu_bound_s': total / cores}
+
     @staticmethod
     def join_once(topic):
         """Return the seconds from a new participant's creation to its first sample."""
@@ -256,14 +341,21 @@ class StartupBench:
         finally:
             rclpy.try_shutdown(context=context)
 
-    def run(self, tries=20, launch=None, launch_tries=None):
+    def run(self, tries=20, launch=None, launch_tries=None, cpu_tries=0):
         """
         Measure all figures; return ``{name: summary(...) | {'values': [...]}}``.
 
         :param launch: also time the launch file (None: when launch_ros can be imported).
         :param launch_tries: tries of the launch file (default ``tries``).
+        :param cpu_tries: also measure each process's CPU to ready this many times
+            (:meth:`cpu_to_ready`: ``cpu_<name>`` entries, in CPU seconds, and
+            ``self.launch_cpu``).
         """
         result = {}
+        self.launch_cpu = None
+        if cpu_tries:
+            cpu, self.launch_cpu = self.cpu_to_ready(cpu_tries)
+            result.update({f'cpu_{name}': value for name, value in cpu.items()})
         starts, plain_starts, profiled = [], [], []
         for _ in range(tries):
             starts.append(self.start_once())
@@ -335,15 +427,23 @@ def main(argv=None):
     parser.add_argument('--launch-tries', type=int)
     parser.add_argument('--config', default=str(
         Path(__file__).resolve().parents[2] / 'config' / 'hbs2_hand.yaml'))
+    parser.add_argument('--cpu-tries', type=int, default=5,
+                        help='CPU to ready of each process, this many times (0: not)')
     parser.add_argument('--json', help='also write the figures here')
     opts = parser.parse_args(argv)
     bench = StartupBench(opts.config, profile=not opts.no_profile)
     try:
         result = bench.run(opts.tries, launch={'auto': None, 'yes': True, 'no': False}[
-            opts.launch], launch_tries=opts.launch_tries)
+            opts.launch], launch_tries=opts.launch_tries, cpu_tries=opts.cpu_tries)
     finally:
         bench.close()
     print(format_table(result))
+    if bench.launch_cpu is not None:
+        c = bench.launch_cpu
+        print(f'\nThe launch file\'s processes need {c["launch_cpu_s"]:.2f} s of CPU to be up '
+              f'(cpu_* medians): at least {c["launch_cpu_bound_s"]:.2f} s on {c["cores"]} '
+              "cores when they start at once, before launch's own start.")
+        result['launch_cpu'] = c
     if opts.json:
         Path(opts.json).write_text(json.dumps(result, indent=1), encoding='utf-8')
     return 0
