@@ -214,3 +214,39 @@ def test_an_input_racing_a_sample_is_reordered_within_the_slack(tmp_path):
     assert result.ok and result.reordered == 1
     # Beyond the slack it is a divergence, not a race.
     assert not regress_bag(tmp_path / 'race', slack_s=0.001).ok
+
+
+def _applied_behind(src, dst, backlog_ns):
+    """
+    The node ran ``backlog_ns`` behind when the first setpoint came.
+
+    From the second sample before the one that answered the setpoint, every message reached
+    the recorder ``backlog_ns`` late after its stamp, and the setpoint itself 60 ms before
+    that sample: the node handled it only after the two samples it was still behind on.
+    """
+    with BagReader(src) as bag, BagWriter(dst) as writer:
+        items = list(bag.messages())
+        for name, info in bag.topics.items():
+            writer.add_topic(name, info.msgtype, info.offered_qos)
+        first = next(i for i, m in enumerate(items) if m.topic.endswith('force_setpoint'))
+        samples = [i for i, m in enumerate(items) if m.topic == force_topic('index')]
+        answer = samples.index(next(i for i in samples if i > first))
+        behind = samples[answer - 2]
+        for i, m in enumerate(items):
+            stamp = m.timestamp_ns + (backlog_ns if i >= behind else 0)
+            if i == first:
+                stamp = items[behind].timestamp_ns + backlog_ns - 60_000_000
+            writer.write(m.topic, stamp, m.data)
+
+
+@pytest.mark.unit
+def test_an_input_a_node_behind_handled_late_moves_past_the_samples_it_was_behind_on(
+        tmp_path):
+    # 60 ms and a period before the samples: beyond the slack, so a node on time diverges.
+    _applied_behind(DATA / 'p', tmp_path / 'on_time', 0)
+    assert not regress_bag(tmp_path / 'on_time').ok
+    # The samples show the node 0.4 s behind: the setpoint moves past both, one at a time.
+    _applied_behind(DATA / 'p', tmp_path / 'behind', 400_000_000)
+    (result,) = regress_bag(tmp_path / 'behind').results
+    assert result.ok, result.first_divergence_text()
+    assert result.reordered == 2

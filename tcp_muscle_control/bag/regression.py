@@ -31,7 +31,11 @@ recording ended before receiving.
 
 **Races.** An input and a sample received within ``slack_s`` of each other may have reached
 the node in the other order; on a divergence such pairs are tried swapped, and a swap is
-kept when the first divergence moves later (at most :data:`MAX_REORDERS`).
+kept when the first divergence moves later (at most :data:`MAX_REORDERS`). The window grows
+by the samples' backlog: a sample that reached the bag later after its stamp than the
+finger's least lag shows the node (or the recorder) running behind by the difference, and
+an input received then may have been handled that much later or earlier, so it may move
+past several samples, one kept swap at a time.
 
 **Where comparing starts.** At the first recorded sample from which the next
 :data:`SYNC_SAMPLES` sample intervals each hold exactly one recorded command: before that the
@@ -512,15 +516,33 @@ def _first_bad_s(result):
     return bad[0].time_s if bad else math.inf
 
 
+def _backlogs_ns(events):
+    """
+    Return ``{sample order: backlog, ns}``: how late each sample reached the bag, beyond the least.
+
+    A sample's lag is its receive time in the bag less its stamp. The least lag of the finger
+    is the transport's; more means the node (or the recorder) was behind by that much then,
+    and an input it received near that sample may have been handled that much later (or,
+    with the recorder behind, earlier) than the bag's order says.
+    """
+    lags = {ev.order: ev.t_ns - ev.value[1] for ev in events if ev.kind == 'sample'}
+    least = min(lags.values(), default=0)
+    return {order: lag - least for order, lag in lags.items()}
+
+
 def _run_resolving_races(run, events, slack_ns, max_swaps=MAX_REORDERS):
     """
-    Run, then retry races: an input and a sample received within ``slack_ns``.
+    Run, then retry races: an input and a sample received within ``slack_ns`` (plus backlog).
 
     The node may have seen such a pair in the other order than the recorder. An input
     next to a sample (commands aside) at or before the first divergence is moved to the
-    sample's other side; the change is kept when the first divergence moves later.
+    sample's other side; the change is kept when the first divergence moves later. The
+    window grows by the sample's backlog (:func:`_backlogs_ns`): a node that runs behind
+    handles an input up to that much after the recorder got it, so one input may move past
+    several samples, one kept move at a time.
     """
     result = run(events)
+    backlog = _backlogs_ns(events)
     tried = set()
     while not result.ok and result.reordered < max_swaps:
         bad_ns = _first_bad_s(result) * 1e9 + slack_ns
@@ -535,13 +557,14 @@ def _run_resolving_races(run, events, slack_ns, max_swaps=MAX_REORDERS):
                 while 0 <= j < len(events) and events[j].kind == 'command':
                     j += step
                 if (0 <= j < len(events) and events[j].kind == 'sample'
-                        and abs(events[j].t_ns - ev.t_ns) <= slack_ns
-                        and (ev.order, step) not in tried):
+                        and abs(events[j].t_ns - ev.t_ns)
+                        <= slack_ns + backlog[events[j].order]
+                        and (ev.order, events[j].order) not in tried):
                     candidate = (i, j, step)
         if candidate is None:
             break
         i, j, step = candidate
-        tried.add((events[i].order, step))
+        tried.add((events[i].order, events[j].order))
         moved = list(events)
         item = moved.pop(i)
         moved.insert(j if step > 0 else j, item)
