@@ -120,7 +120,14 @@ class Planner:
         return spin_until(self.exe, predicate, timeout_s, 0.02)
 
     def latest(self, finger):
-        return self.client.status.get(finger)
+        """
+        The newest status of ``finger`` on this planner's own subscription.
+
+        The same stream :meth:`wait_target` reads: the client's subscription to the topic may
+        not have run its callback for a message this one already has.
+        """
+        mine = next((s for s in reversed(self.statuses) if s.finger == finger), None)
+        return mine if mine is not None else self.client.status.get(finger)
 
     def history(self, finger, since_stamp=None):
         return [s for s in self.statuses if s.finger == finger
