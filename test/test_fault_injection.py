@@ -729,8 +729,11 @@ def test_estop_topic_and_service_latch_every_channel_until_release_and_new_setpo
             assert resp.success, resp.message
         st = probe.wait_status('/hand/dac_driver', lambda s: values_of(s)['estop'] == 'false')
         assert st is not None, source
-        st = probe.wait_status(ctl, lambda s: values_of(s)['estop'] == 'false')
-        assert st is not None and st.message == 'idle: no setpoint', (source, st.message)
+        # Released, the finger is idle; a sample gap under load would show as 'samples
+        # missed' for RECENT_S (2 s) first.
+        st = probe.wait_status(ctl, lambda s: values_of(s)['estop'] == 'false'
+                               and s.message == 'idle: no setpoint')
+        assert st is not None, (source, values_of(probe.status(ctl)))
         # Released, but nothing moves until setpoints are sent again.
         probe.spin_for(0.5)
         probe.watch = None

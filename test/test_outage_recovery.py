@@ -17,14 +17,15 @@ them.
 
 A command held longer than a period passes its target by what it adds, whatever the law: when
 the machine stalls the finger's pipeline during the recovery (``pipeline_watch``: on the sim
-bus, its conversions or its DAC writes come two at once, or irregularly), that outage's
-overshoot is printed, not asserted; its settling still is.
+bus, its conversions or its DAC writes come irregularly), that outage's overshoot is
+printed, not asserted; its settling time still is, unless the machine missed one of the
+finger's samples (an interval over two periods). Every outage must still settle.
 """
 
 import signal
 import time
 
-from pipeline_watch import PipelineWatch
+from pipeline_watch import MISSED_SAMPLE_SHARES, PipelineWatch
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -154,6 +155,12 @@ def test_outages_end_without_overshoot(processes, bus, ros, tmp_path, request):
         print(f'{what}: (overshoot N, settling s) {result}; reference step {reference}')
         for k in KINDS:
             overshoot, settling = result[k]
+            # A missed sample moves the settling time; any irregular interval the overshoot.
+            missed = forces.watch.stall(k, restarted, done, shares=MISSED_SAMPLE_SHARES)
+            if missed is not None:
+                print(f'{what}: {k} missed a sample ({missed}): settling {settling:.2f} s '
+                      f'and overshoot {overshoot * 1e3:.2f} mN not judged')
+                continue
             assert settling <= reference[k][1] + 1.0, (what, k, result, reference)
             stall = forces.watch.stall(k, restarted, done)
             if stall is not None:
