@@ -91,6 +91,20 @@ def test_attribution_of_commands_to_samples():
 
 
 @pytest.mark.unit
+def test_a_node_that_ran_behind_has_its_late_answers_attributed_in_order():
+    samples = [1.0, 1.2, 1.4, 1.6, 1.8]
+    on_time = [(t + 0.01, float(k)) for k, t in enumerate(samples)]
+    # Samples 1 and 2 were answered only after sample 3 was published.
+    late = [(1.01, 0.0), (1.61, 1.0), (1.62, 2.0), (1.63, 3.0), (1.81, 4.0)]
+    assert attribute(samples, late) == [[c, set()] for c in on_time[:1] + late[1:]]
+    assert compare_attributed('index', 1e-6, samples, on_time, samples, late).ok
+    # A sample no command answered (lost) leaves the next interval's extra commands alone.
+    lost = [(1.01, 0.0), (1.41, 2.0), (1.45, 0.0), (1.61, 3.0)]
+    assert attribute(samples[:4], lost) == [
+        [(1.01, 0.0), set()], [None, set()], [(1.41, 2.0), {0.0}], [(1.61, 3.0), set()]]
+
+
+@pytest.mark.unit
 def test_a_watchdog_zero_after_the_last_sample_is_not_a_divergence():
     samples = [1.0 + 0.2 * k for k in range(8)]
     recorded = [(t + 0.01, float(k)) for k, t in enumerate(samples)]

@@ -12,7 +12,9 @@ published under ``<ns>``.
 attributed to samples: in both the bag and the live run, the first command received after
 sample k and before sample k+1 is sample k's command, and the two are compared within the
 tolerance. Any further commands in that interval (e-stop and watchdog zeros, whose count
-depends on the watchdog timer's phase) must have the same distinct values in both runs.
+depends on the watchdog timer's phase) must have the same distinct values in both runs. A
+node that ran behind (no command after sample k, two after sample k+1) answered sample k
+late: the first of the two is k's (:func:`attribute`).
 Comparing starts at the first sample from which both runs answer the next
 :data:`~tcp_muscle_control.bag.regression.SYNC_SAMPLES` samples with exactly one command each
 (a freshly started node sends watchdog zeros until samples arrive); commands before it are
@@ -47,22 +49,38 @@ def attribute(samples_s, commands):
     """
     Split commands by sample interval.
 
+    The first command received after sample k and before sample k+1 is sample k's. A node
+    that ran behind answers samples after the next ones were published: a run of intervals
+    without a command, followed by an interval with more commands than the run is long, gets
+    its commands back in order, one each, from that interval, when what that interval keeps
+    holds a command other than 0 (its own answer, not a watchdog or e-stop zero).
+
     :param samples_s: sorted sample times, s.
     :param commands: ``[(t_s, u)]`` sorted by time.
     :return: ``[(first command or None, set of the other values)]`` per sample.
     """
-    out = [[None, set()] for _ in samples_s]
+    per = [[] for _ in samples_s]
     k = -1
     for t_s, u in commands:
         while k + 1 < len(samples_s) and samples_s[k + 1] <= t_s:
             k += 1
-        if k < 0:
+        if k >= 0:
+            per[k].append((t_s, u))
+    k = 0
+    while k < len(per):
+        if per[k]:
+            k += 1
             continue
-        if out[k][0] is None:
-            out[k][0] = (t_s, u)
-        else:
-            out[k][1].add(round(u, 6))
-    return out
+        late = k
+        while late < len(per) and not per[late]:
+            late += 1
+        # The interval must keep a command that is not a zero: a lost sample (no answer)
+        # followed by the next one's answer and a watchdog or e-stop zero is not a lag.
+        if late < len(per) and any(u != 0.0 for _, u in per[late][late - k:]):
+            for m in range(k, late):
+                per[m].append(per[late].pop(0))
+        k = late
+    return [[p[0] if p else None, {round(u, 6) for _, u in p[1:]}] for p in per]
 
 
 def _sync(rec, live, run=SYNC_SAMPLES):
