@@ -456,9 +456,14 @@ def test_stale_measurement_zeroes_the_finger_and_recovers(processes, bus, probe,
     # A new ADC driver: samples resume and the kept setpoint is regulated again.
     chain.start_load_cells()
     st = regulating(probe, hw, 'index', 30.0)
-    # The kill made exactly one stale event, and it is over.
+    # The kill made a stale event, and it is over. A machine that stalls the restarted chain
+    # for longer than the stale timeout (0.3 s stalls were seen under the suite) makes
+    # another one, which is over too: printed, not failed.
     assert values_of(st)['stale'] == 'false'
-    assert values_of(st)['stale_events'] == str(before + 1)
+    events = int(values_of(st)['stale_events'])
+    assert events >= before + 1
+    if events > before + 1:
+        print(f'{events - before - 1} more stale event(s) after the restart')
 
 
 @pytest.mark.timeout(120)
