@@ -18,7 +18,9 @@ first driven in the window (a driver that starts writes 0 first, off the schedul
 
 import time
 
+from conftest import CONFIG
 from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.params.dac import load_dac_config
 from tcp_muscle_control.sim.stamp_ring import dac_stream, StampRing
 
 #: Conversions or DAC updates closer or farther apart than these shares of the period: a stall.
@@ -30,18 +32,19 @@ MISSED_SAMPLE_SHARES = (0.0, 2.0)
 class PipelineWatch:
     """The stamps of the fingers' conversions and DAC updates, and the DAC volts per look."""
 
-    def __init__(self, bus_name, channels, period_s):
+    def __init__(self, bus_name, fingers, period_s, config=CONFIG):
         """
         Create the stamp segment of sim bus ``bus_name``; call before the nodes start.
 
-        ``channels``: ``{finger: DAC channel}``; ``period_s``: the fingers' sample period.
+        ``fingers``: the fingers watched, their DAC channels those of ``config``;
+        ``period_s``: their sample period.
         """
         self.bus_name = bus_name
         StampRing.unlink(bus_name)
         self.ring = StampRing(bus_name, create=True)
-        self.channels = dict(channels)
+        dac = load_dac_config(config)
+        self.channels = {f: dac.fingers[f].channel for f in fingers}
         self.period_s = float(period_s)
-        self.bus = None
         # (time, {finger: DAC volts}), one per look.
         self.looks = []
 

@@ -33,7 +33,6 @@ from tcp_muscle_control.control.model import MuscleModel
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.hand import Hand
 from tcp_muscle_control.offline.simulation import simulate, step_metrics
-from tcp_muscle_control.params.dac import load_dac_config
 from tcp_muscle_control.sim.sim_bus import SimBus
 
 HAND = 'tcp_muscle_control.nodes.hand'
@@ -151,8 +150,7 @@ def settle_index(harness, final_n, limit_s, bus=None, watch=None):
 @pytest.fixture
 def watch(bus_name):
     """A :class:`PipelineWatch` of the index finger; the test starts the hand after it."""
-    watch = PipelineWatch(bus_name, {'index': load_dac_config(CONFIG).fingers['index'].channel},
-                          PERIOD_S)
+    watch = PipelineWatch(bus_name, ['index'], PERIOD_S)
     yield watch
     watch.close()
 

@@ -35,7 +35,6 @@ import yaml
 from conftest import CONFIG
 from tcp_muscle_control.nodes.common import LATCHED_QOS
 from tcp_muscle_control.params.controller import load_finger_config
-from tcp_muscle_control.params.dac import load_dac_config
 
 pytestmark = pytest.mark.system
 
@@ -77,9 +76,7 @@ class Forces:
         self.node, self.executor = ros
         self.bus = bus
         self.trace = []
-        dac = load_dac_config(CONFIG)
-        self.watch = PipelineWatch(bus.name, {f: dac.fingers[f].channel for f in KINDS},
-                                   PERIOD_S)
+        self.watch = PipelineWatch(bus.name, KINDS, PERIOD_S)
 
     def spin_until(self, predicate, timeout_s, what):
         deadline = time.monotonic() + timeout_s

@@ -32,7 +32,6 @@ import yaml
 from tcp_muscle_control.nodes.common import LATCHED_QOS
 from tcp_muscle_control.offline.live_tuning import compare_scores, eq11_score
 from tcp_muscle_control.params.controller import load_finger_config
-from tcp_muscle_control.params.dac import load_dac_config
 from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.sim.sim_bus import SimBus
 from tcp_muscle_control.tools.tune_live import LiveFinger
@@ -157,8 +156,7 @@ SMOKE = ('--steps', '0.04,0.06', '--hold-s', '1.0', '--cooldown-s', '0.2', '--po
 def test_live_tuning_smoke_log_resume_vmax_yaml_estop_and_mpc_switch(
         processes, bus_name, tmp_path, rclpy_context, request):
     # Before the hand: the emulators stamp their conversions and updates from their start.
-    watch = PipelineWatch(bus_name, {'index': load_dac_config(CONFIG).fingers['index'].channel},
-                          load_finger_config(CONFIG, 'index').period_s)
+    watch = PipelineWatch(bus_name, ['index'], load_finger_config(CONFIG, 'index').period_s)
     request.addfinalizer(watch.close)
     start_hand(processes, bus_name, 1.25, 1.25)
     first = tune_live(processes, tmp_path, '--budget-s', '4', '--repeat-best', '1', *SMOKE)

@@ -450,15 +450,21 @@ class ThermalHandPlant(HandPlant):
             self._step(dac_volts, pwm_duties, dt_s / count)
         self.time_s += dt_s
 
+    def _gusting(self):
+        return self.disturbance_n > 0.0 and self.air.gust_air_speed_m_s > 0.0
+
+    def _air_speed_m_s(self, finger):
+        """Return the air speed at ``finger``'s muscle now: the fan's, and its gust if gusting."""
+        return self.air.fan_air_speed_m_s + (self.gust[finger] if self._gusting() else 0.0)
+
     def _step(self, dac_volts, pwm_duties, h_s):
-        gusting = self.disturbance_n > 0.0 and self.air.gust_air_speed_m_s > 0.0
-        if gusting and self.steps % self.hold_steps == 0:
+        if self._gusting() and self.steps % self.hold_steps == 0:
             for finger in self.fingers:
                 self.gust[finger] = self.rng.uniform(0.0, self.air.gust_air_speed_m_s)
         for finger, plant in self.fingers.items():
             v = self._input_volts(finger, plant, dac_volts, pwm_duties)
-            air = self.air.fan_air_speed_m_s + (self.gust[finger] if gusting else 0.0)
-            self.muscles[finger].step(v * v, h_s, air, self.air.ambient_k)
+            self.muscles[finger].step(v * v, h_s, self._air_speed_m_s(finger),
+                                      self.air.ambient_k)
         self.steps += 1
 
     def true_force(self, finger):
@@ -471,11 +477,9 @@ class ThermalHandPlant(HandPlant):
         for finger, plant in self.fingers.items():
             muscle = self.muscles[finger]
             v = self._input_volts(finger, plant, dac_volts, pwm_duties)
-            gusting = self.disturbance_n > 0.0 and self.air.gust_air_speed_m_s > 0.0
-            air = self.air.fan_air_speed_m_s + (self.gust[finger] if gusting else 0.0)
             ahead = ThermalMuscle(muscle.params)
             ahead.theta = muscle.theta
-            ahead.step(v * v, dt_s, air, self.air.ambient_k)
+            ahead.step(v * v, dt_s, self._air_speed_m_s(finger), self.air.ambient_k)
             slopes[finger] = float(ahead.force_n - muscle.force_n) / dt_s
         return slopes
 
