@@ -5,20 +5,20 @@ The rclpy side of :mod:`tcp_muscle_control.contract`: QoS profiles, command inpu
   ``rclpy.qos.QoSProfile`` (and :func:`qos_of` back).
 * :class:`CommandInput` is one command input of a node: one subscription per reader profile
   of the contract (:func:`~tcp_muscle_control.contract.any_writer`), so a publisher with the
-  default, the sensor-data or a transient-local QoS reaches it; a message that arrives
-  through several of them (a transient-local publisher matches all three) is passed on once,
-  and one older than the newest passed on is dropped (the readers' queues may hold
-  different samples of a burst, and the executor takes one message per reader per wait:
-  without this an older setpoint could be applied after a newer one). A sample is known by
-  its publisher's source timestamp and publication sequence number, which rclpy hands a
-  callback that takes a second argument (``MessageInfo``; Jazzy's has no publisher gid);
-  every reader of one sample gets the same pair. The source timestamps of publishers on
-  other hosts are only comparable with synchronised clocks; a message ``always`` accepts
-  (an e-stop that latches) is never dropped as older. Jazzy's ``EventsExecutor`` cannot call
-  a callback that takes ``MessageInfo`` (it fails with ``SystemError``), so a process spun by
-  it calls :func:`use_message_info` with False first (the ``hand`` does): a copy is then known
-  as a message equal to one another reader passed on within :data:`COPY_WINDOW_S`, and the
-  order is not checked.
+  default, the sensor-data or a transient-local QoS reaches it. A sample that arrives through
+  several of them is passed on once, and one that the readers reordered behind a later
+  sample of the same publisher is dropped; :mod:`tcp_muscle_control.input_order` has the two
+  rules and why they never compare the clocks of two publishers (a planner on another
+  computer) nor one publisher's clock across a step. A sample is known by its publisher's
+  source timestamp and publication sequence number, which rclpy hands a callback that takes
+  a second argument (``MessageInfo``; Jazzy's has no publisher gid). Every dropped sample is
+  counted by reason (:attr:`CommandInput.dropped`, on the node's ``/diagnostics`` status),
+  and a dropped command that is not a copy logs a WARN line naming the topic, its
+  publishers and the reason, at most once per :data:`DROP_LOG_PERIOD_S` per reason. Jazzy's
+  ``EventsExecutor`` cannot call a callback that takes ``MessageInfo`` (it fails with
+  ``SystemError``), so a process spun by it calls :func:`use_message_info` with False first
+  (the ``hand`` does with ``--executor events``): a copy is then known as a message equal to
+  one another reader passed on within :data:`COPY_WINDOW_S`, and the order is not checked.
 * :class:`QosWatch` finds the publishers on a node's command topics that none of its readers
   can hear (a message type other than the contract's; a QoS no reader matches) and logs each
   one once per process, with topic, reason and publisher node, and counts them for the
@@ -36,12 +36,11 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_check_compatible, Qo
                        QoSProfile, ReliabilityPolicy)
 
 from tcp_muscle_control.contract import Qos
+from tcp_muscle_control.input_order import (COPY, CopyFilter, drop_summary, OLDER,
+                                            SampleOrder)
 
-#: How many recent samples a :class:`CommandInput` remembers to drop their other copies.
-SEEN_WINDOW = 128
-#: Without ``MessageInfo``: a message equal to one another reader passed on this recently is
-#: a copy of it, s.
-COPY_WINDOW_S = 0.5
+#: At most one WARN line per input and drop reason this often, s.
+DROP_LOG_PERIOD_S = 5.0
 _MESSAGE_INFO = [True]
 
 
@@ -77,36 +76,36 @@ def qos_of(qos_profile):
 
 class CommandInput:
     """
-    A command input: a subscription per reader profile, each message passed on once.
+    A command input: a subscription per reader profile, each sample passed on once, in order.
 
     :param node: the node the subscriptions are created on.
     :param msg_type: the message class.
     :param topic: the topic name, as the node resolves it.
-    :param callback: ``callback(msg)``, once per message.
+    :param callback: ``callback(msg)``, once per message; ``callback(msg, info)`` with
+        ``with_info`` (``info``: rclpy's ``MessageInfo`` dict, or None without it).
     :param readers: the contract's reader profiles (:class:`~tcp_muscle_control.contract.Qos`).
     :param always: optional ``always(msg)``: True for a message never dropped as older.
-    :param newest_only: drop a message older than the newest passed on (a command input);
-        False passes every first copy on (a recorder keeps every message).
+    :param newest_only: drop a sample the readers reordered (a command input); False passes
+        every first copy on (a recorder keeps every message).
+    :param with_info: pass the sample's ``MessageInfo`` to the callback as well.
     :param kwargs: passed to ``create_subscription`` (``callback_group``, ``raw``).
     """
 
     def __init__(self, node, msg_type, topic, callback, readers, always=None, newest_only=True,
-                 **kwargs):
+                 with_info=False, **kwargs):
         self.node = node
         self.msg_type = msg_type
         self.readers = tuple(readers)
         self._callback = callback
+        self._with_info = with_info
         self._always = always
-        self._newest_only = newest_only
-        self._newest_ns = 0
         self._lock = threading.Lock()
-        self._seen = collections.deque()
-        self._seen_set = set()
-        #: Copies dropped because another reader had passed the same message on.
-        self.duplicates = 0
-        #: Messages dropped because a newer one had been passed on.
-        self.superseded = 0
-        self._recent = collections.deque()
+        self._order = SampleOrder(newest_only)
+        self._copies = CopyFilter()
+        #: Samples dropped, by reason (:data:`~tcp_muscle_control.input_order.REASONS`).
+        self.dropped = collections.Counter()
+        # reason -> (monotonic time of the last WARN line, drops since it)
+        self._logged = {}
         self.message_info = _MESSAGE_INFO[0]
         if self.message_info:
             callbacks = [self._on_message] * len(self.readers)
@@ -115,61 +114,101 @@ class CommandInput:
         self.subscriptions = [node.create_subscription(msg_type, topic, callback, profile(q),
                                                        **kwargs)
                               for q, callback in zip(self.readers, callbacks)]
+        self._topic_name = self.subscriptions[0].topic_name
 
     @property
     def topic_name(self):
         """The fully qualified topic name."""
-        return self.subscriptions[0].topic_name
+        return self._topic_name
 
-    def accept(self, msg, info):
-        """Return True to pass ``msg`` on: a first copy, not older than the newest passed."""
+    @property
+    def duplicates(self):
+        """Copies dropped because another reader had passed the same sample on."""
+        return self.dropped[COPY]
+
+    @property
+    def superseded(self):
+        """Samples dropped because the readers had passed a later one of theirs on."""
+        return self.dropped[OLDER]
+
+    def accept(self, msg, info, now_s=None):
+        """Return True to pass ``msg`` on: a first copy that no reader reordered."""
         seq = info.get('publication_sequence_number')
         stamp = info.get('source_timestamp')
         if len(self.readers) < 2 or not seq or seq == _SEQUENCE_UNSUPPORTED or not stamp:
             return True
-        key = (stamp, seq)
+        now_s = time.monotonic() if now_s is None else now_s
         with self._lock:
-            if key in self._seen_set:
-                self.duplicates += 1
-                return False
-            if self._newest_only and stamp < self._newest_ns and not (
-                    self._always and self._always(msg)):
-                self.superseded += 1
-                return False
-            self._newest_ns = max(self._newest_ns, stamp)
-            self._seen.append(key)
-            self._seen_set.add(key)
-            if len(self._seen) > SEEN_WINDOW:
-                self._seen_set.discard(self._seen.popleft())
-        return True
+            reason = self._order.judge(stamp, seq, info.get('received_timestamp') or 0, now_s,
+                                       exempt=bool(self._always and self._always(msg)))
+        return self._judged(reason, now_s)
 
     def accept_copy(self, msg, reader, now_s=None):
         """Without ``MessageInfo``: True unless ``msg`` is another reader's recent copy."""
         now_s = time.monotonic() if now_s is None else now_s
         with self._lock:
-            while self._recent and now_s - self._recent[0][0] > COPY_WINDOW_S:
-                self._recent.popleft()
-            for _, readers, seen in self._recent:
-                if reader not in readers and seen == msg:
-                    readers.add(reader)
-                    self.duplicates += 1
-                    return False
-            self._recent.append((now_s, {reader}, msg))
-        return True
+            reason = self._copies.judge(msg, reader, now_s)
+        return self._judged(reason, now_s)
+
+    def _judged(self, reason, now_s):
+        if not reason:
+            return True
+        with self._lock:
+            self.dropped[reason] += 1
+            if reason == COPY:
+                return False
+            last_s, since = self._logged.get(reason, (None, 0))
+            if last_s is not None and now_s - last_s < DROP_LOG_PERIOD_S:
+                self._logged[reason] = (last_s, since + 1)
+                return False
+            self._logged[reason] = (now_s, 0)
+        self._warn(reason, since)
+        return False
+
+    def _warn(self, reason, since):
+        topic = self.topic_name
+        try:
+            publishers = sorted({'/'.join(p for p in (i.node_namespace.rstrip('/'), i.node_name))
+                                 for i in self.node.get_publishers_info_by_topic(topic)})
+        except Exception:  # noqa: B902 - a log line must never fail the callback
+            publishers = []
+        more = f' ({since} more since the last report)' if since else ''
+        self.node.get_logger().warning(
+            f'{topic}: dropped a sample {DROP_WORDS[reason]}{more}; publishers on the topic: '
+            f'{", ".join(publishers) or "none known"}; {self.dropped[reason]} so far')
 
     def _on_message(self, msg, info):
         if self.accept(msg, info):
-            self._callback(msg)
+            if self._with_info:
+                self._callback(msg, info)
+            else:
+                self._callback(msg)
 
     def _on_copy(self, msg, reader):
         if len(self.readers) < 2 or self.accept_copy(msg, reader):
-            self._callback(msg)
+            if self._with_info:
+                self._callback(msg, None)
+            else:
+                self._callback(msg)
 
     def destroy(self):
         """Destroy the subscriptions."""
         for sub in self.subscriptions:
             self.node.destroy_subscription(sub)
         self.subscriptions = []
+
+
+#: Why a sample was dropped, in a WARN line.
+DROP_WORDS = {OLDER: 'that the readers delivered after a later sample of its publisher'}
+
+
+def drop_values(inputs):
+    """Return the ``/diagnostics`` values of the samples ``inputs`` dropped, by reason."""
+    counts = {}
+    for command_input in inputs:
+        topic = command_input.topic_name
+        counts.setdefault(topic, collections.Counter()).update(command_input.dropped)
+    return drop_summary(counts)
 
 
 # (topic, publisher gid) already logged in this process: the composed hand's nodes share a
@@ -220,6 +259,11 @@ class QosWatch:
         """Watch ``command_input`` (a :class:`CommandInput`) of contract type ``msg_type_name``."""
         self._inputs.append((command_input, msg_type_name))
         return command_input
+
+    @property
+    def inputs(self):
+        """The watched :class:`CommandInput` objects."""
+        return [command_input for command_input, _ in self._inputs]
 
     @property
     def count(self):

@@ -10,7 +10,8 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 
 from tcp_muscle_control import contract
-from tcp_muscle_control.contract_ros import CommandInput, COPY_WINDOW_S, use_message_info
+from tcp_muscle_control.contract_ros import CommandInput, use_message_info
+from tcp_muscle_control.input_order import COPY_WINDOW_S
 
 pytestmark = pytest.mark.dds
 
@@ -23,18 +24,23 @@ def test_a_message_is_passed_on_once_and_never_after_a_newer_one(rclpy_context):
                           contract.any_writer(), always=lambda msg: msg.data)
         assert len(ci.subscriptions) == 3
 
-        def info(stamp, seq):
-            return {'source_timestamp': stamp, 'publication_sequence_number': seq}
+        def info(stamp, seq, received=None):
+            return {'source_timestamp': stamp, 'publication_sequence_number': seq,
+                    'received_timestamp': stamp + 1000 if received is None else received}
         # One sample through three readers: once.
         assert [ci.accept(Bool(data=False), info(100, 1)) for _ in range(3)] == \
             [True, False, False]
         # Another writer's sample at the same instant is another message.
         assert ci.accept(Bool(data=False), info(100, 7))
-        # An older release after a newer one is dropped; an older e-stop never is.
-        assert ci.accept(Bool(data=False), info(200, 2))
+        # A release the readers reordered behind a later sample of its writer is dropped;
+        # an e-stop never is; another writer's sample (its own sequence) is not compared.
+        assert ci.accept(Bool(data=False), info(200, 9))
         assert not ci.accept(Bool(data=False), info(150, 8))
-        assert ci.accept(Bool(data=True), info(150, 9))
+        assert ci.accept(Bool(data=True), info(150, 7))
+        # (its clock 30 s behind the hand's: never ordered against the first writer's)
+        assert ci.accept(Bool(data=False), info(150, 3, received=150 + 30 * 10 ** 9))
         assert (ci.duplicates, ci.superseded) == (2, 1)
+        assert ci.dropped == {'copy': 2, 'older': 1}
         # Without the sample's identity (another rmw), every copy is passed on.
         assert ci.accept(Bool(data=False), info(0, 0))
         keep_all = CommandInput(node, Bool, '/accept_check/estop', passed.append,

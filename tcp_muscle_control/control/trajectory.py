@@ -160,6 +160,36 @@ def trajectory_start_s(msg, received_s):
     return stamp if stamp > 0.0 else float(received_s)
 
 
+#: A publisher whose clock differs from this host's by more than this, s, has its start
+#: stamps moved onto this host's clock (:func:`start_on_this_clock`).
+CLOCK_SKEW_S = 0.5
+
+
+def start_on_this_clock(start_s, source_ns, received_ns):
+    """
+    Return a start time stamped on a publisher's clock, moved onto this host's clock.
+
+    A trajectory's stamp and its DDS source timestamp are both read off the publisher's
+    clock, and the receive timestamp off this host's, so their difference is the offset of
+    the two clocks plus the transport's latency. Clocks that agree within
+    :data:`CLOCK_SKEW_S` are taken as in step and the stamp is kept as it is (a bag replayed
+    later, or a stamp from this host, starts where it says); beyond it the stamp is moved by
+    the offset, so a planner on a computer whose clock runs ahead or behind starts its
+    trajectory when it meant to, not seconds later or with its ramps skipped.
+
+    :param start_s: the start on the publisher's clock, s.
+    :param source_ns: the sample's source timestamp, ns (0: unknown).
+    :param received_ns: when this host received it, ns (0: unknown).
+    :return: ``(start on this host's clock, s; the offset applied, s)``.
+    """
+    if not source_ns or not received_ns:
+        return float(start_s), 0.0
+    offset_s = (received_ns - source_ns) * 1e-9
+    if abs(offset_s) <= CLOCK_SKEW_S:
+        return float(start_s), 0.0
+    return float(start_s) + offset_s, offset_s
+
+
 def parse_profile(names, times_s, efforts, limits_n=None):
     """
     Check a trajectory's content and return it as a :class:`ForceProfile`.

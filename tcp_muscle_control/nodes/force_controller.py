@@ -37,10 +37,11 @@ from trajectory_msgs.msg import JointTrajectory
 
 from tcp_muscle_control import contract
 from tcp_muscle_control import hand_names as names
-from tcp_muscle_control.contract_ros import CommandInput, profile, QosWatch
+from tcp_muscle_control.contract_ros import CommandInput, drop_values, profile, QosWatch
 from tcp_muscle_control.control.finger_loop import joint_setpoints_problem, SetpointError
-from tcp_muscle_control.control.trajectory import (parse_profile, trajectory_content,
-                                                   trajectory_start_s, TrajectoryError)
+from tcp_muscle_control.control.trajectory import (parse_profile, start_on_this_clock,
+                                                   trajectory_content, trajectory_start_s,
+                                                   TrajectoryError)
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import locked, publish_statuses, QuietEvents, run
 from tcp_muscle_control.nodes.parameters import (declare_checked, given_value, ParameterBinding,
@@ -134,7 +135,7 @@ class ForceControllerNode(QuietEvents, Node):
         # The planner interface, on the hand level (doc/planner_interface.md). Depth 10:
         # trajectories sent in a burst are each checked (and refused) in order.
         self._trajectory_sub = command_input('force_trajectory', JointTrajectory,
-                                             self._on_trajectory)
+                                             self._on_trajectory, with_info=True)
         status = ep('force_status')
         self._status_pub = self.create_publisher(
             DiagnosticArray, names.join(hand, status.name), profile(status.writer))
@@ -264,7 +265,7 @@ class ForceControllerNode(QuietEvents, Node):
                                  self._joint_sub.topic_name, stamp if stamp > 0.0 else None)
 
     @locked
-    def _on_trajectory(self, msg):
+    def _on_trajectory(self, msg, info=None):
         try:
             profile = parse_profile(*trajectory_content(msg), self.known_limits())
         except TrajectoryError as exc:
@@ -272,8 +273,19 @@ class ForceControllerNode(QuietEvents, Node):
                                  'rejected_trajectories')
             return
         now = self._now_s()
+        stamp = trajectory_start_s(msg, now)
+        start = stamp
+        if info and (msg.header.stamp.sec or msg.header.stamp.nanosec):
+            # The stamp is on the publisher's clock: the start, on this node's.
+            start, offset = start_on_this_clock(stamp, info.get('source_timestamp') or 0,
+                                                info.get('received_timestamp') or 0)
+            if offset:
+                self.get_logger().warning(
+                    f'{self.finger}: {self._trajectory_sub.topic_name}: the publisher clock is '
+                    f'{offset:+.3f} s off the clock of this host; its start stamp is moved by '
+                    'that much', throttle_duration_sec=LOG_THROTTLE_S)
         try:
-            track = self.loop.follow(profile, trajectory_start_s(msg, now))
+            track = self.loop.follow(profile, start, stamp_s=stamp)
         except TrajectoryError as exc:
             self.get_logger().warning(f'{self.finger}: force_trajectory refused: {exc.reason}',
                                       throttle_duration_sec=LOG_THROTTLE_S)
@@ -461,7 +473,8 @@ class ForceControllerNode(QuietEvents, Node):
         st = self.loop.status(self._now_s())
         values = dict(st.values, setpoints=str(self.loop.counts['setpoints']),
                       trajectories=str(self.loop.counts['trajectories']),
-                      unheard_publishers=str(self.qos_watch.count))
+                      unheard_publishers=str(self.qos_watch.count),
+                      **drop_values(self.qos_watch.inputs))
         return DiagnosticStatus(
             level=bytes([st.level]), name=self.get_fully_qualified_name(),
             message=st.message, hardware_id=f'{self.finger}_muscle',

@@ -46,7 +46,7 @@ from std_srvs.srv import SetBool
 
 from tcp_muscle_control import contract
 from tcp_muscle_control.backends import guardian as output_guardian
-from tcp_muscle_control.contract_ros import CommandInput, profile, QosWatch
+from tcp_muscle_control.contract_ros import CommandInput, drop_values, profile, QosWatch
 from tcp_muscle_control.control.output_supervisor import DacSupervisor
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import (locked, publish_statuses, QuietEvents,
@@ -450,7 +450,8 @@ class MuscleDriverNode(QuietEvents, Node):
                 ('estop', 'true' if sup.estop else 'false'),
                 ('estop_source', sup.estop_source),
                 ('command_timeout_s', v['command_timeout_s']),
-                ('unheard_publishers', self.qos_watch.count)]]))
+                ('unheard_publishers', self.qos_watch.count)]
+                + list(drop_values(self.qos_watch.inputs).items())]))
         return statuses
 
     def collect_diagnostics(self):

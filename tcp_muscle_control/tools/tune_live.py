@@ -45,7 +45,9 @@ from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
+from tcp_muscle_control import contract
 from tcp_muscle_control import hand_names as names
+from tcp_muscle_control.contract_ros import CommandInput
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS
 from tcp_muscle_control.offline.live_tuning import (check_resumable, compare_scores, eq11_score,
@@ -82,8 +84,12 @@ class LiveFinger(Node):
         self.create_subscription(Float64, names.finger_topic(namespace, finger,
                                                              'voltage_squared'),
                                  self._on_command, COMMAND_QOS)
-        self.create_subscription(Bool, names.hand_topic(namespace, 'estop'), self._on_estop,
-                                 LATCHED_QOS)
+        # The e-stop as the hand's nodes read it: any publisher's QoS, each sample once, an
+        # engage never dropped, every dropped sample counted and a dropped command logged.
+        estop = contract.endpoint('estop')
+        self.estop_input = CommandInput(self, Bool, names.hand_topic(namespace, estop.name),
+                                        self._on_estop, estop.readers,
+                                        always=lambda msg: msg.data)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
         self.set_client = self.create_client(SetParameters, f'{self.controller}/set_parameters')
         self.get_client = self.create_client(GetParameters, f'{self.controller}/get_parameters')
