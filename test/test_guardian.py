@@ -1,16 +1,21 @@
 """
-The output guardian: every muscle driver's outputs at 0 within 50 ms of its death, any death.
+The output guardian: no signal to a muscle driver, its process group or its terminal leaves
+a chip driven.
 
-Each driver is started by hand (no launch file, no systemd unit), driven to non-zero outputs
-over its topics, then SIGKILLed; the emulated chip's outputs are read on the sim bus, as a
-probe on the board would read them. ``make bench-guardian`` repeats this 20 times per driver
-and reports the worst case.
+Each driver is started by hand as a shell starts a job (a process group of its own; no
+launch file, no systemd unit). For every case of ``bench.guardian.CASES`` (SIGKILL and
+SIGQUIT to the process and to its group, SIGHUP to the group) one driver of each kind is
+armed, its emulated chip set above 0 on the sim bus, and the signal sent; the outputs are
+read on the sim bus, as a probe on the board would read them. Before that, each driver's
+group gets the terminal's stop signals and one guardian every terminal signal, which must
+stop and end nothing. ``make bench-guardian`` repeats every case 20 times per driver and
+reports the worst.
 """
 
+from contextlib import ExitStack
 import os
-import select
 import signal
-import time
+import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
 import pytest
@@ -19,18 +24,22 @@ from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float64
 
 from conftest import CONFIG, spin_until
+from tcp_muscle_control.backends.guardian import (Guardian, GuardianError, IGNORED_SIGNALS,
+                                                  TERMINAL_STOPS)
+from tcp_muscle_control.bench.guardian import (CASES, children, describe, kill_and_time, KINDS,
+                                               mark, misses, outputs, start_driver, wait_armed,
+                                               wait_gone)
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS
+from tcp_muscle_control.nodes.common import COMMAND_QOS
+from tcp_muscle_control.params.dac import all_specs as dac_specs
+from tcp_muscle_control.sim.sim_bus import SimBus
 from tcp_muscle_control.sim.tlv5628_emulator import dac_fault_code
 
 pytestmark = pytest.mark.system
 
-#: The issue's bound from a driver's death to every output at 0, s.
-ZERO_WITHIN_S = 0.050
 DRIVERS = {
     'dac': ('tcp_muscle_control.nodes.dac_driver', 'dac_driver'),
     'pwm': ('tcp_muscle_control.nodes.pwm_driver', 'pwm_driver'),
-    'hand': ('tcp_muscle_control.nodes.hand', None),
 }
 
 
@@ -44,48 +53,20 @@ def ros(rclpy_context):
     node.destroy_node()
 
 
-def outputs(bus, kind):
-    """The chip's outputs as the muscles see them (volts or duties)."""
-    return bus.pwm_duties() if kind == 'pwm' else bus.dac_voltages()
-
-
 def start(processes, bus, kind, tmp_path, name=None):
     """Start one muscle driver process by hand, on the test's sim bus."""
     module, node = DRIVERS[kind]
-    if kind == 'hand':
-        # Only the index controller: the other channels take the test's commands.
-        return processes.start(module, name=name or 'hand', args=(
-            '--params-file', CONFIG, '--backend', 'sim', '--sim-bus', bus.name,
-            '--fingers', 'index'))
     extra = tmp_path / f'{kind}_guardian.yaml'
     extra.write_text(f'/hand/{node}:\n  ros__parameters:\n    sim_bus: {bus.name}\n')
     return processes.start(module, '--params-file', str(CONFIG), '--params-file', str(extra),
                            name=name or node)
 
 
-def children(pid):
-    """Return the process ids whose parent is ``pid``."""
-    found = []
-    for entry in os.listdir('/proc'):
-        if entry.isdigit():
-            try:
-                with open(f'/proc/{entry}/stat', encoding='ascii') as stream:
-                    fields = stream.read().rsplit(')', 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid:
-                found.append(int(entry))
-    return found
-
-
 def drive(ros, bus, kind, proc, processes):
     """Command every finger until five outputs are on; return the guardian's pid."""
     node, executor = ros
     pubs = [node.create_publisher(Float64, f'/hand/{f}/voltage_squared', COMMAND_QOS)
-            for f in FINGERS if kind != 'hand' or f != 'index']
-    if kind == 'hand':
-        setpoint = node.create_publisher(Float64, '/hand/index/force_setpoint', LATCHED_QOS)
-        setpoint.publish(Float64(data=0.1))
+            for f in FINGERS]
 
     def on():
         for pub in pubs:
@@ -97,47 +78,84 @@ def drive(ros, bus, kind, proc, processes):
     return guardians[0]
 
 
-def kill_and_time(proc, bus, kind, sig=signal.SIGKILL):
-    """Send ``sig``; return (s from the signal, s from the death) until every output is 0."""
-    pidfd = os.pidfd_open(proc.pid)
-    try:
-        t_signal = time.monotonic()
-        os.kill(proc.pid, sig)
-        died = select.select([pidfd], [], [], 10.0)[0]
-        t_dead = time.monotonic()
-        assert died, 'the driver did not die'
-        deadline = t_dead + 5.0
-        while any(outputs(bus, kind)) and time.monotonic() < deadline:
-            pass
-        t_zero = time.monotonic()
-    finally:
-        os.close(pidfd)
-    assert not any(outputs(bus, kind)), outputs(bus, kind)
-    proc.wait(5.0)
-    return t_zero - t_signal, max(t_zero - t_dead, 0.0)
+def status_mask(pid, field):
+    """Return the signal numbers of ``field`` (SigIgn, SigBlk, ...) of /proc/<pid>/status."""
+    with open(f'/proc/{pid}/status', encoding='ascii') as stream:
+        line = next(x for x in stream if x.startswith(field + ':'))
+    bits = int(line.split()[1], 16)
+    return {n for n in range(1, 65) if bits & (1 << (n - 1))}
 
 
-def wait_gone(pid, timeout_s=5.0):
-    try:
-        pidfd = os.pidfd_open(pid)
-    except ProcessLookupError:
-        return True
-    try:
-        return bool(select.select([pidfd], [], [], timeout_s)[0])
-    finally:
-        os.close(pidfd)
+def state(pid):
+    """The process state letter of ``pid`` (R, S, D, T stopped, ...)."""
+    with open(f'/proc/{pid}/stat', encoding='ascii') as stream:
+        return stream.read().rsplit(')', 1)[1].split()[0]
 
 
-@pytest.mark.parametrize('kind, repeats', [('dac', 2), ('pwm', 1), ('hand', 1)])
-def test_sigkill_leaves_every_output_at_0_within_50_ms(processes, bus, ros, tmp_path, kind,
-                                                       repeats):
-    for attempt in range(repeats):
-        proc = start(processes, bus, kind, tmp_path, name=f'{kind}_{attempt}')
-        guardian = drive(ros, bus, kind, proc, processes)
-        from_signal_s, from_death_s = kill_and_time(proc, bus, kind)
-        assert from_death_s <= ZERO_WITHIN_S, (from_signal_s, from_death_s)
-        # Its job done, the guardian is gone too.
-        assert wait_gone(guardian)
+@pytest.mark.parametrize('kind', KINDS)
+def test_every_signal_to_a_driver_or_its_group_ends_at_0_v(kind, ros_env, tmp_path,
+                                                           domain_id):
+    """
+    One driver per case, started together; each killed by its case, its chip timed.
+
+    The kernel's teardown of the killed process (signal to death) is the machine's, not the
+    guardian's: the bound from the signal is judged where the teardown stayed within its
+    worst measured on this machine, the guardian's share (death to 0 V) always
+    (``bench.guardian.misses``).
+    """
+    with ExitStack() as stack:
+        procs = []
+
+        def reap():
+            for proc in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                proc.wait(10.0)
+        stack.callback(reap)
+        buses = []
+        for i, case in enumerate(CASES):
+            buses.append(stack.enter_context(SimBus.for_test(f'guard{domain_id}_{i}')))
+            procs.append(start_driver(kind, buses[i].name, tmp_path,
+                                      tmp_path / f'{kind}_{i}.log', f'/guard{i}', ros_env))
+        guardians = [wait_armed(proc) for proc in procs]
+        for proc, guardian in zip(procs, guardians):
+            # Its own session: no group signal or terminal of the driver's reaches it.
+            assert os.getsid(guardian) == guardian != os.getsid(proc.pid)
+            assert os.getpgid(guardian) != os.getpgid(proc.pid) == proc.pid
+            assert set(IGNORED_SIGNALS) <= status_mask(guardian, 'SigIgn')
+            assert set(TERMINAL_STOPS) <= status_mask(proc.pid, 'SigIgn')
+            for sig in TERMINAL_STOPS:
+                os.killpg(proc.pid, sig)
+        # Every terminal signal sent to a guardian by name stops and ends nothing either.
+        for sig in IGNORED_SIGNALS:
+            os.kill(guardians[0], sig)
+        for proc, guardian, bus, (name, target) in zip(procs, guardians, buses, CASES):
+            assert 'T' not in (state(proc.pid), state(guardian)), (name, target)
+            mark(bus, kind)
+            kill = kill_and_time(proc, bus, kind, signal.Signals[name], target == 'group')
+            print(f'{kind} {name} to the {target}: {describe(kill)}')
+            assert misses(kill) is None, (name, target, misses(kill))
+            # Its job done, the guardian is gone too, and it said what it did.
+            assert wait_gone(guardian), (name, target)
+            text = proc.log_path.read_text(errors='replace')
+            assert 'safe state written' in text, text[-3000:]
+
+
+def test_a_guardian_that_cannot_leave_its_drivers_group_refuses_to_arm(bus, tmp_path):
+    # An interpreter wrapper that puts the guardian in a process group of its own inside
+    # the driver's new session: setsid then fails (EPERM), as it would for any group leader.
+    wrapper = tmp_path / 'python_in_a_group'
+    wrapper.write_text(f'#!{sys.executable}\nimport os, sys\npid = os.fork()\nif pid == 0:\n'
+                       '    os.setpgid(0, 0)\n    os.execv(sys.executable, [sys.executable]'
+                       ' + sys.argv[1:])\nsys.exit(os.waitstatus_to_exitcode('
+                       'os.waitpid(pid, 0)[1]))\n')
+    wrapper.chmod(0o755)
+    values = {spec.name: spec.default for spec in dac_specs()}
+    values.update(backend='sim', sim_bus=bus.name)
+    with pytest.raises(GuardianError, match="cannot leave its driver's process group"):
+        Guardian.start('tlv5628', values, python=str(wrapper))
+    # It refused before it opened the chip: nothing was written.
+    assert all(bus.dac_writes(c) == 0 for c in range(8))
 
 
 def test_a_driver_without_its_guardian_zeroes_reports_error_and_exits(processes, bus, ros,

@@ -16,9 +16,19 @@ when it opens its chip, and runs only while the guardian is armed. The guardian
   cleanly it sends ``Q`` first (it zeroed the chip itself) and the guardian exits without
   writing; ``Z`` asks it to zero on the way out (the driver's own last write failed).
 
-It never drives anything but the safe state. It ignores SIGINT, SIGTERM and SIGHUP, so a
-Ctrl-C in a terminal or systemd's SIGTERM to the whole cgroup leaves it to do its job; it
-depends on no launch file, unit or ``ros2 run``, and imports no ROS.
+It never drives anything but the safe state. It starts in a session of its own (``setsid``,
+done by :class:`Guardian` before the interpreter runs, and checked by the guardian before it
+arms), so a signal to its driver's process group (``kill -9 -PGID``, a script's cleanup of
+its job, a terminal's Ctrl-C, quit key or Ctrl-Z, the hang-up of the terminal) does not reach
+it, and it has no controlling terminal to be stopped by. It ignores the terminal signals
+(:data:`IGNORED_SIGNALS`) and SIGTERM besides, so systemd's SIGTERM to the whole cgroup, or
+a signal sent to it by name, leaves it to see its driver out. It still ends with its driver:
+at the driver's death, once the safe state is written, or at its clean exit, and never
+stays behind otherwise. Under systemd it stays in the unit's cgroup, so a stop of the unit
+that ends in SIGKILL takes both, and the unit's ``ExecStopPost`` (``zero_outputs``) zeroes
+after them. A guardian that cannot leave its driver's session refuses to arm, and the
+driver refuses to start. It depends on no launch file, unit or ``ros2 run``, and imports
+no ROS.
 
 ``PR_SET_PDEATHSIG`` is not used: it fires when the *thread* that started the child ends,
 not the process (prctl(2)), and a driver may be built from any thread. The pidfd is tied to
@@ -59,6 +69,12 @@ ZERO_ATTEMPTS = 3
 #: SCHED_FIFO priority the guardian asks for (it sleeps in poll() all its life, so this costs
 #: nothing, and at its driver's death it runs before the busy normal-priority processes).
 RT_PRIORITY = 10
+
+#: Signals the guardian ignores: those a terminal sends (SIGINT Ctrl-C, SIGQUIT Ctrl-\,
+#: SIGTSTP Ctrl-Z, SIGHUP at hang-up, SIGTTIN and SIGTTOU to a background job) and SIGTERM
+#: (systemd's stop, sent to the whole cgroup). Its driver's death or exit ends it instead.
+IGNORED_SIGNALS = (signal.SIGINT, signal.SIGQUIT, signal.SIGTSTP, signal.SIGHUP,
+                   signal.SIGTTIN, signal.SIGTTOU, signal.SIGTERM)
 
 _READY, _ERROR, _QUIT, _ZERO, _VALUES = b'R', b'E', b'Q', b'Z', b'V'
 
@@ -157,8 +173,11 @@ class Guardian:
         argv = [python or sys.executable, '-S', '-m', __name__, '--parent', str(os.getpid()),
                 '--fd', str(theirs.fileno()), '--chip', chip]
         try:
+            # A session of its own from the start: no signal to the driver's process group
+            # or terminal reaches it (the guardian checks it before it arms).
             self.process = subprocess.Popen(argv, pass_fds=[theirs.fileno()], env=env,
-                                            stdin=subprocess.DEVNULL, close_fds=True)
+                                            stdin=subprocess.DEVNULL, close_fds=True,
+                                            start_new_session=True)
         except OSError as exc:
             ours.close()
             raise GuardianError(f'cannot start the output guardian ({argv[0]}): '
@@ -294,12 +313,19 @@ def _zero(zero, label, parent, why, t_event):
             error = exc
     took_ms = (time.monotonic() - t_event) * 1e3
     if error is None:
-        print(f'[output guardian] {label}: driver pid {parent} {why}; safe state written '
-              f'{took_ms:.1f} ms later', file=sys.stderr, flush=True)
+        _say(f'{label}: driver pid {parent} {why}; safe state written {took_ms:.1f} ms later')
         return 0
-    print(f'[output guardian] {label}: driver pid {parent} {why}; CANNOT write the safe '
-          f'state: {error}', file=sys.stderr, flush=True)
+    _say(f'{label}: driver pid {parent} {why}; CANNOT write the safe state: {error}')
     return 1
+
+
+def _say(text):
+    # After the write: a terminal that hung up (EIO) or a log pipe whose reader died with
+    # the driver's group (EPIPE) must not turn a zeroed chip into a traceback.
+    try:
+        print(f'[output guardian] {text}', file=sys.stderr, flush=True)
+    except OSError:
+        pass
 
 
 def _raise_priority():
@@ -330,6 +356,35 @@ def _receive_values(sock):
     return json.loads(data[1:data.index(b'\n')])
 
 
+def leave_session(parent):
+    """
+    Make this process a session of its own, apart from process ``parent``'s; return why not.
+
+    :class:`Guardian` starts the guardian with ``setsid`` already done; this checks it (and
+    does it when an interpreter wrapper did not keep it). A session leader is in no process
+    group of its driver's and has no controlling terminal, so neither a signal to the
+    driver's group nor one from the driver's terminal reaches it.
+
+    :param parent: the driver's process id.
+    :return: None when this process leads its own session, else the reason, one line.
+    """
+    if os.getsid(0) != os.getpid():
+        try:
+            os.setsid()
+        except OSError as exc:
+            return (f"the output guardian cannot leave its driver's process group "
+                    f'(setsid: {exc.strerror}); a signal to the group would kill it too')
+    try:
+        shared = os.getpgid(parent) == os.getpgid(0) or os.getsid(parent) == os.getsid(0)
+    except OSError:
+        # The driver is gone already: nothing shares anything with it.
+        shared = False
+    if shared:
+        return ("the output guardian is still in its driver's process group or session; "
+                'a signal to the group would kill it too')
+    return None
+
+
 def guard(parent, sock, chip, values=None):
     """
     Be the guardian of process ``parent``: arm, then wait for its end; return the exit code.
@@ -339,8 +394,9 @@ def guard(parent, sock, chip, values=None):
     :param chip: a key of :data:`CHIPS`.
     :param values: the driver's parameter values (None: read from ``sock`` first).
     """
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+    for sig in IGNORED_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
+    problem = leave_session(parent)
     try:
         pidfd = os.pidfd_open(parent)
     except ProcessLookupError:
@@ -352,15 +408,16 @@ def guard(parent, sock, chip, values=None):
         try:
             _preload(chip)
         except Exception as exc:  # noqa: B902 - reported when the driver arms it
-            values_or_none = _receive_values(sock)
-            if values_or_none is not None:
-                _report(sock, _ERROR, f'the output guardian cannot import its chip code '
-                        f'({chip}): {type(exc).__name__}: {exc}')
-            return 2
+            problem = problem or (f'the output guardian cannot import its chip code '
+                                  f'({chip}): {type(exc).__name__}: {exc}')
         # Nothing was opened yet: a driver gone before arming leaves nothing to zero.
         values = _receive_values(sock)
         if values is None:
-            return 0
+            return 0 if problem is None else 2
+    if problem is not None:
+        # Reported when the driver arms it: the driver then refuses to start.
+        _report(sock, _ERROR, problem)
+        return 2
     try:
         zero, close, label = CHIPS[chip](values)
         zero()
@@ -422,13 +479,22 @@ if __name__ == '__main__':
 _SPARE = {}
 
 
+#: The terminal's stop signals (Ctrl-Z, a background job's terminal read or write): a
+#: muscle driver's process ignores them, since a stopped driver would hold its outputs as
+#: they are, with its guards stopped too, and its guardian sees no death to zero at.
+TERMINAL_STOPS = (signal.SIGTSTP, signal.SIGTTIN, signal.SIGTTOU)
+
+
 def prestart(chip):
     """
     Start a guardian for a ``chip`` driver that this process is about to build.
 
-    Called before ``rclpy.init`` by ``run()`` and the hand, so that the guardian's Python
-    start overlaps the driver's; the driver then :func:`take` s it.
+    Called from the main thread before ``rclpy.init`` by ``run()`` and the hand, so that the
+    guardian's Python start overlaps the driver's; the driver then :func:`take` s it. The
+    process ignores :data:`TERMINAL_STOPS` from then on: no terminal stops a muscle driver.
     """
+    for sig in TERMINAL_STOPS:
+        signal.signal(sig, signal.SIG_IGN)
     if chip in CHIPS and chip not in _SPARE:
         _SPARE[chip] = Guardian(chip)
 

@@ -1,16 +1,23 @@
 """
-Death to 0 V: each muscle driver SIGKILLed ``repeats`` times, its emulated chip timed.
+Any death to 0 V: each muscle driver killed by each signal, to it or to its process group.
 
 For ``dac_driver``, ``pwm_driver`` and the composed ``hand`` (sim backend, each started by
-hand: no launch file, no systemd unit): drive every finger's output above 0 over the
-driver's topics, SIGKILL the process, and poll the chip's outputs on the sim bus until all
-are 0. Two times per kill: from the SIGKILL being sent, and from the death (the pidfd of the
-process becoming readable). ``make bench-guardian`` runs it (doc/safety.md has the figures).
+hand as a shell starts a job: a process group of its own, no launch file, no systemd unit):
+wait until its output guardian is armed, set every output of the emulated chip above 0 on
+the sim bus (as a driver that was driving and then died leaves it: nothing but the guardian
+writes the chip after the signal), send one signal of :data:`CASES` to the process or to its
+whole group, and poll the chip's outputs on the sim bus until all are 0. Three times per
+kill: from the signal to the death (the kernel's teardown of the killed process: its pidfd
+readable), from the signal to 0 V, and from the death to 0 V (the guardian's own share).
+``make bench-guardian`` runs it (doc/safety.md has the figures); ``test/test_guardian.py``
+runs every case once per driver through the same helpers.
 
-Usage: ``python -m tcp_muscle_control.bench.guardian [--repeats 20] [--json out.json]``.
+Usage: ``python -m tcp_muscle_control.bench.guardian [--repeats 20] [--kind dac]
+[--case SIGKILL:group] [--json out.json]``.
 """
 
 import argparse
+from dataclasses import dataclass
 import json
 import os
 from pathlib import Path
@@ -22,144 +29,291 @@ import sys
 import tempfile
 import time
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from std_msgs.msg import Float64
-
-from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
-                                           FINGERS, node_name)
-from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS
-from tcp_muscle_control.sim.sim_bus import SimBus
+from tcp_muscle_control.hand_names import check_namespace, DEFAULT_NAMESPACE, node_name
+from tcp_muscle_control.sim.sim_bus import N_CHANNELS, SimBus
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'hbs2_hand.yaml'
 KINDS = ('dac', 'pwm', 'hand')
+#: ``(signal name, target)``: each ends its driver; ``process`` is the driver's pid alone,
+#: ``group`` its whole process group (``kill -9 -PGID``, a terminal's Ctrl-backslash, the
+#: hang-up of its terminal). SIGINT and SIGTERM are the drivers' own clean exit.
+CASES = (('SIGKILL', 'process'), ('SIGKILL', 'group'), ('SIGQUIT', 'process'),
+         ('SIGQUIT', 'group'), ('SIGHUP', 'group'))
+#: The bound from the signal to every output at 0, s.
+ZERO_FROM_SIGNAL_S = 0.100
+#: The kernel's teardown of a killed driver process before anyone can see its death (the
+#: signal to its pidfd readable), worst on the development machine under load, s: the bound
+#: from the signal is judged on the kills whose teardown stayed within it, which leaves the
+#: guardian 15 ms. A longer teardown is the machine's, and is reported instead.
+TEARDOWN_WORST_S = 0.085
+#: The guardian's own share, from the death to every output at 0, s: judged on every kill.
+ZERO_FROM_DEATH_S = 0.050
+#: What a driver logs once its guardian is armed and the chip is in its safe state.
+ARMED_TEXT = b'output guardian armed'
+#: The value every output is set to before the signal (V on the DAC, duty on the PWM).
+MARK = {'dac': 1.0, 'pwm': 0.25, 'hand': 1.0}
+_MODULES = {'dac': 'dac_driver', 'pwm': 'pwm_driver', 'hand': 'hand'}
 
 
-def _command(kind, bus_name, overlay, namespace=DEFAULT_NAMESPACE):
+def driver_command(kind, bus_name, workdir, namespace=DEFAULT_NAMESPACE, config=CONFIG):
+    """
+    Return the argv that starts a ``kind`` driver on sim bus ``bus_name`` in ``namespace``.
+
+    The drivers take the bus from a params overlay written to ``workdir``, whose node key
+    follows ``namespace``; the hand takes ``--sim-bus`` and composes the index controller
+    only (the other channels hold what the bench or a test set).
+    """
     if kind == 'hand':
         return [sys.executable, '-m', 'tcp_muscle_control.nodes.hand', '--params-file',
-                str(CONFIG), '--backend', 'sim', '--sim-bus', bus_name, '--fingers', 'index',
+                str(config), '--backend', 'sim', '--sim-bus', bus_name, '--fingers', 'index',
                 '--namespace', namespace]
-    module = {'dac': 'dac_driver', 'pwm': 'pwm_driver'}[kind]
+    module = _MODULES[kind]
+    overlay = Path(workdir) / f'{kind}_{bus_name}.yaml'
     overlay.write_text(f'{node_name(namespace, module)}:\n  ros__parameters:\n'
                        f'    sim_bus: {bus_name}\n')
     return [sys.executable, '-m', f'tcp_muscle_control.nodes.{module}', '--ros-args',
-            '-r', f'__ns:={namespace}', '--params-file', str(CONFIG), '--params-file',
+            '-r', f'__ns:={namespace}', '--params-file', str(config), '--params-file',
             str(overlay)]
 
 
-def _outputs(bus, kind):
+def start_driver(kind, bus_name, workdir, log_path, namespace=DEFAULT_NAMESPACE, env=None):
+    """
+    Start a driver in a process group of its own, as a shell starts a job; return the Popen.
+
+    Its output goes to ``log_path`` (``proc.log_path``), which :func:`wait_armed` reads; it
+    runs in ``workdir``, where a core dump (SIGQUIT with core dumps on) would land.
+    """
+    with open(log_path, 'wb') as log:
+        proc = subprocess.Popen(driver_command(kind, bus_name, workdir, namespace),
+                                stdout=log, stderr=subprocess.STDOUT, env=env, cwd=workdir,
+                                stdin=subprocess.DEVNULL, process_group=0)
+    proc.log_path = Path(log_path)
+    return proc
+
+
+def children(pid):
+    """Return the process ids whose parent is ``pid``."""
+    found = []
+    for entry in os.listdir('/proc'):
+        if entry.isdigit():
+            try:
+                with open(f'/proc/{entry}/stat', encoding='ascii') as stream:
+                    fields = stream.read().rsplit(')', 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                found.append(int(entry))
+    return found
+
+
+def wait_armed(proc, timeout_s=120.0):
+    """
+    Wait until ``proc`` (from :func:`start_driver`) reports its guardian armed; return its pid.
+
+    :raises RuntimeError: when it exits or does not report within ``timeout_s``, with its
+        log's tail.
+    """
+    deadline = time.monotonic() + timeout_s
+    while ARMED_TEXT not in proc.log_path.read_bytes():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            tail = proc.log_path.read_bytes()[-3000:].decode(errors='replace')
+            raise RuntimeError(f'{proc.args[2]}: no armed guardian (exit {proc.poll()}):\n'
+                               f'{tail}')
+        time.sleep(0.05)
+    guardians = children(proc.pid)
+    if len(guardians) != 1:
+        raise RuntimeError(f'{proc.args[2]}: expected one guardian child, found {guardians}')
+    return guardians[0]
+
+
+def outputs(bus, kind):
+    """Return the chip's outputs as the muscles see them (volts, or duties on the PWM)."""
     return bus.pwm_duties() if kind == 'pwm' else bus.dac_voltages()
 
 
-def kill_once(node, executor, kind, workdir, timeout_s=120.0, namespace=DEFAULT_NAMESPACE):
-    """
-    Start, drive, SIGKILL one driver; return ``(from_signal_s, from_death_s)``.
+def mark(bus, kind):
+    """Set every output of the emulated chip above 0, as a driving driver leaves it."""
+    setter = bus.set_pwm_duty if kind == 'pwm' else bus.set_dac_voltage
+    for channel in range(N_CHANNELS):
+        setter(channel, MARK[kind])
 
-    :param namespace: the hand namespace the driver runs in (its default).
+
+@dataclass(frozen=True)
+class Kill:
+    """The times of one kill, s: signal to death (the teardown), signal to 0 V, death to 0 V."""
+
+    to_death_s: float
+    from_signal_s: float
+    from_death_s: float
+
+
+def kill_and_time(proc, bus, kind, sig=signal.SIGKILL, group=False, limit_s=5.0):
     """
+    Send ``sig`` to ``proc`` (or its whole process group); time every output to 0.
+
+    Busy-polls the sim bus from the death on, as a probe on the board would watch the pins.
+
+    :return: a :class:`Kill`.
+    :raises RuntimeError: when the process does not die, or an output is not at 0
+        ``limit_s`` after the death.
+    """
+    pidfd = os.pidfd_open(proc.pid)
+    try:
+        t_signal = time.monotonic()
+        if group:
+            os.killpg(proc.pid, sig)
+        else:
+            os.kill(proc.pid, sig)
+        died = select.select([pidfd], [], [], 30.0)[0]
+        t_dead = time.monotonic()
+        if not died:
+            raise RuntimeError(f'{kind}: {signal.Signals(sig).name} did not end the driver')
+        deadline = t_dead + limit_s
+        while any(outputs(bus, kind)) and time.monotonic() < deadline:
+            pass
+        t_zero = time.monotonic()
+    finally:
+        os.close(pidfd)
+    if any(outputs(bus, kind)):
+        raise RuntimeError(f'{kind}: outputs {outputs(bus, kind)} not at 0 {limit_s:g} s '
+                           'after the death')
+    proc.wait(5.0)
+    return Kill(t_dead - t_signal, t_zero - t_signal, max(t_zero - t_dead, 0.0))
+
+
+def misses(kill):
+    """
+    Return what ``kill`` (a :class:`Kill`) missed, one line, or None when it met its bounds.
+
+    The guardian's share (death to 0 V) is judged always, the bound from the signal only when
+    the kernel's teardown stayed within :data:`TEARDOWN_WORST_S`.
+    """
+    if kill.from_death_s > ZERO_FROM_DEATH_S:
+        return (f'death to 0 V took {kill.from_death_s * 1e3:.1f} ms '
+                f'(> {ZERO_FROM_DEATH_S * 1e3:.0f} ms)')
+    if kill.to_death_s <= TEARDOWN_WORST_S and kill.from_signal_s > ZERO_FROM_SIGNAL_S:
+        return (f'signal to 0 V took {kill.from_signal_s * 1e3:.1f} ms '
+                f'(> {ZERO_FROM_SIGNAL_S * 1e3:.0f} ms) after a '
+                f'{kill.to_death_s * 1e3:.1f} ms teardown')
+    return None
+
+
+def describe(kill):
+    """Return the three times of ``kill`` as one line, and whether the signal's bound applied."""
+    judged = ('' if kill.to_death_s <= TEARDOWN_WORST_S else
+              f' (teardown over {TEARDOWN_WORST_S * 1e3:.0f} ms: the bound from the signal '
+              'not judged)')
+    return (f'signal to death {kill.to_death_s * 1e3:.1f} ms, death to 0 V '
+            f'{kill.from_death_s * 1e3:.2f} ms, signal to 0 V '
+            f'{kill.from_signal_s * 1e3:.1f} ms{judged}')
+
+
+def wait_gone(pid, timeout_s=5.0):
+    """Return True once process ``pid`` has ended (False after ``timeout_s``)."""
+    try:
+        pidfd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        return True
+    try:
+        return bool(select.select([pidfd], [], [], timeout_s)[0])
+    finally:
+        os.close(pidfd)
+
+
+def kill_once(kind, case, workdir, namespace=DEFAULT_NAMESPACE):
+    """Start one ``kind`` driver, arm, mark, kill it by ``case``; return the :class:`Kill`."""
+    name, target = case
     with SimBus.for_test(f'guardian_bench_{kind}') as bus:
-        command = _command(kind, bus.name, Path(workdir) / f'{kind}.yaml', namespace)
-        proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        pubs = [node.create_publisher(
-                    Float64, finger_topic(namespace, f, 'voltage_squared'), COMMAND_QOS)
-                for f in FINGERS if kind != 'hand' or f != 'index']
-        setpoint = None
-        if kind == 'hand':
-            setpoint = node.create_publisher(
-                Float64, finger_topic(namespace, 'index', 'force_setpoint'), LATCHED_QOS)
-            setpoint.publish(Float64(data=0.1))
+        proc = start_driver(kind, bus.name, workdir, Path(workdir) / f'{kind}.log', namespace)
         try:
-            deadline = time.monotonic() + timeout_s
-            while sum(1 for v in _outputs(bus, kind) if v > 0.0) < len(FINGERS):
-                if time.monotonic() > deadline or proc.poll() is not None:
-                    raise RuntimeError(f'{kind}: the outputs never came on')
-                for pub in pubs:
-                    pub.publish(Float64(data=4.0))
-                executor.spin_once(timeout_sec=0.1)
-            pidfd = os.pidfd_open(proc.pid)
-            try:
-                t_signal = time.monotonic()
-                os.kill(proc.pid, signal.SIGKILL)
-                select.select([pidfd], [], [], 10.0)
-                t_dead = time.monotonic()
-                limit = t_dead + 5.0
-                while any(_outputs(bus, kind)) and time.monotonic() < limit:
-                    pass
-                t_zero = time.monotonic()
-            finally:
-                os.close(pidfd)
-            if any(_outputs(bus, kind)):
-                raise RuntimeError(f'{kind}: outputs not at 0 5 s after the death')
-            return t_zero - t_signal, max(t_zero - t_dead, 0.0)
+            guardian = wait_armed(proc)
+            mark(bus, kind)
+            kill = kill_and_time(proc, bus, kind, signal.Signals[name], target == 'group')
+            if not wait_gone(guardian):
+                raise RuntimeError(f'{kind}: the guardian outlived its driver')
+            return kill
         finally:
             if proc.poll() is None:
                 proc.kill()
             proc.wait()
-            for pub in pubs + ([setpoint] if setpoint else []):
-                node.destroy_publisher(pub)
 
 
-def run(repeats=20, kinds=KINDS, namespace=DEFAULT_NAMESPACE):
+def summary(kills):
+    """Return the medians and worst cases of ``kills`` (a list of :class:`Kill`), in ms."""
+    out = {'repeats': len(kills), 'missed': [m for m in map(misses, kills) if m],
+           'teardown_over': sum(1 for k in kills if k.to_death_s > TEARDOWN_WORST_S)}
+    for field in ('to_death_s', 'from_signal_s', 'from_death_s'):
+        values = [getattr(k, field) for k in kills]
+        key = field[:-2]
+        out[key + '_s'] = values
+        out[f'median_{key}_ms'] = 1e3 * statistics.median(values)
+        out[f'worst_{key}_ms'] = 1e3 * max(values)
+    return out
+
+
+def run(repeats=20, kinds=KINDS, cases=CASES, namespace=DEFAULT_NAMESPACE):
     """
-    Return ``{kind: {'from_signal_s': [...], 'from_death_s': [...], summary...}}``.
+    Return ``{(kind, signal, target): summary}`` (see :func:`summary`).
 
     :param namespace: the hand namespace every driver is started in.
     """
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    context = Context()
-    rclpy.init(context=context)
-    node = Node('guardian_bench', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
     result = {}
-    try:
-        with tempfile.TemporaryDirectory() as workdir:
-            for kind in kinds:
-                times = [kill_once(node, executor, kind, workdir, namespace=namespace)
-                         for _ in range(repeats)]
-                sig = [t[0] for t in times]
-                death = [t[1] for t in times]
-                result[kind] = {
-                    'repeats': repeats, 'from_signal_s': sig, 'from_death_s': death,
-                    'worst_from_signal_ms': 1e3 * max(sig),
-                    'median_from_signal_ms': 1e3 * statistics.median(sig),
-                    'worst_from_death_ms': 1e3 * max(death),
-                    'median_from_death_ms': 1e3 * statistics.median(death)}
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    with tempfile.TemporaryDirectory() as workdir:
+        for kind in kinds:
+            for case in cases:
+                kills = [kill_once(kind, case, workdir, namespace) for _ in range(repeats)]
+                result[(kind, *case)] = summary(kills)
     return result
 
 
 def format_table(result):
     """Return the figures as a Markdown table."""
-    lines = ['| driver | kills | death to 0 V, median / worst | SIGKILL sent to 0 V, '
-             'median / worst |', '|---|---|---|---|']
-    for kind, r in result.items():
-        lines.append(f'| {kind} | {r["repeats"]} | {r["median_from_death_ms"]:.2f} / '
-                     f'{r["worst_from_death_ms"]:.2f} ms | {r["median_from_signal_ms"]:.2f} / '
-                     f'{r["worst_from_signal_ms"]:.2f} ms |')
+    lines = ['| driver | signal | to | kills | signal to death (teardown), median / worst '
+             '| death to 0 V, median / worst | signal to 0 V, median / worst | teardown over '
+             f'{TEARDOWN_WORST_S * 1e3:.0f} ms | missed |',
+             '|---|---|---|---|---|---|---|---|---|']
+    for (kind, name, target), r in result.items():
+        lines.append(
+            f'| {kind} | {name} | {target} | {r["repeats"]} | '
+            + ' | '.join(f'{r["median_" + k + "_ms"]:.1f} / {r["worst_" + k + "_ms"]:.1f} ms'
+                         for k in ('to_death', 'from_death', 'from_signal'))
+            + f' | {r["teardown_over"]} | {len(r["missed"])} |')
     return '\n'.join(lines)
 
 
+def _case(text):
+    name, _, target = text.partition(':')
+    case = (name.upper(), target or 'process')
+    if case not in CASES:
+        raise argparse.ArgumentTypeError(
+            f'{text}: one of ' + ', '.join(f'{n}:{t}' for n, t in CASES))
+    return case
+
+
 def main(argv=None):
-    """Run the benchmark and print its table; exit 1 when a case missed 50 ms."""
-    parser = argparse.ArgumentParser(description='SIGKILL each muscle driver; time 0 V.')
+    """Run the benchmark and print its table; exit 1 when a kill missed its bounds."""
+    parser = argparse.ArgumentParser(description='Kill each muscle driver by each signal, '
+                                     'to it or to its group; time 0 V.')
     parser.add_argument('--repeats', type=int, default=20)
     parser.add_argument('--kind', action='append', choices=KINDS)
+    parser.add_argument('--case', action='append', type=_case,
+                        help='SIGNAL:process or SIGNAL:group (repeatable; default: all of '
+                             + ', '.join(f'{n}:{t}' for n, t in CASES) + ')')
     parser.add_argument('--namespace', default=DEFAULT_NAMESPACE,
                         help='the hand namespace the drivers run in')
     parser.add_argument('--json', help='also write the figures here')
     opts = parser.parse_args(argv)
-    result = run(opts.repeats, opts.kind or KINDS, check_namespace(opts.namespace))
+    result = run(opts.repeats, opts.kind or KINDS, opts.case or CASES,
+                 check_namespace(opts.namespace))
     print(format_table(result))
     if opts.json:
-        Path(opts.json).write_text(json.dumps(result, indent=1), encoding='utf-8')
-    return 0 if all(r['worst_from_death_ms'] <= 50.0 for r in result.values()) else 1
+        Path(opts.json).write_text(json.dumps({' '.join(k): v for k, v in result.items()},
+                                              indent=1), encoding='utf-8')
+    for key, r in result.items():
+        for text in r['missed']:
+            print(f'{" ".join(key)}: {text}')
+    return 1 if any(r['missed'] for r in result.values()) else 0
 
 
 if __name__ == '__main__':
