@@ -16,9 +16,12 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test test-random test-unit test-dds test-system bench bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
 
-$(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml
+# interfaces/: control_msgs' actions (not on PyPI), built into the venv by rosidl.
+INTERFACES := $(wildcard interfaces/*.sh interfaces/*/CMakeLists.txt interfaces/*/package.xml interfaces/*/msg/* interfaces/*/action/*)
+$(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml $(INTERFACES)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet -r requirements.txt -c constraints.txt
+	bash interfaces/build_into_venv.sh $(VENV)
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 

@@ -20,6 +20,10 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
+  <!-- The hand's action servers (GripperCommand, ParallelGripperCommand,
+       FollowJointTrajectory): the distribution's package; the pip path builds the same
+       definitions from interfaces/ (doc/development.md). -->
+  <depend>control_msgs</depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
