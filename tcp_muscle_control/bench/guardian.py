@@ -5,12 +5,15 @@ For ``dac_driver``, ``pwm_driver`` and the composed ``hand`` (sim backend, each 
 hand as a shell starts a job: a process group of its own, no launch file, no systemd unit):
 wait until its output guardian is armed, set every output of the emulated chip above 0 on
 the sim bus (as a driver that was driving and then died leaves it: nothing but the guardian
-writes the chip after the signal), send one signal of :data:`CASES` to the process or to its
-whole group, and poll the chip's outputs on the sim bus until all are 0. Three times per
-kill: from the signal to the death (the kernel's teardown of the killed process: its pidfd
-readable), from the signal to 0 V, and from the death to 0 V (the guardian's own share).
+writes the chip after a lethal signal), send one signal of :data:`CASES` or
+:data:`MORE_CASES` to the process or to its whole group, and poll the chip's outputs on the
+sim bus until all are 0. Three times per kill: from the signal to the death (its pidfd
+readable: for a killed process the kernel's teardown, for a clean stop the whole exit),
+from the signal to 0 V, and from the death to 0 V (the guardian's own share; 0 when the
+outputs were at 0 first: the driver's own exit zero, or the guardian woken by the end of
+file on its socket, which the kernel closes before the pidfd turns readable).
 ``make bench-guardian`` runs it (doc/safety.md has the figures); ``test/test_guardian.py``
-runs every case once per driver through the same helpers.
+runs every case of :data:`CASES` once per driver through the same helpers.
 
 Usage: ``python -m tcp_muscle_control.bench.guardian [--repeats 20] [--kind dac]
 [--case SIGKILL:group] [--json out.json]``.
@@ -30,7 +33,7 @@ import tempfile
 import time
 
 from tcp_muscle_control.hand_names import check_namespace, DEFAULT_NAMESPACE, node_name
-from tcp_muscle_control.sim.sim_bus import N_CHANNELS, SimBus
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'hbs2_hand.yaml'
 KINDS = ('dac', 'pwm', 'hand')
@@ -39,6 +42,12 @@ KINDS = ('dac', 'pwm', 'hand')
 #: hang-up of its terminal). SIGINT and SIGTERM are the drivers' own clean exit.
 CASES = (('SIGKILL', 'process'), ('SIGKILL', 'group'), ('SIGQUIT', 'process'),
          ('SIGQUIT', 'group'), ('SIGHUP', 'group'))
+#: The bench's further cases: the clean stops (SIGTERM from systemd or launch, a terminal's
+#: Ctrl-C to the group: the driver zeroes itself) and systemd's watchdog (SIGABRT). Not for
+#: ``pwm``: its emulated chip keeps its registers in the driver's process, which a mark on
+#: the bus does not reach, so the driver's own last write would not show (the guardian's
+#: does: it takes the outputs from the bus).
+MORE_CASES = (('SIGTERM', 'process'), ('SIGINT', 'group'), ('SIGABRT', 'process'))
 #: The bound from the signal to every output at 0, s.
 ZERO_FROM_SIGNAL_S = 0.100
 #: The kernel's teardown of a killed driver process before anyone can see its death (the
@@ -48,8 +57,10 @@ ZERO_FROM_SIGNAL_S = 0.100
 TEARDOWN_WORST_S = 0.085
 #: The guardian's own share, from the death to every output at 0, s: judged on every kill.
 ZERO_FROM_DEATH_S = 0.050
-#: What a driver logs once its guardian is armed and the chip is in its safe state.
+#: What a driver logs once its guardian is armed and the chip is in its safe state; the
+#: hand's line comes once its other nodes are built too and it spins.
 ARMED_TEXT = b'output guardian armed'
+UP_TEXT = {'hand': b'hand up in'}
 #: The value every output is set to before the signal (V on the DAC, duty on the PWM).
 MARK = {'dac': 1.0, 'pwm': 0.25, 'hand': 1.0}
 _MODULES = {'dac': 'dac_driver', 'pwm': 'pwm_driver', 'hand': 'hand'}
@@ -88,6 +99,7 @@ def start_driver(kind, bus_name, workdir, log_path, namespace=DEFAULT_NAMESPACE,
                                 stdout=log, stderr=subprocess.STDOUT, env=env, cwd=workdir,
                                 stdin=subprocess.DEVNULL, process_group=0)
     proc.log_path = Path(log_path)
+    proc.kind = kind
     return proc
 
 
@@ -110,11 +122,14 @@ def wait_armed(proc, timeout_s=120.0):
     """
     Wait until ``proc`` (from :func:`start_driver`) reports its guardian armed; return its pid.
 
+    The hand is waited for until it is up too (its other nodes built, its executor spinning).
+
     :raises RuntimeError: when it exits or does not report within ``timeout_s``, with its
         log's tail.
     """
     deadline = time.monotonic() + timeout_s
-    while ARMED_TEXT not in proc.log_path.read_bytes():
+    wanted = (ARMED_TEXT, UP_TEXT.get(proc.kind, ARMED_TEXT))
+    while not all(text in proc.log_path.read_bytes() for text in wanted):
         if proc.poll() is not None or time.monotonic() > deadline:
             tail = proc.log_path.read_bytes()[-3000:].decode(errors='replace')
             raise RuntimeError(f'{proc.args[2]}: no armed guardian (exit {proc.poll()}):\n'
@@ -134,7 +149,7 @@ def outputs(bus, kind):
 def mark(bus, kind):
     """Set every output of the emulated chip above 0, as a driving driver leaves it."""
     setter = bus.set_pwm_duty if kind == 'pwm' else bus.set_dac_voltage
-    for channel in range(N_CHANNELS):
+    for channel in range(len(outputs(bus, kind))):
         setter(channel, MARK[kind])
 
 
@@ -151,30 +166,36 @@ def kill_and_time(proc, bus, kind, sig=signal.SIGKILL, group=False, limit_s=5.0)
     """
     Send ``sig`` to ``proc`` (or its whole process group); time every output to 0.
 
-    Busy-polls the sim bus from the death on, as a probe on the board would watch the pins.
+    Until the death it looks at the outputs every millisecond (a driver that exits cleanly
+    zeroes them itself, before its death), from the death on it busy-polls the sim bus, as a
+    probe on the board would watch the pins.
 
-    :return: a :class:`Kill`.
-    :raises RuntimeError: when the process does not die, or an output is not at 0
-        ``limit_s`` after the death.
+    :return: a :class:`Kill` (``from_death_s`` 0 when the outputs were at 0 before it).
+    :raises RuntimeError: when the process does not die within 30 s, or an output is not at
+        0 ``limit_s`` after the death.
     """
     pidfd = os.pidfd_open(proc.pid)
+    t_zero = None
     try:
         t_signal = time.monotonic()
         if group:
             os.killpg(proc.pid, sig)
         else:
             os.kill(proc.pid, sig)
-        died = select.select([pidfd], [], [], 30.0)[0]
+        while not select.select([pidfd], [], [], 0.001)[0]:
+            if t_zero is None and not any(outputs(bus, kind)):
+                t_zero = time.monotonic()
+            if time.monotonic() > t_signal + 30.0:
+                raise RuntimeError(f'{kind}: {signal.Signals(sig).name} did not end the '
+                                   'driver')
         t_dead = time.monotonic()
-        if not died:
-            raise RuntimeError(f'{kind}: {signal.Signals(sig).name} did not end the driver')
         deadline = t_dead + limit_s
-        while any(outputs(bus, kind)) and time.monotonic() < deadline:
-            pass
-        t_zero = time.monotonic()
+        while t_zero is None and time.monotonic() < deadline:
+            if not any(outputs(bus, kind)):
+                t_zero = time.monotonic()
     finally:
         os.close(pidfd)
-    if any(outputs(bus, kind)):
+    if t_zero is None or any(outputs(bus, kind)):
         raise RuntimeError(f'{kind}: outputs {outputs(bus, kind)} not at 0 {limit_s:g} s '
                            'after the death')
     proc.wait(5.0)
@@ -251,7 +272,7 @@ def summary(kills):
     return out
 
 
-def run(repeats=20, kinds=KINDS, cases=CASES, namespace=DEFAULT_NAMESPACE):
+def run(repeats=20, kinds=KINDS, cases=CASES + MORE_CASES, namespace=DEFAULT_NAMESPACE):
     """
     Return ``{(kind, signal, target): summary}`` (see :func:`summary`).
 
@@ -262,6 +283,8 @@ def run(repeats=20, kinds=KINDS, cases=CASES, namespace=DEFAULT_NAMESPACE):
     with tempfile.TemporaryDirectory() as workdir:
         for kind in kinds:
             for case in cases:
+                if kind == 'pwm' and case in MORE_CASES:
+                    continue
                 kills = [kill_once(kind, case, workdir, namespace) for _ in range(repeats)]
                 result[(kind, *case)] = summary(kills)
     return result
@@ -285,9 +308,9 @@ def format_table(result):
 def _case(text):
     name, _, target = text.partition(':')
     case = (name.upper(), target or 'process')
-    if case not in CASES:
+    if case not in CASES + MORE_CASES:
         raise argparse.ArgumentTypeError(
-            f'{text}: one of ' + ', '.join(f'{n}:{t}' for n, t in CASES))
+            f'{text}: one of ' + ', '.join(f'{n}:{t}' for n, t in CASES + MORE_CASES))
     return case
 
 
@@ -299,12 +322,12 @@ def main(argv=None):
     parser.add_argument('--kind', action='append', choices=KINDS)
     parser.add_argument('--case', action='append', type=_case,
                         help='SIGNAL:process or SIGNAL:group (repeatable; default: all of '
-                             + ', '.join(f'{n}:{t}' for n, t in CASES) + ')')
+                             + ', '.join(f'{n}:{t}' for n, t in CASES + MORE_CASES) + ')')
     parser.add_argument('--namespace', default=DEFAULT_NAMESPACE,
                         help='the hand namespace the drivers run in')
     parser.add_argument('--json', help='also write the figures here')
     opts = parser.parse_args(argv)
-    result = run(opts.repeats, opts.kind or KINDS, opts.case or CASES,
+    result = run(opts.repeats, opts.kind or KINDS, opts.case or CASES + MORE_CASES,
                  check_namespace(opts.namespace))
     print(format_table(result))
     if opts.json:
