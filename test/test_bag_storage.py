@@ -173,9 +173,7 @@ def _damage(tmp_path, how):
     shutil.copytree(src, bag)
     mcap = next(bag.glob('*.mcap'))
     data = mcap.read_bytes()
-    if how == 'truncated':
-        mcap.write_bytes(data[:len(data) // 2])
-    elif how == 'garbage':
+    if how == 'garbage':
         mcap.write_bytes(data[:200] + bytes(range(256)) * 8 + data[-100:])
     elif how == 'no_storage_file':
         mcap.unlink()
@@ -183,13 +181,18 @@ def _damage(tmp_path, how):
         (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information: [1, 2\n')
     elif how == 'not_a_bag':
         (bag / 'metadata.yaml').unlink()
+        mcap.unlink()
     elif how == 'empty_file':
         mcap.write_bytes(b'')
+    elif how == 'not_mcap':
+        (bag / 'metadata.yaml').unlink()
+        mcap.write_bytes(b'PK\x03\x04' + data[4:])
     return bag
 
 
-DAMAGES = ['truncated', 'garbage', 'no_storage_file', 'bad_metadata', 'not_a_bag',
-           'empty_file']
+# A truncated file is a bag whose recorder died: it reads (test_a_torn_last_chunk_...).
+DAMAGES = ['garbage', 'no_storage_file', 'bad_metadata', 'not_a_bag', 'empty_file',
+           'not_mcap']
 
 
 @pytest.mark.unit
@@ -215,7 +218,7 @@ def test_damaged_sqlite3_raises_bag_error(tmp_path):
 
 @pytest.mark.system
 @pytest.mark.parametrize('tool', ['regress', 'replay'])
-@pytest.mark.parametrize('how', ['truncated', 'garbage', 'bad_metadata', 'not_a_bag'])
+@pytest.mark.parametrize('how', ['garbage', 'bad_metadata', 'not_a_bag'])
 def test_tools_report_damaged_bags_without_traceback(tmp_path, tool, how, ros_env):
     bag = _damage(tmp_path, how)
     proc = subprocess.run([sys.executable, '-m', f'tcp_muscle_control.tools.{tool}',

@@ -7,9 +7,15 @@ node clock's receive time, like ``ros2 bag record``. At start the recorder asks 
 and stores them twice: as one synthetic ``/parameter_events`` message per controller at
 the bag's first instant (all parameters as ``new_parameters``), which is what regress
 replays, and as an rcl params-file YAML in the metadata's ``custom_data``
-(key ``tcp_muscle_control.parameters``). Until the snapshot is complete (or
-``param_timeout_s`` passes) received messages are held in memory, so the snapshot comes
-first in the bag.
+(key ``tcp_muscle_control.parameters``). The snapshot is stamped with the recorder's start
+time, before any received message, so it comes first in the bag's (time) order although it
+is written when the answers are in; received messages are written as they come.
+
+Crash safety: every ``flush_period_s`` (0.5 s) the writer puts what it holds on disk (an
+MCAP chunk, flushed and synced; a sqlite3 commit) and then ``metadata.yaml`` so far, marked
+as not closed, so a recorder that is killed loses at most that long. A write that fails (no
+space, a file size limit) stops the recorder: :attr:`Recorder.error` says why, :attr:`done`
+is set, and the bag up to its last checkpoint stays readable.
 
 Other topics (a robot's) can be recorded too, of any installed type: a type outside the
 Jazzy typestore is stored with the definition its package installs
@@ -28,7 +34,8 @@ from rclpy.node import Node
 
 from tcp_muscle_control.bag.convert import (import_message, installed_definition, parameter_event,
                                             python_value, SNAPSHOT_KEY, snapshot_yaml)
-from tcp_muscle_control.bag.storage import BagError, BagWriter, QosSpec, typestore
+from tcp_muscle_control.bag.storage import (BagError, BagWriteError, BagWriter, QosSpec,
+                                            typestore)
 from tcp_muscle_control.bag.topics import (hand_topics, PARAMETER_EVENT, PARAMETER_EVENTS,
                                            PARAMETER_EVENTS_TOPIC)
 from tcp_muscle_control.contract_ros import CommandInput, profile, qos_of
@@ -107,17 +114,22 @@ class Recorder(Node):
         closed.
     :param capture_parameters: store the controllers' parameters at start.
     :param param_timeout_s: give up waiting for controllers that do not answer after this.
-    :param flush_period_s: how often buffered MCAP data is put on disk.
+    :param flush_period_s: how often the data so far and the metadata are put on disk.
+    :param max_bag_duration_s: split the bag into a new file after this long (rosbag2's
+        ``--max-bag-duration``); None: one file.
+    :param max_bag_size: split when a file reaches this many bytes (``--max-bag-size``).
     :param node_name: the recorder's node name.
     :param hand_namespace: the hand's namespace: where the default topics and the
         controllers whose parameters are captured are.
     """
 
     def __init__(self, path, storage='mcap', topics=None, fingers=FINGERS, duration_s=None,
-                 capture_parameters=True, param_timeout_s=3.0, flush_period_s=5.0,
-                 node_name='bag_recorder', hand_namespace=DEFAULT_NAMESPACE, **kwargs):
+                 capture_parameters=True, param_timeout_s=3.0, flush_period_s=0.5,
+                 node_name='bag_recorder', hand_namespace=DEFAULT_NAMESPACE,
+                 max_bag_duration_s=None, max_bag_size=None, **kwargs):
         super().__init__(node_name, **kwargs)
-        self.writer = BagWriter(path, storage)
+        self.writer = BagWriter(path, storage, max_bag_duration_s=max_bag_duration_s,
+                                max_bag_size=max_bag_size)
         self.path = self.writer.path
         topics = tuple(topics) if topics is not None else hand_topics(
             fingers, namespace=hand_namespace)
@@ -125,15 +137,18 @@ class Recorder(Node):
         self.param_timeout_s = float(param_timeout_s)
         self.flush_period_s = float(flush_period_s)
         self.done = threading.Event()
+        #: Why writing stopped (a failed write), or None.
+        self.error = None
         self.parameters = {}
         self._lock = threading.Lock()
-        self._pending = []
         self._start_ns = self.get_clock().now().nanoseconds
         self._start_mono = time.monotonic()
         self._last_flush = self._start_mono
         self._captures = [_ParamCapture(self, controller_node(hand_namespace, f))
                           for f in fingers] if capture_parameters else []
         self._holding = bool(self._captures)
+        # A split waits for the snapshot, which belongs at the front of the first file.
+        self.writer.hold_split = self._holding
         self._subs = []
         self.refused = []
         recorded = []
@@ -191,13 +206,18 @@ class Recorder(Node):
         with self._lock:
             if self.writer.closed:
                 return
-            if not self.writer.has_topic(spec.name):
-                self.writer.add_topic(spec.name, spec.msgtype, self._offered(spec),
-                                      spec.msgdef)
-            if self._holding:
-                self._pending.append((spec.name, stamp, data))
-            else:
-                self.writer.write(spec.name, stamp, data)
+            offered = None if self.writer.has_topic(spec.name) else self._offered(spec)
+            self._write(self.writer.write, spec.name, stamp, data, spec.msgtype,
+                        offered or (), spec.msgdef)
+
+    def _write(self, action, *args):
+        """Run a writer action under the lock; a failed write stops the recording."""
+        try:
+            action(*args)
+        except BagWriteError as exc:
+            self.error = str(exc)
+            self.done.set()
+            self.get_logger().error(f'{self.error}; recording stopped')
 
     def _on_timer(self):
         now = time.monotonic()
@@ -205,20 +225,21 @@ class Recorder(Node):
             finished = [c.poll() for c in self._captures]
             if all(finished) or now - self._start_mono > self.param_timeout_s:
                 self._release()
-        if now - self._last_flush > self.flush_period_s:
+        if now - self._last_flush >= self.flush_period_s:
             with self._lock:
                 if not self.writer.closed:
-                    self.writer.flush()
+                    self._write(self.writer.checkpoint)
             self._last_flush = now
         if self.duration_s is not None and now - self._start_mono >= self.duration_s:
             self.done.set()
 
     def _release(self):
-        """Write the parameter snapshot, then every message held back."""
+        """Write the parameter snapshot (stamped at the start, so first in the bag)."""
         with self._lock:
             if not self._holding or self.writer.closed:
                 return
             self._holding = False
+            self.writer.hold_split = False
             missing = []
             for capture in self._captures:
                 if capture.values is None:
@@ -228,9 +249,6 @@ class Recorder(Node):
                 self._write_snapshot(capture.target, capture.values)
             if self.parameters:
                 self.writer.set_custom_data(SNAPSHOT_KEY, snapshot_yaml(self.parameters))
-            for topic, stamp, data in self._pending:
-                self.writer.write(topic, stamp, data)
-            self._pending = []
         for capture in self._captures:
             capture.destroy(self)
         self._captures = []
@@ -240,22 +258,22 @@ class Recorder(Node):
                 'will need --params-file for those fingers')
 
     def _write_snapshot(self, target, values):
-        self.writer.write_message(PARAMETER_EVENTS_TOPIC, self._start_ns,
-                                  parameter_event(target, values, self._start_ns),
-                                  PARAMETER_EVENT, [PARAMETER_EVENTS])
+        self._write(self.writer.write_message, PARAMETER_EVENTS_TOPIC, self._start_ns,
+                    parameter_event(target, values, self._start_ns), PARAMETER_EVENT,
+                    [PARAMETER_EVENTS])
 
     @property
     def message_count(self):
-        return self.writer.message_count + len(self._pending)
+        return self.writer.message_count
 
     def close(self):
-        """Write what is held back, close the bag (indexes, metadata.yaml); idempotent."""
+        """Write the snapshot if still due, close the bag (indexes, metadata.yaml); idempotent."""
         if self._holding:
             self._release()
         with self._lock:
             if not self.writer.closed:
-                self.writer.close()
-                if self.context.ok():
+                self._write(self.writer.close)
+                if self.error is None and self.context.ok():
                     # After a signal the context is gone, and with it /rosout.
                     self.get_logger().info(
                         f'closed {self.path}: {self.writer.message_count} messages')

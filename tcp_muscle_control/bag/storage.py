@@ -29,10 +29,13 @@ refuses any other with :class:`RosbagsVersionError`, before importing rosbags.
 from collections import defaultdict
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
-from io import BytesIO, StringIO
+from io import BytesIO
+import os
 from pathlib import Path
+import re
 import sqlite3
 import struct
+import sys
 from typing import Optional
 
 #: rosbags releases this module was tested with (the pin of requirements.txt and setup.py).
@@ -64,20 +67,24 @@ def _check_rosbags_version():
 _check_rosbags_version()
 
 # Imported only once the version is known to be a tested one.
-from rosbags.interfaces import (MessageDefinitionFormat, Qos, QosDurability,  # noqa: E402
-                                QosHistory, QosLiveliness, QosReliability, QosTime)
+from rosbags.interfaces import (Connection, ConnectionExtRosbag2,  # noqa: E402
+                                MessageDefinition, MessageDefinitionFormat, Qos,
+                                QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError  # noqa: E402
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin  # noqa: E402
-from rosbags.rosbag2.metadata import dump_qos_v9  # noqa: E402
-from rosbags.rosbag2.storage_mcap import (Channel, McapWriter, PendingChunk,  # noqa: E402
-                                          write_channel, write_record, write_string, zstd)
+from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos  # noqa: E402
+from rosbags.rosbag2.storage_mcap import (Channel, decompress, McapWriter,  # noqa: E402
+                                          PendingChunk, write_channel, write_record,
+                                          write_string, zstd)
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer  # noqa: E402
 from rosbags.serde import SerdeError  # noqa: E402
 from rosbags.typesys import (get_types_from_idl, get_types_from_msg, get_typestore,  # noqa: E402
                              Stores, TypesysError)
 from rosbags.typesys.base import Nodetype  # noqa: E402
-from ruamel.yaml import YAML  # noqa: E402
+import yaml  # noqa: E402
 
+from tcp_muscle_control.bag import salvage  # noqa: E402
 from tcp_muscle_control.contract import Qos as ContractQos  # noqa: E402
 
 ROS_DISTRO = 'jazzy'
@@ -85,6 +92,10 @@ METADATA_VERSION = 9
 STORAGE_IDS = ('mcap', 'sqlite3')
 # rmw's "infinite" duration as rosbag2 writes it in offered_qos_profiles.
 INFINITE_TIME = QosTime(9223372036, 854775807)
+#: ``custom_data`` key of the metadata a recorder writes while it records (removed when it
+#: closes the bag): its presence says the bag was not closed.
+RECORDING_KEY = 'tcp_muscle_control.recording'
+STORAGE_EXTENSIONS = {'mcap': '.mcap', 'sqlite3': '.db3'}
 
 _TYPESTORE = None
 
@@ -200,22 +211,32 @@ class QosSpec(ContractQos):
         return cls(reliability, durability, depth)
 
 
+_YAML_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+_YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
 def _dump_yaml(data):
-    # Round-trip mode keeps rosbag2's key order; a wide line keeps hashes on one line.
-    yaml = YAML(typ='rt')
-    yaml.default_flow_style = False
-    yaml.width = 4096
-    stream = StringIO()
-    yaml.dump(data, stream)
-    return stream.getvalue()
+    # Key order as given (rosbag2's); a wide line keeps hashes on one line. PyYAML's C
+    # emitter writes the same text as ruamel's round-trip mode in a tenth of the time,
+    # which counts when the metadata so far is written every checkpoint.
+    return yaml.dump(data, Dumper=_YAML_DUMPER, sort_keys=False, width=4096,
+                     default_flow_style=False, allow_unicode=True)
+
+
+def _fsync(path):
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 class _JazzyMcapStorage(McapWriter):
-    """rosbags' MCAP storage with rosbag2's file name and channel metadata."""
+    """rosbags' MCAP storage with rosbag2's file names and channel metadata, and checkpoints."""
 
-    def __init__(self, path, compression):  # noqa: D107 - mirrors the parent's
+    def __init__(self, path, compression, index=0):  # noqa: D107 - mirrors the parent's
         # Re-implemented rather than renamed afterwards: the parent opens the file at once.
-        self.path = path / f'{path.name}_0.mcap'
+        self.path = path / f'{path.name}_{index}.mcap'
         self.bio = self.path.open('xb')
         self.bio.write(b'\x89MCAP\x30\r\n')
         rec = BytesIO()
@@ -235,8 +256,10 @@ class _JazzyMcapStorage(McapWriter):
         self.message_start_time = 2 ** 63 - 1
         self.message_end_time = 0
         self.channel_stats = {}
+        self.qos_texts = {}
 
     def add_connection(self, connection, offered_qos_profiles):
+        self.qos_texts[connection.id] = offered_qos_profiles
         metadata = BytesIO()
         for key, value in (('offered_qos_profiles', offered_qos_profiles),
                            ('topic_type_hash', connection.digest)):
@@ -248,33 +271,127 @@ class _JazzyMcapStorage(McapWriter):
         self.channel_stats[connection.id] = 0
         write_channel(self.chunk.bio, self.channels[-1], self.schemas)
 
+    def checkpoint(self):
+        """Put every message written so far on disk: the pending chunk, flushed, synced."""
+        if self.chunk.bio.tell():
+            self.close_chunk()
+        self.bio.flush()
+        os.fsync(self.bio.fileno())
+
+    def size(self):
+        """Return the file's size so far, the pending chunk (uncompressed) included."""
+        return self.bio.tell() + self.chunk.bio.tell()
+
+    def close(self, version, metadata):
+        super().close(version, metadata)
+        _fsync(self.path)
+
+    def abort(self):
+        """Close after a failed write, without a summary: the file reads as not closed."""
+        try:
+            self.bio.close()
+        except OSError:
+            pass
+
 
 class _JazzySqliteStorage(Sqlite3Writer):
-    """rosbags' sqlite3 storage with rosbag2's file name and ``ros_distro``."""
+    """
+    rosbags' sqlite3 storage with rosbag2's file names and ``ros_distro``, and checkpoints.
+
+    The database runs in write-ahead-log mode while recording (rosbag2's ``resilient``
+    storage preset does the same): a checkpoint commits, and a killed recorder leaves every
+    committed transaction readable, none half-written. Closing returns it to a rollback
+    journal, so a closed bag is its ``.db3`` alone.
+    """
 
     SQLITE_SCHEMA = Sqlite3Writer.SQLITE_SCHEMA.replace("'rosbags'", f"'{ROS_DISTRO}'")
 
-    def __init__(self, path, compression):  # noqa: D107 - mirrors the parent's
+    def __init__(self, path, compression, index=0):  # noqa: D107 - mirrors the parent's
         if compression == CompressionMode.STORAGE:
             raise WriterError('sqlite3 storage does not compress')
-        self.path = path / f'{path.name}_0.db3'
+        self.path = path / f'{path.name}_{index}.db3'
         self.conn = sqlite3.connect(f'file:{self.path}', uri=True)
+        self.conn.execute('PRAGMA journal_mode=WAL')
+        self.conn.execute('PRAGMA synchronous=FULL')
         self.conn.executescript(self.SQLITE_SCHEMA)
         self.cursor = self.conn.cursor()
+        self.qos_texts = {}
+
+    def add_connection(self, connection, offered_qos_profiles):
+        self.qos_texts[connection.id] = offered_qos_profiles
+        super().add_connection(connection, offered_qos_profiles)
+
+    def checkpoint(self):
+        """Commit every message written so far (synced to the log)."""
+        self.conn.commit()
+
+    def size(self):
+        """Return the database's size so far, uncommitted pages included."""
+        (pages,), = self.conn.execute('PRAGMA page_count').fetchall()
+        (page_size,), = self.conn.execute('PRAGMA page_size').fetchall()
+        return pages * page_size
+
+    def close(self, version, metadata):
+        self.cursor.execute('INSERT INTO metadata(metadata_version, metadata) VALUES(?, ?)',
+                            (version, metadata))
+        self.conn.commit()
+        self.conn.execute('PRAGMA journal_mode=DELETE')
+        self.conn.close()
+
+    def abort(self):
+        """Close after a failed write: what was committed stays, the rest is rolled back."""
+        try:
+            self.conn.close()
+        except sqlite3.Error:
+            pass
+
+
+class BagWriteError(BagError):
+    """Writing a bag failed (no space, a file size limit): the bag so far stays readable."""
 
 
 class _JazzyWriter(Writer):
-    """rosbags' writer that stores rosbag2 Jazzy's metadata."""
+    """rosbags' writer that stores rosbag2 Jazzy's metadata, in split files if asked."""
 
     STORAGE_PLUGINS = {StoragePlugin.SQLITE3: _JazzySqliteStorage,
                        StoragePlugin.MCAP: _JazzyMcapStorage}
 
-    def metadata(self):
+    def open(self):
+        super().open()
+        # Per file: [name, first stamp, last stamp, message count].
+        self.files = [[self.storage.path.name, None, None, 0]]
+
+    def write(self, connection, timestamp, data):
+        super().write(connection, timestamp, data)
+        stats = self.files[-1]
+        stats[1] = timestamp if stats[1] is None else min(stats[1], timestamp)
+        stats[2] = timestamp if stats[2] is None else max(stats[2], timestamp)
+        stats[3] += 1
+
+    def split(self):
+        """Close the current storage file and go on in the next one (``<bag>_<k+1>``)."""
+        old = self.storage
+        old.close(self.version, _dump_yaml(self.metadata()).strip())
+        self.storage = None
+        self.storage = self.STORAGE_PLUGINS[self.storage_plugin](
+            self.path, self.compression_mode, len(self.files))
+        added = set()
+        for conn in self.connections:
+            if conn.msgtype not in added:
+                self.storage.add_msgtype(conn)
+                added.add(conn.msgtype)
+            self.storage.add_connection(conn, old.qos_texts[conn.id])
+        self.files.append([self.storage.path.name, None, None, 0])
+
+    def metadata(self, recording=False):
         """Return the ``rosbag2_bagfile_information`` mapping as rosbag2 writes it."""
         start = self.min_timestamp if self.max_timestamp else 0
         duration = max(0, self.max_timestamp - self.min_timestamp)
         count = sum(self.counts.values())
-        name = self.storage.path.name
+        custom = dict(self.custom_data)
+        if recording:
+            custom[RECORDING_KEY] = 'not closed: the recorder writes this until it closes ' \
+                'the bag'
         return {
             'version': METADATA_VERSION,
             'storage_identifier': self.storage_plugin.name.lower(),
@@ -291,25 +408,37 @@ class _JazzyWriter(Writer):
                 for c in self.connections],
             'compression_format': '',
             'compression_mode': '',
-            'relative_file_paths': [name],
-            'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': start},
-                       'duration': {'nanoseconds': duration}, 'message_count': count}],
-            'custom_data': dict(self.custom_data) or None,
+            'relative_file_paths': [f[0] for f in self.files],
+            'files': [{'path': name,
+                       'starting_time': {'nanoseconds_since_epoch': first or 0},
+                       'duration': {'nanoseconds': (last - first) if n else 0},
+                       'message_count': n}
+                      for name, first, last, n in self.files],
+            'custom_data': custom or None,
             'ros_distro': ROS_DISTRO,
         }
+
+    def write_metadata(self, recording):
+        tmp = self.metapath.with_suffix('.yaml.tmp')
+        tmp.write_text(_dump_yaml({'rosbag2_bagfile_information': self.metadata(recording)}),
+                       'utf8')
+        tmp.replace(self.metapath)
+
+    def checkpoint(self):
+        """Put the data on disk, then the metadata so far (marked as not closed)."""
+        self.storage.checkpoint()
+        self.write_metadata(recording=True)
 
     def close(self):
         info = self.metadata()
         self.storage.close(self.version, _dump_yaml(info).strip())
         self.storage = None
-        tmp = self.metapath.with_suffix('.yaml.tmp')
-        tmp.write_text(_dump_yaml({'rosbag2_bagfile_information': info}), 'utf8')
-        tmp.replace(self.metapath)
+        self.write_metadata(recording=False)
 
-    def flush_chunk(self):
-        """Write the pending MCAP chunk to disk, so a crash loses less."""
-        if isinstance(self.storage, McapWriter) and self.storage.chunk.bio.tell():
-            self.storage.close_chunk()
+    def abort(self):
+        storage, self.storage = self.storage, None
+        if storage is not None:
+            storage.abort()
 
 
 class BagWriter:
@@ -318,19 +447,31 @@ class BagWriter:
 
     Topics are added on first use, with the message definition and RIHS01 hash of the Jazzy
     typestore and the QoS the publishers offered. Use as a context manager or call
-    :meth:`close`; a bag that is never closed has no ``metadata.yaml``.
+    :meth:`close`. :meth:`checkpoint` puts everything written so far on disk (an MCAP chunk,
+    a sqlite3 commit) and the metadata so far, marked as not closed (:data:`RECORDING_KEY`),
+    so a writer that dies loses only what came after its last checkpoint.
 
     :param path: bag directory to create (must not exist).
     :param storage: ``'mcap'`` or ``'sqlite3'``.
     :param compress: zstd-compress MCAP chunks (rosbag2's default); ignored for sqlite3.
+    :param max_bag_duration_s: go on in a new file (``<bag>_1``, ``<bag>_2``, ...) when a
+        message comes this long after the current file's first; None: one file.
+    :param max_bag_size: go on in a new file when the current one has reached this many
+        bytes; None: no limit.
     :raises BagError: when the directory exists or cannot be created.
     """
 
-    def __init__(self, path, storage='mcap', compress=True):
+    def __init__(self, path, storage='mcap', compress=True, max_bag_duration_s=None,
+                 max_bag_size=None):
         if storage not in STORAGE_IDS:
             raise BagError(f'storage must be one of {", ".join(STORAGE_IDS)}, got {storage!r}')
         self.path = Path(path)
         self.storage = storage
+        self.max_bag_duration_ns = None if max_bag_duration_s is None else int(
+            max_bag_duration_s * 1e9)
+        self.max_bag_size = max_bag_size
+        #: Splitting waits while this is set (a recorder still taking its snapshot).
+        self.hold_split = False
         plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
         try:
             self._writer = _JazzyWriter(self.path, version=METADATA_VERSION,
@@ -338,11 +479,31 @@ class BagWriter:
             if storage == 'mcap' and compress:
                 self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
             self._writer.open()
-        except (WriterError, OSError) as exc:
+        except (WriterError, OSError, sqlite3.Error) as exc:
             raise BagError(f'{self.path}: cannot create bag: {exc}') from None
         self._connections = {}
         self._store = None
         self.closed = False
+        #: The write error that stopped the writer, or None.
+        self.failed = None
+
+    def _guard(self, action, *args):
+        """Run a storage action; a failure closes the writer and raises BagWriteError."""
+        if self.failed is not None:
+            raise BagWriteError(self.failed)
+        try:
+            return action(*args)
+        except (OSError, sqlite3.Error) as exc:
+            where = self._writer.storage.path.name if self._writer.storage else self.path
+            self.failed = f'{self.path}: cannot write {where}: {_reason(exc)}'
+            self.closed = True
+            self._writer.abort()
+            try:
+                # The metadata as far as the last checkpoint; may fail on a full disk too.
+                self._writer.write_metadata(recording=True)
+            except OSError:
+                pass
+            raise BagWriteError(self.failed) from None
 
     def _typestore_for(self, topic, msgtype, msgdef):
         if msgtype in typestore().types:
@@ -383,8 +544,8 @@ class BagWriter:
         if conn is None:
             store = self._typestore_for(topic, msgtype, msgdef)
             profiles = [q.to_rosbags() if isinstance(q, QosSpec) else q for q in offered_qos]
-            conn = self._writer.add_connection(topic, msgtype, typestore=store,
-                                               offered_qos_profiles=profiles)
+            conn = self._guard(lambda: self._writer.add_connection(
+                topic, msgtype, typestore=store, offered_qos_profiles=profiles))
             self._connections[topic] = conn
         elif conn.msgtype != msgtype:
             raise BagError(f'{topic}: type {msgtype} differs from the recorded '
@@ -405,7 +566,29 @@ class BagWriter:
             if msgtype is None:
                 raise BagError(f'{topic}: unknown topic; give its msgtype')
             self.add_topic(topic, msgtype, offered_qos, msgdef)
-        self._writer.write(self._connections[topic], int(timestamp_ns), bytes(data))
+        timestamp_ns = int(timestamp_ns)
+        if self._split_due(timestamp_ns):
+            self.split()
+        self._guard(self._writer.write, self._connections[topic], timestamp_ns, bytes(data))
+
+    def _split_due(self, timestamp_ns):
+        if self.hold_split or not self._writer.files[-1][3]:
+            return False
+        if self.max_bag_duration_ns is not None and \
+                timestamp_ns - self._writer.files[-1][1] >= self.max_bag_duration_ns:
+            return True
+        return self.max_bag_size is not None and \
+            self._guard(self._writer.storage.size) >= self.max_bag_size
+
+    def split(self):
+        """Close the current storage file and go on in the next, as rosbag2 splits."""
+        self._guard(self._writer.split)
+        self._guard(self._writer.write_metadata, True)
+
+    @property
+    def files(self):
+        """Return the storage file names written so far, in order."""
+        return [f[0] for f in self._writer.files]
 
     def write_message(self, topic, timestamp_ns, msg, msgtype, offered_qos=(), msgdef=None):
         """Serialise a typestore message with the typestore and write it."""
@@ -421,19 +604,19 @@ class BagWriter:
         """Store ``key: value`` (strings) in the metadata's ``custom_data``."""
         self._writer.set_custom_data(str(key), str(value))
 
-    def flush(self):
-        """Put buffered MCAP messages on disk (a new chunk)."""
-        self._writer.flush_chunk()
+    def checkpoint(self):
+        """Put every message so far on disk, then ``metadata.yaml`` marked as not closed."""
+        self._guard(self._writer.checkpoint)
 
     @property
     def message_count(self):
         return sum(self._writer.counts.values())
 
     def close(self):
-        """Write indexes and ``metadata.yaml``; safe to call twice."""
+        """Write indexes and ``metadata.yaml``; safe to call twice (and after a failure)."""
         if not self.closed:
+            self._guard(self._writer.close)
             self.closed = True
-            self._writer.close()
 
     def __enter__(self):
         return self
@@ -482,7 +665,194 @@ class TopicInfo:
 def _reader_errors():
     # Everything rosbags, ruamel, sqlite3 or the OS raise on a damaged bag.
     return (ReaderError, SerdeError, OSError, KeyError, ValueError, TypeError, AssertionError,
-            IndexError, struct.error, sqlite3.Error, UnicodeDecodeError, EOFError)
+            IndexError, struct.error, sqlite3.Error, UnicodeDecodeError, EOFError,
+            salvage.SalvageError, yaml.YAMLError)
+
+
+@dataclass(frozen=True)
+class FileInfo:
+    """
+    One storage file of a bag: name, size (bytes), messages, first and last stamp (ns).
+
+    ``cut`` says what was cut away at its end (a torn record), '' for nothing.
+    """
+
+    name: str
+    size: int
+    count: int
+    start_ns: int
+    end_ns: int
+    cut: str = ''
+
+
+_FMT = {'ros2msg': MessageDefinitionFormat.MSG, 'ros2idl': MessageDefinitionFormat.IDL,
+        'omgidl': MessageDefinitionFormat.IDL}
+
+
+def _split_index(path):
+    match = re.search(r'_(\d+)$', path.stem)
+    return int(match.group(1)) if match else -1
+
+
+def storage_files(path, storage_id, meta=None):
+    """
+    Return a bag directory's storage files in order.
+
+    Those ``metadata.yaml`` lists, then any further ``<bag>_<k>`` file of the storage on
+    disk (a split the metadata did not reach).
+    """
+    ext = STORAGE_EXTENSIONS[storage_id]
+    listed = [path / Path(p).name for p in (meta or {}).get('relative_file_paths') or ()]
+    extra = sorted((p for p in path.glob(f'*{ext}') if p not in listed),
+                   key=lambda p: (_split_index(p), p.name))
+    return listed + extra
+
+
+def _has_mcap_footer(path):
+    with open(path, 'rb') as stream:
+        stream.seek(0, os.SEEK_END)
+        if stream.tell() < 37:
+            return False
+        stream.seek(-8, os.SEEK_END)
+        return stream.read(8) == salvage.MCAP_MAGIC
+
+
+def bag_state(path):
+    """
+    Tell how a bag can be read: ``(storage id, files, metadata or None, why not closed)``.
+
+    A bag was not closed when its directory has storage files but no ``metadata.yaml``, its
+    metadata carries :data:`RECORDING_KEY` (a recorder's checkpoint), an MCAP file has no
+    footer, or a sqlite3 file still has its write-ahead log. The reason is '' for a bag that
+    was closed.
+
+    :raises BagError: for a path that is no bag, or metadata that does not parse.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'{path}: cannot read bag: no such file or directory')
+    if path.is_file():
+        storage_id = next((k for k, v in STORAGE_EXTENSIONS.items() if v == path.suffix), None)
+        if storage_id is None:
+            raise BagError(f'{path}: cannot read bag: not a .mcap or .db3 file')
+        return storage_id, [path], None, _file_not_closed(path, storage_id)
+    meta = None
+    reason = ''
+    if (path / 'metadata.yaml').exists():
+        meta = read_metadata(path)
+        storage_id = meta.get('storage_identifier')
+        if storage_id not in STORAGE_EXTENSIONS:
+            raise BagError(f'{path}: cannot read bag: storage {storage_id!r} is not '
+                           f'{" or ".join(STORAGE_IDS)}')
+        if RECORDING_KEY in (meta.get('custom_data') or {}):
+            reason = 'its recorder did not close it (metadata of its last checkpoint)'
+    else:
+        found = [k for k, ext in STORAGE_EXTENSIONS.items() if any(path.glob(f'*{ext}'))]
+        if len(found) != 1:
+            raise BagError(f'{path}: cannot read bag: no metadata.yaml and '
+                           + ('no .mcap or .db3 file' if not found else 'files of both storages'))
+        storage_id = found[0]
+        reason = 'it has no metadata.yaml'
+    files = storage_files(path, storage_id, meta)
+    if meta is not None and not reason:
+        missing = [f.name for f in files if not f.exists()]
+        if missing:
+            raise BagError(f'{path}: cannot read bag: storage file(s) missing: '
+                           + ', '.join(missing))
+        reason = next(filter(None, (_file_not_closed(f, storage_id) for f in files)), '')
+    return storage_id, files, meta, reason
+
+
+def _file_not_closed(path, storage_id):
+    if storage_id == 'mcap':
+        return '' if _has_mcap_footer(path) else f'{path.name} has no MCAP footer'
+    wal = path.with_name(path.name + '-wal')
+    return f'{path.name} still has its write-ahead log' if wal.exists() and \
+        wal.stat().st_size else ''
+
+
+class _SalvagedBag:
+    """
+    A bag read from the front of its storage files (:mod:`.salvage`), as rosbags' Reader.
+
+    Offers what :class:`BagReader` uses of rosbags' Reader: ``connections`` (one per topic
+    and type across the files), ``messages``, the times, counts and custom data.
+    """
+
+    def __init__(self, storage_id, files, meta):
+        self.storage_id = storage_id
+        self.scans = []
+        self.problems = []
+        for k, file in enumerate(files):
+            try:
+                self.scans.append(salvage.scan_mcap(file, decompress) if storage_id == 'mcap'
+                                  else salvage.scan_sqlite3(file))
+            except salvage.SalvageError as exc:
+                # A last split that the recorder had only begun: nothing in it yet.
+                if k == 0 or k < len(files) - 1:
+                    raise
+                self.problems.append(f'{exc}: left out')
+        by_key = {}
+        self.maps = []
+        for scan in self.scans:
+            ids = {}
+            for cid, ch in scan.channels.items():
+                key = (ch.topic, ch.msgtype)
+                conn = by_key.get(key)
+                if conn is None:
+                    fmt, text = ch.msgdef
+                    conn = Connection(
+                        len(by_key) + 1, ch.topic, ch.msgtype,
+                        MessageDefinition(_FMT.get(fmt, MessageDefinitionFormat.NONE), text),
+                        ch.type_hash, 0,
+                        ConnectionExtRosbag2(ch.encoding or 'cdr', parse_qos(ch.qos_text)),
+                        None)
+                conn = conn._replace(msgcount=conn.msgcount + ch.count)
+                by_key[key] = conn
+                ids[cid] = key
+            self.maps.append(ids)
+        self.connections = list(by_key.values())
+        self.by_key = by_key
+        stamps = [s for scan in self.scans for s in (scan.start_ns, scan.end_ns)
+                  if s is not None]
+        self.message_count = sum(scan.count for scan in self.scans)
+        self.start_time = min(stamps) if stamps else 2 ** 63 - 1
+        self.end_time = max(stamps) + 1 if stamps else 0
+        self.ros_distro = (meta or {}).get('ros_distro')
+        self.custom = {k: v for k, v in ((meta or {}).get('custom_data') or {}).items()
+                       if k != RECORDING_KEY}
+        self.is_open = True
+
+    def files(self):
+        """Return a :class:`FileInfo` per file read."""
+        return [FileInfo(scan.path.name, scan.size, scan.count, scan.start_ns or 0,
+                         scan.end_ns or 0,
+                         f'{scan.cut_bytes} bytes cut: {scan.cut_reason}'
+                         if scan.cut_bytes else '')
+                for scan in self.scans]
+
+    def messages(self, connections=(), index=None):
+        """
+        Yield ``(connection, stamp, data)`` of ``connections`` (default all), file by file.
+
+        :param index: read only the file of this index.
+        """
+        wanted = {(c.topic, c.msgtype) for c in connections or self.connections}
+        for k, (scan, ids) in enumerate(zip(self.scans, self.maps)):
+            if index is not None and k != index:
+                continue
+            cids = {cid for cid, key in ids.items() if key in wanted}
+            items = salvage.mcap_messages(scan, cids, decompress) \
+                if self.storage_id == 'mcap' else salvage.sqlite3_messages(scan, cids)
+            for cid, stamp, data in items:
+                yield self.by_key[ids[cid]], stamp, data
+
+    def close(self):
+        self.is_open = False
+
+
+#: The "not closed" lines printed in this process (each once: a tool opens a bag often).
+_WARNED = set()
 
 
 class BagReader:
@@ -496,23 +866,36 @@ class BagReader:
     :attr:`skipped` (the rest of the bag still reads). Topics that are not asked for are
     never decoded.
 
+    A bag split into several files reads as one. A bag that was not closed (its recorder
+    was killed, or its disk filled: see :func:`bag_state`) is read from the front of its
+    files, as far as they hold whole records (:mod:`.salvage`); :attr:`not_closed` says
+    why, and one line on stderr says so, once per process for the same line (``warn=False``
+    leaves it out). ``reindex`` makes such a bag whole.
+
     :param path: the bag.
     :raises BagError: when the bag is missing, truncated, corrupt or of an unknown layout.
     """
 
-    def __init__(self, path):
+    def __init__(self, path, warn=True):
         self.path = Path(path)
-        try:
-            self._reader = Reader(self.path)
-            self._reader.open()
-        except _reader_errors() as exc:
-            raise BagError(f'{self.path}: cannot read bag: {_reason(exc)}') from None
         self.topics = {}
         # Topic -> why decoded() left it out.
         self.skipped = {}
         self._store = None
         self._undecodable = {}
+        self._reader = None
         try:
+            self.storage_id, paths, meta, self.not_closed = bag_state(self.path)
+            if self.not_closed:
+                self._reader = _SalvagedBag(self.storage_id, paths, meta)
+                self.files = self._reader.files()
+                self.custom_data = dict(self._reader.custom)
+            else:
+                self._reader = Reader(self.path)
+                self._reader.open()
+                self.files = _closed_files(paths, meta, self._reader)
+                self.custom_data = dict(self._reader.storage.metadata.custom or {}) \
+                    if hasattr(self._reader.storage, 'metadata') else {}
             for conn in self._reader.connections:
                 known = self.topics.get(conn.topic)
                 count = conn.msgcount + (known.count if known else 0)
@@ -524,11 +907,26 @@ class BagReader:
             self.start_ns = self._reader.start_time if self._reader.message_count else 0
             self.end_ns = self._reader.end_time if self._reader.message_count else 0
             self.ros_distro = self._reader.ros_distro
-            self.custom_data = dict(self._reader.storage.metadata.custom or {}) if hasattr(
-                self._reader.storage, 'metadata') else {}
+        except BagError:
+            self.close()
+            raise
         except _reader_errors() as exc:
             self.close()
             raise BagError(f'{self.path}: cannot read bag: {_reason(exc)}') from None
+        line = self.not_closed_line()
+        if line and warn and line not in _WARNED:
+            _WARNED.add(line)
+            print(line, file=sys.stderr)
+
+    def not_closed_line(self):
+        """Return the one-line warning for a bag that was not closed ('' for a closed one)."""
+        if not self.not_closed:
+            return ''
+        cut = sum(1 for f in self.files if f.cut)
+        return (f'warning: {self.path} was not closed ({self.not_closed}): reading the '
+                f'{self.message_count} whole messages it holds'
+                + (f', a torn record cut from {cut} file(s)' if cut else '')
+                + f'; reindex {self.path} makes it whole')
 
     @property
     def message_count(self):
@@ -549,7 +947,23 @@ class BagReader:
         if topics is not None and not wanted:
             return
         try:
-            for conn, stamp, data in self._reader.messages(connections=wanted):
+            for conn, stamp, data in self._reader.messages(wanted):
+                yield BagMessage(conn.topic, conn.msgtype, stamp, bytes(data))
+        except _reader_errors() as exc:
+            raise BagError(f'{self.path}: damaged bag: {_reason(exc)}') from None
+
+    def file_messages(self, index):
+        """
+        Yield the :class:`BagMessage` of the storage file ``index`` alone, in time order.
+
+        The bag is read from its files' fronts for this (as a bag that was not closed).
+        """
+        salvaged = self._reader if isinstance(self._reader, _SalvagedBag) else None
+        try:
+            if salvaged is None:
+                _, paths, meta, _ = bag_state(self.path)
+                salvaged = _SalvagedBag(self.storage_id, paths, meta)
+            for conn, stamp, data in salvaged.messages(index=index):
                 yield BagMessage(conn.topic, conn.msgtype, stamp, bytes(data))
         except _reader_errors() as exc:
             raise BagError(f'{self.path}: damaged bag: {_reason(exc)}') from None
@@ -630,9 +1044,27 @@ def read_metadata(path):
     """Return the parsed ``metadata.yaml`` of a bag directory (``rosbag2_bagfile_information``)."""
     meta = Path(path) / 'metadata.yaml'
     try:
-        return YAML(typ='safe').load(meta.read_text())['rosbag2_bagfile_information']
-    except (OSError, KeyError, TypeError) as exc:
+        return yaml.load(meta.read_text(), Loader=_YAML_LOADER)['rosbag2_bagfile_information']
+    except (OSError, KeyError, TypeError, yaml.YAMLError) as exc:
         raise BagError(f'{path}: cannot read metadata.yaml: {_reason(exc)}') from None
+
+
+def _closed_files(paths, meta, reader):
+    """Return a :class:`FileInfo` per file of a closed bag (from its metadata)."""
+    entries = {Path(f.get('path', '')).name: f for f in (meta or {}).get('files') or ()}
+    out = []
+    for path in paths:
+        entry = entries.get(path.name)
+        if entry is None:
+            count, start = reader.message_count, reader.start_time
+            end = reader.end_time - 1 if count else 0
+        else:
+            count = entry.get('message_count', 0)
+            start = entry.get('starting_time', {}).get('nanoseconds_since_epoch', 0)
+            end = start + entry.get('duration', {}).get('nanoseconds', 0)
+        out.append(FileInfo(path.name, path.stat().st_size, count, start if count else 0,
+                            end if count else 0))
+    return out
 
 
 def storage_of(path) -> Optional[str]:

@@ -5,16 +5,23 @@ Record the hand's topics to a rosbag2 bag (MCAP by default), like ``ros2 bag rec
     record -o run1 --duration 30 --storage sqlite3
     record --fingers index middle --no-diagnostics
     record --namespace /left_hand --topic /tf:tf2_msgs/msg/TFMessage
+    record -o long_run --max-bag-duration 600    # long_run_0.mcap, long_run_1.mcap, ...
 
 Records the setpoints, force trajectories, forces, V**2 commands, applied V**2, e-stop,
 /diagnostics and /parameter_events of the hand in --namespace (default /hand), plus a
 snapshot of every force controller's parameters at start. A --topic that cannot be recorded
 (its type is not installed, or has no definition) is refused with one line; the others are
 recorded.
+
+The data so far is put on disk twice a second, with the metadata so far: a recorder that is
+killed loses at most the last half second, and every tool opens the bag it leaves
+(``reindex`` makes it whole). A write that fails (no space left, a file size limit) stops the
+recording with one line on stderr and exit status 1; the bag up to then opens the same way.
 """
 
 import argparse
 import datetime
+import signal
 import sys
 
 import rclpy
@@ -58,7 +65,21 @@ def build_parser():
                         help="wait at most S seconds for the controllers' parameters")
     parser.add_argument('--topic', action='append', default=[], metavar='NAME:TYPE',
                         help='also record NAME of TYPE (e.g. /x:std_msgs/msg/Float64)')
+    parser.add_argument('--max-bag-duration', type=_positive(float), default=None,
+                        metavar='S', help='split the bag into a new file every S seconds '
+                        '(<bag>_0, <bag>_1, ...; default: one file)')
+    parser.add_argument('--max-bag-size', type=_positive(int), default=None, metavar='BYTES',
+                        help='split the bag when a file reaches BYTES (default: no limit)')
     return parser
+
+
+def _positive(kind):
+    def parse(text):
+        value = kind(text)
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f'must be > 0, got {text}')
+        return value
+    return parse
 
 
 def extra_topics(items, namespace=DEFAULT_NAMESPACE):
@@ -92,11 +113,16 @@ def main(args=None):
     # SIGINT does (a bag left open has no metadata.yaml).
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopSignals(deadline_s=None)  # closing a long bag is never cut short
+    # A file size limit (ulimit -f) then fails the write, which stops the recording
+    # cleanly, instead of killing the process.
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     recorder = None
     try:
         recorder = Recorder(opts.output or default_bag_name(), opts.storage, topics,
                             opts.fingers, opts.duration, not opts.no_parameters,
-                            opts.param_timeout, hand_namespace=namespace)
+                            opts.param_timeout, hand_namespace=namespace,
+                            max_bag_duration_s=opts.max_bag_duration,
+                            max_bag_size=opts.max_bag_size)
         while stop.received is None and rclpy.ok() and not recorder.done.is_set():
             rclpy.spin_once(recorder, timeout_sec=0.1)
     except BagError as exc:
@@ -109,15 +135,19 @@ def main(args=None):
             recorder.close()
             recorder.destroy_node()
         rclpy.try_shutdown()
+    if recorder.error is not None:
+        print(f'record: {recorder.error}: recording stopped; the bag holds what was written '
+              f'before (reindex {recorder.path} once there is space)', file=sys.stderr)
     try:
-        with BagReader(recorder.path) as bag:
-            print(f'{bag.path}: {bag.message_count} messages, {bag.duration_s:.1f} s')
+        with BagReader(recorder.path, warn=False) as bag:
+            files = f' in {len(bag.files)} files' if len(bag.files) > 1 else ''
+            print(f'{bag.path}: {bag.message_count} messages{files}, {bag.duration_s:.1f} s')
             for topic in bag.topics.values():
                 print(f'  {topic.name:40s} {topic.msgtype:36s} {topic.count}')
     except BagError as exc:
         print(f'record: {exc}', file=sys.stderr)
         return 1
-    return 0
+    return 1 if recorder.error is not None else 0
 
 
 if __name__ == '__main__':

@@ -21,6 +21,8 @@ import tempfile
 
 import yaml
 
+from tcp_muscle_control.tools.bag_cli import plain_args
+
 # rosbags is one of the tools' optional packages: without it, say which to install.
 try:
     from tcp_muscle_control.bag.regression import (DEFAULT_SLACK_S, DEFAULT_TOLERANCE_V2,
@@ -152,10 +154,7 @@ def bag_namespace(bag, namespace, live):
 
 
 def main(args=None):
-    argv = sys.argv[1:] if args is None else list(args)[1:]
-    if '--ros-args' in argv:
-        argv = argv[:argv.index('--ros-args')]
-    opts = build_parser().parse_args(argv)
+    opts = build_parser().parse_args(plain_args(args))
     try:
         sets = parse_sets(opts.set)
         if opts.namespace is not None:

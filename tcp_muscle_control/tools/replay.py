@@ -18,6 +18,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
+from tcp_muscle_control.tools.bag_cli import plain_args
+
 # rosbags is one of the tools' optional packages: without it, say which to install.
 try:
     from tcp_muscle_control.bag.player import parse_remaps, Player
@@ -62,11 +64,7 @@ def namespace_remaps(bag_path, namespace):
 
 
 def main(args=None):
-    argv = list(sys.argv if args is None else args)[1:]
-    # Split by hand: rcl would take OLD:=NEW outside --ros-args for its own remapping.
-    if '--ros-args' in argv:
-        argv = argv[:argv.index('--ros-args')]
-    opts = build_parser().parse_args(argv)
+    opts = build_parser().parse_args(plain_args(args))
     if not opts.rate > 0.0:
         print('replay: --rate must be > 0', file=sys.stderr)
         return 2
