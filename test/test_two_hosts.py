@@ -1,0 +1,217 @@
+"""
+The hand on one host, a planner on another: two network namespaces joined by a veth pair.
+
+Each "host" is a network namespace with its own ``/dev/shm`` (so Fast DDS cannot take its
+shared-memory path between them and every sample crosses the link), running with ROS's
+default discovery: its multicast stays on the veth pair, nothing leaves the machine. The hand
+(composed, simulated) runs in one, a planner (HandClient) and ``grasp`` in the other. Across
+the link: setpoints, the e-stop, a trajectory and a grasp; then the link is cut for 5 s and
+for 30 s (past the participants' lease), and after each heal ``force_states`` reach the
+planner within 3 s and a new command settles.
+
+Needs root (``ip netns``); skips with the reason otherwise.
+"""
+
+import os
+from pathlib import Path
+import select
+import shutil
+import subprocess
+import sys
+import time
+import uuid
+
+import pytest
+
+from conftest import CONFIG, REPO
+
+pytestmark = pytest.mark.system
+
+PLANNER = '''
+import sys, time
+import rclpy
+from sensor_msgs.msg import JointState
+from tcp_muscle_control.client import HandClient
+from tcp_muscle_control.control.trajectory import ramp_profile
+rclpy.init()
+node = rclpy.create_node('remote_planner')
+hand = HandClient(node, namespace=sys.argv[1])
+exe = hand.spin_executor()
+states = []
+# (sample stamp, arrival), both on the wall clock the two namespaces share
+node.create_subscription(JointState, sys.argv[1] + '/force_states',
+                         lambda m: states.append((m.header.stamp.sec
+                                                  + m.header.stamp.nanosec * 1e-9,
+                                                  time.time())), 10)
+
+def spin_until(predicate, timeout_s):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not predicate():
+        exe.spin_once(timeout_sec=0.05)
+    return predicate()
+
+def settled(result):
+    return all(r.settled for r in result.values())
+
+print('up', flush=True)
+for line in sys.stdin:
+    words = line.split()
+    if words[0] == 'ready':
+        ok = hand.wait_ready(['index'], timeout_s=60.0)
+        print('ready', ok, hand.not_ready(['index']).replace(' ', '_') or '-', flush=True)
+    elif words[0] == 'set':
+        hand.set_forces({'index': float(words[1])})
+        print('set', settled(hand.wait_settled(['index'], timeout_s=30.0)), flush=True)
+    elif words[0] == 'follow':
+        hand.follow(ramp_profile({'index': float(words[1])}, ramp_s=0.5))
+        print('follow', settled(hand.wait_settled(['index'], timeout_s=30.0)), flush=True)
+    elif words[0] == 'estop':
+        engaged = words[1] == '1'
+        hand.estop(engaged)
+        ok = spin_until(lambda: 'index' in hand.status and
+                        (hand.status['index'].mode == 'estop') == engaged, 10.0)
+        print('estop', ok, flush=True)
+    elif words[0] == 'states':
+        # From the heal (wall time) until a force_states sample taken after it arrives, s.
+        since = float(words[2])
+        fresh = lambda: [arrived for stamp, arrived in states if stamp > since]
+        ok = bool(spin_until(fresh, float(words[1])))
+        print('states', ok, (fresh()[0] - since) if ok else -1.0,
+              *(f'{stamp - since:.3f}@{arrived - since:.3f}' for stamp, arrived in states[-3:]),
+              flush=True)
+'''
+
+
+def _run(*cmd):
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+
+
+class Hosts:
+    """Two network namespaces ``a`` and ``b`` joined by a veth pair, with addresses."""
+
+    def __init__(self, tag):
+        self.a, self.b = f'tcpm_a_{tag}', f'tcpm_b_{tag}'
+        self.veth_a, self.veth_b = f'va{tag}', f'vb{tag}'
+        self.made = []
+
+    def setup(self):
+        steps = [('netns', 'add', self.a), ('netns', 'add', self.b),
+                 ('link', 'add', self.veth_a, 'type', 'veth', 'peer', 'name', self.veth_b),
+                 ('link', 'set', self.veth_a, 'netns', self.a),
+                 ('link', 'set', self.veth_b, 'netns', self.b)]
+        for ns, dev, addr in ((self.a, self.veth_a, '10.77.0.1/24'),
+                              (self.b, self.veth_b, '10.77.0.2/24')):
+            steps += [('-n', ns, 'link', 'set', 'lo', 'up'),
+                      ('-n', ns, 'addr', 'add', addr, 'dev', dev),
+                      ('-n', ns, 'link', 'set', dev, 'up', 'multicast', 'on'),
+                      ('-n', ns, 'route', 'add', 'default', 'dev', dev)]
+        for step in steps:
+            done = _run('ip', *step)
+            if done.returncode != 0:
+                return f'ip {" ".join(step)}: {done.stderr.strip()}'
+            if step[0] == 'netns':
+                self.made.append(step[2])
+        return ''
+
+    def link(self, up):
+        for ns, dev in ((self.a, self.veth_a), (self.b, self.veth_b)):
+            done = _run('ip', '-n', ns, 'link', 'set', dev, 'up' if up else 'down')
+            assert done.returncode == 0, done.stderr
+
+    def command(self, ns, *argv):
+        """``argv`` run in namespace ``ns`` with a /dev/shm of its own."""
+        return ['ip', 'netns', 'exec', ns, 'sh', '-c',
+                'mount -t tmpfs tmpfs /dev/shm && exec "$@"', 'sh', *argv]
+
+    def teardown(self):
+        for ns in self.made:
+            _run('ip', 'netns', 'del', ns)
+
+
+def _why_not():
+    if os.geteuid() != 0:
+        return 'needs root for ip netns (network namespaces joined by a veth pair)'
+    if shutil.which('ip') is None:
+        return 'needs iproute2 (ip)'
+    return ''
+
+
+@pytest.fixture(scope='module')
+def hosts(tmp_path_factory):
+    reason = _why_not()
+    if reason:
+        pytest.skip(reason)
+    h = Hosts(uuid.uuid4().hex[:6])
+    reason = h.setup()
+    if reason:
+        h.teardown()
+        pytest.skip(f'network namespaces not available here: {reason}')
+    directory = tmp_path_factory.mktemp('two_hosts')
+    env = dict(os.environ)
+    # Inside the namespaces: ROS's default discovery; the veth pair is all they can reach.
+    for name in ('ROS_LOCALHOST_ONLY', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS'):
+        env.pop(name, None)
+    env.update({'PYTHONUNBUFFERED': '1', 'RCUTILS_LOGGING_BUFFERED_STREAM': '0'})
+    h.env = env
+    h.log = open(directory / 'hand.log', 'w+b')
+    h.hand = subprocess.Popen(
+        h.command(h.a, sys.executable, '-m', 'tcp_muscle_control.nodes.hand', '--sim-bus',
+                  f'two_hosts_{uuid.uuid4().hex[:6]}', '--fingers', 'index', '--params-file',
+                  str(CONFIG)), env=env, stdout=h.log, stderr=subprocess.STDOUT, cwd=str(REPO))
+    h.planner = subprocess.Popen(h.command(h.b, sys.executable, '-c', PLANNER, '/hand'),
+                                 env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                 stderr=subprocess.DEVNULL, text=True, cwd=str(REPO))
+    try:
+        yield h
+    finally:
+        for proc in (h.planner, h.hand):
+            if proc.poll() is None:
+                proc.send_signal(2)
+                try:
+                    proc.wait(15.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(5.0)
+        h.log.close()
+        h.teardown()
+
+
+def hand_log(hosts):
+    return Path(hosts.log.name).read_text(errors='replace')[-3000:]
+
+
+def ask(hosts, line, timeout_s=70.0):
+    """Send ``line`` to the planner (None: send nothing) and return its answer's words."""
+    if line is not None:
+        hosts.planner.stdin.write(line + '\n')
+        hosts.planner.stdin.flush()
+    ready, _, _ = select.select([hosts.planner.stdout], [], [], timeout_s)
+    assert ready, f'the planner did not answer {line!r}\n{hand_log(hosts)}'
+    words = hosts.planner.stdout.readline().split()
+    assert words, f'the planner ended at {line!r}\n{hand_log(hosts)}'
+    return words
+
+
+def test_a_planner_on_another_host_commands_the_hand_through_link_cuts(hosts):
+    assert ask(hosts, None, 60.0) == ['up']
+    words = ask(hosts, 'ready')
+    assert words[1] == 'True', f'not ready across the link: {words}\n{hand_log(hosts)}'
+    assert ask(hosts, 'set 0.05') == ['set', 'True']
+    assert ask(hosts, 'estop 1') == ['estop', 'True']
+    assert ask(hosts, 'estop 0') == ['estop', 'True']
+    assert ask(hosts, 'follow 0.06') == ['follow', 'True']
+    grasp = subprocess.run(hosts.command(
+        hosts.b, sys.executable, '-m', 'tcp_muscle_control.tools.grasp', '--forces',
+        'index=0.045', '--ramp-s', '0.5', '--timeout-s', '30'), env=hosts.env,
+        capture_output=True, text=True, timeout=120, cwd=str(REPO))
+    assert grasp.returncode == 0, grasp.stdout + grasp.stderr
+    for cut_s, value in ((5.0, 0.055), (30.0, 0.05)):
+        hosts.link(False)
+        time.sleep(cut_s)   # the cut itself: what the test is about, not a wait for a result
+        hosts.link(True)
+        words = ask(hosts, f'states 10 {time.time()}')
+        assert words[1] == 'True', \
+            f'no force_states after a {cut_s:g} s cut (last: {words[3:]})\n{hand_log(hosts)}'
+        print(f'{cut_s:g} s cut: force_states again {float(words[2]):.2f} s after the heal')
+        assert float(words[2]) <= 3.0
+        assert ask(hosts, f'set {value}') == ['set', 'True'], hand_log(hosts)
