@@ -15,6 +15,7 @@ Two hands: include this file twice, with ``namespace:=left_hand`` and
 ``namespace:=right_hand``; each gets its own topics, parameters and (sim) bus.
     ros2 launch tcp_muscle_control hand.launch.py muscle_driver:=pwm
     ros2 launch tcp_muscle_control hand.launch.py on_driver_exit:=shutdown respawn_delay:=1.0
+    ros2 launch tcp_muscle_control hand.launch.py strict_parameters:=true
 
 ``muscle_driver`` chooses the muscle driver: ``dac`` (``dac_driver``, default) or ``pwm``
 (``pwm_driver``, a PCA9685; its backend is ``i2c`` when ``backend`` is ``spidev``).
@@ -25,6 +26,10 @@ Whenever the muscle driver's process exits, for any reason (SIGKILL, a crash),
 While launch itself shuts down it starts no new process, so the zeroing then runs
 synchronously in the handler. The controllers and the load-cell driver are respawned
 ``respawn_delay`` s after they die.
+
+``strict_parameters:=true`` sets ``strict_parameters`` on every node: a parameter the params
+file names that no node of the package declares then refuses that node's start (exit status
+2) instead of a WARN (doc/configuration.md).
 """
 
 import os
@@ -71,7 +76,8 @@ def _muscle_driver(namespace, config, wiring, muscle_driver):
              condition=IfCondition(EqualsSubstitution(muscle_driver, 'dac'))),
         Node(package=PACKAGE, executable='pwm_driver', name='pwm_driver', namespace=namespace,
              parameters=[config, {'sim_bus': sim_bus, 'backend': PythonExpression(
-                 ["'i2c' if '", backend, "' == 'spidev' else '", backend, "'"])}],
+                 ["'i2c' if '", backend, "' == 'spidev' else '", backend, "'"]),
+                 'strict_parameters': wiring['strict_parameters']}],
              output='screen', condition=IfCondition(EqualsSubstitution(muscle_driver, 'pwm'))),
     ]
     handlers = [RegisterEventHandler(OnProcessExit(
@@ -116,7 +122,9 @@ def _respawned_nodes(context, namespace, config, wiring):
     for finger in FINGERS:
         nodes.append(Node(package=PACKAGE, executable='force_controller',
                           name='force_controller', namespace=[namespace, '/' + finger],
-                          parameters=[config, {'finger': finger}], output='screen', **again))
+                          parameters=[config, {'finger': finger, 'strict_parameters':
+                                               wiring['strict_parameters']}],
+                          output='screen', **again))
     return nodes
 
 
@@ -129,7 +137,8 @@ def generate_launch_description():
     muscle_driver = LaunchConfiguration('muscle_driver')
     # A dict after the file is written under the node's full name, so it overrides the
     # file's own section for that node (a -p argument would not: it applies to /**).
-    wiring = {'backend': backend, 'sim_bus': sim_bus}
+    wiring = {'backend': backend, 'sim_bus': sim_bus,
+              'strict_parameters': LaunchConfiguration('strict_parameters')}
     actions = [
         DeclareLaunchArgument('namespace', default_value='hand',
                               description='Namespace of the hand, relative so that an '
@@ -155,11 +164,17 @@ def generate_launch_description():
                                           'zeroed: respawn it, or shut the hand down.'),
         DeclareLaunchArgument('respawn_delay', default_value='2.0',
                               description='Seconds before a dead node is respawned.'),
+        DeclareLaunchArgument('strict_parameters', default_value='false',
+                              choices=['true', 'false'],
+                              description='true: a node given a parameter that no node of '
+                                          'the package declares refuses to start (exit 2); '
+                                          'false: a WARN.'),
         OpaqueFunction(function=check_namespace),
         # The muscle driver first: it writes 0 to every output before anything else runs.
         *_muscle_driver(namespace, config, wiring, muscle_driver),
         Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace=namespace,
-             parameters=[config, {'sim_bus': sim_bus, 'muscle_driver': muscle_driver}],
+             parameters=[config, {'sim_bus': sim_bus, 'muscle_driver': muscle_driver,
+                                  'strict_parameters': wiring['strict_parameters']}],
              output='screen', condition=IfCondition(EqualsSubstitution(backend, 'sim'))),
         OpaqueFunction(function=_respawned_nodes, args=[namespace, config, wiring]),
     ]

@@ -50,6 +50,9 @@ namespace's own (``tcp_muscle_sim`` for ``/hand``), so two simulated hands never
 Everything after ``--ros-args`` but the ``__ns`` remap goes to rcl unchanged; note that
 ``-p name:=value`` applies to ``/**`` and so loses to a node's own section of the YAML (rcl's
 precedence): override per-node values with a second ``--params-file``.
+``--strict-parameters`` adds ``-p strict_parameters:=true``: a params file or ``-p`` that names
+a parameter no node of the package declares then refuses the start (exit status 2) instead
+of a WARN (``doc/configuration.md``).
 
 The composed controllers read each other's ``max_force_n`` directly for the whole-message
 checks of ``<ns>/force_setpoints`` and ``<ns>/force_trajectory`` (separate processes learn
@@ -179,6 +182,10 @@ def parse_args(argv):
     parser.add_argument('--external-sim', action='store_true',
                         help='sim backend without the in-process muscle simulator (run '
                              'muscle_sim as its own process on the same sim bus)')
+    parser.add_argument('--strict-parameters', action='store_true',
+                        help='refuse to start (exit 2) when a params file or -p names a '
+                             'parameter no node declares (strict_parameters:=true on every '
+                             'node; without it such a name is a WARN)')
     parser.add_argument('--fingers', nargs='+', choices=FINGERS, default=list(FINGERS),
                         metavar='FINGER',
                         help='compose the controllers of these fingers only (default: all '
@@ -435,6 +442,8 @@ def main(args=None):
     # The muscle driver's output guardian starts now, so its Python start overlaps the hand's.
     prestart('pca9685' if opts.muscle_driver == 'pwm' else 'tlv5628')
     dds_profile.prepare()
+    if opts.strict_parameters:
+        rcl_args += ['-p', 'strict_parameters:=true']
     rclpy.init(args=rcl_args, signal_handler_options=SignalHandlerOptions.NO)
     logger = rclpy.logging.get_logger('hand')
     notifier = ServiceNotifier()

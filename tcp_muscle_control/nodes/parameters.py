@@ -18,15 +18,22 @@ parameters, and it uses rclpy's public API only.
   validates, with the pure checks, every changed value against its spec and then the node's
   cross-field rule on the complete candidate; the post-set callback applies what was
   validated. A change is applied whole or refused whole.
+* The binding also checks, once per node, the names the process's params files and ``-p``
+  overrides give the node (:func:`given_parameters`) against those it declares
+  (:func:`check_given`, :mod:`tcp_muscle_control.params.declared`): a name no node of the
+  package declares is logged as a WARN with the nearest declared names, or, with the
+  node's ``strict_parameters`` true, refuses the start (``ParameterError``, exit status 2).
 """
 
 import sys
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from tcp_muscle_control.params.spec import ParameterError
+from tcp_muscle_control.params.declared import refusal, undeclared
+from tcp_muscle_control.params.spec import ParameterError, STRICT_PARAM
 
 _INT_MAX = 2 ** 63 - 1
 _FLOAT_MAX = sys.float_info.max
@@ -133,6 +140,48 @@ def declare_parameters(node, specs, defaults=None, context=''):
     return declare_checked(node, specs, start_up_values(node, specs, defaults, context))
 
 
+def given_parameters(node):
+    """
+    Return ``{name: value}``: what the process's params files and ``-p`` give ``node``.
+
+    rclpy parses them, with rcl's node-name matching, for every node it builds, but declares
+    only what a node asks for. A short-lived probe node of the same name and namespace in the
+    same context declares them all (``automatically_declare_parameters_from_overrides``) and
+    they are read back with ``get_parameters_by_prefix``: rclpy's public API only, and the
+    node itself is left as it is. The probe has no rosout publisher and no parameter or type
+    description services; it is destroyed at once. Its declarations are announced on
+    ``/parameter_events`` under the node's name, as the node's own are.
+    """
+    probe = Node(node.get_name(), namespace=node.get_namespace(), context=node.context,
+                 enable_rosout=False, start_parameter_services=False,
+                 parameter_overrides=[Parameter('start_type_description_service', value=False)],
+                 automatically_declare_parameters_from_overrides=True)
+    try:
+        return {name: param.value for name, param in probe.get_parameters_by_prefix('').items()}
+    finally:
+        probe.destroy_node()
+
+
+def check_given(node, strict):
+    """
+    Report the names given to ``node`` that no node of the package declares; return them.
+
+    Call it once every parameter of the node is declared. Each is logged as a WARN naming
+    the key, the node and the nearest declared names.
+
+    :param strict: refuse instead: raise with the same reports.
+    :return: the :class:`~tcp_muscle_control.params.declared.Undeclared` found.
+    :raises ParameterError: when ``strict`` and a name is undeclared.
+    """
+    found = undeclared(given_parameters(node), node.get_parameters_by_prefix(''),
+                       node.get_fully_qualified_name())
+    if found and strict:
+        raise refusal(found)
+    for item in found:
+        node.get_logger().warning(item.message())
+    return found
+
+
 class ParameterBinding:
     """
     Validate run-time changes in the on-set callback, apply them in the post-set callback.
@@ -145,9 +194,16 @@ class ParameterBinding:
         changes nothing, and may return a validated object for ``apply``.
     :param apply: optional ``apply(changes, candidate, validated)``, called after a change
         was accepted, with what ``check`` returned.
+    :raises ParameterError: when a name given to the node is declared by no node of the
+        package and the node's ``strict_parameters`` is true (:func:`check_given`).
     """
 
     def __init__(self, node, specs, values, check=None, apply=None):
+        here = node.get_fully_qualified_name()
+        strict = declare_parameters(node, (STRICT_PARAM,), context=here)
+        #: The given names no node of the package declares (logged at start-up).
+        self.undeclared = check_given(node, strict[STRICT_PARAM.name])
+        # strict_parameters stays out of the table: read-only, rclpy refuses any change.
         self.table = {s.name: s for s in specs}
         self.values = dict(values)
         self._check = check

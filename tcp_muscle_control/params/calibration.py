@@ -19,8 +19,9 @@ The quantisation of the result is reported: the mean of the readings is within h
 of the true one, so the scale is known to ``0.5 / |mean - offset|`` relative.
 
 :func:`fragment_text` writes the load-cell section (offset and scale of every finger) as an
-rcl params file, under the node's full name, to be given after the hand config. Nothing here
-imports ROS.
+rcl params file, under the node's full name, to be given after the hand config; it reads the
+text back before returning it and refuses one that names a parameter the load-cell driver
+does not declare (:mod:`tcp_muscle_control.params.declared`). Nothing here imports ROS.
 """
 
 from dataclasses import dataclass
@@ -28,6 +29,8 @@ import math
 import os
 import tempfile
 
+from tcp_muscle_control.params.declared import check_section, node_tables
+from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.params.spec import ParameterError
 
 #: Standard gravity, m/s**2 (a mass in kg times this is its weight in N).
@@ -121,6 +124,8 @@ def fragment_text(node_name, cells):
 
     :param node_name: the driver's full name (``/hand/load_cell_driver``).
     :param cells: ``{finger: (offset_counts, scale_n_per_count)}``.
+    :raises ValueError: on a value that is not finite.
+    :raises ConfigError: when the text would name a parameter the driver does not declare.
     """
     lines = [f'# Load-cell calibration of {node_name} (offset_counts from the tare service, '
              'scale_n_per_count',
@@ -132,7 +137,10 @@ def fragment_text(node_name, cells):
             raise ValueError(f'{finger}: calibration is not finite')
         lines.append(f'    {finger}: {{offset_counts: {float(offset)!r}, '
                      f'scale_n_per_count: {float(scale)!r}}}')
-    return '\n'.join(lines) + '\n'
+    text = '\n'.join(lines) + '\n'
+    check_section(ParamFile.from_text(text, f'calibration fragment of {node_name}'), node_name,
+                  node_tables()['load_cell_driver'], strict=True)
+    return text
 
 
 def write_fragment(path, text):

@@ -1,9 +1,10 @@
 """
 The force controller's parameters: its table, its cross-field rules, and :class:`FingerConfig`.
 
-``CONTROLLER_PARAMS`` is what every controller node declares and what the params-file loader
-checks files against; :func:`controller_values` validates a raw mapping, and
-:class:`FingerConfig` turns validated values into the control law
+``CONTROLLER_PARAMS`` (:mod:`~tcp_muscle_control.params.controller_table`, re-exported here)
+is what every controller node declares and what the params-file loader checks files against;
+:func:`controller_values` validates a raw mapping, and :class:`FingerConfig` turns validated
+values into the control law
 (:mod:`tcp_muscle_control.control.factory`). A finger loop revises its configuration through
 :meth:`FingerConfig.revised`, so the loop itself needs no schema.
 """
@@ -19,104 +20,10 @@ from tcp_muscle_control.control.laws import TskParams
 from tcp_muscle_control.control.model import MuscleModel
 from tcp_muscle_control.control.mpc import MpcParams, resample
 from tcp_muscle_control.hand_names import controller_node, DEFAULT_NAMESPACE, FINGERS
+from tcp_muscle_control.params.controller_table import CONTROLLER_PARAMS, MPC_MAX_ORDER
+from tcp_muscle_control.params.declared import check_section
 from tcp_muscle_control.params.files import ConfigError, ParamFile
-from tcp_muscle_control.params.spec import (float_param as _f, ParameterError, ParamSpec,
-                                            validate_values)
-
-# Table 2 of the paper: 1 / DC gain of the nominal muscle, about 42.6 V**2/N.
-OPEN_LOOP_GAIN_DEFAULT = 1.0 / (0.004313 / 0.1837)
-
-# The MPC observer's defaults: the paper's noise (4 mN uniform) and disturbance (50 mN
-# uniform) as standard deviations.
-MPC_MEASUREMENT_NOISE_N = 0.004 / math.sqrt(12.0)
-MPC_PROCESS_NOISE_N = 0.05 / math.sqrt(12.0)
-# Table 2 discretised (ZOH) at T = 0.2 s, the MPC's default prediction model.
-MPC_MODEL_DEFAULT = {'a_d': (0.9639267237193206,), 'b_d': (0.0008469463287891665,),
-                     'c_d': (1.0,), 'period_s': 0.2}
-MPC_MAX_ORDER = 5
-
-CONTROLLER_PARAMS = (
-    ParamSpec('finger', 'index', 'Finger this controller drives.', choices=FINGERS,
-              read_only=True),
-    ParamSpec('controller', 'tsk', 'Control law: open_loop, p, fp, pi, tsk or mpc. Switching '
-              'resets the integral (the MPC estimate) bumplessly (the first output of the new '
-              'law equals the last output of the old one).',
-              choices=('open_loop', 'p', 'fp', 'pi', 'tsk', 'mpc')),
-    _f('sample_period_s', 0.2, 'Nominal sample period T, s: the integral advances e*T per '
-       'received sample.', 0.001, 10.0, positive=True),
-    _f('max_force_n', 0.2, 'Largest setpoint accepted, N; larger setpoints are rejected.',
-       0.0, 10.0, positive=True),
-    _f('output_limit_v', 12.0, 'Voltage ceiling of the p, fp, pi and open-loop laws, V (the '
-       'command is capped at its square). TSK is capped at tsk.v_max_v.', 0.0, 30.0,
-       positive=True),
-    ParamSpec('anti_windup', 'none', 'Integral anti-windup of pi and tsk: none '
-              '(paper-faithful), conditional (conditional integration) or back_calculation.',
-              choices=('none', 'conditional', 'back_calculation')),
-    _f('tracking_time_s', 1.0, 'Back-calculation tracking time constant, s.', 0.0, 1000.0,
-       positive=True),
-    _f('open_loop.gain_v2_per_n', OPEN_LOOP_GAIN_DEFAULT, 'Open-loop gain K, V**2/N: u = K r '
-       '(default 1 / DC gain of Table 2).', 0.0, 10000.0),
-    _f('p.kp', 300.0, 'P gain K_p, V**2/N: u = K_p e.', 0.0, 10000.0),
-    _f('fp.kf', 43.0, 'FP feedforward gain K_f, V**2/N.', 0.0, 10000.0),
-    _f('fp.kp', 300.0, 'FP proportional gain K_p, V**2/N: u = K_f r + K_p e.', 0.0, 10000.0),
-    _f('pi.kp', 300.0, 'PI proportional gain K_p, V**2/N.', 0.0, 10000.0),
-    _f('pi.ki', 70.0, 'PI integral gain K_i, V**2/(N s): u = K_p e + K_i h.', 0.0, 10000.0),
-    _f('tsk.v_max_v', 5.5, 'TSK Rule 3 voltage V_max, V (Table 6).', 0.0, 30.0,
-       positive=True),
-    _f('tsk.m_nb_n', -0.1, 'Mean of "negative large", N (< 0).', -10.0, 0.0),
-    _f('tsk.sigma_nb_n', 0.010, 'Standard deviation of "negative large", N.', 0.0, 10.0,
-       positive=True),
-    _f('tsk.sigma_s_n', 0.020, 'Standard deviation of "small", N.', 0.0, 10.0, positive=True),
-    _f('tsk.m_pb_n', 0.037, 'Mean of "positive large", N (> 0).', 0.0, 10.0, positive=True),
-    _f('tsk.sigma_pb_n', 0.002, 'Standard deviation of "positive large", N.', 0.0, 10.0,
-       positive=True),
-    _f('tsk.kp', 375.0, 'TSK Rule 2 proportional gain k_p, V**2/N.', 0.0, 10000.0),
-    _f('tsk.ki', 75.0, 'TSK Rule 2 integral gain k_i, V**2/(N s).', 0.0, 10000.0),
-    _f('mpc.v_max_v', 5.5, 'MPC voltage ceiling V_max, V: the input constraint is 0 <= u <= '
-       'V_max**2.', 0.0, 30.0, positive=True),
-    ParamSpec('mpc.horizon', 20, 'MPC prediction horizon N_p, samples.', 1, 200),
-    ParamSpec('mpc.control_moves', 3, 'MPC free moves N_c (the last one held to the end of '
-              'the horizon); the solver enumerates 3**N_c active sets.', 1, 6),
-    _f('mpc.move_weight', 0.0, 'MPC weight of a V**2 move relative to the squared force it '
-       'makes in one sample, (C B du)**2; 0 for none (time-optimal).', 0.0, 1.0e6),
-    _f('mpc.rate_limit_v2_per_s', 0.0, 'MPC limit on the change of V**2, V**2/s (for muscle '
-       'life); 0 for none.', 0.0, 1.0e6),
-    _f('mpc.measurement_noise_n', MPC_MEASUREMENT_NOISE_N, 'MPC observer: standard deviation '
-       'of the force measurement noise, N (paper: 4 mN peak to peak uniform).', 0.0, 1.0,
-       positive=True),
-    _f('mpc.process_noise_n', MPC_PROCESS_NOISE_N, 'MPC observer: standard deviation of the '
-       'white force disturbance entering through the input path, N (paper: uniform on '
-       '[-50 mN, 0]).', 0.0, 10.0),
-    _f('mpc.disturbance_drift_n', 0.0003, 'MPC observer: standard deviation of the '
-       'per-sample change of the slow (offset) disturbance, N; larger is faster and noisier.',
-       0.0, 10.0, positive=True),
-    _f('mpc.gain_uncertainty', 0.25, 'MPC observer: prior standard deviation of the '
-       "muscle's relative gain error at start, dimensionless; 0 trusts the model's gain.",
-       0.0, 2.0),
-    _f('mpc.gain_drift', 0.03, 'MPC observer: standard deviation of the per-sample change of '
-       'the relative gain error, dimensionless.', 0.0, 1.0),
-    ParamSpec('mpc.model.a_d', list(MPC_MODEL_DEFAULT['a_d']), 'MPC prediction model A_D, '
-              'row-major n*n (n <= 5; default Table 2 at 0.2 s; identify writes an identified '
-              'model here).'),
-    ParamSpec('mpc.model.b_d', list(MPC_MODEL_DEFAULT['b_d']), 'MPC prediction model B_D, '
-              'N/V**2, n values.'),
-    ParamSpec('mpc.model.c_d', list(MPC_MODEL_DEFAULT['c_d']), 'MPC prediction model C_D, '
-              'n values (D_D = 0).'),
-    _f('mpc.model.period_s', MPC_MODEL_DEFAULT['period_s'], 'Sample period of the MPC model, '
-       's; resampled (through its continuous equivalent) when it differs from '
-       'sample_period_s.', 0.0, 10.0, positive=True),
-    ParamSpec('stale_timeout_periods', 5, 'Stale-measurement watchdog k: when no force sample '
-              'has arrived for k * sample_period_s, the controller outputs 0 V**2, resets '
-              'its integral and reports an ERROR until samples resume.', 1, 1000),
-    _f('settle_band_n', 0.002, 'Settling band, N: the finger is settled once |target - '
-       'force| has stayed within it for settle_dwell_s with a still target.', 0.0, 10.0,
-       positive=True),
-    _f('settle_dwell_s', 0.6, 'Settling dwell, s of sample time: how long the error must '
-       'stay within settle_band_n before the finger reports settled.', 0.0, 60.0),
-    _f('status_period_s', 0.1, 'Period of the force_status message, s of sample time (0: at '
-       'every sample); a change of mode or target is published at once whatever it is.',
-       0.0, 10.0),
-)
+from tcp_muscle_control.params.spec import ParameterError, validate_values
 
 
 def check_controller_values(values, context=''):
@@ -314,18 +221,23 @@ def make_finger_loop(finger, raw, node_name=None):
     return FingerLoop(finger_config(finger, raw, node_name), node_name)
 
 
-def load_finger_config(path, finger, namespace=DEFAULT_NAMESPACE):
+def load_finger_config(path, finger, namespace=DEFAULT_NAMESPACE, strict=False):
     """
     Read one finger's controller configuration from a params file.
+
+    A name the file gives the controller that no node of the package declares is a warning
+    (:func:`~tcp_muscle_control.params.declared.check_section`), as the node would log it.
 
     :param path: a params file path or a :class:`ParamFile`.
     :param finger: the finger.
     :param namespace: the hand's namespace: the sections that apply are those a controller
         ``<namespace>/<finger>/force_controller`` would receive.
+    :param strict: refuse such a name, as the node with ``strict_parameters`` true would.
     :raises ConfigError: naming the file, the node and the offending parameter.
     """
     pfile = path if isinstance(path, ParamFile) else ParamFile(path)
     node = controller_node_name(finger, namespace)
+    check_section(pfile, node, CONTROLLER_PARAMS, strict)
     raw = dict(pfile.node_params(node))
     raw.setdefault('finger', finger)
     try:
@@ -337,7 +249,25 @@ def load_finger_config(path, finger, namespace=DEFAULT_NAMESPACE):
     return FingerConfig(finger, values)
 
 
-def load_hand_config(path, namespace=DEFAULT_NAMESPACE):
+def write_finger_fragment(path, text, finger, namespace=DEFAULT_NAMESPACE):
+    """
+    Write a params-file fragment of one finger's controller, read back strictly first.
+
+    The text is read as the file would be, and refused, with nothing written, when it names
+    a parameter no node of the package declares or a value the controller refuses; the file
+    written is then read back the same way.
+
+    :return: the finger's :class:`FingerConfig` from the file.
+    :raises ConfigError: naming the file, the node and the parameter.
+    :raises OSError: when the file cannot be written.
+    """
+    load_finger_config(ParamFile.from_text(text, path), finger, namespace, strict=True)
+    with open(path, 'w', encoding='utf-8') as stream:
+        stream.write(text)
+    return load_finger_config(path, finger, namespace, strict=True)
+
+
+def load_hand_config(path, namespace=DEFAULT_NAMESPACE, strict=False):
     """Return ``{finger: FingerConfig}`` for the five fingers of the hand in ``namespace``."""
     pfile = path if isinstance(path, ParamFile) else ParamFile(path)
-    return {finger: load_finger_config(pfile, finger, namespace) for finger in FINGERS}
+    return {finger: load_finger_config(pfile, finger, namespace, strict) for finger in FINGERS}

@@ -65,6 +65,15 @@ def _pattern_matches(pattern, node_name):
     return re.fullmatch(regex, node_name) is not None
 
 
+def _merge(files):
+    """Merge the sections of several files as rcl does: a key keeps its first place."""
+    merged = {}
+    for sections in files:
+        for pattern, params in sections:
+            merged.setdefault(pattern, {}).update(params)
+    return list(merged.items())
+
+
 class ParamFile:
     """
     Parsed ``--params-file`` argument(s): the parameters each node would receive.
@@ -80,14 +89,26 @@ class ParamFile:
         if not paths:
             raise ConfigError('no parameter file given')
         self.path = ', '.join(paths)
-        merged = {}
-        for one in paths:
-            for pattern, params in self._read(one):
-                merged.setdefault(pattern, {}).update(params)
-        self.sections = list(merged.items())
+        self.sections = _merge(self._read(one) for one in paths)
 
-    @staticmethod
-    def _read(path):
+    @classmethod
+    def from_text(cls, text, path):
+        """
+        Parse params-file ``text`` as the file ``path`` would be, before it is written.
+
+        :raises ConfigError: when the text is not a params file.
+        """
+        pfile = cls.__new__(cls)
+        pfile.path = str(path)
+        try:
+            tree = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f'{path}: not valid YAML: {exc}') from None
+        pfile.sections = _merge([cls._sections(tree, path)])
+        return pfile
+
+    @classmethod
+    def _read(cls, path):
         try:
             with open(path, encoding='utf-8') as stream:
                 tree = yaml.safe_load(stream)
@@ -95,6 +116,10 @@ class ParamFile:
             raise ConfigError(f'{path}: cannot read: {exc.strerror}') from None
         except yaml.YAMLError as exc:
             raise ConfigError(f'{path}: not valid YAML: {exc}') from None
+        return cls._sections(tree, path)
+
+    @staticmethod
+    def _sections(tree, path):
         if not isinstance(tree, dict):
             raise ConfigError(f'{path}: expected a mapping of node names')
         try:

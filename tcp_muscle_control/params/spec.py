@@ -115,6 +115,13 @@ SIM_BUS_PARAM = ParamSpec(
     'namespace (tcp_muscle_sim for /hand, tcp_muscle_sim_<ns> otherwise), so two simulated hands '
     'need no setting.', read_only=True)
 
+#: Every node declares it (nodes.parameters): a given name no node of the package declares
+#: refuses the start instead of being logged (params.declared).
+STRICT_PARAM = ParamSpec(
+    'strict_parameters', False, 'Refuse to start (exit status 2) when a params file or -p '
+    'gives this node a parameter that no node of the package declares (a misspelled name); '
+    'false: log it as a WARN and run.', read_only=True)
+
 
 def per_finger(specs, finger, defaults=None):
     """

@@ -12,7 +12,10 @@ Command line: tune the TSK controller of one finger (or all five) on its muscle 
 
 Progress goes to stderr while the search runs; the table of the tuned set against Table 6
 (Eq. 11 cost, settling ratio to the minimum-time bound, overshoot, Delta-family settling)
-goes to stdout, and one ``--params-file`` fragment per finger to ``--output-dir``.
+goes to stdout, and one ``--params-file`` fragment per finger to ``--output-dir``, read back
+before it is written: it never names a parameter the controller does not declare. A name in
+``--config`` or ``--model-file`` that no node of the package declares is a warning on stderr
+(params.declared).
 """
 
 import argparse
@@ -25,8 +28,9 @@ from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, f
                                            FINGERS, NamespaceError, node_name)
 from tcp_muscle_control.offline.identify import IdentificationError, load_identified_model
 from tcp_muscle_control.offline.tuning import fragment, tune
-from tcp_muscle_control.params.controller import load_finger_config
-from tcp_muscle_control.params.files import ConfigError
+from tcp_muscle_control.params.controller import load_finger_config, write_finger_fragment
+from tcp_muscle_control.params.declared import check_section, node_tables
+from tcp_muscle_control.params.files import ConfigError, ParamFile
 from tcp_muscle_control.params.muscle_sim import load_model
 from tcp_muscle_control.tools import extras
 
@@ -139,6 +143,12 @@ def main(argv=None):
     out_dir.mkdir(parents=True, exist_ok=True)
     say = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     rows = []
+    try:
+        check_section(ParamFile(args.model_file or args.config),
+                      node_name(namespace, 'muscle_sim'), node_tables()['muscle_sim'])
+    except ConfigError as exc:
+        print(f'tune: {exc}', file=sys.stderr)
+        return 1
     for finger in fingers:
         try:
             cfg = load_finger_config(args.config, finger, namespace)
@@ -157,8 +167,11 @@ def main(argv=None):
                    + (f' --model-file {args.model_file}' if args.model_file else '')
                    + (f' --kp {args.kp:g} --ki {args.ki:g}' if gains else ''))
         path = out_dir / f'{finger}.yaml'
-        path.write_text(fragment(result, finger, source, command), encoding='utf-8')
-        load_finger_config(path, finger)
+        try:
+            write_finger_fragment(path, fragment(result, finger, source, command), finger)
+        except ConfigError as exc:
+            print(f'tune: not written: {exc}', file=sys.stderr)
+            return 1
         rows.append((finger, cfg.tsk.v_max_v, ref_name, result, path))
         if say:
             say(f'{finger}: wrote {path} after {result.elapsed_s:.1f} s, '

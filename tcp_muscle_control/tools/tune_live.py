@@ -55,8 +55,10 @@ from tcp_muscle_control.offline.live_tuning import (check_resumable, compare_sco
                                                     parameter_values, params_from_values,
                                                     start_from_record, start_record, with_v_max)
 from tcp_muscle_control.offline.tuning import fragment_lines
-from tcp_muscle_control.params.controller import (controller_values, FingerConfig,
-                                                  load_finger_config)
+from tcp_muscle_control.params.controller import (CONTROLLER_PARAMS, controller_values,
+                                                  FingerConfig, load_finger_config,
+                                                  write_finger_fragment)
+from tcp_muscle_control.params.declared import check_section
 from tcp_muscle_control.params.files import ConfigError, ParamFile
 
 EXIT_ABORTED = 3
@@ -270,8 +272,11 @@ def start_set(args, cfg):
     if not path.is_file():
         return cfg, f'{args.config} (configured set)'
     node = names.controller_node(args.namespace, args.finger)
+    start = ParamFile(path)
+    # A name the controller would not declare is a warning, as the node would log it.
+    check_section(start, node, CONTROLLER_PARAMS)
     raw = dict(ParamFile(args.config).node_params(node))
-    raw.update(ParamFile(path).node_params(node))
+    raw.update(start.node_params(node))
     raw.setdefault('finger', args.finger)
     return FingerConfig(args.finger, controller_values(raw, node)), str(path)
 
@@ -440,13 +445,16 @@ def _tune(node, args, argv, cfg, start_cfg, source, log, steps, say):
     out = Path(args.output_dir) / f'{args.finger}.yaml'
     out.parent.mkdir(parents=True, exist_ok=True)
     command = 'tune ' + ' '.join(argv)
-    out.write_text(live_fragment(args.finger, source, params, anti_windup, tt,
-                                 start_rec['score'], best_score, len(log.candidates()),
-                                 finals, command, comparison,
-                                 'the best candidate ("this set" above) did not beat the start '
-                                 'set when re-measured: the start set is kept'
-                                 if kept_start else ''), encoding='utf-8')
-    load_finger_config(out, args.finger, node.ns)
+    text = live_fragment(args.finger, source, params, anti_windup, tt, start_rec['score'],
+                         best_score, len(log.candidates()), finals, command, comparison,
+                         'the best candidate ("this set" above) did not beat the start set '
+                         'when re-measured: the start set is kept' if kept_start else '')
+    try:
+        # Read back before it is written: it never names a parameter no node declares.
+        write_finger_fragment(out, text, args.finger, node.ns)
+    except ConfigError as exc:
+        print(f'tune: not written: {exc}', file=sys.stderr)
+        return 1
     print(f'{args.finger}: live Eq. 11 start {start_rec["score"] * 1e6:.3f}e-6 N^2, best '
           f'{best_score * 1e6:.3f}e-6 N^2 after {len(log.candidates())} candidates; '
           f'wrote {out}')
