@@ -94,6 +94,10 @@ def start_driver(kind, bus_name, workdir, log_path, namespace=DEFAULT_NAMESPACE,
     Its output goes to ``log_path`` (``proc.log_path``), which :func:`wait_armed` reads; it
     runs in ``workdir``, where a core dump (SIGQUIT with core dumps on) would land.
     """
+    env = dict(os.environ if env is None else env)
+    # This package first, as ``python -m`` from its checkout finds it.
+    env['PYTHONPATH'] = os.pathsep.join(p for p in (str(CONFIG.parents[1]),
+                                                    env.get('PYTHONPATH')) if p)
     with open(log_path, 'wb') as log:
         proc = subprocess.Popen(driver_command(kind, bus_name, workdir, namespace),
                                 stdout=log, stderr=subprocess.STDOUT, env=env, cwd=workdir,
