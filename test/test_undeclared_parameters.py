@@ -210,6 +210,29 @@ def test_strict_parameters_refuses_the_controller(context_with_args, tmp_path):
     _controller(context, 'thumb').destroy_node()
 
 
+@pytest.mark.dds
+def test_the_tools_fragments_start_their_nodes_in_strict_mode(context_with_args, tmp_path,
+                                                              bus):
+    from tcp_muscle_control.nodes.load_cell_driver import LoadCellDriver
+    calibration = tmp_path / 'calibration.yaml'
+    calibration.write_text(fragment_text('/hand/load_cell_driver', {
+        f: (1000.0 + i, 3.0e-6 + i * 1e-8) for i, f in enumerate(FINGERS)}), encoding='utf-8')
+    context = context_with_args('--params-file', CONFIG, *[
+        arg for path in TUNED for arg in ('--params-file', path)], '--params-file', calibration,
+        '-p', 'strict_parameters:=true', '-p', f'sim_bus:={bus.name}')
+    driver = LoadCellDriver(context=context)
+    index = _controller(context)
+    try:
+        assert driver.parameters.undeclared == [] and index.parameters.undeclared == []
+        assert driver.get_parameter(STRICT_PARAM.name).value is True
+        assert driver.cells['ring'].calibration.offset_counts == 1003.0
+        tuned = load_finger_config(REPO / 'config' / 'tuned' / 'index.yaml', 'index')
+        assert index.loop.config.tsk == tuned.tsk
+    finally:
+        index.destroy_node()
+        driver.destroy_node()
+
+
 def _wait_output(processes, proc, words, timeout_s=60.0):
     """Wait until the process's output holds every one of ``words``; return the output."""
     deadline = time.monotonic() + timeout_s
