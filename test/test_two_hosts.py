@@ -15,7 +15,6 @@ Needs root (``ip netns``); skips with the reason otherwise.
 import os
 from pathlib import Path
 import select
-import shutil
 import subprocess
 import sys
 import time
@@ -24,6 +23,7 @@ import uuid
 import pytest
 
 from conftest import CONFIG, REPO
+from tcp_muscle_control.bench.netns import default_discovery_env, Hosts, unavailable
 
 pytestmark = pytest.mark.system
 
@@ -82,75 +82,18 @@ for line in sys.stdin:
 '''
 
 
-def _run(*cmd):
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=30)
-
-
-class Hosts:
-    """Two network namespaces ``a`` and ``b`` joined by a veth pair, with addresses."""
-
-    def __init__(self, tag):
-        self.a, self.b = f'tcpm_a_{tag}', f'tcpm_b_{tag}'
-        self.veth_a, self.veth_b = f'va{tag}', f'vb{tag}'
-        self.made = []
-
-    def setup(self):
-        steps = [('netns', 'add', self.a), ('netns', 'add', self.b),
-                 ('link', 'add', self.veth_a, 'type', 'veth', 'peer', 'name', self.veth_b),
-                 ('link', 'set', self.veth_a, 'netns', self.a),
-                 ('link', 'set', self.veth_b, 'netns', self.b)]
-        for ns, dev, addr in ((self.a, self.veth_a, '10.77.0.1/24'),
-                              (self.b, self.veth_b, '10.77.0.2/24')):
-            steps += [('-n', ns, 'link', 'set', 'lo', 'up'),
-                      ('-n', ns, 'addr', 'add', addr, 'dev', dev),
-                      ('-n', ns, 'link', 'set', dev, 'up', 'multicast', 'on'),
-                      ('-n', ns, 'route', 'add', 'default', 'dev', dev)]
-        for step in steps:
-            done = _run('ip', *step)
-            if done.returncode != 0:
-                return f'ip {" ".join(step)}: {done.stderr.strip()}'
-            if step[0] == 'netns':
-                self.made.append(step[2])
-        return ''
-
-    def link(self, up):
-        for ns, dev in ((self.a, self.veth_a), (self.b, self.veth_b)):
-            done = _run('ip', '-n', ns, 'link', 'set', dev, 'up' if up else 'down')
-            assert done.returncode == 0, done.stderr
-
-    def command(self, ns, *argv):
-        """``argv`` run in namespace ``ns`` with a /dev/shm of its own."""
-        return ['ip', 'netns', 'exec', ns, 'sh', '-c',
-                'mount -t tmpfs tmpfs /dev/shm && exec "$@"', 'sh', *argv]
-
-    def teardown(self):
-        for ns in self.made:
-            _run('ip', 'netns', 'del', ns)
-
-
-def _why_not():
-    if os.geteuid() != 0:
-        return 'needs root for ip netns (network namespaces joined by a veth pair)'
-    if shutil.which('ip') is None:
-        return 'needs iproute2 (ip)'
-    return ''
-
-
 @pytest.fixture(scope='module')
 def hosts(tmp_path_factory):
-    reason = _why_not()
+    reason = unavailable()
     if reason:
         pytest.skip(reason)
-    h = Hosts(uuid.uuid4().hex[:6])
+    h = Hosts()
     reason = h.setup()
     if reason:
-        h.teardown()
         pytest.skip(f'network namespaces not available here: {reason}')
     directory = tmp_path_factory.mktemp('two_hosts')
-    env = dict(os.environ)
     # Inside the namespaces: ROS's default discovery; the veth pair is all they can reach.
-    for name in ('ROS_LOCALHOST_ONLY', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS'):
-        env.pop(name, None)
+    env = default_discovery_env(os.environ)
     env.update({'PYTHONUNBUFFERED': '1', 'RCUTILS_LOGGING_BUFFERED_STREAM': '0'})
     h.env = env
     h.log = open(directory / 'hand.log', 'w+b')

@@ -5,11 +5,12 @@
     python -m tcp_muscle_control.tools.bench quality         # control quality only
     python -m tcp_muscle_control.tools.bench thermal         # every controller, thermal plant
     python -m tcp_muscle_control.tools.bench pipeline        # ROS pipeline only
+    python -m tcp_muscle_control.tools.bench hosts           # command latency across a link
     python -m tcp_muscle_control.tools.bench --smoke         # seconds-long version
 
 Outputs go to ``--out`` (default ``bench_out/``): ``control_quality.json``,
 ``control_quality.md``, ``thermal_plant.json``, ``thermal_plant.md``, ``pipeline.json``,
-``pipeline.md`` and the plots. The machine the
+``pipeline.md``, ``hosts.json``, ``hosts.md`` and the plots. The machine the
 run happened on is written into every JSON and Markdown file.
 """
 
@@ -138,11 +139,36 @@ def run_pipeline_bench(args, out_dir, command):
     return rows
 
 
+def run_hosts_bench(args, out_dir, command):
+    """Run the one-host/two-host command latency benchmark and write its outputs."""
+    from tcp_muscle_control.bench.hosts import hosts_report, HostsSettings, run_hosts
+
+    settings = HostsSettings(config=str(args.config), log_dir=str(out_dir / 'hosts_logs'),
+                             **({'count': 20, 'rounds': 1} if args.smoke else {}))
+    start = time.perf_counter()
+    rows, ratios = run_hosts(settings, progress=print)
+    elapsed = time.perf_counter() - start
+    info = machine_info()
+    write_json(out_dir / 'hosts.json', {'machine': info, 'command': command,
+                                        'elapsed_s': elapsed, 'settings': vars(settings),
+                                        'cases': rows, 'ratios': ratios})
+    text = (f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n'
+            + hosts_report(rows, ratios))
+    (out_dir / 'hosts.md').write_text(text, encoding='utf-8')
+    if args.doc:
+        update_doc(args.doc, 'hosts', text)
+    print(text)
+    print(f'hosts: {elapsed:.1f} s, outputs in {out_dir}/')
+    return rows
+
+
 def build_parser():
     parser = argparse.ArgumentParser(
-        prog='bench', description='Control-quality, thermal-plant and ROS-pipeline benchmarks.')
-    parser.add_argument('which', nargs='*', choices=('quality', 'thermal', 'pipeline', []),
-                        help='benchmarks to run (default: all three)')
+        prog='bench', description='Control-quality, thermal-plant, ROS-pipeline and '
+        'across-hosts benchmarks.')
+    parser.add_argument('which', nargs='*',
+                        choices=('quality', 'thermal', 'pipeline', 'hosts', []),
+                        help='benchmarks to run (default: all four)')
     parser.add_argument('--out', default='bench_out', help='output directory')
     parser.add_argument('--config', default=str(default_config()),
                         help='hand params file (rcl --params-file form)')
@@ -177,7 +203,7 @@ def main(argv=None):
     except NamespaceError as exc:
         print(f'bench: {exc}', file=sys.stderr)
         return 2
-    which = args.which or ['quality', 'thermal', 'pipeline']
+    which = args.which or ['quality', 'thermal', 'pipeline', 'hosts']
     # Plots need matplotlib, the pipeline's CPU figures psutil (both optional packages).
     needed = [] if args.no_plots else ['matplotlib']
     if 'pipeline' in which:
@@ -196,6 +222,8 @@ def main(argv=None):
             run_thermal_plant_bench(args, out_dir, command.strip())
         if 'pipeline' in which:
             run_pipeline_bench(args, out_dir, command.strip())
+        if 'hosts' in which:
+            run_hosts_bench(args, out_dir, command.strip())
     except KeyboardInterrupt:
         return 130
     except ValueError as exc:
