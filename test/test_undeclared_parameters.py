@@ -17,8 +17,11 @@ import time
 import uuid
 
 import pytest
+from rcl_interfaces.msg import Log
 import rclpy
 from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 import yaml
 
 from tcp_muscle_control import params as params_package
@@ -192,6 +195,21 @@ def test_a_controller_reports_the_files_typos_and_runs_the_files_gains(context_w
         # -p applies to every node; the /** names of other nodes are quiet everywhere.
         assert names_of(middle.parameters.undeclared) == ['tsk.kii']
         assert index.get_parameter(STRICT_PARAM.name).value is False
+        # The probe of the same name left the node's own rosout publisher in place.
+        observer = Node('rosout_observer', context=context)
+        heard = []
+        observer.create_subscription(Log, '/rosout', lambda m: heard.append(m), 50)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(observer)
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and not any(
+                m.name == 'hand.index.force_controller' and m.msg == 'after the probe'
+                for m in heard):
+            index.get_logger().info('after the probe')
+            executor.spin_once(timeout_sec=0.1)
+        assert any(m.msg == 'after the probe' for m in heard)
+        executor.shutdown()
+        observer.destroy_node()
     finally:
         index.destroy_node()
         middle.destroy_node()
