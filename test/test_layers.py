@@ -21,7 +21,8 @@ ROOT = REPO / PACKAGE
 ALLOWED = {
     'hand_names': set(),
     'contract': {'hand_names'},
-    'contract_ros': {'hand_names', 'contract'},
+    'input_order': set(),
+    'contract_ros': {'hand_names', 'contract', 'input_order'},
     'hw': {'hand_names'},
     'control': {'hand_names'},
     'params': {'hand_names', 'control', 'hw'},
@@ -38,7 +39,7 @@ ALLOWED = {
               'nodes', 'client', 'bench', 'contract', 'contract_ros'},
 }
 #: Layers that never import ROS: testable and reusable without rclpy.
-PURE = ('hand_names', 'contract', 'hw', 'control', 'params', 'sim', 'backends', 'offline')
+PURE = ('hand_names', 'contract', 'input_order', 'hw', 'control', 'params', 'sim', 'backends', 'offline')
 ROS_ROOTS = {'rclpy', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'diagnostic_msgs', 'std_srvs',
              'rcl_interfaces', 'trajectory_msgs', 'builtin_interfaces', 'launch', 'launch_ros'}
 
