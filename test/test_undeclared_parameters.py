@@ -251,6 +251,23 @@ def test_the_tools_fragments_start_their_nodes_in_strict_mode(context_with_args,
         driver.destroy_node()
 
 
+@pytest.mark.dds
+def test_an_empty_list_cannot_be_listed_a_warning_or_in_strict_mode_a_refusal(
+        context_with_args, tmp_path):
+    empty = write(tmp_path / 'empty.yaml', {'/**': {'ros__parameters': {'extra_gains': []}}})
+    context = context_with_args('--params-file', CONFIG, '--params-file', empty)
+    node = _controller(context)
+    try:
+        assert node.parameters.undeclared == [] and node.loop.config.kind == 'tsk'
+    finally:
+        node.destroy_node()
+    strict = context_with_args('--params-file', CONFIG, '--params-file', empty, '-p',
+                               'strict_parameters:=true')
+    with pytest.raises(ParameterError) as info:
+        _controller(strict)
+    assert 'cannot be listed' in str(info.value) and 'empty list' in str(info.value)
+
+
 def _wait_output(processes, proc, words, timeout_s=60.0):
     """Wait until the process's output holds every one of ``words``; return the output."""
     deadline = time.monotonic() + timeout_s

@@ -173,8 +173,18 @@ def check_given(node, strict):
     :return: the :class:`~tcp_muscle_control.params.declared.Undeclared` found.
     :raises ParameterError: when ``strict`` and a name is undeclared.
     """
-    found = undeclared(given_parameters(node), node.get_parameters_by_prefix(''),
-                       node.get_fully_qualified_name())
+    here = node.get_fully_qualified_name()
+    try:
+        given = given_parameters(node)
+    except ValueError as exc:
+        # rclpy declares no override without a type: an empty list in a params file.
+        text = (f'{here}: the parameters given to this node cannot be listed ({exc}; an '
+                'empty list in a params file has no type), so their names are not checked')
+        if strict:
+            raise ParameterError(f'{text} ({STRICT_PARAM.name} is true)') from None
+        node.get_logger().warning(text)
+        return []
+    found = undeclared(given, node.get_parameters_by_prefix(''), here)
     if found and strict:
         raise refusal(found)
     for item in found:
@@ -200,18 +210,29 @@ class ParameterBinding:
 
     def __init__(self, node, specs, values, check=None, apply=None):
         here = node.get_fully_qualified_name()
-        strict = declare_parameters(node, (STRICT_PARAM,), context=here)
-        #: The given names no node of the package declares (logged at start-up).
-        self.undeclared = check_given(node, strict[STRICT_PARAM.name])
+        if node.has_parameter(STRICT_PARAM.name):
+            # A managed node configured again: checked when it was first bound.
+            self.undeclared = []
+        else:
+            strict = declare_parameters(node, (STRICT_PARAM,), context=here)
+            #: The given names no node of the package declares (logged at start-up).
+            self.undeclared = check_given(node, strict[STRICT_PARAM.name])
         # strict_parameters stays out of the table: read-only, rclpy refuses any change.
         self.table = {s.name: s for s in specs}
         self.values = dict(values)
         self._check = check
         self._apply = apply
         self._validated = None
+        self._node = node
         node.add_pre_set_parameters_callback(self._pre_set)
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
+
+    def close(self):
+        """Remove the callbacks (a managed node's cleanup; its next configure binds anew)."""
+        self._node.remove_pre_set_parameters_callback(self._pre_set)
+        self._node.remove_on_set_parameters_callback(self._on_set)
+        self._node.remove_post_set_parameters_callback(self._post_set)
 
     def validate(self, params):
         """
