@@ -91,3 +91,22 @@ def drop_definition(bag_dir, msgtype):
     db = next(Path(bag_dir).glob('*.db3'))
     with sqlite3.connect(db) as conn:
         conn.execute('DELETE FROM message_definitions WHERE topic_type = ?', (msgtype,))
+
+
+def write_split_bag(source, target, max_bag_duration_s, storage='mcap'):
+    """
+    Copy ``source`` into a bag split every ``max_bag_duration_s``, as ``record`` splits.
+
+    Topics, QoS, custom data (the parameter snapshot) and messages are the same.
+
+    :return: the storage files written.
+    """
+    with BagReader(source) as bag:
+        with BagWriter(target, storage, max_bag_duration_s=max_bag_duration_s) as writer:
+            for name, info in bag.topics.items():
+                writer.add_topic(name, info.msgtype, info.offered_qos)
+            for key, value in bag.custom_data.items():
+                writer.set_custom_data(key, value)
+            for item in bag.messages():
+                writer.write(item.topic, item.timestamp_ns, item.data)
+            return writer.files

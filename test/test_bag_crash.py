@@ -17,6 +17,7 @@ from mcap.reader import NonSeekingReader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 import pytest
+from robot_bags import write_split_bag
 from rosbags.rosbag2 import Reader
 
 from tcp_muscle_control.bag.convert import SNAPSHOT_KEY
@@ -240,14 +241,7 @@ def test_a_killed_split_bag_loses_at_most_the_last_files_tail(tmp_path, storage)
 def test_a_split_bag_regresses(tmp_path):
     # The pi fixture rewritten into 2 s files: every reader reads it as the one bag it was.
     bag = tmp_path / 'pi_split'
-    with BagReader(DATA / 'pi') as source:
-        with BagWriter(bag, 'mcap', max_bag_duration_s=2.0) as writer:
-            for name, info in source.topics.items():
-                writer.add_topic(name, info.msgtype, info.offered_qos)
-            for key, value in source.custom_data.items():
-                writer.set_custom_data(key, value)
-            for item in source.messages():
-                writer.write(item.topic, item.timestamp_ns, item.data)
+    assert len(write_split_bag(DATA / 'pi', bag, 2.0)) >= 4
     assert len(read_metadata(bag)['relative_file_paths']) >= 4
     report = regress_bag(bag)
     assert report.ok, report.text()

@@ -8,6 +8,7 @@ subscribes to what replay publishes.
 
 import importlib.util
 from pathlib import Path
+import resource
 import signal
 import subprocess
 import sys
@@ -20,6 +21,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
+from robot_bags import write_split_bag
 from std_msgs.msg import Float64
 
 from conftest import spin_until
@@ -62,20 +64,30 @@ def _wait_for_text(processes, proc, text, timeout_s=20.0):
     return False
 
 
-def _spawn(processes, module, *args, name):
-    """Run ``python -m module args``; the process group shows its log and stops it."""
+def _spawn(processes, module, *args, name, max_file_bytes=None):
+    """
+    Run ``python -m module args``; the process group shows its log and stops it.
+
+    :param max_file_bytes: a file size limit for the process (``ulimit -f``): a full disk.
+    """
     log = open(processes.log_dir / f'{name}.log', 'w+b')
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (max_file_bytes, max_file_bytes))
+
     proc = subprocess.Popen([sys.executable, '-m', module, *map(str, args)],
                             env=processes.env, cwd=str(REPO), stdout=log,
-                            stderr=subprocess.STDOUT)
+                            stderr=subprocess.STDOUT,
+                            preexec_fn=limit if max_file_bytes else None)
     proc.log = log
     proc.name = name
     processes.procs.append(proc)
     return proc
 
 
-def _cli(processes, tool, *args, name):
-    return _spawn(processes, f'tcp_muscle_control.tools.{tool}', *args, name=name)
+def _cli(processes, tool, *args, name, max_file_bytes=None):
+    return _spawn(processes, f'tcp_muscle_control.tools.{tool}', *args, name=name,
+                  max_file_bytes=max_file_bytes)
 
 
 @pytest.mark.parametrize('storage,sig', [('mcap', signal.SIGINT),
@@ -159,7 +171,7 @@ def test_record_for_a_duration_without_controllers(processes, tmp_path):
     assert again.returncode == 1 and 'exists' in again.stderr
 
 
-def test_replay_remaps_selects_and_loops(rclpy_context, processes):
+def test_replay_remaps_selects_and_loops(rclpy_context, processes, tmp_path):
     node = rclpy.create_node('replay_probe', context=rclpy_context)
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
@@ -170,7 +182,10 @@ def test_replay_remaps_selects_and_loops(rclpy_context, processes):
     node.create_subscription(Float64, '/hand/index/voltage_squared',
                              lambda m: commands.append(m.data), 10)
     sent = [m.wrench.force.z for m in _recorded(SOURCE, FORCE)]
-    replay = _cli(processes, 'replay', SOURCE, '--rate', '8', '--loop', '--topics', FORCE,
+    # The fixture split into 2 s files, as record --max-bag-duration writes: played as one.
+    split = tmp_path / 'split'
+    assert len(write_split_bag(SOURCE, split, 2.0)) >= 4
+    replay = _cli(processes, 'replay', split, '--rate', '8', '--loop', '--topics', FORCE,
                   '--remap', f'{FORCE}:=/probe/force', '--delay', '1.0', name='replay')
     try:
         # More than one pass: the loop starts over.
@@ -217,8 +232,9 @@ def test_record_the_running_hand_then_regress_it(processes, rclpy_context, tmp_p
     try:
         assert spin_until(executor, lambda: len(commands) > 5, timeout_s=40.0), \
             processes.output(hand)
+        # Split into 3 s files, as a long run on the robot is: regress reads them as one.
         recorder = _cli(processes, 'record', '-o', bag, '--param-timeout', '10',
-                        name='record')
+                        '--max-bag-duration', '3', name='record')
         assert _wait_for_text(processes, recorder, 'recording')
         spin_until(executor, lambda: False, timeout_s=2.0)
         # Setpoints half a period after a sample: no recorded input races a sample.
@@ -237,6 +253,8 @@ def test_record_the_running_hand_then_regress_it(processes, rclpy_context, tmp_p
     with BagReader(bag) as reader:
         names = set(reader.topics)
         nodes = {m.node for _, m in reader.decoded({'/parameter_events'})}
+        assert not reader.not_closed and len(reader.files) >= 2
+        assert [f.name for f in reader.files] == read_metadata(bag)['relative_file_paths']
     assert {'/hand/index/applied_voltage_squared', '/diagnostics',
             '/hand/thumb/force'} <= names
     assert {f'/hand/{f}/force_controller' for f in
@@ -326,3 +344,143 @@ def test_record_a_namespaced_hand_and_other_topics(processes, rclpy_context, tmp
     assert speeds and speeds == sorted(speeds) and set(speeds) <= set(map(float, range(20)))
     with BagReader(bag) as reader:
         assert '/acme/gripper' not in reader.topics
+
+
+def _kill_after_a_checkpoint(recorder, bag, timeout_s=30.0):
+    """
+    SIGKILL ``recorder`` just after a checkpoint that shows it current; return (ns, metadata).
+
+    Current: the checkpoint's last message was received less than 0.3 s before it was seen,
+    so the recorder is not held up by the machine at the kill and what the bag lacks after
+    it is what the recorder lost.
+    """
+    meta_path = bag / 'metadata.yaml'
+    seen = None
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and recorder.poll() is None:
+        try:
+            mtime = meta_path.stat().st_mtime_ns
+        except FileNotFoundError:
+            mtime = None
+        if mtime is not None and mtime != seen:
+            seen = mtime
+            meta = read_metadata(bag)
+            end_ns = meta['starting_time']['nanoseconds_since_epoch'] + \
+                meta['duration']['nanoseconds']
+            if meta['message_count'] > 20 and time.time_ns() - end_ns < 0.3e9:
+                kill_ns = time.time_ns()
+                recorder.send_signal(signal.SIGKILL)
+                recorder.wait(10)
+                return kill_ns, meta
+        time.sleep(0.02)
+    raise AssertionError('the recorder showed no current checkpoint')
+
+
+def _count_stream_messages(path):
+    """Count the messages mcap's own stream reader decodes, up to a torn end."""
+    from mcap.exceptions import McapError
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+    import struct
+    seen = 0
+    for file in sorted(Path(path).glob('*.mcap')):
+        with open(file, 'rb') as stream:
+            try:
+                for record in StreamReader(stream).records:
+                    seen += isinstance(record, Message)
+            except (McapError, struct.error, EOFError):
+                pass
+    return seen
+
+
+#: A file size limit each storage reaches within seconds of the looped fixture (sqlite3's
+#: write-ahead log starts at its 7 schema pages).
+FULL_AT = {'mcap': 6000, 'sqlite3': 120000}
+
+
+def test_killed_and_full_disk_recorders_lose_at_most_a_second_and_every_tool_opens_the_bags(
+        processes, tmp_path, capsys):
+    """
+    Four recorders of one replayed stream: SIGKILLed, and stopped by a full disk, each storage.
+
+    The killed ones lose at most a second (the checkpoint period is 0.5 s); a full disk
+    stops ``record`` with exit 1. Every bag opens with every tool, a line says it was not
+    closed, an independent reader decodes it (mcap's stream reader, plain sqlite3), and
+    ``reindex`` makes it whole for seeking readers.
+    """
+    from rosbags.rosbag2 import Reader
+    _cli(processes, 'replay', SOURCE, '--rate', '4', '--loop', '--delay', '1.0', name='replay')
+    common = ['--fingers', 'index', '--no-diagnostics', '--param-timeout', '0.5']
+    bags, recorders = {}, {}
+    for storage in ('mcap', 'sqlite3'):
+        for kind in ('killed', 'full'):
+            bags[kind, storage] = tmp_path / f'{kind}_{storage}'
+            recorders[kind, storage] = _cli(
+                processes, 'record', '-o', bags[kind, storage], '-s', storage, *common,
+                name=f'record_{kind}_{storage}',
+                max_file_bytes=FULL_AT[storage] if kind == 'full' else None)
+    held = {}
+    for storage in ('mcap', 'sqlite3'):
+        bag = bags['killed', storage]
+        assert _wait_for_text(processes, recorders['killed', storage], 'recording')
+        kill_ns, checkpoint = _kill_after_a_checkpoint(recorders['killed', storage], bag)
+        with BagReader(bag, warn=False) as reader:
+            assert reader.not_closed
+            held[storage], last_ns = reader.message_count, reader.end_ns - 1
+            counts = {name: t.count for name, t in reader.topics.items() if t.count}
+        lost_s = (kill_ns - last_ns) * 1e-9
+        print(f'{storage}: {held[storage]} messages held, the last {lost_s:.3f} s before the '
+              'kill lost')
+        assert held[storage] >= checkpoint['message_count'] and lost_s <= 1.0
+        # An independent reader of the bag as it was left.
+        if storage == 'mcap':
+            assert _count_stream_messages(bag) == held[storage]
+        else:
+            assert read_bag(bag, storage)[0] == counts
+    for storage in ('mcap', 'sqlite3'):
+        proc = recorders['full', storage]
+        assert _wait_exit(proc, 60) == 1
+        output = processes.output(proc)
+        assert 'Traceback' not in output, output
+        assert 'record: ' in output and 'cannot write' in output and 'recording stopped' in \
+            output
+        with BagReader(bags['full', storage], warn=False) as reader:
+            assert reader.not_closed and reader.message_count > 0
+            decoded = list(reader.decoded())
+            forces = [m.wrench.force.z for item, m in decoded if item.topic == FORCE]
+        assert len(decoded) == reader.message_count
+        assert set(forces) <= {m.wrench.force.z for m in _recorded(SOURCE, FORCE)}
+    # Every tool opens them, with what they hold and a line that says so: regress all four
+    # (one process; against a params file, as the replayed stream's parameter events came
+    # before the recorders), the other tools one (they read bags the same way).
+    killed = bags['killed', 'mcap']
+    runs = {'regress': _cli(processes, 'regress', *bags.values(), '--params-file', CONFIG,
+                            name='regress_all'),
+            'replay': _cli(processes, 'replay', killed, '--rate', '20', '--topics', FORCE,
+                           '--delay', '0', name='replay_killed')}
+    from tcp_muscle_control.tools import bag_info, identify
+    capsys.readouterr()
+    assert identify.main([str(killed), '--finger', 'index']) in (0, 1, 3)
+    assert bag_info.main(['bag_info', str(killed)]) == bag_info.EXIT_NOT_CLOSED
+    captured = capsys.readouterr()
+    assert 'was not closed' in captured.err and f'reindex {killed}' in captured.err
+    assert 'Closed:            no' in captured.out and f'reindex {killed}' in captured.out
+    for tool, proc in runs.items():
+        code = _wait_exit(proc, 60)
+        output = processes.output(proc)
+        assert code in {'replay': (0,), 'regress': (0, 1)}[tool], output
+        assert 'Traceback' not in output, output
+        for bag in bags.values() if tool == 'regress' else [killed]:
+            assert f'{bag} was not closed' in output and f'reindex {bag}' in output
+    from tcp_muscle_control.tools import reindex
+    for (kind, storage), bag in bags.items():
+        assert reindex.main(['reindex', str(bag)]) == 0
+        with Reader(bag) as raw:     # rosbags seeks through the MCAP summary now
+            if kind == 'killed':
+                assert raw.message_count == held[storage]
+        with BagReader(bag) as reader:
+            assert not reader.not_closed
+        stated = {t['topic_metadata']['name']: t['message_count']
+                  for t in read_metadata(bag)['topics_with_message_count']
+                  if t['message_count']}
+        assert read_bag(bag, storage)[0] == stated
