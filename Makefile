@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-random test-unit test-dds test-system bench bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
+.PHONY: demo test test-random test-unit test-dds test-system test-gripper-processes bench bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
 
 # interfaces/: control_msgs' actions (not on PyPI), built into the venv by rosidl.
 INTERFACES := $(wildcard interfaces/*.sh interfaces/*/CMakeLists.txt interfaces/*/package.xml interfaces/*/msg/* interfaces/*/action/*)
@@ -59,6 +59,10 @@ bench: $(STAMP)
 # Live CMA-ES fine-tuning against the sim hand with a perturbed muscle (about 12 minutes).
 tune-live: $(STAMP)
 	$(PY) -m pytest test/test_tune_live.py -m slow -s $(PYTEST_ARGS)
+
+# The control_msgs action servers against the launch file's separate processes (about 20 s).
+test-gripper-processes: $(STAMP)
+	$(PY) -m pytest test/test_gripper_actions.py -m slow $(PYTEST_ARGS)
 
 # Record, identify, tune and switch to MPC on the thermal muscle of the sim hand (minutes).
 thermal-workflow: $(STAMP)

@@ -177,5 +177,8 @@ def generate_launch_description():
                                   'strict_parameters': wiring['strict_parameters']}],
              output='screen', condition=IfCondition(EqualsSubstitution(backend, 'sim'))),
         OpaqueFunction(function=_respawned_nodes, args=[namespace, config, wiring]),
+        # The control_msgs action servers, a client of the controllers (doc/planner_interface.md).
+        Node(package=PACKAGE, executable='gripper_actions', name='gripper_actions',
+             namespace=namespace, parameters=[config], output='screen'),
     ]
     return LaunchDescription(actions)

@@ -41,10 +41,14 @@ import threading
 import time
 from typing import Dict, Optional
 
+from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Duration
+from control_msgs.action import FollowJointTrajectory, GripperCommand, ParallelGripperCommand
+from control_msgs.msg import JointTolerance
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 import rclpy
+from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
@@ -110,6 +114,37 @@ class SettleResult:
     mode: str
 
 
+#: The hand's action servers (``<ns>/<name>``) and their types.
+ACTIONS = {'parallel_gripper_cmd': ParallelGripperCommand, 'gripper_cmd': GripperCommand,
+           'follow_joint_trajectory': FollowJointTrajectory}
+#: A goal sent again when its acceptance has not come back in this long, s (a response the
+#: server sent before DDS matched this client's reader is lost).
+GOAL_RESEND_S = 3.0
+
+
+@dataclass
+class GoalResult:
+    """
+    The outcome of one action goal.
+
+    :param accepted: the server accepted it (a refused goal's reason is in the hand's log).
+    :param status: ``action_msgs/GoalStatus`` status (``STATUS_SUCCEEDED`` = 4, ``_CANCELED``
+        = 5, ``_ABORTED`` = 6); ``STATUS_UNKNOWN`` (0) when refused or not answered in time.
+    :param result: the action's Result message, or None.
+    :param feedback: how many feedback messages arrived.
+    """
+
+    accepted: bool
+    status: int
+    result: object
+    feedback: int
+
+    @property
+    def succeeded(self):
+        """Say whether the goal succeeded."""
+        return self.status == GoalStatus.STATUS_SUCCEEDED
+
+
 class _Wait:
     def __init__(self, fingers, future, start_s):
         self.fingers = list(fingers)
@@ -151,6 +186,7 @@ class HandClient:
         # The stamp of the last command this client sent each finger.
         self._sent: Dict[str, float] = {}
         self._waits = []
+        self._actions = {}
 
         def topic(name):
             return names.hand_topic(self.namespace, contract.endpoint(name).name)
@@ -213,6 +249,14 @@ class HandClient:
         :return: the start stamp, s (the fingers' ``target_stamp``).
         :raises TrajectoryError: for a profile the controllers would refuse (limits aside).
         """
+        msg = self._trajectory_msg(profile, self.now_s() if start_s is None else start_s)
+        self._remember(msg.joint_names, _stamp_s(msg.header.stamp))
+        self._trajectory_pub.publish(msg)
+        return _stamp_s(msg.header.stamp)
+
+    @staticmethod
+    def _trajectory_msg(profile, start_s):
+        """Return a profile as a JointTrajectory stamped ``start_s`` (None: a zero stamp)."""
         if not isinstance(profile, ForceProfile):
             points = list(profile)
             fingers = list(points[0][1]) if points else []
@@ -224,10 +268,9 @@ class HandClient:
             sec, nanosec = divmod(ns, 1_000_000_000)
             msg.points.append(JointTrajectoryPoint(
                 effort=list(forces), time_from_start=Duration(sec=sec, nanosec=nanosec)))
-        _to_stamp(self.now_s() if start_s is None else start_s, msg.header.stamp)
-        self._remember(profile.fingers, _stamp_s(msg.header.stamp))
-        self._trajectory_pub.publish(msg)
-        return _stamp_s(msg.header.stamp)
+        if start_s is not None:
+            _to_stamp(start_s, msg.header.stamp)
+        return msg
 
     def release(self, fingers=None):
         """Command 0 N to ``fingers`` (default: every finger this client commanded, or all)."""
@@ -242,6 +285,103 @@ class HandClient:
         with self._lock:
             for f in fingers:
                 self._sent[f] = stamp_s
+
+    # ------------------------------------------------------------------ action goals
+
+    def action_client(self, name):
+        """Return the ``rclpy.action.ActionClient`` of ``<ns>/<name>`` (made on first use)."""
+        if name not in self._actions:
+            self._actions[name] = ActionClient(
+                self.node, ACTIONS[name], names.hand_topic(self.namespace, name),
+                callback_group=self._group)
+        return self._actions[name]
+
+    def send_goal(self, name, goal, timeout_s=30.0, feedback_callback=None, cancel_after_s=None):
+        """
+        Send ``goal`` to ``<ns>/<name>`` and block until its result (spinning the executor).
+
+        :param timeout_s: how long to wait for the server, the acceptance and the result, s.
+        :param feedback_callback: called with each Feedback message.
+        :param cancel_after_s: cancel the goal this long after its acceptance, s.
+        :return: a :class:`GoalResult`.
+        """
+        client = self.action_client(name)
+        executor = self.spin_executor()
+        deadline = time.monotonic() + timeout_s
+        count = [0]
+
+        def on_feedback(msg):
+            count[0] += 1
+            if feedback_callback is not None:
+                feedback_callback(msg.feedback)
+        if not client.wait_for_server(timeout_sec=timeout_s):
+            return GoalResult(False, GoalStatus.STATUS_UNKNOWN, None, 0)
+        sent = None
+        while time.monotonic() < deadline and (sent is None or not sent.done()):
+            sent = client.send_goal_async(goal, feedback_callback=on_feedback)
+            executor.spin_until_future_complete(
+                sent, timeout_sec=min(GOAL_RESEND_S, max(deadline - time.monotonic(), 0.0)))
+        if sent is None or not sent.done() or not sent.result().accepted:
+            return GoalResult(False, GoalStatus.STATUS_UNKNOWN, None, count[0])
+        handle = sent.result()
+        result = handle.get_result_async()
+        if cancel_after_s is not None:
+            executor.spin_until_future_complete(result, timeout_sec=cancel_after_s)
+            if not result.done():
+                executor.spin_until_future_complete(handle.cancel_goal_async(),
+                                                    timeout_sec=timeout_s)
+        executor.spin_until_future_complete(
+            result, timeout_sec=max(deadline - time.monotonic(), 0.0))
+        if not result.done():
+            return GoalResult(True, GoalStatus.STATUS_UNKNOWN, None, count[0])
+        return GoalResult(True, result.result().status, result.result().result, count[0])
+
+    def grip(self, forces_n, **kwargs):
+        """
+        Send a ParallelGripperCommand goal: ``{finger: N}``; return its :class:`GoalResult`.
+
+        It succeeds when every finger settled at its force (result ``state.effort`` = the
+        measured forces). Keyword arguments go to :meth:`send_goal`.
+        """
+        fingers = list(forces_n)
+        goal = ParallelGripperCommand.Goal()
+        goal.command = JointState(name=fingers, effort=[float(forces_n[f]) for f in fingers])
+        return self.send_goal('parallel_gripper_cmd', goal, **kwargs)
+
+    def gripper_command(self, position, max_effort_n=0.0, **kwargs):
+        """
+        Send a GripperCommand goal (MoveIt's): close above the threshold, release at or below.
+
+        :param max_effort_n: the force per closed finger, N (0: the server's default).
+        :return: a :class:`GoalResult`; its result's ``effort`` is the fingers' total force.
+        """
+        goal = GripperCommand.Goal()
+        goal.command.position = float(position)
+        goal.command.max_effort = float(max_effort_n)
+        return self.send_goal('gripper_cmd', goal, **kwargs)
+
+    def follow_joint_trajectory(self, profile, goal_tolerance_n=None, path_tolerance_n=None,
+                                goal_time_tolerance_s=0.0, start_s=None, **kwargs):
+        """
+        Send a force profile as a FollowJointTrajectory goal; return its :class:`GoalResult`.
+
+        :param profile: as for :meth:`follow`.
+        :param goal_tolerance_n: ``{finger: N}``: the band that ends the goal after the last
+            point (else the finger's settled flag), carried in ``JointTolerance.position``.
+        :param path_tolerance_n: ``{finger: N}``: aborts (PATH_TOLERANCE_VIOLATED) when a
+            force leaves it before the last point.
+        :param goal_time_tolerance_s: how long after the last point it may still succeed.
+        :param start_s: absolute start, s (default: now, when the server gets it).
+        """
+        msg = self._trajectory_msg(profile, start_s)
+        goal = FollowJointTrajectory.Goal(trajectory=msg)
+        goal.goal_tolerance = [JointTolerance(name=f, position=float(v))
+                               for f, v in (goal_tolerance_n or {}).items()]
+        goal.path_tolerance = [JointTolerance(name=f, position=float(v))
+                               for f, v in (path_tolerance_n or {}).items()]
+        sec, nanosec = divmod(int(round(goal_time_tolerance_s * 1e9)), 1_000_000_000)
+        goal.goal_time_tolerance = Duration(sec=sec, nanosec=nanosec)
+        return self.send_goal('follow_joint_trajectory', goal, **kwargs)
 
     # ------------------------------------------------------------------ state
 
@@ -418,7 +558,10 @@ class HandClient:
             self.node.destroy_subscription(sub)
         for pub in (self._setpoints_pub, self._trajectory_pub, self._estop_pub):
             self.node.destroy_publisher(pub)
+        for client in self._actions.values():
+            client.destroy()
         self._subs = []
+        self._actions = {}
 
 
 def spin_for(node, seconds):

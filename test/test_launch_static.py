@@ -82,13 +82,14 @@ def test_graph_matches_the_public_names():
     calls = node_calls(tree)
     by_name = {c['name']: c for c in calls}
     assert {'dac_driver', 'pwm_driver', 'load_cell_driver', 'muscle_sim',
-            'force_controller'} == set(by_name)
+            'force_controller', 'gripper_actions'} == set(by_name)
     # One setting chooses the muscle driver: each of the two is started on its value only.
     for name, value in (('dac_driver', 'dac'), ('pwm_driver', 'pwm')):
         assert (ast.unparse(by_name[name]['condition'])
                 == f"IfCondition(EqualsSubstitution(muscle_driver, '{value}'))"), name
     # The drivers run in the namespace argument itself, never an absolute namespace.
-    for name in ('dac_driver', 'pwm_driver', 'load_cell_driver', 'muscle_sim'):
+    for name in ('dac_driver', 'pwm_driver', 'load_cell_driver', 'muscle_sim',
+                 'gripper_actions'):
         ns = by_name[name]['namespace']
         assert isinstance(ns, ast.Name) and ns.id == 'namespace', name
     controllers = [c for c in calls if c['executable'] == 'force_controller']

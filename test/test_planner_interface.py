@@ -9,7 +9,6 @@ exercises the separate-process path (limits learned from the other fingers' stat
 """
 
 import math
-import signal
 import subprocess
 import sys
 import threading
@@ -19,10 +18,9 @@ import uuid
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
+from module_hand import composed_hand, domain_context, hand_environment
 import pytest
-import rclpy
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile
@@ -30,12 +28,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from conftest import _reserve_domain_id, CONFIG, REPO, spin_until
+from conftest import CONFIG, REPO, spin_until
 from tcp_muscle_control.client import FingerStatus, HandClient
 from tcp_muscle_control.control.trajectory import parse_profile
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS, STATUS_QOS, STATUS_SUB_QOS
-from tcp_muscle_control.sim.sim_bus import SimBus
 
 
 pytestmark = pytest.mark.system
@@ -51,43 +48,21 @@ def stamp_s(stamp):
 
 @pytest.fixture(scope='module')
 def hand_env():
-    value, lock = _reserve_domain_id()
-    import os
-    env = dict(os.environ)
-    env.update({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_LOCALHOST_ONLY': '1',
-                'ROS_DOMAIN_ID': str(value), 'PYTHONUNBUFFERED': '1'})
-    yield env
-    lock.close()
+    with hand_environment() as env:
+        yield env
 
 
 @pytest.fixture(scope='module')
 def hand(hand_env, tmp_path_factory):
     """The composed simulated hand in a child process; stopped with SIGINT at the end."""
-    bus = f'test_planner_{uuid.uuid4().hex[:8]}'
-    log_path = tmp_path_factory.mktemp('hand') / 'hand.log'
-    log = open(log_path, 'w+b')
-    proc = subprocess.Popen([sys.executable, '-m', HAND, '--sim-bus', bus, '--params-file',
-                             str(CONFIG)], env=hand_env, stdout=log, stderr=subprocess.STDOUT,
-                            cwd=str(REPO))
-    proc.log_path = log_path
-    yield proc
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(15.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5.0)
-    log.close()
-    SimBus.unlink(bus)
+    with composed_hand(hand_env, tmp_path_factory.mktemp('hand'), 'test_planner') as proc:
+        yield proc
 
 
 @pytest.fixture(scope='module')
 def context(hand_env):
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=int(hand_env['ROS_DOMAIN_ID']))
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
+    with domain_context(hand_env) as ctx:
+        yield ctx
 
 
 class Planner:

@@ -268,6 +268,7 @@ class Hand:
         self.controllers = {}
         self.sim = None
         self.loop = None
+        self.actions = None
         self.threaded = control_loop == 'thread'
         backend_params = [Parameter('backend', value=backend)]
         driver_backend = 'i2c' if muscle_driver == 'pwm' and backend == 'spidev' else backend
@@ -292,6 +293,11 @@ class Hand:
                     self.controllers[finger] = self._add(ForceControllerNode(
                         finger=finger, **dict(common, namespace=names.join(self.namespace,
                                                                            finger))))
+            # The control_msgs action servers (doc/planner_interface.md), a client of the
+            # controllers like any planner.
+            from tcp_muscle_control.nodes.gripper_actions import GripperActionsNode
+            self.actions = self._add(GripperActionsNode(coroutines=executor != 'events',
+                                                        **common))
             advance = self.sim.advance if self.sim is not None and self.threaded else None
             if self.wiring == 'direct':
                 # Before a DAC word the plant only needs to reach the moment the voltage

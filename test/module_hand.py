@@ -1,0 +1,72 @@
+"""
+A test module's composed simulated hand, in a child process on a ROS domain of its own.
+
+``hand_environment``, ``composed_hand`` and ``domain_context`` are the bodies of the
+module-scoped fixtures of the tests that share one ``hand`` process for all their tests.
+"""
+
+from contextlib import contextmanager
+import os
+import signal
+import subprocess
+import sys
+import uuid
+
+import rclpy
+from rclpy.context import Context
+
+from conftest import _reserve_domain_id, CONFIG, REPO
+from tcp_muscle_control.sim.sim_bus import SimBus
+
+HAND = 'tcp_muscle_control.nodes.hand'
+
+
+@contextmanager
+def hand_environment():
+    """Yield an environment for child processes: localhost DDS on a reserved domain."""
+    value, lock = _reserve_domain_id()
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_LOCALHOST_ONLY='1',
+               ROS_DOMAIN_ID=str(value), PYTHONUNBUFFERED='1')
+    try:
+        yield env
+    finally:
+        lock.close()
+
+
+@contextmanager
+def composed_hand(env, directory, bus_prefix, ros_args=()):
+    """
+    Run ``hand`` (sim backend, a sim bus of its own) until the block ends; yield its Popen.
+
+    Its output goes to ``directory/hand.log`` (``proc.log_path``); it is stopped with SIGINT.
+    """
+    bus = f'{bus_prefix}_{uuid.uuid4().hex[:8]}'
+    log_path = directory / 'hand.log'
+    extra = ['--ros-args', *ros_args] if ros_args else []
+    with open(log_path, 'w+b') as log:
+        proc = subprocess.Popen([sys.executable, '-m', HAND, '--sim-bus', bus,
+                                 '--params-file', str(CONFIG), *extra], env=env, stdout=log,
+                                stderr=subprocess.STDOUT, cwd=str(REPO))
+        proc.log_path = log_path
+        try:
+            yield proc
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(15.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(5.0)
+            SimBus.unlink(bus)
+
+
+@contextmanager
+def domain_context(env):
+    """Yield an initialised rclpy Context on ``env``'s domain; shut down afterwards."""
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
