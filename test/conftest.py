@@ -93,6 +93,20 @@ def rclpy_context(domain_id):
     rclpy.try_shutdown(context=context)
 
 
+@pytest.fixture
+def ros(rclpy_context, request):
+    """A test node (named after the test module) and a single-threaded executor spinning it."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    module = request.module.__name__.rsplit('.', 1)[-1]
+    node = rclpy.create_node(f'{module.removeprefix("test_")}_test', context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    yield node, executor
+    executor.shutdown()
+    node.destroy_node()
+
+
 class ProcessGroup:
     """Starts real executables as child processes and stops them at the end of a test."""
 

@@ -19,16 +19,14 @@ import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float64
 
-from conftest import CONFIG, spin_until
+from conftest import spin_until
 from tcp_muscle_control.backends.guardian import (Guardian, GuardianError, IGNORED_SIGNALS,
                                                   TERMINAL_STOPS)
-from tcp_muscle_control.bench.guardian import (CASES, children, describe, kill_and_time, KINDS,
-                                               mark, misses, outputs, start_driver, wait_armed,
-                                               wait_gone)
+from tcp_muscle_control.bench.guardian import (CASES, children, describe, driver_command,
+                                               kill_and_time, KINDS, mark, misses, outputs,
+                                               start_driver, wait_armed, wait_gone)
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import COMMAND_QOS
 from tcp_muscle_control.params.dac import all_specs as dac_specs
@@ -37,29 +35,12 @@ from tcp_muscle_control.sim.tlv5628_emulator import dac_fault_code
 
 pytestmark = pytest.mark.system
 
-DRIVERS = {
-    'dac': ('tcp_muscle_control.nodes.dac_driver', 'dac_driver'),
-    'pwm': ('tcp_muscle_control.nodes.pwm_driver', 'pwm_driver'),
-}
-
-
-@pytest.fixture
-def ros(rclpy_context):
-    node = rclpy.create_node('guardian_test', context=rclpy_context)
-    executor = SingleThreadedExecutor(context=rclpy_context)
-    executor.add_node(node)
-    yield node, executor
-    executor.shutdown()
-    node.destroy_node()
-
 
 def start(processes, bus, kind, tmp_path, name=None):
-    """Start one muscle driver process by hand, on the test's sim bus."""
-    module, node = DRIVERS[kind]
-    extra = tmp_path / f'{kind}_guardian.yaml'
-    extra.write_text(f'/hand/{node}:\n  ros__parameters:\n    sim_bus: {bus.name}\n')
-    return processes.start(module, '--params-file', str(CONFIG), '--params-file', str(extra),
-                           name=name or node)
+    """Start one muscle driver process by hand, on the test's sim bus (``bench.guardian``)."""
+    argv = driver_command(kind, bus.name, tmp_path)
+    # python -m <module> --ros-args <ros args>
+    return processes.start(argv[2], *argv[4:], name=name or argv[2].rsplit('.', 1)[-1])
 
 
 def drive(ros, bus, kind, proc, processes):

@@ -27,8 +27,6 @@ import time
 
 from pipeline_watch import MISSED_SAMPLE_SHARES, PipelineWatch
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float64
 import yaml
 
@@ -48,16 +46,6 @@ DROP_N = 0.005
 MAX_OVERSHOOT_N = 0.001
 SLACK_N = 0.0005
 MPC_MAX_OVERSHOOT_N = 0.003
-
-
-@pytest.fixture
-def ros(rclpy_context):
-    node = rclpy.create_node('outage_test', context=rclpy_context)
-    executor = SingleThreadedExecutor(context=rclpy_context)
-    executor.add_node(node)
-    yield node, executor
-    executor.shutdown()
-    node.destroy_node()
 
 
 def overlay(path, bus):

@@ -87,9 +87,19 @@ def driver_command(kind, bus_name, workdir, namespace=DEFAULT_NAMESPACE, config=
             str(overlay)]
 
 
+def _default_actions():
+    # In the child before exec: every signal of the cases has its default action, as under a
+    # terminal or systemd. A parent started with one ignored (nohup: SIGHUP; a shell without
+    # job control: SIGINT) would pass that on, and the signal would not end the driver.
+    for name in {name for name, _ in CASES + MORE_CASES} - {'SIGKILL'}:
+        signal.signal(signal.Signals[name], signal.SIG_DFL)
+
+
 def start_driver(kind, bus_name, workdir, log_path, namespace=DEFAULT_NAMESPACE, env=None):
     """
     Start a driver in a process group of its own, as a shell starts a job; return the Popen.
+
+    The signals of the cases have their default actions in it, whatever this process ignores.
 
     Its output goes to ``log_path`` (``proc.log_path``), which :func:`wait_armed` reads; it
     runs in ``workdir``, where a core dump (SIGQUIT with core dumps on) would land.
@@ -101,7 +111,8 @@ def start_driver(kind, bus_name, workdir, log_path, namespace=DEFAULT_NAMESPACE,
     with open(log_path, 'wb') as log:
         proc = subprocess.Popen(driver_command(kind, bus_name, workdir, namespace),
                                 stdout=log, stderr=subprocess.STDOUT, env=env, cwd=workdir,
-                                stdin=subprocess.DEVNULL, process_group=0)
+                                stdin=subprocess.DEVNULL, process_group=0,
+                                preexec_fn=_default_actions)
     proc.log_path = Path(log_path)
     proc.kind = kind
     return proc
