@@ -8,7 +8,8 @@ from tcp_muscle_control.control.factory import make_controller
 from tcp_muscle_control.control.finger_loop import FingerLoop
 from tcp_muscle_control.control.model import (MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N,
                                               zoh_discretize)
-from tcp_muscle_control.control.mpc import MpcController, MpcParams, prediction_matrices
+from tcp_muscle_control.control.mpc import (HeldInput, MpcController, MpcParams,
+                                            prediction_matrices)
 from tcp_muscle_control.offline.robust_pi import family
 from tcp_muscle_control.offline.simulation import minimum_settling_time_s, PAPER_STEPS_N, simulate
 from tcp_muscle_control.offline.tuning import settling_times
@@ -303,3 +304,37 @@ def test_the_simulators_deltas_are_the_models():
     sim = MuscleModel.from_continuous(*simulated_continuous(values, 'ring'), 1.0, 0.0, 0.2)
     ref = MODEL.perturbed(dc_gain_factor=1.25, pole_factor=0.75)
     assert sim.a == pytest.approx(ref.a) and sim.b == pytest.approx(ref.b)
+
+
+def test_the_held_input_is_the_exact_zoh_over_any_span():
+    # The delay paths' ZOH, made once: a first-order model bit for bit as zoh_discretize,
+    # a higher order from its eigendecomposition within rounding; a defective A_C (a double
+    # pole without two eigenvectors) takes zoh_discretize itself.
+    a1, b1 = MODEL.continuous()
+    a2 = np.array([[-0.1837, 0.0], [1.5, -1.5]])
+    b2 = np.array([[0.004313], [0.0]])
+    defective = np.array([[-1.0, 1.0], [0.0, -1.0]])
+    for a_c, b_c, exact in ((a1, b1, True), (a2, b2, False), (defective, b2, False)):
+        held = HeldInput(a_c, b_c)
+        for span in (0.001, 0.04, 0.2, 0.24, 0.6, 0.04):
+            a_d, b_d = held(span)
+            want_a, want_b = zoh_discretize(a_c, b_c, span)
+            if exact:
+                assert np.array_equal(a_d, want_a) and np.array_equal(b_d, want_b)
+            else:
+                np.testing.assert_allclose(a_d, want_a, rtol=1e-12, atol=1e-15)
+                np.testing.assert_allclose(b_d, want_b, rtol=1e-12, atol=1e-18)
+
+
+def test_a_late_command_is_predicted_as_held_in_two_parts():
+    # B_late = B_D(T) - B_D(T - delay) is the early command's share, e^(A (T - delay))
+    # B_D(delay): the filter's prediction over a period with a 40 ms delay, both ways.
+    for model in (MODEL, second_order_model()):
+        ctrl = MpcController(MpcParams(v_max_v=5.0), model)
+        a_c, b_c = model.continuous()
+        ctrl.sample_interval(0.2, 0.04)
+        _, b, b_late = ctrl._transition()
+        a_rest, _ = zoh_discretize(a_c, b_c, 0.16)
+        _, b_early = zoh_discretize(a_c, b_c, 0.04)
+        np.testing.assert_allclose(b, model.b[:, 0], rtol=1e-12)
+        np.testing.assert_allclose(b_late, a_rest @ b_early[:, 0], rtol=1e-9, atol=1e-18)

@@ -177,6 +177,61 @@ class MpcParams:
                 raise ValueError(f'{name} must be finite and > 0, got {value!r}')
 
 
+class HeldInput:
+    """
+    The continuous model's exact ZOH over any span, from parts made once.
+
+    :func:`~tcp_muscle_control.control.model.zoh_discretize`'s maths, without its checks and
+    conversions at every call: a first-order model in the same closed form (the same
+    floating-point operations, so the same bits), a higher order from one eigendecomposition
+    ``A_C = V diag(l) V^-1``: ``A_D = V diag(exp(l T)) V^-1``, ``B_D = V diag(expm1(l T) / l)
+    V^-1 B_C``. A model whose eigenvectors are ill-conditioned (near a defective A_C), or
+    with an eigenvalue near 0, takes ``zoh_discretize`` itself. The last span's matrices are
+    kept: the expected delay changes only when its median does.
+
+    :param a_c: continuous state matrix, (n, n).
+    :param b_c: continuous input matrix, (n, 1).
+    """
+
+    #: Largest condition number of the eigenvectors for the modal form.
+    MAX_CONDITION = 1e8
+
+    def __init__(self, a_c, b_c):
+        self._a_c = np.atleast_2d(np.asarray(a_c, dtype=float))
+        self._b_c = np.asarray(b_c, dtype=float).reshape(self._a_c.shape[0], 1)
+        self._scalar = None
+        self._modes = None
+        if self._a_c.shape == (1, 1):
+            self._scalar = (float(self._a_c[0, 0]), float(self._b_c[0, 0]))
+        else:
+            lam, vec = np.linalg.eig(self._a_c)
+            if (np.linalg.cond(vec) < self.MAX_CONDITION
+                    and np.min(np.abs(lam)) > 1e-9 * max(1.0, float(np.max(np.abs(lam))))):
+                vinv = np.linalg.inv(vec)
+                self._modes = (lam, vec, vinv, vinv @ self._b_c[:, 0])
+        self._last = (None, None)
+
+    def __call__(self, span_s):
+        """Return ``(A_D, B_D)`` (2-D arrays) of an input held ``span_s`` > 0 s."""
+        if span_s == self._last[0]:
+            return self._last[1]
+        if self._scalar is not None:
+            a, b = self._scalar
+            a_t = a * span_s
+            b_d = b * (span_s if a_t == 0.0 else math.expm1(a_t) / a)
+            out = np.array([[math.exp(a_t)]]), np.array([[b_d]])
+        elif self._modes is not None:
+            lam, vec, vinv, vinv_b = self._modes
+            lt = lam * span_s
+            a_d = ((vec * np.exp(lt)) @ vinv).real
+            b_d = (vec @ (np.expm1(lt) / lam * vinv_b)).real[:, None]
+            out = a_d, b_d
+        else:
+            out = zoh_discretize(self._a_c, self._b_c, span_s)
+        self._last = (span_s, out)
+        return out
+
+
 def resample(model, period_s):
     """
     Return ``model`` sampled at ``period_s`` (through its continuous equivalent if needed).
@@ -365,6 +420,12 @@ class MpcController(ForceController):
             self._continuous = model.continuous()
         except ValueError:
             self._continuous = None
+        # The delay paths' ZOH over a span, made once: one each for the expected delay (its
+        # last span kept) and the filter's pending interval.
+        self._held_ahead = self._held = None
+        if self._continuous is not None:
+            self._held_ahead = HeldInput(*self._continuous)
+            self._held = HeldInput(*self._continuous)
         self._interval_s = None
         self._delay_s = None
         # The median of the last measured actuation delays, s: the next command is planned
@@ -426,14 +487,16 @@ class MpcController(ForceController):
 
         ``B_late`` (None when the command applied at once) is the effect of the command
         before the last one, held for the delay: the prediction is ``F z + B v + B_late
-        (v_before - v)`` with ``v`` the effective input.
+        (v_before - v)`` with ``v`` the effective input. Held for the first ``delay`` of the
+        span, an input moves the state by ``e^(A (span - delay)) B_D(delay)``, which is
+        ``B_D(span) - B_D(span - delay)``: one ZOH, of ``span - delay``, besides ``B``.
         """
         interval, self._interval_s = self._interval_s, None
         delay, self._delay_s = self._delay_s, None
         if interval is None:
             f, b = self._f0, self._b
         else:
-            a_d, b_d = zoh_discretize(*self._continuous, interval)
+            a_d, b_d = self._held(interval)
             f = self._f0.copy()
             f[:self._n, :self._n] = a_d
             f[:self._n, self._n + 1] = b_d[:, 0]
@@ -441,9 +504,8 @@ class MpcController(ForceController):
         if delay is None:
             return f, b, None
         span = self.period_s if interval is None else interval
-        a_rest, _ = zoh_discretize(*self._continuous, span - delay)
-        _, b_early = zoh_discretize(*self._continuous, delay)
-        return f, b, a_rest @ b_early[:, 0]
+        _, b_rest = self._held(span - delay)
+        return f, b, b - b_rest[:, 0]
 
     def actuator_applied(self, u_v2):
         """Predict the next estimate with ``u_v2``: what the muscle really got."""
@@ -621,7 +683,7 @@ class MpcController(ForceController):
         if not delay:
             return z
         n = self._n
-        a_d, b_d = zoh_discretize(*self._continuous, delay)
+        a_d, b_d = self._held_ahead(delay)
         ahead = z.copy()
         ahead[:, :n] = z[:, :n] @ a_d.T + ((1.0 + z[:, n]) * u_prev + z[:, -1])[:, None] \
             * b_d[:, 0]

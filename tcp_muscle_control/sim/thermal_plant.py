@@ -338,6 +338,9 @@ class ThermalMuscle:
     def __init__(self, params, shape=()):
         self.params = params
         self.theta = np.zeros(shape)
+        # (params, air speed, loss) of the last scalar air speed: the air changes only at a
+        # gust's draw or the fan's switch, while the loss is asked for at every step.
+        self._loss_memo = None
 
     def reset(self, force_n=0.0, air_speed_m_s=0.0, ambient_k=0.0):
         """Put the muscle(s) at the steady state that holds ``force_n`` (0: at rest)."""
@@ -354,13 +357,26 @@ class ThermalMuscle:
         Exact for the resistance and loss frozen at the step's start: ``theta`` relaxes to
         ``theta_amb + P / H`` with time constant ``C / H``.
         """
+        self.theta = self.theta_after(u_v2, dt_s, air_speed_m_s, ambient_k)
+        return self.theta
+
+    def theta_after(self, u_v2, dt_s, air_speed_m_s=0.0, ambient_k=0.0):
+        """Return the temperature rise :meth:`step` would reach, K; the state is unchanged."""
         p = self.params
         u = np.maximum(np.asarray(u_v2, dtype=float), 0.0)
-        h = p.loss(air_speed_m_s)
+        h = self._loss(air_speed_m_s)
         power = u / p.resistance(self.theta)
         target = ambient_k + power / h
-        self.theta = target + (self.theta - target) * np.exp(-h * dt_s / p.heat_capacity_j_per_k)
-        return self.theta
+        return target + (self.theta - target) * np.exp(-h * dt_s / p.heat_capacity_j_per_k)
+
+    def _loss(self, air_speed_m_s):
+        if not isinstance(air_speed_m_s, float):
+            return self.params.loss(air_speed_m_s)
+        memo = self._loss_memo
+        if memo is None or memo[0] is not self.params or memo[1] != air_speed_m_s:
+            memo = self._loss_memo = (self.params, air_speed_m_s,
+                                      self.params.loss(air_speed_m_s))
+        return memo[2]
 
     @property
     def force_n(self):
@@ -477,10 +493,11 @@ class ThermalHandPlant(HandPlant):
         for finger, plant in self.fingers.items():
             muscle = self.muscles[finger]
             v = self._input_volts(finger, plant, dac_volts, pwm_duties)
-            ahead = ThermalMuscle(muscle.params)
-            ahead.theta = muscle.theta
-            ahead.step(v * v, dt_s, self._air_speed_m_s(finger), self.air.ambient_k)
-            slopes[finger] = float(ahead.force_n - muscle.force_n) / dt_s
+            # The muscle's own step, without a muscle object to step: only its temperature.
+            theta = muscle.theta_after(v * v, dt_s, self._air_speed_m_s(finger),
+                                       self.air.ambient_k)
+            force = muscle.params.force
+            slopes[finger] = float(force(theta) - force(muscle.theta)) / dt_s
         return slopes
 
     def temperature_rise_k(self, finger):
