@@ -10,6 +10,8 @@ marked slow (about 20 s) and runs in ``make test-gripper-processes``.
 """
 
 import math
+import subprocess
+import sys
 import time
 import uuid
 
@@ -213,7 +215,12 @@ def hand_log(hand):
     return hand.log_path.read_text(errors='replace')
 
 
-def test_three_servers_reach_their_goals_with_feedback_every_round(planner):
+def test_three_servers_reach_their_goals_with_feedback_every_round(planner, hand_env):
+    # Meanwhile a client in a process of its own: grasp sends its ramp as a goal.
+    grasp = subprocess.Popen([sys.executable, '-m', 'tcp_muscle_control.tools.grasp',
+                              '--forces', 'ring=0.03', '--ramp-s', '0.5', '--action'],
+                             env=hand_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             text=True)
     grip = planner.send('parallel_gripper_cmd', parallel({'middle': 0.05}))
     close = planner.send('gripper_cmd', gripper(1.0, 0.04))
     follow = planner.send('follow_joint_trajectory',
@@ -239,9 +246,14 @@ def test_three_servers_reach_their_goals_with_feedback_every_round(planner):
     assert all(list(fb.joint_names) == ['little'] for fb in follow.feedback)
     print(f'feedback messages against force_states rounds heard: {counts}')
 
+    out, _ = grasp.communicate(timeout=60.0)
+    assert grasp.returncode == 0, out
+    assert 'goal ended with status 4' in out and 'all fingers settled' in out, out
+
     # Release: GripperCommand at or below the threshold, 0 N for the others.
     release = planner.send('gripper_cmd', gripper(0.0, 0.0))
-    zero = planner.send('parallel_gripper_cmd', parallel({'middle': 0.0, 'little': 0.0}))
+    zero = planner.send('parallel_gripper_cmd', parallel({'middle': 0.0, 'little': 0.0,
+                                                          'ring': 0.0}))
     planner.wait(release, zero)
     # A release is reached once the controllers take 0 N: the muscles are unpowered then
     # (their passive force stays, so the result's effort is the force at that moment).
@@ -287,8 +299,11 @@ def test_a_goal_or_a_topic_command_preempts_the_goal_holding_a_finger(planner, h
     assert planner.spin_until(lambda: len(step.feedback) >= 2, 10.0)
     assert not step.done()
     pub = planner.node.create_publisher(Float64, '/hand/thumb/force_setpoint', 10)
-    assert planner.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
-    pub.publish(Float64(data=0.02))
+    # Sent again until the goal ends: the server's reader may match after the controller's.
+    deadline = time.monotonic() + 10.0
+    while not step.done() and time.monotonic() < deadline:
+        pub.publish(Float64(data=0.02))
+        planner.spin_until(step.done, 0.2)
     planner.wait(step)
     assert step.status == ABORTED and not step.value.reached_goal
     assert planner.spin_until(

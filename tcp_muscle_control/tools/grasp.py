@@ -2,12 +2,15 @@
 ``grasp``: close fingers to given forces through :class:`~tcp_muscle_control.client.HandClient`.
 
     grasp --forces thumb=0.05 index=0.08 [--ramp-s 1] [--hold-s 3] [--release]
-          [--timeout-s S] [--namespace NS]
+          [--timeout-s S] [--namespace NS] [--action]
 
 Each finger ramps linearly from its current target to its force over ``--ramp-s`` (one
 ``<ns>/force_trajectory`` message); the tool prints a progress line every half second, waits
 until every finger is settled (``<ns>/force_status``) or ``--timeout-s`` passes, prints a
 result per finger, holds for ``--hold-s`` and, with ``--release``, commands 0 N at the end.
+``--action`` sends the same ramp as a goal of ``<ns>/follow_joint_trajectory``
+(control_msgs/action/FollowJointTrajectory) instead, prints its feedback, and judges the
+grasp by the goal's result (the release is a ``<ns>/parallel_gripper_cmd`` goal of 0 N).
 
 Exit status: 0 when every finger settled in time, 1 when one did not (or the hand did not
 answer), 2 on bad arguments (unknown finger, a force that is not a number, negative, or above
@@ -73,6 +76,9 @@ def parse_args(argv):
                         help='how long to wait for the hand to answer, s (default 15)')
     parser.add_argument('--namespace', type=namespace_arg, default=names.DEFAULT_NAMESPACE,
                         help=f'the hand namespace (default {names.DEFAULT_NAMESPACE})')
+    parser.add_argument('--action', action='store_true',
+                        help='send the ramp as a FollowJointTrajectory goal and judge the '
+                             'grasp by its result')
     opts = parser.parse_args(argv)
     forces = dict(opts.forces)
     if len(forces) != len(opts.forces):
@@ -119,6 +125,8 @@ def run(client, opts, out=print):
                 f'{float(limit):g} N')
             return 2
     node = client.node
+    if opts.action:
+        return run_goal(client, opts, out)
     client.follow(ramp_profile(opts.forces, ramp_s=opts.ramp_s))
     future = client.wait_settled_async(fingers, timeout_s=opts.ramp_s + opts.timeout_s)
     executor = client.spin_executor()
@@ -141,6 +149,41 @@ def run(client, opts, out=print):
     if opts.release:
         client.release(fingers)
         spin_for(node, 0.5)
+        out('grasp: released')
+    return 0 if ok else 1
+
+
+def run_goal(client, opts, out=print):
+    """Do the grasp as a FollowJointTrajectory goal; return the exit status."""
+    from tcp_muscle_control.client import spin_for
+    from tcp_muscle_control.control.trajectory import ramp_profile
+    fingers = list(opts.forces)
+    start = time.monotonic()
+    last = [-math.inf]
+
+    def progress(feedback):
+        now = time.monotonic() - start
+        if now - last[0] >= PROGRESS_PERIOD_S:
+            last[0] = now
+            out(f't={now:5.1f}s | ' + ' | '.join(
+                f'{f} {a * 1e3:5.1f}/{d * 1e3:5.1f} mN' for f, a, d in zip(
+                    feedback.joint_names, feedback.actual.effort, feedback.desired.effort)))
+    result = client.follow_joint_trajectory(
+        ramp_profile(opts.forces, ramp_s=opts.ramp_s), goal_time_tolerance_s=opts.timeout_s,
+        timeout_s=opts.ramp_s + opts.timeout_s + opts.ready_timeout_s,
+        feedback_callback=progress)
+    if not result.accepted:
+        out('grasp: the goal was refused (the hand logs why) or not answered')
+        return 1
+    text = '' if result.result is None else result.result.error_string
+    out(f'grasp: goal ended with status {result.status}: {text}')
+    ok = result.succeeded
+    out('grasp: all fingers settled' if ok else 'grasp: NOT all fingers settled in time')
+    if opts.hold_s > 0.0:
+        out(f'grasp: holding {opts.hold_s:g} s')
+        spin_for(client.node, opts.hold_s)
+    if opts.release:
+        client.grip({f: 0.0 for f in fingers}, timeout_s=opts.ready_timeout_s)
         out('grasp: released')
     return 0 if ok else 1
 
