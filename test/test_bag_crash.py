@@ -262,7 +262,7 @@ def test_bag_info_says_what_a_bag_holds_and_whether_it_was_closed(tmp_path, caps
     assert bag_info.main(['bag_info', str(bag)]) == bag_info.EXIT_NOT_CLOSED
     out = capsys.readouterr().out
     assert 'run_0.db3' in out and 'run_3.db3' in out
-    assert 'Closed:            no: its recorder did not close it' in out
+    assert "Closed:            no: its metadata.yaml is a recorder's checkpoint" in out
     assert f'reindex {bag} makes it whole' in out
     reindex(bag)
     assert 'Closed:            yes' in info_text(bag)

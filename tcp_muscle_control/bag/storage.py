@@ -745,7 +745,7 @@ def bag_state(path):
             raise BagError(f'{path}: cannot read bag: storage {storage_id!r} is not '
                            f'{" or ".join(STORAGE_IDS)}')
         if RECORDING_KEY in (meta.get('custom_data') or {}):
-            reason = 'its recorder did not close it (metadata of its last checkpoint)'
+            reason = "its metadata.yaml is a recorder's checkpoint"
     else:
         found = [k for k, ext in STORAGE_EXTENSIONS.items() if any(path.glob(f'*{ext}'))]
         if len(found) != 1:
