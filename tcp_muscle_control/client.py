@@ -32,7 +32,10 @@ Topics (``<ns>`` = ``namespace``; see doc/planner_interface.md): it publishes
 ``<ns>/force_setpoints`` (sensor_msgs/JointState), ``<ns>/force_trajectory``
 (trajectory_msgs/JointTrajectory) and ``<ns>/estop`` (std_msgs/Bool), and subscribes to
 ``<ns>/force_status`` (diagnostic_msgs/DiagnosticArray) and ``<ns>/force_states``
-(sensor_msgs/JointState).
+(sensor_msgs/JointState). Its goal methods (:meth:`HandClient.grip`,
+:meth:`HandClient.gripper_command`, :meth:`HandClient.follow_joint_trajectory`) create, on
+first use, the action client of ``<ns>/parallel_gripper_cmd``, ``<ns>/gripper_cmd`` or
+``<ns>/follow_joint_trajectory`` (control_msgs).
 """
 
 from dataclasses import dataclass

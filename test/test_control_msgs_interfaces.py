@@ -64,3 +64,21 @@ def test_the_repository_copy_never_shadows_a_ros_install():
     assert {p.name for p in package.rglob('*.action')} == {
         'GripperCommand.action', 'ParallelGripperCommand.action',
         'FollowJointTrajectory.action'}
+
+
+def test_readme_names_every_action_server_with_its_type():
+    from tcp_muscle_control.nodes.gripper_actions import ACTIONS
+    readme = (REPO / 'README.md').read_text()
+    start = readme.index('| action | type | meaning |')
+    rows = {}
+    for line in readme[start:].splitlines()[2:]:
+        if not line.startswith('|'):
+            break
+        cells = [c.strip() for c in line.strip('|').split('|')]
+        rows[cells[0].strip('`')] = cells[1]
+    assert rows == {f'<ns>/{name}': f'control_msgs/action/{action.__name__}'
+                    for name, action in ACTIONS.items()}
+    page = (REPO / 'doc' / 'planner_interface.md').read_text()
+    for parameter in ('gripper_fingers', 'default_effort_n', 'close_position_threshold',
+                      'goal_timeout_s', 'state_timeout_s'):
+        assert f'`{parameter}`' in page, parameter
