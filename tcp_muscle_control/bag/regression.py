@@ -72,7 +72,8 @@ from tcp_muscle_control.bag.convert import event_changes, snapshot_yaml, stamp_n
 from tcp_muscle_control.bag.storage import BagError, BagReader
 from tcp_muscle_control.bag.topics import (command_topic, estop_topic, force_topic,
                                            PARAMETER_EVENTS_TOPIC, resolve_namespace,
-                                           setpoint_topic, setpoints_topic, trajectory_topic)
+                                           setpoint_topic, setpoints_topic, status_topic,
+                                           trajectory_topic)
 from tcp_muscle_control.control.finger_loop import (FingerLoop, joint_setpoints_problem,
                                                     SetpointError)
 from tcp_muscle_control.control.trajectory import (parse_profile, trajectory_content,
@@ -201,7 +202,8 @@ def input_topics(finger, namespace=DEFAULT_NAMESPACE):
             setpoint_topic(finger, namespace): 'setpoint',
             command_topic(finger, namespace): 'command',
             setpoints_topic(namespace): 'joint_setpoints', estop_topic(namespace): 'estop',
-            trajectory_topic(namespace): 'trajectory', PARAMETER_EVENTS_TOPIC: 'parameters'}
+            trajectory_topic(namespace): 'trajectory', PARAMETER_EVENTS_TOPIC: 'parameters',
+            status_topic(namespace): 'status'}
 
 
 def _finger_events(messages, finger, namespace=DEFAULT_NAMESPACE):
@@ -222,12 +224,104 @@ def _finger_events(messages, finger, namespace=DEFAULT_NAMESPACE):
             value = (float(msg.wrench.force.z), stamp_ns(msg.header.stamp))
         elif kind in ('setpoint', 'command', 'estop'):
             value = msg.data
+        elif kind == 'status':
+            value = next(({kv.key: kv.value for kv in st.values} for st in msg.status
+                          if st.name == finger), None)
+            if value is None:
+                continue
         else:
             value = msg
         events.append(_Event(item.timestamp_ns, order, kind, value))
     events.sort()
     _latched_trajectories_first(events)
-    return events
+    statuses = [ev.value for ev in events if ev.kind == 'status']
+    events = [ev for ev in events if ev.kind != 'status']
+    return place_inputs_where_they_took_effect(events, statuses, finger)
+
+
+def _announcements(statuses):
+    """
+    Yield ``(kind, status)`` for each status that shows an input taking effect.
+
+    The node publishes ``force_status`` under its lock right after it applies a new target
+    (its ``target_stamp`` changes; ``source`` says setpoint or trajectory) or latches or
+    releases the e-stop (``mode`` enters or leaves ``estop``), and after every sample; one
+    writer's messages reach the recorder in the order they were sent.
+    """
+    previous = None
+    for status in statuses:
+        if previous is not None:
+            if status.get('target_stamp') != previous.get('target_stamp') and \
+                    status.get('source') in ('setpoint', 'trajectory'):
+                yield status['source'], status
+            if (status.get('mode') == 'estop') != (previous.get('mode') == 'estop'):
+                yield ('latch' if status.get('mode') == 'estop' else 'release'), status
+        previous = status
+
+
+def _number(text):
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return None
+
+
+def _announces(kind, status, ev, finger):
+    """Say whether input event ``ev`` is the one the status announcement shows."""
+    if kind == 'latch' or kind == 'release':
+        return ev.kind == 'estop' and bool(ev.value) == (kind == 'latch')
+    if kind == 'trajectory':
+        return ev.kind == 'trajectory'
+    value = ev.value if ev.kind == 'setpoint' else None
+    if ev.kind == 'joint_setpoints' and finger in list(ev.value.name):
+        value = list(ev.value.effort)[list(ev.value.name).index(finger)]
+    target = _number(status.get('target_n'))
+    return value is not None and target is not None and abs(float(value) - target) <= 1e-6
+
+
+def place_inputs_where_they_took_effect(events, statuses, finger):
+    """
+    Move each input to the sample interval where the node's own status shows it took effect.
+
+    The recorder receives an input and the samples independently of the node: under load
+    the node may take a setpoint several samples after the recorder got it, or the recorder
+    get a (reliable, latched) setpoint long after the node acted on it. The finger's recorded
+    ``force_status`` settles it: the status that announces the input (see
+    :func:`_announcements`) carries ``stamp``, the stamp of the last sample the node had
+    handled, so the input took effect after that sample and before the next one. Inputs are
+    matched to announcements in order and by content (the target's value for a setpoint,
+    latch or release for the e-stop); an input without an announcement (refused, or no
+    status recorded) stays where the recorder put it.
+
+    :param events: the finger's events in the recorder's order (no status events).
+    :param statuses: the finger's ``force_status`` values (key -> text), in recorded order.
+    :return: the events, the announced inputs moved before the first sample stamped after
+        the announced ``stamp`` (before the first sample when none had been handled).
+    """
+    inputs = [ev for ev in events if ev.kind in ('setpoint', 'joint_setpoints', 'trajectory',
+                                                 'estop')]
+    placed = {}
+    taken = set()
+    for kind, status in _announcements(statuses):
+        ev = next((e for e in inputs if e.order not in taken
+                   and _announces(kind, status, e, finger)), None)
+        if ev is None:
+            continue
+        taken.add(ev.order)
+        after_s = _number(status.get('stamp'))
+        placed[ev.order] = None if after_s is None else int(round(after_s * 1e9))
+    if not placed:
+        return events
+    out = [ev for ev in events if ev.order not in placed]
+    moved = [ev for ev in events if ev.order in placed]
+    for ev in moved:
+        after_ns = placed[ev.order]
+        # Before the first sample stamped later than the announced one (1 us: the status
+        # carries the stamp as decimal seconds); after everything if there is none.
+        index = next((i for i, e in enumerate(out) if e.kind == 'sample'
+                      and (after_ns is None or e.value[1] > after_ns + 1000)), len(out))
+        out.insert(index, ev)
+    return out
 
 
 def _latched_trajectories_first(events, slack_ns=int(DEFAULT_SLACK_S * 1e9)):

@@ -94,6 +94,11 @@ def trajectory_topic(namespace=DEFAULT_NAMESPACE):
     return _named('force_trajectory', namespace).name
 
 
+def status_topic(namespace=DEFAULT_NAMESPACE):
+    """``<ns>/force_status`` (diagnostic_msgs/DiagnosticArray)."""
+    return _named('force_status', namespace).name
+
+
 def force_topic(finger, namespace=DEFAULT_NAMESPACE):
     """``<ns>/<finger>/force`` (geometry_msgs/WrenchStamped)."""
     return _named('force', namespace, finger).name
