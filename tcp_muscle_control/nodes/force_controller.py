@@ -29,7 +29,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 import rclpy
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
@@ -44,6 +44,7 @@ from tcp_muscle_control.control.trajectory import (parse_profile, start_on_this_
                                                    TrajectoryError)
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import locked, publish_statuses, QuietEvents, run
+from tcp_muscle_control.nodes.lifecycle import declare_autostart, INACTIVE, Managed
 from tcp_muscle_control.nodes.parameters import (declare_checked, given_value, ParameterBinding,
                                                  start_up_values)
 from tcp_muscle_control.params.controller import (CONTROLLER_PARAMS, finger_config,
@@ -75,7 +76,7 @@ def status_value(status, key, default=None):
     return default
 
 
-class ForceControllerNode(QuietEvents, Node):
+class ForceControllerNode(Managed, QuietEvents, LifecycleNode):
     """
     Regulate one finger's muscle force: force samples in, V**2 commands out.
 
@@ -95,25 +96,55 @@ class ForceControllerNode(QuietEvents, Node):
         # which a multi-threaded executor may run beside this node's own callbacks.
         self._lock = threading.RLock()
         self._watchdog_rearm = None
+        self.init_managed()
+        self.loop = None
+        self.parameters = None
         values = self._declare_parameters(finger or self._finger_from_namespace())
         self.finger = values['finger']
-        self.loop = make_finger_loop(self.finger, values, self.get_fully_qualified_name())
         #: The hand's namespace ``<ns>``: this node runs in ``<ns>/<finger>``.
         self.hand_namespace = names.parent_namespace(self.get_namespace())
+        ep = contract.endpoint
+        # From construction on: /diagnostics and force_status say the state in every state.
+        self._diag_pub = self.create_publisher(DiagnosticArray, ep('/diagnostics').name,
+                                               profile(ep('/diagnostics').writer))
+        status = ep('force_status')
+        self._status_pub = self.create_publisher(
+            DiagnosticArray, names.join(self.hand_namespace, status.name),
+            profile(status.writer))
+        self.qos_watch = QosWatch(self)
+        self._command_pub = None
+        self._command_sink = None
+        self._force_sub = self._applied_sub = self._limits_sub = None
+        # The other fingers' max_force_n, learned from their status, so that every
+        # controller refuses the same hand-level messages whole.
+        self._limits_n = {}
+        self._limits_lookup = None
+        self._watchdog_period_s = None
+        self._watchdog = None
+        # The composed hand runs one diagnostics timer for all its nodes instead.
+        self.diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
+                                                   self.publish_diagnostics)
+        self.autostart(declare_autostart(self))
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def configure_node(self):
+        """Check the cross-field rules, build the loop, make the topics and services."""
+        here = self.get_fully_qualified_name()
+        values = {s.name: self.get_parameter(s.name).value for s in CONTROLLER_PARAMS}
+        # Cross-field rules, before anything is built: no half-applied configuration.
+        finger_config(values['finger'], values, here)
+        self.loop = make_finger_loop(self.finger, values, here)
         self.parameters = ParameterBinding(self, CONTROLLER_PARAMS, values,
                                            check=self._check_parameters,
                                            apply=self._apply_parameters)
-
         hand = self.hand_namespace
         ep = contract.endpoint
         self._command_pub = self.create_publisher(
             Float64, ep('voltage_squared').name, profile(ep('voltage_squared').writer))
-        self._diag_pub = self.create_publisher(DiagnosticArray, ep('/diagnostics').name,
-                                               profile(ep('/diagnostics').writer))
         self._force_sub = self.create_subscription(WrenchStamped, ep('force').name,
                                                    self._on_force,
                                                    profile(ep('force').readers[0]))
-        self._command_sink = None
         # What the muscle driver applied: the loop integrates only while it applies.
         applied = ep('applied_voltage_squared')
         self._applied_sub = self.create_subscription(Float64, applied.name, self._on_applied,
@@ -137,26 +168,43 @@ class ForceControllerNode(QuietEvents, Node):
         self._trajectory_sub = command_input('force_trajectory', JointTrajectory,
                                              self._on_trajectory, with_info=True)
         status = ep('force_status')
-        self._status_pub = self.create_publisher(
-            DiagnosticArray, names.join(hand, status.name), profile(status.writer))
-        # The other fingers' max_force_n, learned from their status, so that every
-        # controller refuses the same hand-level messages whole.
-        self._limits_n = {}
-        self._limits_lookup = None
-        self._limits_sub = self.create_subscription(
-            DiagnosticArray, names.join(hand, status.name), self._on_status,
-            profile(status.readers[0]))
+        if self._limits_lookup is None:
+            self._limits_sub = self.create_subscription(
+                DiagnosticArray, names.join(hand, status.name), self._on_status,
+                profile(status.readers[0]))
         self.create_service(SetBool, ep('force_controller/enable', 'service').own_name,
                             self._on_enable)
-        self._watchdog_period_s = None
-        self._watchdog = None
         self._arm_watchdog()
-        # The composed hand runs one diagnostics timer for all its nodes instead.
-        self.diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
-                                                   self.publish_diagnostics)
         self.get_logger().info(
             f'{self.finger}: controller {self.loop.config.kind}, T = '
             f'{self.loop.config.period_s:g} s, max setpoint {self.loop.config.max_force_n:g} N')
+
+    def activate_node(self):
+        """Control runs again from the setpoint it kept (the integral was held meanwhile)."""
+        with self._lock:
+            self._publish_status(self._now_s())
+
+    def deactivate_node(self):
+        """Command 0 V**2 once; samples, setpoints and trajectories are ignored until active."""
+        with self._lock:
+            if self._command_pub is not None:
+                self._publish(0.0)
+            self._publish_status(self._now_s())
+
+    def cleanup_node(self):
+        """Command 0 V**2; drop the loop and the parameter binding (configure builds anew)."""
+        with self._lock:
+            if self._command_pub is not None and self.loop is not None:
+                self._publish(0.0)
+            if self.parameters is not None:
+                self.parameters.close()
+                self.parameters = None
+            self.loop = None
+            self._command_pub = None
+            self._force_sub = self._applied_sub = self._limits_sub = None
+            self._watchdog = None
+            self._watchdog_period_s = None
+            self.qos_watch = QosWatch(self)
 
     # ------------------------------------------------------------------ parameters
 
@@ -188,8 +236,7 @@ class ForceControllerNode(QuietEvents, Node):
                 f'{here}: parameter finger is {values["finger"]!r} but the namespace '
                 f'{self.get_namespace()!r} does not end in it; run the controller in '
                 f'<hand namespace>/{values["finger"]}')
-        # Cross-field rules, before anything is declared: no half-applied configuration.
-        finger_config(values['finger'], values, here)
+        # The cross-field rules are configure's (configure_node).
         return declare_checked(self, CONTROLLER_PARAMS, values)
 
     @locked
@@ -217,6 +264,9 @@ class ForceControllerNode(QuietEvents, Node):
 
     @locked
     def _on_force(self, msg):
+        if not self.active:
+            # Not regulating: the loop is not stepped, so nothing winds up meanwhile.
+            return
         now = self._now_s()
         stamp = stamp_to_s(msg.header.stamp)
         if stamp <= 0.0:
@@ -231,7 +281,8 @@ class ForceControllerNode(QuietEvents, Node):
 
     @locked
     def _on_applied(self, msg):
-        self.loop.on_applied(msg.data, self._now_s())
+        if self.loop is not None:
+            self.loop.on_applied(msg.data, self._now_s())
 
     def _apply_setpoint(self, value, source, stamp_s=None):
         try:
@@ -245,6 +296,9 @@ class ForceControllerNode(QuietEvents, Node):
 
     @locked
     def _on_setpoint(self, msg):
+        if not self.active:
+            self.ignore_inactive('force_setpoint')
+            return
         self._apply_setpoint(msg.data, 'force_setpoint')
 
     def _refuse_message(self, topic, reason, kind='rejected_setpoints'):
@@ -255,6 +309,9 @@ class ForceControllerNode(QuietEvents, Node):
 
     @locked
     def _on_joint_setpoints(self, msg):
+        if not self.active:
+            self.ignore_inactive('force_setpoints')
+            return
         reason = joint_setpoints_problem(msg.name, msg.effort, self.known_limits())
         if reason:
             self._refuse_message(self._joint_sub.topic_name, reason)
@@ -266,6 +323,9 @@ class ForceControllerNode(QuietEvents, Node):
 
     @locked
     def _on_trajectory(self, msg, info=None):
+        if not self.active:
+            self.ignore_inactive('force_trajectory')
+            return
         try:
             profile = parse_profile(*trajectory_content(msg), self.known_limits())
         except TrajectoryError as exc:
@@ -412,6 +472,8 @@ class ForceControllerNode(QuietEvents, Node):
             driver) to acknowledge it, s; a publisher destroyed right after a publish can
             take an unsent sample with it.
         """
+        if self.loop is None:
+            return
         self.loop.set_enabled(False)
         self._publish(0.0)
         if ack_timeout_s > 0.0:
@@ -420,6 +482,8 @@ class ForceControllerNode(QuietEvents, Node):
     @property
     def watchdog_period_s(self):
         """How often the stale watchdog must look, s (:data:`WATCHDOG_CHECKS` per timeout)."""
+        if self.loop is None:
+            return DIAGNOSTICS_PERIOD_S
         return max(self.loop.stale_timeout_s / WATCHDOG_CHECKS, 0.01)
 
     def _arm_watchdog(self):
@@ -454,6 +518,8 @@ class ForceControllerNode(QuietEvents, Node):
     @locked
     def check_stale(self):
         """Run the stale watchdog once: output 0 while no fresh sample has arrived."""
+        if self.loop is None:
+            return
         was = self.loop.stale
         now = self._now_s()
         reason = self.loop.check_stale(now)
@@ -463,32 +529,52 @@ class ForceControllerNode(QuietEvents, Node):
                 self.get_logger().info(f'{self.finger}: force samples resumed')
             return
         # Repeated while stale: a DAC driver that restarted still gets the 0.
-        self._publish(0.0)
+        if self.active:
+            self._publish(0.0)
         if not was:
             self.get_logger().error(f'{self.finger}: {reason}')
 
     @locked
     def diagnostic_status(self):
         """Return this finger's ``DiagnosticStatus`` now."""
+        if self.loop is None:
+            message = (f'{self.finger}: unconfigured (configure failed: '
+                       f'{self.configure_failure})' if self.configure_failure
+                       else f'{self.finger}: unconfigured: not regulating')
+            return DiagnosticStatus(
+                level=DiagnosticStatus.WARN, name=self.get_fully_qualified_name(),
+                message=message, hardware_id=f'{self.finger}_muscle',
+                values=[KeyValue(key=k, value=v) for k, v in self.lifecycle_values().items()])
         st = self.loop.status(self._now_s())
         values = dict(st.values, setpoints=str(self.loop.counts['setpoints']),
                       trajectories=str(self.loop.counts['trajectories']),
                       unheard_publishers=str(self.qos_watch.count),
-                      **drop_values(self.qos_watch.inputs))
+                      **drop_values(self.qos_watch.inputs), **self.lifecycle_values())
+        level, message = st.level, st.message
+        if not self.active:
+            level = max(level, DiagnosticStatus.WARN[0])
+            message = f'{self.finger}: controller inactive (lifecycle): not regulating'
         return DiagnosticStatus(
-            level=bytes([st.level]), name=self.get_fully_qualified_name(),
-            message=st.message, hardware_id=f'{self.finger}_muscle',
+            level=bytes([level]), name=self.get_fully_qualified_name(),
+            message=message, hardware_id=f'{self.finger}_muscle',
             values=[KeyValue(key=k, value=v) for k, v in values.items()])
 
     def _publish_status(self, now_s, sample_s=None):
         """Publish this finger's ``<ns>/force_status`` when it is due (see FingerLoop)."""
-        if not self.loop.status_due(now_s, sample_s):
+        if self.loop is None:
+            return
+        if not self.loop.status_due(now_s, sample_s) and self.active:
             return
         st = self.loop.planner_status(now_s)
+        level, message, values = st.level, st.message, dict(st.values)
+        if not self.active:
+            # Configured but not active: the planner sees why nothing regulates.
+            level, values['mode'] = DiagnosticStatus.WARN[0], INACTIVE
+            message = f'{self.finger}: controller inactive (lifecycle): not regulating'
         msg = DiagnosticArray(status=[DiagnosticStatus(
-            level=bytes([st.level]), name=self.finger, message=st.message,
+            level=bytes([level]), name=self.finger, message=message,
             hardware_id=f'{self.finger}_muscle',
-            values=[KeyValue(key=k, value=v) for k, v in st.values.items()])])
+            values=[KeyValue(key=k, value=v) for k, v in values.items()])])
         stamp_ns = int(round((now_s if sample_s is None else sample_s) * 1e9))
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         self._status_pub.publish(msg)

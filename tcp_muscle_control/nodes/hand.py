@@ -186,6 +186,14 @@ def parse_args(argv):
                         help='refuse to start (exit 2) when a params file or -p names a '
                              'parameter no node declares (strict_parameters:=true on every '
                              'node; without it such a name is a WARN)')
+    parser.add_argument('--autostart', choices=('true', 'false'), default='true',
+                        help='true (default): every driver and controller configures and '
+                             'activates itself as it starts; false: they wait unconfigured, '
+                             'no output driven, for a lifecycle manager or ros2 lifecycle set '
+                             '(every hop then goes over topics and the nodes keep their own '
+                             'timers)')
+    parser.add_argument('--no-action-servers', action='store_true',
+                        help='leave out the control_msgs action servers (<ns>/gripper_actions)')
     parser.add_argument('--fingers', nargs='+', choices=FINGERS, default=list(FINGERS),
                         metavar='FINGER',
                         help='compose the controllers of these fingers only (default: all '
@@ -237,6 +245,7 @@ class Hand:
         started at once, see :mod:`~tcp_muscle_control.nodes.control_loop`) or
         ``executor`` (the nodes' own timers).
     :param simulator: with the sim backend, compose the muscle simulator (default True).
+    :param action_servers: compose the control_msgs action servers (default True).
     :raises ParameterError: when a node refuses its parameters (the nodes already built are
         destroyed, the DAC zeroed).
     :raises NamespaceError: on an invalid namespace, before any node is built.
@@ -244,7 +253,8 @@ class Hand:
 
     def __init__(self, backend='sim', sim_bus=None, context=None, fingers=FINGERS,
                  wiring='direct', executor='single', namespace=names.DEFAULT_NAMESPACE,
-                 muscle_driver='dac', control_loop='thread', simulator=True):
+                 muscle_driver='dac', control_loop='thread', simulator=True, autostart=True,
+                 action_servers=True):
         if control_loop not in CONTROL_LOOPS:
             raise ValueError(f'control_loop {control_loop!r}: expected thread or executor')
         if wiring not in WIRINGS:
@@ -261,6 +271,11 @@ class Hand:
         from tcp_muscle_control.nodes.force_controller import ForceControllerNode
         from tcp_muscle_control.nodes.load_cell_driver import LoadCellDriver
         self.backend = backend
+        # Nodes that wait unconfigured cannot be wired directly or sampled by the loop
+        # thread at start (both need their configured topics, timers and devices).
+        self.autostart = bool(autostart)
+        wiring = wiring if self.autostart else 'topics'
+        control_loop = control_loop if self.autostart else 'executor'
         self.wiring = wiring
         self.nodes = []
         self.load_cell = None
@@ -275,29 +290,31 @@ class Hand:
         bus = [Parameter('sim_bus', value=sim_bus)] if sim_bus else []
         common = {'context': context} if context is not None else {}
         common['namespace'] = self.namespace
+        managed = [] if self.autostart else [Parameter('autostart', value=False)]
         try:
             # The muscle driver first: its start-up zero precedes everything else.
             self.dac = self._add(DriverNode(
-                parameter_overrides=[Parameter('backend', value=driver_backend)] + bus,
-                **common))
+                parameter_overrides=[Parameter('backend', value=driver_backend)] + bus
+                + managed, **common))
             if backend == 'sim' and simulator:
                 from tcp_muscle_control.nodes.muscle_sim import MuscleSim
                 self.sim = self._add(MuscleSim(parameter_overrides=bus + [
                     Parameter('muscle_driver', value=muscle_driver)],
                     on_demand=self.threaded, **common))
             self.load_cell = self._add(LoadCellDriver(
-                parameter_overrides=backend_params + bus,
+                parameter_overrides=backend_params + bus + managed,
                 coroutine_services=executor != 'events', **common))
             for finger in FINGERS:
                 if finger in fingers:
                     self.controllers[finger] = self._add(ForceControllerNode(
-                        finger=finger, **dict(common, namespace=names.join(self.namespace,
-                                                                           finger))))
+                        finger=finger, parameter_overrides=managed,
+                        **dict(common, namespace=names.join(self.namespace, finger))))
             # The control_msgs action servers (doc/planner_interface.md), a client of the
             # controllers like any planner.
-            from tcp_muscle_control.nodes.gripper_actions import GripperActionsNode
-            self.actions = self._add(GripperActionsNode(coroutines=executor != 'events',
-                                                        **common))
+            if action_servers:
+                from tcp_muscle_control.nodes.gripper_actions import GripperActionsNode
+                self.actions = self._add(GripperActionsNode(coroutines=executor != 'events',
+                                                            **common))
             advance = self.sim.advance if self.sim is not None and self.threaded else None
             if self.wiring == 'direct':
                 # Before a DAC word the plant only needs to reach the moment the voltage
@@ -316,6 +333,10 @@ class Hand:
             self._listen_for_others()
             if self.threaded:
                 self._start_loop(advance)
+            if self.wiring == 'direct' or self.threaded:
+                # Wired into this process at start: a cleanup here is final.
+                for node in [self.dac, self.load_cell] + list(self.controllers.values()):
+                    node.reconfigurable = False
         except BaseException:
             self.shutdown()
             raise
@@ -401,7 +422,8 @@ class Hand:
         self._watchdog = host.create_timer(period, self._check_stale)
 
     def _limits(self):
-        return {f: node.loop.config.max_force_n for f, node in self.controllers.items()}
+        return {f: node.loop.config.max_force_n for f, node in self.controllers.items()
+                if node.loop is not None}
 
     def _check_stale(self):
         for node in self.controllers.values():
@@ -461,7 +483,8 @@ def main(args=None):
         hand = Hand(opts.backend, opts.sim_bus, fingers=opts.fingers, wiring=opts.wiring,
                     executor=opts.executor, namespace=opts.namespace,
                     muscle_driver=opts.muscle_driver, control_loop=opts.control_loop,
-                    simulator=not opts.external_sim)
+                    simulator=not opts.external_sim, autostart=opts.autostart == 'true',
+                    action_servers=not opts.no_action_servers)
         hand.dac.stop_request = stop.request
         executor = make_executor(opts.executor)
         for node in hand.nodes:
@@ -472,7 +495,8 @@ def main(args=None):
             hand.nodes[0].create_timer(notifier.period_s, notifier.watchdog)
         text = (f'hand up in {opts.namespace}: {len(hand.nodes)} nodes, backend '
                 f'{opts.backend}, muscle driver {opts.muscle_driver}, {opts.executor} '
-                f'executor, {opts.wiring} wiring, control loop in the {opts.control_loop}, '
+                f'executor, {hand.wiring} wiring, control loop in the '
+                f'{"thread" if hand.threaded else "executor"}, autostart {opts.autostart}, '
                 f'parameters {opts.params_file}')
         logger.info(text)
         notifier.ready(text)

@@ -53,7 +53,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.task import Future
@@ -67,6 +67,7 @@ from tcp_muscle_control.hw.hx711_gpio import GpiodLines, GpioError, Hx711Gpio
 from tcp_muscle_control.hw.spi import open_spidev, SpiError
 from tcp_muscle_control.nodes.common import (COMMAND_QOS, publish_statuses, QuietEvents,
                                              resolve_sim_bus, run, sim_bus_default)
+from tcp_muscle_control.nodes.lifecycle import declare_autostart, Managed
 from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBinding
 from tcp_muscle_control.params.calibration import (calibrate_scale, fragment_text,
                                                    reference_force_n, write_fragment)
@@ -99,7 +100,7 @@ class _DeadPort:
         pass
 
 
-class LoadCellDriver(QuietEvents, Node):
+class LoadCellDriver(Managed, QuietEvents, LifecycleNode):
     """The HX711 load-cell driver node."""
 
     def __init__(self, coroutine_services=True, **kwargs):
@@ -113,14 +114,46 @@ class LoadCellDriver(QuietEvents, Node):
         """
         kwargs.setdefault('namespace', '/hand')
         super().__init__('load_cell_driver', **kwargs)
-        specs = all_specs()
-        values = resolve_sim_bus(self, declare_parameters(self, specs, sim_bus_default(self)))
-        check_load_cell_values(values, self.get_fully_qualified_name())
+        self.init_managed()
+        self._coroutine_services = coroutine_services
+        self._specs = all_specs()
+        values = resolve_sim_bus(self, declare_parameters(self, self._specs,
+                                                          sim_bus_default(self)))
         self.values = values
-        self.frame_ids = {f: f'{values["frame_prefix"]}{f}_load_cell' for f in FINGERS}
         self._lock = threading.Lock()
         self._bus = None
         self._stamps = None
+        self.ports = {}
+        self.cells = {}
+        self.poller = None
+        self.parameters = None
+        self.hardware_ids = {}
+        self.sample_sinks = {}
+        self._states_pub = None
+        self._timer = self._retry_timer = None
+        self.ticks = 0
+        self.overruns = 0
+        self.retries = 0
+        self.rephases = 0
+        # From construction on, so that /diagnostics says the state in every state.
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._sample_group = MutuallyExclusiveCallbackGroup()
+        self._service_group = MutuallyExclusiveCallbackGroup()
+        self.diagnostics_timer = self.create_timer(values['diagnostics_period_s'],
+                                                   self.publish_diagnostics,
+                                                   callback_group=self._sample_group)
+        self.autostart(declare_autostart(self))
+
+    # -- lifecycle (nodes/lifecycle.py) -------------------------------------------------
+
+    def configure_node(self):
+        """Check the parameters, open the cells' ports, make the topics, timers and services."""
+        specs = self._specs
+        values = resolve_sim_bus(self, {s.name: self.get_parameter(s.name).value
+                                        for s in specs})
+        check_load_cell_values(values, self.get_fully_qualified_name())
+        self.values = values
+        self.frame_ids = {f: f'{values["frame_prefix"]}{f}_load_cell' for f in FINGERS}
         self.ports = {}
         self.hardware_ids = {}
         self._open_backend(values)
@@ -131,33 +164,23 @@ class LoadCellDriver(QuietEvents, Node):
         self._last_force = {f: None for f in FINGERS}
         self._reported_faults = {f: 0 for f in FINGERS}
         self._tare = {}
-        self.ticks = 0
-        self.overruns = 0
-        self.retries = 0
-        self.rephases = 0
         self.poller = CellPoller(self.cells)
-        self.sample_sinks = {}
         self.parameters = ParameterBinding(
             self, specs, values, check=lambda candidate, _: check_load_cell_values(candidate),
             apply=lambda changes, candidate, _: self._on_change(set(changes), candidate))
 
         self._pubs = {f: self.create_publisher(WrenchStamped, f'{f}/force',
                                                qos_profile_sensor_data) for f in FINGERS}
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         # The hand's state topic, in the joint_state_broadcaster convention (reliable).
         self._states_pub = (self.create_publisher(JointState, 'force_states', COMMAND_QOS)
                             if values['publish_force_states'] else None)
         self._round = {}
-        self._sample_group = MutuallyExclusiveCallbackGroup()
-        self._service_group = MutuallyExclusiveCallbackGroup()
         self._timer = self.create_timer(values['sample_period_s'], self._tick,
                                         callback_group=self._sample_group)
         self._retry_timer = self.create_timer(RETRY_PERIOD_S, self._retry,
                                               callback_group=self._sample_group,
                                               autostart=False)
-        self.diagnostics_timer = self.create_timer(values['diagnostics_period_s'],
-                                                   self.publish_diagnostics,
-                                                   callback_group=self._sample_group)
+        coroutine_services = self._coroutine_services
         for finger in FINGERS:
             tare = self._make_tare(finger) if coroutine_services else self._no_tare
             self.create_service(Trigger, f'{finger}/tare', tare,
@@ -170,6 +193,28 @@ class LoadCellDriver(QuietEvents, Node):
         self.get_logger().info(
             f'sampling 5 load cells every {values["sample_period_s"]:g} s '
             f'({values["backend"]} backend, {values["rate_sps"]} SPS)')
+
+    def cleanup_node(self):
+        """Close the cells' ports and the sim bus; drop what configure built."""
+        for port in self.ports.values():
+            try:
+                port.close()
+            except OSError:
+                pass
+        self.ports = {}
+        if self._bus is not None:
+            self._bus.close()
+            self._bus = None
+        if self._stamps is not None:
+            self._stamps.close()
+            self._stamps = None
+        if self.parameters is not None:
+            self.parameters.close()
+            self.parameters = None
+        self.cells = {}
+        self.poller = None
+        self._states_pub = None
+        self._timer = self._retry_timer = None
 
     # -- set-up -----------------------------------------------------------------------
 
@@ -241,7 +286,8 @@ class LoadCellDriver(QuietEvents, Node):
         frames = self.frame_ids
 
         def emit(finger, sample):
-            if not sample.ok or not self.context.ok():
+            if not sample.ok or not self.context.ok() or not self.active:
+                # Inactive (lifecycle): the cells are read, nothing is published.
                 return
             msg = WrenchStamped()
             stamp_ns = int(sample.time_s * 1e9) + offset_ns
@@ -276,7 +322,7 @@ class LoadCellDriver(QuietEvents, Node):
     @property
     def round_pending(self):
         """True while cells of the current round are still to be read."""
-        return bool(self.poller.pending)
+        return self.poller is not None and bool(self.poller.pending)
 
     def start_round(self):
         """
@@ -284,6 +330,9 @@ class LoadCellDriver(QuietEvents, Node):
 
         :return: True when cells are still pending (call :meth:`poll_round` again).
         """
+        if self.poller is None:
+            # Cleaned up (lifecycle): nothing to read.
+            return False
         emit = self._emitter()
         with self._lock:
             if self.poller.pending:
@@ -306,6 +355,8 @@ class LoadCellDriver(QuietEvents, Node):
             should be moved (its start came just before the chips' conversions were ready,
             and every late cell then gave a sample), else False.
         """
+        if self.poller is None:
+            return False
         emit = self._emitter()
         with self._lock:
             out = self.poller.poll(emit)
@@ -336,7 +387,7 @@ class LoadCellDriver(QuietEvents, Node):
     def _publish_states(self):
         """Publish the round's forces on ``force_states``, one message for the five cells."""
         got, self._round = self._round, {}
-        if not got or self._states_pub is None or not self.context.ok():
+        if not got or self._states_pub is None or not self.context.ok() or not self.active:
             return
         self._states_pub.publish(states_message(got))
 
@@ -520,6 +571,13 @@ class LoadCellDriver(QuietEvents, Node):
 
     def collect_diagnostics(self):
         """Return every cell's status and the driver's, as ``/diagnostics`` carries them."""
+        if self.poller is None:
+            message = (f'unconfigured (configure failed: {self.configure_failure})'
+                       if self.configure_failure else 'unconfigured: no sample is published')
+            return [DiagnosticStatus(
+                level=WARN, name=self.get_fully_qualified_name(), message=message,
+                hardware_id='hx711 x5', values=[KeyValue(key=k, value=v) for k, v in
+                                                self.lifecycle_values().items()])]
         now = time.monotonic()
         window_s = max(self.values['diagnostics_period_s'], self.values['sample_period_s'])
         with self._lock:
@@ -536,6 +594,9 @@ class LoadCellDriver(QuietEvents, Node):
             values['simulator_updates'] = str(self._bus.sim_seq)
             if not alive:
                 level, message = WARN, 'muscle simulator heartbeat missing: forces are frozen'
+        values.update(self.lifecycle_values())
+        if not self.active:
+            level, message = WARN, 'inactive: no sample is published until activated'
         worst = max(s.level for s in statuses)
         if worst > level:
             level = worst
@@ -548,17 +609,8 @@ class LoadCellDriver(QuietEvents, Node):
         return statuses
 
     def destroy_node(self):
-        for port in self.ports.values():
-            try:
-                port.close()
-            except OSError:
-                pass
-        if self._bus is not None:
-            self._bus.close()
-            self._bus = None
-        if self._stamps is not None:
-            self._stamps.close()
-            self._stamps = None
+        """Close the ports and the sim bus, then destroy the node."""
+        self.cleanup_node()
         return super().destroy_node()
 
 

@@ -40,7 +40,7 @@ import time
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool
 
@@ -51,6 +51,7 @@ from tcp_muscle_control.control.output_supervisor import DacSupervisor
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import (locked, publish_statuses, QuietEvents,
                                              resolve_sim_bus, sim_bus_default)
+from tcp_muscle_control.nodes.lifecycle import declare_autostart, Managed
 from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBinding
 
 
@@ -77,7 +78,7 @@ class Chip:
     guardian: str
 
 
-class MuscleDriverNode(QuietEvents, Node):
+class MuscleDriverNode(Managed, QuietEvents, LifecycleNode):
     """
     V**2 commands in, chip outputs out, safely: the shell of a muscle driver.
 
@@ -126,6 +127,9 @@ class MuscleDriverNode(QuietEvents, Node):
         self.emulator = None
         self._closed = False
         self.guardian = None
+        self.supervisor = None
+        self._guard = None
+        self.qos_watch = QosWatch(self)
         #: Why the output guardian was lost while the driver ran (None: it was not).
         self.guardian_lost = None
         #: Called (from any thread) to end the process when the guardian is lost; ``run()``
@@ -134,27 +138,59 @@ class MuscleDriverNode(QuietEvents, Node):
         self.exit_code = 0
         # The hand's direct path calls direct_command from the controllers' callbacks.
         self._lock = threading.RLock()
-        specs = chip.params.all_specs()
-        values = resolve_sim_bus(self, declare_parameters(self, specs, sim_bus_default(self)))
+        self.init_managed()
+        self._specs = chip.params.all_specs()
+        values = declare_parameters(self, self._specs, sim_bus_default(self))
+        ep = contract.endpoint
+        # From construction on, so that /diagnostics says the state in every state.
+        self._diag_pub = self.create_publisher(DiagnosticArray, ep('/diagnostics').name,
+                                               profile(ep('/diagnostics').writer))
+        self.diagnostics_timer = self.create_timer(values['diagnostics_period_s'],
+                                                   self.publish_diagnostics)
+        self.autostart(declare_autostart(self))
+
+    # -- lifecycle (nodes/lifecycle.py) -------------------------------------------------
+
+    def configure_node(self):
+        """Check the parameters, open the chip at 0 V under an armed guardian, make the I/O."""
+        chip = self.CHIP
+        values = resolve_sim_bus(self, {s.name: self.get_parameter(s.name).value
+                                        for s in self._specs})
         chip.params.check_values(values, self.get_fully_qualified_name())
         self.config = chip.params.build_config(values)
         # The guardian (prestarted by run() or the hand, else started now) arms while the port
         # is opened; it holds the chip and has zeroed it once before the driver writes.
         self.guardian = output_guardian.take(chip.guardian, values)
-        try:
-            self.device, self.emulator, self.bus = chip.open_backend(values)
-            self.guardian.wait_ready()
-            self._setup(specs, values)
-            self.guardian.watch(self._on_guardian_lost)
-            self.get_logger().info(f'output guardian armed (pid {self.guardian.pid}): '
-                                   f'{self.guardian.label}')
-        except BaseException:
-            # A half-built node must still leave the hardware at 0 V and released.
-            self.make_safe()
-            self._close_hardware()
-            self._closed = True
-            self.guardian.release(zeroed=False)
-            raise
+        self.guardian_lost = None
+        self.device, self.emulator, self.bus = chip.open_backend(values)
+        self.guardian.wait_ready()
+        self._setup(self._specs, values)
+        self.guardian.watch(self._on_guardian_lost)
+        self.get_logger().info(f'output guardian armed (pid {self.guardian.pid}): '
+                               f'{self.guardian.label}')
+
+    @locked
+    def deactivate_node(self):
+        """Every output to 0 V now; commands are counted and ignored until activated."""
+        if self.supervisor is not None:
+            self._publish_applied(self.supervisor.zero_all(time.monotonic(), 'inactive'))
+
+    @locked
+    def cleanup_node(self):
+        """Zero every output, disarm the guardian after the zero, release the chip."""
+        zeroed = self.make_safe()
+        if self.guardian is not None:
+            # Zeroed: the guardian goes without writing; else it writes the zeros itself.
+            self.guardian.release(zeroed=zeroed)
+            self.guardian = None
+        self._close_hardware()
+        if self._guard is not None:
+            self._guard.close()
+            self._guard = None
+        self.supervisor = None
+        self._command_inputs = {}
+        self.qos_watch = QosWatch(self)
+        return zeroed
 
     def _setup(self, specs, values):
         # Safe state before anything else: no subscription exists yet.
@@ -182,11 +218,8 @@ class MuscleDriverNode(QuietEvents, Node):
         self._applied_pubs = {
             f: self.create_publisher(Float64, f'{f}/{applied.name}', profile(applied.writer))
             for f in FINGERS}
-        self._diag_pub = self.create_publisher(DiagnosticArray, ep('/diagnostics').name,
-                                               profile(ep('/diagnostics').writer))
         self._estop_pub = self.create_publisher(Bool, estop.name, profile(estop.writer))
         # The command inputs: any publisher's QoS reaches them (doc/qos.md).
-        self.qos_watch = QosWatch(self)
         self._command_inputs = {}
         for finger in FINGERS:
             self._listen(finger, True)
@@ -198,8 +231,6 @@ class MuscleDriverNode(QuietEvents, Node):
         # diagnostics, instead of these two (nodes/control_loop.py).
         self.watchdog_timer = self.create_timer(values['watchdog_period_s'],
                                                 self.watchdog_tick)
-        self.diagnostics_timer = self.create_timer(values['diagnostics_period_s'],
-                                                   self.publish_diagnostics)
 
     # -- hardware -----------------------------------------------------------------------
 
@@ -229,17 +260,15 @@ class MuscleDriverNode(QuietEvents, Node):
         """Zero every output, release the hardware and the guardian, destroy the node."""
         if not self._closed:
             self._closed = True
-            zeroed = self.make_safe()
-            # Zeroed: the guardian goes without writing; else it writes the zeros itself.
-            self.guardian.release(zeroed=zeroed)
-            if zeroed:
+            configured = self.supervisor is not None
+            zeroed = self.cleanup_node()
+            if zeroed and configured:
                 text = f'{self.CHIP.safe_text}; exiting'
                 if self.context.ok():
                     self.get_logger().info(text)
                 else:
                     # After a signal the context is gone and /rosout with it.
                     print(f'[{self.get_fully_qualified_name()}] {text}', file=sys.stderr)
-            self._close_hardware()
         return super().destroy_node()
 
     # -- parameters ---------------------------------------------------------------------
@@ -343,6 +372,10 @@ class MuscleDriverNode(QuietEvents, Node):
         self._on_command(finger, msg)
 
     def _on_command(self, finger, msg):
+        if not self.active:
+            # Deactivated: every output stays at 0 V until activated (doc: lifecycle).
+            self.ignore_inactive('voltage_squared')
+            return
         result = self.supervisor.command(finger, msg.data, time.monotonic())
         if result.rejected:
             self._log_throttled(('reject', finger), f'{finger}: {result.rejected}')
@@ -354,6 +387,8 @@ class MuscleDriverNode(QuietEvents, Node):
     @locked
     def watchdog_tick(self):
         """Run the command watchdog and the thermal guard once (every watchdog_period_s)."""
+        if self.supervisor is None:
+            return
         channels = self.supervisor.channels
         before = {f for f, ch in channels.items() if ch.timed_out}
         writes = self.supervisor.tick(time.monotonic())
@@ -426,6 +461,14 @@ class MuscleDriverNode(QuietEvents, Node):
         """Return the driver's and every finger's ``DiagnosticStatus`` now."""
         now = time.monotonic()
         sup = self.supervisor
+        if sup is None:
+            # Unconfigured: nothing is open and nothing is driven.
+            message = (f'unconfigured (configure failed: {self.configure_failure})'
+                       if self.configure_failure else 'unconfigured: no output is driven')
+            return [DiagnosticStatus(
+                level=DiagnosticStatus.WARN, name=self.get_fully_qualified_name(),
+                message=message, hardware_id=self.CHIP.hardware_id,
+                values=[KeyValue(key=k, value=v) for k, v in self.lifecycle_values().items()])]
         statuses = []
         for st in sup.status(now):
             statuses.append(DiagnosticStatus(
@@ -438,6 +481,9 @@ class MuscleDriverNode(QuietEvents, Node):
         if self.guardian_lost:
             worst, message = DiagnosticStatus.ERROR[0], (
                 f'output guardian lost: every output at 0, exiting ({self.guardian_lost})')
+        elif not self.active:
+            worst, message = max(worst, DiagnosticStatus.WARN[0]), (
+                'inactive: every output at 0 V until activated')
         else:
             message = 'e-stop latched' if sup.estop else ('ok' if worst == 0 else
                                                           'see the finger entries')
@@ -451,7 +497,8 @@ class MuscleDriverNode(QuietEvents, Node):
                 ('estop_source', sup.estop_source),
                 ('command_timeout_s', v['command_timeout_s']),
                 ('unheard_publishers', self.qos_watch.count)]
-                + list(drop_values(self.qos_watch.inputs).items())]))
+                + list(drop_values(self.qos_watch.inputs).items())
+                + list(self.lifecycle_values().items())]))
         return statuses
 
     def collect_diagnostics(self):

@@ -15,7 +15,8 @@ declares:
 
 The set of every node's names is derived from the nodes' tables in this package
 (:func:`node_tables`), never written out by hand, plus the two parameters rclpy itself
-declares on every node and :data:`~tcp_muscle_control.params.spec.STRICT_PARAM`. The nodes run
+declares on every node, :data:`~tcp_muscle_control.params.spec.STRICT_PARAM` and
+:data:`~tcp_muscle_control.params.spec.AUTOSTART_PARAM`. The nodes run
 the check at start-up (:mod:`tcp_muscle_control.nodes.parameters`), the params-file loaders
 and the tools on every file they read or write (:func:`check_section`). Nothing here imports
 ROS.
@@ -28,7 +29,7 @@ import logging
 from typing import Any, Tuple
 
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.params.spec import ParameterError, STRICT_PARAM
+from tcp_muscle_control.params.spec import AUTOSTART_PARAM, ParameterError, STRICT_PARAM
 
 #: Parameters rclpy declares on every node (its time source and type description service).
 RCLPY_NODE_PARAMS = ('use_sim_time', 'start_type_description_service')
@@ -58,7 +59,8 @@ def node_tables():
 
 def own_names(specs):
     """Return the names a node with the table ``specs`` declares, rclpy's and strict's too."""
-    return frozenset(s.name for s in specs) | frozenset(RCLPY_NODE_PARAMS) | {STRICT_PARAM.name}
+    return (frozenset(s.name for s in specs) | frozenset(RCLPY_NODE_PARAMS)
+            | {STRICT_PARAM.name, AUTOSTART_PARAM.name})
 
 
 @functools.lru_cache(maxsize=1)

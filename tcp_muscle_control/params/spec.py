@@ -123,6 +123,13 @@ STRICT_PARAM = ParamSpec(
     'false: log it as a WARN and run.', read_only=True)
 
 
+#: Every managed node (drivers and controllers, nodes.lifecycle) declares it.
+AUTOSTART_PARAM = ParamSpec(
+    'autostart', True, 'Configure and activate this node as it starts; false: it waits '
+    'unconfigured, no output driven, for a lifecycle manager or ros2 lifecycle set.',
+    read_only=True)
+
+
 def per_finger(specs, finger, defaults=None):
     """
     Return ``specs`` renamed ``<finger>.<name>``, for a node that declares one table per finger.
