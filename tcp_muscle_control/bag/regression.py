@@ -271,7 +271,12 @@ def _announces(kind, status, ev, finger):
     if kind == 'latch' or kind == 'release':
         return ev.kind == 'estop' and bool(ev.value) == (kind == 'latch')
     if kind == 'trajectory':
-        return ev.kind == 'trajectory'
+        if ev.kind != 'trajectory':
+            return False
+        # A stamped profile starts at its stamp, which the status shows as target_stamp.
+        stamp = stamp_ns(ev.value.header.stamp)
+        target = _number(status.get('target_stamp'))
+        return stamp <= 0 or target is None or abs(stamp - target * 1e9) <= 1000
     value = ev.value if ev.kind == 'setpoint' else None
     if ev.kind == 'joint_setpoints' and finger in list(ev.value.name):
         value = list(ev.value.effort)[list(ev.value.name).index(finger)]
@@ -290,8 +295,10 @@ def place_inputs_where_they_took_effect(events, statuses, finger):
     :func:`_announcements`) carries ``stamp``, the stamp of the last sample the node had
     handled, so the input took effect after that sample and before the next one. Inputs are
     matched to announcements in order and by content (the target's value for a setpoint,
-    latch or release for the e-stop); an input without an announcement (refused, or no
-    status recorded) stays where the recorder put it.
+    the stamp of a stamped trajectory, latch or release for the e-stop); an input without an
+    announcement (refused, or no status recorded) stays where the recorder put it. A
+    trajectory stamped zero ("start now") started at the node's now, the announced
+    ``target_stamp``, which then becomes its time, so it replays exactly.
 
     :param events: the finger's events in the recorder's order (no status events).
     :param statuses: the finger's ``force_status`` values (key -> text), in recorded order.
@@ -310,6 +317,11 @@ def place_inputs_where_they_took_effect(events, statuses, finger):
         taken.add(ev.order)
         after_s = _number(status.get('stamp'))
         placed[ev.order] = None if after_s is None else int(round(after_s * 1e9))
+        start_s = _number(status.get('target_stamp'))
+        if kind == 'trajectory' and start_s is not None and \
+                stamp_ns(ev.value.header.stamp) <= 0:
+            # "Start now" meant the node's now, which the status tells exactly.
+            ev.t_ns = int(round(start_s * 1e9))
     if not placed:
         return events
     out = [ev for ev in events if ev.order not in placed]
