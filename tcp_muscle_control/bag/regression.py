@@ -37,6 +37,12 @@ finger's least lag shows the node (or the recorder) running behind by the differ
 an input received then may have been handled that much later or earlier, so it may move
 past several samples, one kept swap at a time.
 
+**Where an input took effect.** Before that, each input is moved to the sample interval
+where the finger's recorded ``<ns>/force_status`` shows it took effect: the status the node
+publishes on applying it carries the stamp of the last sample it had handled
+(:func:`place_inputs_where_they_took_effect`); this covers a node whose executor lagged its
+loop, and a recorder that got a latched input long after the node.
+
 **Where comparing starts.** At the first recorded sample from which the next
 :data:`SYNC_SAMPLES` sample intervals each hold exactly one recorded command: before that the
 node may not yet have received the samples the recorder got (discovery), or was still
