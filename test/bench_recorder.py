@@ -1,15 +1,17 @@
 """
 The recorder's CPU before and after the crash-safe checkpoints, in one run (doc/bags.md).
 
-    python test/bench_recorder.py [--seconds 20] [--before REV]
+    python test/bench_recorder.py [--seconds 20] [--before REV] [--keep]
 
 For each load (the hand at the config's defaults, then 5 fingers at 80 samples/s) the
 composed simulated hand runs and four ``record`` processes record it side by side: the
 package as it was before the checkpoints (``--before``, default the commit before
 ``bag/salvage.py`` was added, extracted with ``git archive``) and as it is now, each in MCAP
 and sqlite3. Each recorder's CPU (user + system, from ``/proc/<pid>/stat``) is taken over
-the same ``--seconds`` after every recorder is up; the bags' message counts show they
-recorded the same stream. Not part of ``make test``: it takes about a minute and a half.
+the same ``--seconds`` after every recorder is up; the bags' messages per second show they
+recorded the same stream, and the index finger's force samples per second show the rate
+the hand kept (a loaded machine does not keep 80 samples/s). Not part of ``make test``: it
+takes about a minute and a half.
 """
 
 import argparse
@@ -112,8 +114,11 @@ def run_load(name, case, seconds, before_dir, work, env):
     rows = []
     for (variant, storage), (bag, _) in recorders.items():
         with BagReader(bag, warn=False) as reader:
-            count = reader.message_count
-        rows.append((name, variant, storage, 100.0 * used[variant, storage] / seconds, count))
+            duration = max(reader.duration_s, 1e-9)
+            rate = reader.message_count / duration
+            samples = reader.topics['/hand/index/force'].count / duration
+        rows.append((name, variant, storage, 100.0 * used[variant, storage] / seconds, rate,
+                     samples))
     return rows
 
 
@@ -133,11 +138,12 @@ def main(argv=None):
                            ('fast', PipelineCase('hand', FINGERS, 80, 'single'))):
             rows += run_load(name, case, opts.seconds, before_dir, work, env)
         print(f'recorder CPU over {opts.seconds:g} s, before = {rev}')
-        print('| load | recorder | storage | CPU % of a core | messages |')
-        print('| --- | --- | --- | --- | --- |')
-        for name, variant, storage, pct, count in rows:
+        print('| load | recorder | storage | CPU % of a core | messages/s | index samples/s |')
+        print('| --- | --- | --- | --- | --- | --- |')
+        for name, variant, storage, pct, rate, samples in rows:
             label = 'defaults' if name == 'defaults' else '5 fingers x 80 samples/s'
-            print(f'| {label} | {variant} | {storage} | {pct:.1f} | {count} |')
+            print(f'| {label} | {variant} | {storage} | {pct:.1f} | {rate:.0f} | '
+                  f'{samples:.1f} |')
     finally:
         if opts.keep:
             print(f'bags and logs in {work}')

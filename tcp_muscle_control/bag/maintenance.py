@@ -107,8 +107,11 @@ def _time(ns):
 def _qos(info):
     if not info.offered_qos:
         return 'none stored'
-    return '; '.join(f'{q.reliability}, {q.durability}, depth {q.depth}'
-                     for q in (QosSpec.from_rosbags(p) for p in info.offered_qos))
+    texts = [f'{q.reliability}, {q.durability}, depth {q.depth}'
+             for q in (QosSpec.from_rosbags(p) for p in info.offered_qos)]
+    # One entry per publisher: the same profile of several publishers counted once.
+    return '; '.join(text + (f' (x{texts.count(text)})' if texts.count(text) > 1 else '')
+                     for text in dict.fromkeys(texts))
 
 
 def info_text(path):
