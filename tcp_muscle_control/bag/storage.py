@@ -792,27 +792,25 @@ class _SalvagedBag:
                 if k == 0 or k < len(files) - 1:
                     raise
                 self.problems.append(f'{exc}: left out')
-        by_key = {}
+        # (topic, type) -> [its first file's channel, messages in all files]
+        first = {}
         self.maps = []
         for scan in self.scans:
             ids = {}
             for cid, ch in scan.channels.items():
                 key = (ch.topic, ch.msgtype)
-                conn = by_key.get(key)
-                if conn is None:
-                    fmt, text = ch.msgdef
-                    conn = Connection(
-                        len(by_key) + 1, ch.topic, ch.msgtype,
-                        MessageDefinition(_FMT.get(fmt, MessageDefinitionFormat.NONE), text),
-                        ch.type_hash, 0,
-                        ConnectionExtRosbag2(ch.encoding or 'cdr', parse_qos(ch.qos_text)),
-                        None)
-                conn = conn._replace(msgcount=conn.msgcount + ch.count)
-                by_key[key] = conn
+                first.setdefault(key, [ch, 0])[1] += ch.count
                 ids[cid] = key
             self.maps.append(ids)
-        self.connections = list(by_key.values())
-        self.by_key = by_key
+        self.by_key = {}
+        for k, (key, (ch, count)) in enumerate(first.items()):
+            fmt, text = ch.msgdef
+            self.by_key[key] = Connection(
+                k + 1, ch.topic, ch.msgtype,
+                MessageDefinition(_FMT.get(fmt, MessageDefinitionFormat.NONE), text),
+                ch.type_hash, count,
+                ConnectionExtRosbag2(ch.encoding or 'cdr', parse_qos(ch.qos_text)), None)
+        self.connections = list(self.by_key.values())
         stamps = [s for scan in self.scans for s in (scan.start_ns, scan.end_ns)
                   if s is not None]
         self.message_count = sum(scan.count for scan in self.scans)
