@@ -16,6 +16,7 @@ Two hands: include this file twice, with ``namespace:=left_hand`` and
     ros2 launch tcp_muscle_control hand.launch.py muscle_driver:=pwm
     ros2 launch tcp_muscle_control hand.launch.py on_driver_exit:=shutdown respawn_delay:=1.0
     ros2 launch tcp_muscle_control hand.launch.py strict_parameters:=true
+    ros2 launch tcp_muscle_control hand.launch.py autostart:=false
 
 ``muscle_driver`` chooses the muscle driver: ``dac`` (``dac_driver``, default) or ``pwm``
 (``pwm_driver``, a PCA9685; its backend is ``i2c`` when ``backend`` is ``spidev``).
@@ -30,6 +31,11 @@ synchronously in the handler. The controllers and the load-cell driver are respa
 ``strict_parameters:=true`` sets ``strict_parameters`` on every node: a parameter the params
 file names that no node of the package declares then refuses that node's start (exit status
 2) instead of a WARN (doc/configuration.md).
+
+``autostart:=false`` starts the drivers and controllers unconfigured (managed nodes: nothing
+opened, no output driven) for a lifecycle manager or ``ros2 lifecycle set`` to configure and
+activate; a respawned one comes back unconfigured too. The default, ``true``, starts them
+active, as before (doc/bringup.md, "Managed nodes").
 """
 
 import os
@@ -77,7 +83,8 @@ def _muscle_driver(namespace, config, wiring, muscle_driver):
         Node(package=PACKAGE, executable='pwm_driver', name='pwm_driver', namespace=namespace,
              parameters=[config, {'sim_bus': sim_bus, 'backend': PythonExpression(
                  ["'i2c' if '", backend, "' == 'spidev' else '", backend, "'"]),
-                 'strict_parameters': wiring['strict_parameters']}],
+                 'strict_parameters': wiring['strict_parameters'],
+                 'autostart': wiring['autostart']}],
              output='screen', condition=IfCondition(EqualsSubstitution(muscle_driver, 'pwm'))),
     ]
     handlers = [RegisterEventHandler(OnProcessExit(
@@ -123,7 +130,8 @@ def _respawned_nodes(context, namespace, config, wiring):
         nodes.append(Node(package=PACKAGE, executable='force_controller',
                           name='force_controller', namespace=[namespace, '/' + finger],
                           parameters=[config, {'finger': finger, 'strict_parameters':
-                                               wiring['strict_parameters']}],
+                                               wiring['strict_parameters'],
+                                               'autostart': wiring['autostart']}],
                           output='screen', **again))
     return nodes
 
@@ -138,7 +146,8 @@ def generate_launch_description():
     # A dict after the file is written under the node's full name, so it overrides the
     # file's own section for that node (a -p argument would not: it applies to /**).
     wiring = {'backend': backend, 'sim_bus': sim_bus,
-              'strict_parameters': LaunchConfiguration('strict_parameters')}
+              'strict_parameters': LaunchConfiguration('strict_parameters'),
+              'autostart': LaunchConfiguration('autostart')}
     actions = [
         DeclareLaunchArgument('namespace', default_value='hand',
                               description='Namespace of the hand, relative so that an '
@@ -169,6 +178,11 @@ def generate_launch_description():
                               description='true: a node given a parameter that no node of '
                                           'the package declares refuses to start (exit 2); '
                                           'false: a WARN.'),
+        DeclareLaunchArgument('autostart', default_value='true', choices=['true', 'false'],
+                              description='true: every driver and controller configures and '
+                                          'activates itself as it starts; false: they wait '
+                                          'unconfigured, no output driven, for a lifecycle '
+                                          'manager or ros2 lifecycle set.'),
         OpaqueFunction(function=check_namespace),
         # The muscle driver first: it writes 0 to every output before anything else runs.
         *_muscle_driver(namespace, config, wiring, muscle_driver),

@@ -207,6 +207,11 @@ class HandClient:
             node.create_subscription(JointState, topic('force_states'), self._on_states,
                                      profile(contract.endpoint('force_states').writer),
                                      callback_group=callback_group)]
+        # The managed nodes' lifecycle states, from their /diagnostics statuses.
+        self.lifecycle = {}
+        self._subs.append(node.create_subscription(
+            DiagnosticArray, contract.endpoint('/diagnostics').name, self._on_diagnostics,
+            profile(contract.endpoint('/diagnostics').writer), callback_group=callback_group))
         # The first sample of each finger's force is what "ready" waits for.
         force = contract.endpoint('force')
         self._subs += [node.create_subscription(
@@ -392,6 +397,16 @@ class HandClient:
         with self._lock:
             self.sampled.add(finger)
 
+    def _on_diagnostics(self, msg):
+        prefix = self.namespace.rstrip('/') + '/'
+        with self._lock:
+            for status in msg.status:
+                if not status.name.startswith(prefix) or ': ' in status.name:
+                    continue
+                for item in status.values:
+                    if item.key == 'lifecycle_state':
+                        self.lifecycle[status.name] = item.value
+
     def _on_states(self, msg):
         with self._lock:
             self.forces = dict(zip(msg.name, msg.effort))
@@ -415,14 +430,23 @@ class HandClient:
 
         Ready: a first ``<ns>/<finger>/force`` sample of every finger in ``fingers`` has
         arrived here (unless ``samples`` is False: a controller the caller feeds itself),
-        every such finger has reported on ``<ns>/force_status``, and ``<ns>/force_setpoints``
-        and ``<ns>/force_trajectory`` have readers (the controllers). The start-up figures in
-        doc/performance.md time the same first sample.
+        every such finger has reported on ``<ns>/force_status`` and its controller is active,
+        ``<ns>/force_setpoints`` and ``<ns>/force_trajectory`` have readers (the controllers),
+        and no managed node of the hand says on ``/diagnostics`` that it is not active (the
+        text names it and its lifecycle state). The start-up figures in doc/performance.md
+        time the same first sample.
         """
         with self._lock:
             unsampled = [f for f in fingers if samples and f not in self.sampled]
             silent = [f for f in fingers if f not in self.status]
+            idle = sorted({**{n: s for n, s in self.lifecycle.items() if s != 'active'},
+                           **{names.controller_node(self.namespace, f): 'inactive'
+                              for f in fingers if f in self.status
+                              and self.status[f].mode == 'inactive'}}.items())
         parts = []
+        if idle:
+            states = ', '.join(f'{n} is {state}' for n, state in idle)
+            parts.append(f'active nodes (lifecycle): {states}')
         if unsampled:
             parts.append('a first sample of ' + ', '.join(
                 names.finger_topic(self.namespace, f, 'force') for f in unsampled))

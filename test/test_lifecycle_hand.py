@@ -25,6 +25,7 @@ from test_command_qos import Hand, NODES, NS, settled_at
 
 from conftest import call_service, CONFIG, REPO, spin_until
 from tcp_muscle_control import contract
+from tcp_muscle_control.client import HandClient
 from tcp_muscle_control.contract_ros import profile
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.sim.sim_bus import SimBus
@@ -74,6 +75,7 @@ def step_to(hand, pub, target_n, forces):
 def test_deactivated_driver_holds_0_v_and_activation_resumes_without_windup(hand):
     pub = hand.node.create_publisher(Float64, f'{NS}/index/force_setpoint',
                                      profile(contract.DEFAULT))
+    client = HandClient(hand.node, namespace=NS)
     try:
         assert hand.spin_until(lambda: pub.get_subscription_count() >= 2, 10.0)
         first = []
@@ -91,6 +93,9 @@ def test_deactivated_driver_holds_0_v_and_activation_resumes_without_windup(hand
         assert hand.spin_until(
             lambda: hand.driver_diag('lifecycle_state') == 'inactive'
             and int(hand.driver_diag('ignored_inactive') or 0) > 0, 5.0), hand.diagnostics
+        # A planner's wait_ready names the node that holds it.
+        assert hand.spin_until(lambda: f'{NS}/dac_driver is inactive'
+                               in client.not_ready(['index']), 5.0), client.not_ready(['index'])
         assert change(hand, 'dac_driver', Transition.TRANSITION_ACTIVATE)
         again = []
         step_to(hand, pub, TARGET_N, again)
@@ -103,7 +108,9 @@ def test_deactivated_driver_holds_0_v_and_activation_resumes_without_windup(hand
             hand.status['index']
         assert change(hand, 'index/force_controller', Transition.TRANSITION_ACTIVATE)
         assert hand.spin_until(lambda: hand.status['index'].mode != 'inactive', 5.0)
+        assert hand.spin_until(lambda: client.ready(['index']), 5.0), client.not_ready(['index'])
     finally:
+        client.destroy()
         hand.node.destroy_publisher(pub)
 
 
