@@ -68,7 +68,8 @@ class Outcome:
     stalled: bool = False
 
 
-def _check_names(names):
+def check_names(names):
+    """Return ``names`` as a list, or refuse: none, unknown or repeated (INVALID_JOINTS)."""
     names = list(names)
     if not names:
         raise GoalRefused(INVALID_JOINTS, 'no finger named (joint names are empty)')
@@ -96,7 +97,7 @@ def parallel_goal(names, positions, velocities, efforts, limits_n):
     :param limits_n: ``{finger: max_force_n}`` known from the controllers.
     :raises GoalRefused: saying why.
     """
-    names = _check_names(names)
+    names = check_names(names)
     if len(positions) or len(velocities):
         raise GoalRefused(INVALID_GOAL, 'command.position and command.velocity must be '
                                         'empty: the hand takes a force per finger in '
@@ -129,7 +130,7 @@ def gripper_goal(position, max_effort, threshold, fingers, default_n, limits_n):
                           f'command.max_effort {max_effort!r} is not a finite force >= 0')
     closing = position > threshold
     force = (max_effort if max_effort > 0.0 else float(default_n)) if closing else 0.0
-    names = _check_names(fingers)
+    names = check_names(fingers)
     _check_limits(names, limits_n)
     problem = profile_problem(names, [0.0], [[force] * len(names)], limits_n)
     if problem:
@@ -195,7 +196,7 @@ def trajectory_goal(names, points, limits_n, path_tolerance=(), goal_tolerance=(
     if len(multi_dof_names):
         raise GoalRefused(INVALID_JOINTS, 'multi_dof_trajectory must be empty: the fingers '
                                           'are single force joints')
-    names = _check_names(names)
+    names = check_names(names)
     points = list(points)
     if not points:
         raise GoalRefused(INVALID_GOAL, 'the trajectory has no points')

@@ -25,6 +25,7 @@ goal, so no thread waits; the events executor cannot run them, and under it ever
 refused, saying so.
 """
 
+import functools
 import math
 import sys
 import threading
@@ -53,6 +54,12 @@ ACTIONS = {'parallel_gripper_cmd': ParallelGripperCommand, 'gripper_cmd': Grippe
            'follow_joint_trajectory': FollowJointTrajectory}
 # How often a running goal checks its deadline and the age of the last force_states, s.
 CHECK_PERIOD_S = 0.05
+#: The state subscriptions are dropped this long after the last goal ended, s: an idle
+#: server costs the hand nothing per sample.
+IDLE_DROP_S = 5.0
+#: How long a goal waits for its fingers' first statuses after the state subscriptions are
+#: made (a controller's latest status is latched), s; then it is refused.
+STATUS_WAIT_S = 3.0
 
 
 def _stamp_ns(stamp):
@@ -138,13 +145,11 @@ class GripperActionsNode(Node):
             JointState, contract.endpoint('force_setpoints').name, latched)
         self._trajectory_pub = self.create_publisher(
             JointTrajectory, contract.endpoint('force_trajectory').name, latched)
-        group = ReentrantCallbackGroup()
-        self.create_subscription(
-            JointState, contract.endpoint('force_states').name, self._on_states,
-            profile(contract.endpoint('force_states').writer), callback_group=group)
-        self.create_subscription(
-            DiagnosticArray, contract.endpoint('force_status').name, self._on_status,
-            profile(contract.endpoint('force_status').readers[0]), callback_group=group)
+        group = self._group = ReentrantCallbackGroup()
+        # The state subscriptions exist only while goals need them (see _ensure_state).
+        self._state_subs = []
+        self._status_since = {}
+        self._status_waits = []
         # Best effort and volatile: every publisher of a command reaches this reader.
         hear_all = profile(contract.Qos(contract.BEST_EFFORT, contract.VOLATILE, 10))
         self.create_subscription(JointState, contract.endpoint('force_setpoints').name,
@@ -158,12 +163,72 @@ class GripperActionsNode(Node):
                     [f], f'{f}/force_setpoint'), hear_all, callback_group=group)
         self._servers = [ActionServer(
             self, action_type, name, execute_callback=self._execute,
-            goal_callback=lambda request, k=name: self._on_goal(k, request),
+            # A partial of a coroutine function is awaited (a lambda's result would not be).
+            goal_callback=functools.partial(self._on_goal, name),
             handle_accepted_callback=lambda handle, k=name: self._on_accepted(k, handle),
             cancel_callback=self._on_cancel, callback_group=group)
             for name, action_type in ACTIONS.items()]
         self._check_timer = self.create_timer(CHECK_PERIOD_S, self._check, callback_group=group)
         self._check_timer.cancel()
+        self._idle_timer = self.create_timer(IDLE_DROP_S, self._drop_state_if_idle,
+                                             callback_group=group)
+        self._idle_timer.cancel()
+
+    # ------------------------------------------------------------------ state on demand
+
+    def _ensure_state(self):
+        """Subscribe to force_states and force_status (lock held), if not subscribed."""
+        self._idle_timer.cancel()
+        if self._state_subs:
+            return
+        self._status_since = {}
+        self._state_subs = [
+            self.create_subscription(
+                JointState, contract.endpoint('force_states').name, self._on_states,
+                profile(contract.endpoint('force_states').writer), callback_group=self._group),
+            self.create_subscription(
+                DiagnosticArray, contract.endpoint('force_status').name, self._on_status,
+                profile(contract.endpoint('force_status').readers[0]),
+                callback_group=self._group)]
+
+    def _drop_state_if_idle(self):
+        """Unsubscribe from the state topics once no goal has needed them for a while."""
+        with self._lock:
+            self._idle_timer.cancel()
+            if self._active or self._accepted or self._status_waits:
+                return
+            for sub in self._state_subs:
+                self.destroy_subscription(sub)
+            self._state_subs = []
+            self.last_states_ns = None
+
+    def _fresh_statuses(self, fingers):
+        """
+        Return a Future: True once each finger's status has arrived since subscribing.
+
+        force_status is transient-local, so each controller's latest status arrives as soon
+        as the subscription matches; False after :data:`STATUS_WAIT_S` without.
+        """
+        future = Future()
+        with self._lock:
+            self._ensure_state()
+            if all(f in self._status_since for f in fingers):
+                future.set_result(True)
+                return future
+            wait = (set(fingers), future)
+            self._status_waits.append(wait)
+
+        def expire():
+            timer.cancel()
+            self.destroy_timer(timer)
+            with self._lock:
+                if wait in self._status_waits:
+                    self._status_waits.remove(wait)
+            if not future.done():
+                future.set_result(False)
+        timer = self.create_timer(STATUS_WAIT_S, expire, callback_group=self._group)
+        future.add_done_callback(lambda _: timer.cancel())
+        return future
 
     # ------------------------------------------------------------------ goals in
 
@@ -202,18 +267,38 @@ class GripperActionsNode(Node):
             if self.modes.get(f) in goals.FAILING_MODES:
                 raise goals.GoalRefused(goals.INVALID_GOAL, f'{f} is {self.modes[f]}')
 
-    def _on_goal(self, kind, request):
+    def _goal_fingers(self, kind, request):
+        """Return the fingers a goal names (checked: known, distinct)."""
+        if kind == 'parallel_gripper_cmd':
+            names = list(request.command.name)
+        elif kind == 'gripper_cmd':
+            names = list(self.gripper_fingers)
+        else:
+            names = list(request.trajectory.joint_names)
+        return goals.check_names(names)
+
+    async def _on_goal(self, kind, request):
         try:
+            fingers = self._goal_fingers(kind, request)
+            if not await self._fresh_statuses(fingers):
+                missing = [f for f in fingers if f not in self._status_since]
+                raise goals.GoalRefused(goals.INVALID_GOAL, 'no force_status from '
+                                        f'{", ".join(missing)} within {STATUS_WAIT_S:g} s')
             with self._lock:
                 self._fingers_problem(self._command(kind, request))
         except goals.GoalRefused as exc:
             with self._lock:
                 self.counts['refused'] += 1
                 self.last_refusal = f'{kind}: {exc.reason}'
+                self._arm_idle_drop()
             self.get_logger().warning(f'{kind} goal refused ({_code_name(exc.code)}): '
                                       f'{exc.reason}')
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
+
+    def _arm_idle_drop(self):
+        if not self._active and not self._accepted and self._state_subs:
+            self._idle_timer.reset()
 
     def _on_accepted(self, kind, handle):
         ended = []
@@ -361,12 +446,19 @@ class GripperActionsNode(Node):
                 self.targets[finger] = _number(values.get('target_n'))
                 mode = values.get('mode', status.message)
                 self.modes[finger] = mode
+                self._status_since[finger] = True
                 for active in list(self._active):
                     outcome = active.run.on_status(
                         finger, mode, values.get('settled') == 'true',
                         _number(values.get('target_stamp')))
                     if outcome is not None and active not in ended:
                         ended.append(active)
+            ready = [w for w in self._status_waits if w[0] <= set(self._status_since)]
+            for wait in ready:
+                self._status_waits.remove(wait)
+        for _, future in ready:
+            if not future.done():
+                future.set_result(True)
         self._finish(ended)
 
     def _on_foreign_setpoints(self, msg):
@@ -406,6 +498,7 @@ class GripperActionsNode(Node):
                     self._active.remove(active)
                 if not self._active:
                     self._check_timer.cancel()
+                    self._arm_idle_drop()
             if not active.future.done():
                 active.future.set_result(active.run.outcome)
 
@@ -464,6 +557,47 @@ class GripperActionsNode(Node):
         """Return ``[(server, fingers)]`` of the goals running now."""
         with self._lock:
             return [(a.kind, a.run.fingers) for a in self._active]
+
+
+class OwnExecutor:
+    """
+    Spin one node in a thread of its own, on an executor of its own.
+
+    The composed hand spins the action servers so: its own executor then never wakes for
+    their state subscriptions (every ``force_states`` and ``force_status``), and the
+    coroutine execute callbacks run whatever executor the hand uses.
+
+    :param node: the node (its context is the executor's).
+    :param period_s: the longest a spin waits, s (how soon :meth:`stop` is seen).
+    """
+
+    def __init__(self, node, period_s=1.0):
+        from rclpy.executors import SingleThreadedExecutor
+        self.executor = SingleThreadedExecutor(context=node.context)
+        self.executor.add_node(node)
+        self._running = True
+        self._period_s = period_s
+        self.thread = threading.Thread(target=self._spin, name=f'{node.get_name()}_spin',
+                                       daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while self._running:
+            try:
+                self.executor.spin_once(timeout_sec=self._period_s)
+            except (ExternalShutdownException, rclpy.executors.ShutdownException):
+                return
+            except Exception:  # noqa: B902 - a shut-down context ends the thread
+                if not self.executor.context.ok():
+                    return
+                raise
+
+    def stop(self, timeout_s=5.0):
+        """Stop the thread and release the executor (the node stays)."""
+        self._running = False
+        self.executor.wake()
+        self.thread.join(timeout_s)
+        self.executor.shutdown(timeout_sec=timeout_s)
 
 
 def _effort_of(tolerance):

@@ -26,7 +26,9 @@ read the sample; every topic is still published (``/force``, ``/voltage_squared`
 setpoints, the e-stop and V**2 commands from other publishers still arrive over DDS.
 ``--wiring topics`` makes every hop a DDS message, as between separate processes.
 ``--fingers`` composes the controllers of a subset of the fingers only (the load-cell and
-DAC drivers always serve all five).
+DAC drivers always serve all five). The control_msgs action servers (``<ns>/gripper_actions``,
+doc/planner_interface.md) run on an executor and a thread of their own;
+``--no-action-servers`` leaves them out.
 
 ``--control-loop thread`` (the default) runs the control path in a thread of its own
 (:mod:`~tcp_muscle_control.nodes.control_loop`): the sampling rounds, each sample's control
@@ -312,9 +314,12 @@ class Hand:
             # The control_msgs action servers (doc/planner_interface.md), a client of the
             # controllers like any planner.
             if action_servers:
-                from tcp_muscle_control.nodes.gripper_actions import GripperActionsNode
-                self.actions = self._add(GripperActionsNode(coroutines=executor != 'events',
-                                                            **common))
+                # On an executor and a thread of their own: the hand's executor never wakes
+                # for their state subscriptions (doc/performance.md, the action servers).
+                from tcp_muscle_control.nodes.gripper_actions import (GripperActionsNode,
+                                                                      OwnExecutor)
+                self.actions = GripperActionsNode(**common)
+                self._actions_spin = OwnExecutor(self.actions)
             advance = self.sim.advance if self.sim is not None and self.threaded else None
             if self.wiring == 'direct':
                 # Before a DAC word the plant only needs to reach the moment the voltage
@@ -447,6 +452,10 @@ class Hand:
     def shutdown(self):
         """Zero the DAC, then destroy every node (the DAC last, which zeroes it again)."""
         self.make_safe()
+        if self.actions is not None:
+            self._actions_spin.stop()
+            self.actions.destroy_node()
+            self.actions = None
         context_ok = bool(self.nodes) and self.nodes[0].context.ok()
         for finger, node in self.controllers.items():
             if context_ok:
