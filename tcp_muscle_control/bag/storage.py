@@ -36,6 +36,7 @@ import re
 import sqlite3
 import struct
 import sys
+import threading
 from typing import Optional
 
 #: rosbags releases this module was tested with (the pin of requirements.txt and setup.py).
@@ -272,19 +273,19 @@ class _JazzyMcapStorage(McapWriter):
         write_channel(self.chunk.bio, self.channels[-1], self.schemas)
 
     def checkpoint(self):
-        """Put every message written so far on disk: the pending chunk, flushed, synced."""
+        """
+        Hand every message written so far to the OS: the pending chunk, flushed.
+
+        :return: the file to sync to the disk (:class:`_Syncer` does it off this thread).
+        """
         if self.chunk.bio.tell():
             self.close_chunk()
         self.bio.flush()
-        os.fsync(self.bio.fileno())
+        return self.path
 
     def size(self):
         """Return the file's size so far, the pending chunk (uncompressed) included."""
         return self.bio.tell() + self.chunk.bio.tell()
-
-    def close(self, version, metadata):
-        super().close(version, metadata)
-        _fsync(self.path)
 
     def abort(self):
         """Close after a failed write, without a summary: the file reads as not closed."""
@@ -312,7 +313,9 @@ class _JazzySqliteStorage(Sqlite3Writer):
         self.path = path / f'{path.name}_{index}.db3'
         self.conn = sqlite3.connect(f'file:{self.path}', uri=True)
         self.conn.execute('PRAGMA journal_mode=WAL')
-        self.conn.execute('PRAGMA synchronous=FULL')
+        # A commit is then in the log at once, safe from a killed process; the log is synced
+        # to the disk off the recording thread (_Syncer), as an MCAP file is.
+        self.conn.execute('PRAGMA synchronous=NORMAL')
         self.conn.executescript(self.SQLITE_SCHEMA)
         self.cursor = self.conn.cursor()
         self.qos_texts = {}
@@ -322,8 +325,13 @@ class _JazzySqliteStorage(Sqlite3Writer):
         super().add_connection(connection, offered_qos_profiles)
 
     def checkpoint(self):
-        """Commit every message written so far (synced to the log)."""
+        """
+        Commit every message written so far (into the write-ahead log).
+
+        :return: the file to sync to the disk: the log.
+        """
         self.conn.commit()
+        return self.path.with_name(self.path.name + '-wal')
 
     def size(self):
         """Return the database's size so far, uncommitted pages included."""
@@ -344,6 +352,51 @@ class _JazzySqliteStorage(Sqlite3Writer):
             self.conn.close()
         except sqlite3.Error:
             pass
+
+
+class _Syncer:
+    """
+    Sync files to the disk in a thread of its own, so a slow disk never stalls the writer.
+
+    ``fsync`` waits for the device; on the recording thread that wait would let the
+    publishers' histories (reliable, keep last 10) overrun before the recorder takes their
+    messages. The data is already with the OS (a killed recorder loses
+    none of it); this only bounds what a power cut loses. Requests for a file still waiting
+    are merged.
+    """
+
+    def __init__(self):
+        self._wanted = []
+        self._cond = threading.Condition()
+        self._stopped = False
+        self._thread = threading.Thread(target=self._run, name='bag_syncer', daemon=True)
+        self._thread.start()
+
+    def request(self, path):
+        with self._cond:
+            if path not in self._wanted:
+                self._wanted.append(path)
+            self._cond.notify()
+
+    def _run(self):
+        while True:
+            with self._cond:
+                while not self._wanted and not self._stopped:
+                    self._cond.wait()
+                if not self._wanted:
+                    return
+                path = self._wanted.pop(0)
+            try:
+                _fsync(path)
+            except OSError:
+                pass  # a file the writer has since closed and removed, or a failed disk
+
+    def stop(self):
+        """Sync what is still asked for, then end the thread."""
+        with self._cond:
+            self._stopped = True
+            self._cond.notify()
+        self._thread.join()
 
 
 class BagWriteError(BagError):
@@ -372,6 +425,7 @@ class _JazzyWriter(Writer):
         """Close the current storage file and go on in the next one (``<bag>_<k+1>``)."""
         old = self.storage
         old.close(self.version, _dump_yaml(self.metadata()).strip())
+        self._sync(old.path)
         self.storage = None
         self.storage = self.STORAGE_PLUGINS[self.storage_plugin](
             self.path, self.compression_mode, len(self.files))
@@ -424,18 +478,33 @@ class _JazzyWriter(Writer):
                        'utf8')
         tmp.replace(self.metapath)
 
+    def _sync(self, path):
+        if getattr(self, 'syncer', None) is None:
+            self.syncer = _Syncer()
+        self.syncer.request(path)
+
     def checkpoint(self):
         """Put the data on disk, then the metadata so far (marked as not closed)."""
-        self.storage.checkpoint()
+        self._sync(self.storage.checkpoint())
         self.write_metadata(recording=True)
 
     def close(self):
         info = self.metadata()
+        path = self.storage.path
         self.storage.close(self.version, _dump_yaml(info).strip())
         self.storage = None
+        self._sync(path)
+        # Closing waits for the disk: the bag is all there when close() returns.
+        self.stop_syncer()
         self.write_metadata(recording=False)
 
+    def stop_syncer(self):
+        syncer, self.syncer = getattr(self, 'syncer', None), None
+        if syncer is not None:
+            syncer.stop()
+
     def abort(self):
+        self.stop_syncer()
         storage, self.storage = self.storage, None
         if storage is not None:
             storage.abort()
