@@ -375,29 +375,49 @@ def test_unheard_publisher_is_logged_once_and_counted(hand):
 
 STANDARD_SERVICES = ('describe_parameters', 'get_parameter_types', 'get_parameters',
                      'list_parameters', 'set_parameters', 'set_parameters_atomically',
-                     'get_type_description')
+                     'get_type_description',
+                     # a managed node's lifecycle services (rclpy.lifecycle)
+                     'change_state', 'get_state', 'get_available_states',
+                     'get_available_transitions', 'get_transition_graph')
+#: Topics rclpy makes for a managed node and an action server: standard, as the services
+#: above (the README names them; the actions have their own table).
+STANDARD_TOPICS = ('/transition_event', '/_action/feedback', '/_action/status')
 
 
-def expected_names(kind):
-    """The contract's names of this test's hand (controllers of CONTROLLED only)."""
+def _standard(name, kind):
+    """True for a standard name of a managed node or an action server."""
+    if '/_action/' in name:
+        return True
+    return name.endswith(STANDARD_TOPICS) if kind == 'topic' else \
+        name.rsplit('/', 1)[-1] in STANDARD_SERVICES
+
+
+def expected_names(kind, mode='separate'):
+    """
+    The contract's names of this test's hand (controllers of CONTROLLED only).
+
+    The composed hand's action servers (``<ns>/gripper_actions``) read every finger's
+    ``force_setpoint``, to preempt a goal on a finger commanded by topic.
+    """
     out = {}
     for name, ep in contract.full_names(NS, kind).items():
         finger = name.split('/')[2] if ep.level == 'finger' else None
-        if ep.nodes == ('force_controller',) and finger not in (None, *CONTROLLED):
+        if ep.nodes == ('force_controller',) and finger not in (None, *CONTROLLED) and not (
+                mode == 'composed' and ep.name == 'force_setpoint'):
             continue
         out[name] = ep.type
     return out
 
 
 def test_contract_covers_the_running_graph_both_ways(hand):
-    want_topics = expected_names('topic')
-    want_services = expected_names('service')
+    want_topics = expected_names('topic', hand.mode)
+    want_services = expected_names('service', hand.mode)
 
     def graph():
         topics = {n: t for n, t in hand.node.get_topic_names_and_types()
-                  if n.startswith(NS + '/') or n in want_topics}
+                  if (n.startswith(NS + '/') or n in want_topics) and not _standard(n, 'topic')}
         services = {n: t for n, t in hand.node.get_service_names_and_types()
-                    if n.startswith(NS + '/') and n.rsplit('/', 1)[-1] not in STANDARD_SERVICES}
+                    if n.startswith(NS + '/') and not _standard(n, 'service')}
         return topics, services
 
     assert hand.spin_until(lambda: set(want_topics) <= set(graph()[0])
