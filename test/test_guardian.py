@@ -8,8 +8,10 @@ SIGQUIT to the process and to its group, SIGHUP to the group) one driver of each
 armed, its emulated chip set above 0 on the sim bus, and the signal sent; the outputs are
 read on the sim bus, as a probe on the board would read them. Before that, each driver's
 group gets the terminal's stop signals and one guardian every terminal signal, which must
-stop and end nothing. ``make bench-guardian`` repeats every case 20 times per driver and
-reports the worst.
+stop and end nothing. A DAC driver and a hand in the foreground of a pseudo-terminal of
+their own are ended from it (``TERMINAL_CASES``: the quit key typed, the terminal hung up)
+after a Ctrl-Z typed there. ``make bench-guardian`` repeats every case and reports the
+worst.
 """
 
 from contextlib import ExitStack
@@ -24,9 +26,10 @@ from std_msgs.msg import Float64
 from conftest import spin_until
 from tcp_muscle_control.backends.guardian import (Guardian, GuardianError, IGNORED_SIGNALS,
                                                   TERMINAL_STOPS)
-from tcp_muscle_control.bench.guardian import (CASES, children, describe, driver_command,
-                                               kill_and_time, KINDS, mark, misses, outputs,
-                                               start_driver, wait_armed, wait_gone)
+from tcp_muscle_control.bench.guardian import (CASES, children, close_terminal, describe,
+                                               driver_command, kill_and_time, KINDS, mark,
+                                               misses, outputs, send, start_driver,
+                                               TERMINAL_CASES, wait_armed, wait_gone)
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import COMMAND_QOS
 from tcp_muscle_control.params.dac import all_specs as dac_specs
@@ -113,13 +116,46 @@ def test_every_signal_to_a_driver_or_its_group_ends_at_0_v(kind, ros_env, tmp_pa
         for proc, guardian, bus, (name, target) in zip(procs, guardians, buses, CASES):
             assert 'T' not in (state(proc.pid), state(guardian)), (name, target)
             mark(bus, kind)
-            kill = kill_and_time(proc, bus, kind, signal.Signals[name], target == 'group')
+            kill = kill_and_time(proc, bus, kind, signal.Signals[name], target)
             print(f'{kind} {name} to the {target}: {describe(kill)}')
             assert misses(kill) is None, (name, target, misses(kill))
             # Its job done, the guardian is gone too, and it said what it did.
             assert wait_gone(guardian), (name, target)
             text = proc.log_path.read_text(errors='replace')
             assert 'safe state written' in text, text[-3000:]
+
+
+@pytest.mark.parametrize('kind', ('dac', 'hand'))
+def test_the_drivers_terminal_neither_stops_it_nor_leaves_its_chip_driven(kind, ros_env,
+                                                                          tmp_path, domain_id):
+    # A driver in the foreground of its own terminal: Ctrl-Z typed first (it must run on),
+    # then the quit key typed, or the terminal hung up.
+    with ExitStack() as stack:
+        procs = []
+
+        def reap():
+            for proc in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                proc.wait(10.0)
+                close_terminal(proc)
+        stack.callback(reap)
+        buses = [stack.enter_context(SimBus.for_test(f'tty{domain_id}_{i}'))
+                 for i in range(len(TERMINAL_CASES))]
+        procs.extend(start_driver(kind, bus.name, tmp_path, tmp_path / f'{kind}_tty{i}.log',
+                                  f'/tty{i}', ros_env, terminal=True)
+                     for i, bus in enumerate(buses))
+        guardians = [wait_armed(proc) for proc in procs]
+        for proc, guardian, bus, (name, target) in zip(procs, guardians, buses,
+                                                       TERMINAL_CASES):
+            assert os.getsid(proc.pid) == proc.pid != os.getsid(guardian)
+            send(proc, signal.SIGTSTP, 'terminal')
+            mark(bus, kind)
+            kill = kill_and_time(proc, bus, kind, signal.Signals[name], target)
+            print(f'{kind} {name} from its terminal: {describe(kill)}')
+            assert misses(kill) is None, (name, misses(kill))
+            assert wait_gone(guardian), name
+            assert 'safe state written' in proc.log_path.read_text(errors='replace')
 
 
 def test_a_guardian_that_cannot_leave_its_drivers_group_refuses_to_arm(bus, tmp_path):

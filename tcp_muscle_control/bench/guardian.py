@@ -1,19 +1,21 @@
 """
-Any death to 0 V: each muscle driver killed by each signal, to it or to its process group.
+Any death to 0 V: each muscle driver killed by each signal, to it, its group or its terminal.
 
 For ``dac_driver``, ``pwm_driver`` and the composed ``hand`` (sim backend, each started by
 hand as a shell starts a job: a process group of its own, no launch file, no systemd unit):
 wait until its output guardian is armed, set every output of the emulated chip above 0 on
 the sim bus (as a driver that was driving and then died leaves it: nothing but the guardian
-writes the chip after a lethal signal), send one signal of :data:`CASES` or
-:data:`MORE_CASES` to the process or to its whole group, and poll the chip's outputs on the
-sim bus until all are 0. Three times per kill: from the signal to the death (its pidfd
-readable: for a killed process the kernel's teardown, for a clean stop the whole exit),
-from the signal to 0 V, and from the death to 0 V (the guardian's own share; 0 when the
-outputs were at 0 first: the driver's own exit zero, or the guardian woken by the end of
-file on its socket, which the kernel closes before the pidfd turns readable).
+writes the chip after a lethal signal), send one signal of :data:`CASES`,
+:data:`MORE_CASES` or :data:`TERMINAL_CASES` to the process, to its whole group, or through
+its terminal (started then in the foreground of a pseudo-terminal of its own), and poll the
+chip's outputs on the sim bus until all are 0. Three times per kill: from the signal to the
+death (its pidfd readable: for a killed process the kernel's teardown, for a clean stop the
+whole exit), from the signal to 0 V, and from the death to 0 V (the guardian's share; 0
+when the outputs were at 0 first: the driver's own exit zero, or the guardian woken by the
+end of file on its socket, which the kernel closes before the pidfd turns readable).
 ``make bench-guardian`` runs it (doc/safety.md has the figures); ``test/test_guardian.py``
-runs every case of :data:`CASES` once per driver through the same helpers.
+runs every case of :data:`CASES` once per driver, and the terminal's for two, through the
+same helpers.
 
 Usage: ``python -m tcp_muscle_control.bench.guardian [--repeats 20] [--kind dac]
 [--case SIGKILL:group] [--json out.json]``.
@@ -21,6 +23,7 @@ Usage: ``python -m tcp_muscle_control.bench.guardian [--repeats 20] [--kind dac]
 
 import argparse
 from dataclasses import dataclass
+import fcntl
 import json
 import os
 from pathlib import Path
@@ -30,6 +33,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import termios
 import time
 
 from tcp_muscle_control.hand_names import check_namespace, DEFAULT_NAMESPACE, node_name
@@ -48,6 +52,11 @@ CASES = (('SIGKILL', 'process'), ('SIGKILL', 'group'), ('SIGQUIT', 'process'),
 #: the bus does not reach, so the driver's own last write would not show (the guardian's
 #: does: it takes the outputs from the bus).
 MORE_CASES = (('SIGTERM', 'process'), ('SIGINT', 'group'), ('SIGABRT', 'process'))
+#: A driver in the foreground of a terminal of its own (a pseudo-terminal), which sends the
+#: signal itself: the quit key typed (SIGQUIT to the foreground group), the terminal hung
+#: up (SIGHUP to the session).
+TERMINAL_CASES = (('SIGQUIT', 'terminal'), ('SIGHUP', 'terminal'))
+ALL_CASES = CASES + MORE_CASES + TERMINAL_CASES
 #: The bound from the signal to every output at 0, s.
 ZERO_FROM_SIGNAL_S = 0.100
 #: The kernel's teardown of a killed driver process before anyone can see its death (the
@@ -95,7 +104,15 @@ def _default_actions():
         signal.signal(signal.Signals[name], signal.SIG_DFL)
 
 
-def start_driver(kind, bus_name, workdir, log_path, namespace=DEFAULT_NAMESPACE, env=None):
+def _on_terminal():
+    # In the child, a session leader already: its stdin, a pseudo-terminal's slave end,
+    # becomes its controlling terminal, with the child's group in the foreground.
+    _default_actions()
+    fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+
+def start_driver(kind, bus_name, workdir, log_path, namespace=DEFAULT_NAMESPACE, env=None,
+                 terminal=False):
     """
     Start a driver in a process group of its own, as a shell starts a job; return the Popen.
 
@@ -103,19 +120,64 @@ def start_driver(kind, bus_name, workdir, log_path, namespace=DEFAULT_NAMESPACE,
 
     Its output goes to ``log_path`` (``proc.log_path``), which :func:`wait_armed` reads; it
     runs in ``workdir``, where a core dump (SIGQUIT with core dumps on) would land.
+
+    :param terminal: start it in the foreground of a fresh pseudo-terminal instead, as the
+        session's leader (as a shell in a terminal window runs a command):
+        ``proc.terminal`` is the terminal's master end, which :func:`send` types on and
+        closes (:func:`close_terminal` when done).
     """
     env = dict(os.environ if env is None else env)
     # This package first, as ``python -m`` from its checkout finds it.
     env['PYTHONPATH'] = os.pathsep.join(p for p in (str(CONFIG.parents[1]),
                                                     env.get('PYTHONPATH')) if p)
-    with open(log_path, 'wb') as log:
-        proc = subprocess.Popen(driver_command(kind, bus_name, workdir, namespace),
-                                stdout=log, stderr=subprocess.STDOUT, env=env, cwd=workdir,
-                                stdin=subprocess.DEVNULL, process_group=0,
-                                preexec_fn=_default_actions)
+    master, slave = os.openpty() if terminal else (None, None)
+    try:
+        with open(log_path, 'wb') as log:
+            proc = subprocess.Popen(
+                driver_command(kind, bus_name, workdir, namespace), stdout=log,
+                stderr=subprocess.STDOUT, env=env, cwd=workdir,
+                stdin=subprocess.DEVNULL if slave is None else slave,
+                process_group=None if terminal else 0, start_new_session=terminal,
+                preexec_fn=_on_terminal if terminal else _default_actions)
+    except BaseException:
+        if master is not None:
+            os.close(master)
+        raise
+    finally:
+        if slave is not None:
+            os.close(slave)
     proc.log_path = Path(log_path)
     proc.kind = kind
+    proc.terminal = master
     return proc
+
+
+def close_terminal(proc):
+    """Close ``proc``'s terminal (from :func:`start_driver`), if it has one still open."""
+    if getattr(proc, 'terminal', None) is not None:
+        os.close(proc.terminal)
+        proc.terminal = None
+
+
+def send(proc, sig, target='process'):
+    """
+    Send ``sig`` to ``proc``, to its process group, or through its terminal.
+
+    :param target: ``process``, ``group`` or ``terminal``: there SIGHUP hangs the terminal
+        up (its master end closed), SIGINT, SIGQUIT and SIGTSTP type the terminal's key for
+        it (its ``termios`` settings: Ctrl-C, Ctrl-backslash, Ctrl-Z by default).
+    """
+    if target == 'group':
+        os.killpg(proc.pid, sig)
+    elif target == 'terminal':
+        if sig == signal.SIGHUP:
+            close_terminal(proc)
+        else:
+            key = {signal.SIGINT: termios.VINTR, signal.SIGQUIT: termios.VQUIT,
+                   signal.SIGTSTP: termios.VSUSP}[sig]
+            os.write(proc.terminal, termios.tcgetattr(proc.terminal)[6][key])
+    else:
+        os.kill(proc.pid, sig)
 
 
 def children(pid):
@@ -177,9 +239,11 @@ class Kill:
     from_death_s: float
 
 
-def kill_and_time(proc, bus, kind, sig=signal.SIGKILL, group=False, limit_s=5.0):
+def kill_and_time(proc, bus, kind, sig=signal.SIGKILL, target='process', limit_s=5.0):
     """
-    Send ``sig`` to ``proc`` (or its whole process group); time every output to 0.
+    Send ``sig`` to ``proc``, its whole process group or through its terminal (:func:`send`).
+
+    Then time every output to 0.
 
     Until the death it looks at the outputs every millisecond (a driver that exits cleanly
     zeroes them itself, before its death), from the death on it busy-polls the sim bus, as a
@@ -193,10 +257,7 @@ def kill_and_time(proc, bus, kind, sig=signal.SIGKILL, group=False, limit_s=5.0)
     t_zero = None
     try:
         t_signal = time.monotonic()
-        if group:
-            os.killpg(proc.pid, sig)
-        else:
-            os.kill(proc.pid, sig)
+        send(proc, sig, target)
         while not select.select([pidfd], [], [], 0.001)[0]:
             if t_zero is None and not any(outputs(bus, kind)):
                 t_zero = time.monotonic()
@@ -260,11 +321,12 @@ def kill_once(kind, case, workdir, namespace=DEFAULT_NAMESPACE):
     """Start one ``kind`` driver, arm, mark, kill it by ``case``; return the :class:`Kill`."""
     name, target = case
     with SimBus.for_test(f'guardian_bench_{kind}') as bus:
-        proc = start_driver(kind, bus.name, workdir, Path(workdir) / f'{kind}.log', namespace)
+        proc = start_driver(kind, bus.name, workdir, Path(workdir) / f'{kind}.log', namespace,
+                            terminal=target == 'terminal')
         try:
             guardian = wait_armed(proc)
             mark(bus, kind)
-            kill = kill_and_time(proc, bus, kind, signal.Signals[name], target == 'group')
+            kill = kill_and_time(proc, bus, kind, signal.Signals[name], target)
             if not wait_gone(guardian):
                 raise RuntimeError(f'{kind}: the guardian outlived its driver')
             return kill
@@ -272,6 +334,7 @@ def kill_once(kind, case, workdir, namespace=DEFAULT_NAMESPACE):
             if proc.poll() is None:
                 proc.kill()
             proc.wait()
+            close_terminal(proc)
 
 
 def summary(kills):
@@ -287,7 +350,7 @@ def summary(kills):
     return out
 
 
-def run(repeats=20, kinds=KINDS, cases=CASES + MORE_CASES, namespace=DEFAULT_NAMESPACE):
+def run(repeats=20, kinds=KINDS, cases=ALL_CASES, namespace=DEFAULT_NAMESPACE):
     """
     Return ``{(kind, signal, target): summary}`` (see :func:`summary`).
 
@@ -323,9 +386,9 @@ def format_table(result):
 def _case(text):
     name, _, target = text.partition(':')
     case = (name.upper(), target or 'process')
-    if case not in CASES + MORE_CASES:
+    if case not in ALL_CASES:
         raise argparse.ArgumentTypeError(
-            f'{text}: one of ' + ', '.join(f'{n}:{t}' for n, t in CASES + MORE_CASES))
+            f'{text}: one of ' + ', '.join(f'{n}:{t}' for n, t in ALL_CASES))
     return case
 
 
@@ -337,12 +400,12 @@ def main(argv=None):
     parser.add_argument('--kind', action='append', choices=KINDS)
     parser.add_argument('--case', action='append', type=_case,
                         help='SIGNAL:process or SIGNAL:group (repeatable; default: all of '
-                             + ', '.join(f'{n}:{t}' for n, t in CASES + MORE_CASES) + ')')
+                             + ', '.join(f'{n}:{t}' for n, t in ALL_CASES) + ')')
     parser.add_argument('--namespace', default=DEFAULT_NAMESPACE,
                         help='the hand namespace the drivers run in')
     parser.add_argument('--json', help='also write the figures here')
     opts = parser.parse_args(argv)
-    result = run(opts.repeats, opts.kind or KINDS, opts.case or CASES + MORE_CASES,
+    result = run(opts.repeats, opts.kind or KINDS, opts.case or ALL_CASES,
                  check_namespace(opts.namespace))
     print(format_table(result))
     if opts.json:
