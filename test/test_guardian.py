@@ -62,6 +62,20 @@ def drive(ros, bus, kind, proc, processes):
     return guardians[0]
 
 
+def reaped(stack):
+    """Return a list of drivers that ``stack``'s close kills if running, waits for, and closes."""
+    procs = []
+
+    def reap():
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(10.0)
+            close_terminal(proc)
+    stack.callback(reap)
+    return procs
+
+
 def status_mask(pid, field):
     """Return the signal numbers of ``field`` (SigIgn, SigBlk, ...) of /proc/<pid>/status."""
     with open(f'/proc/{pid}/status', encoding='ascii') as stream:
@@ -88,14 +102,7 @@ def test_every_signal_to_a_driver_or_its_group_ends_at_0_v(kind, ros_env, tmp_pa
     (``bench.guardian.misses``).
     """
     with ExitStack() as stack:
-        procs = []
-
-        def reap():
-            for proc in procs:
-                if proc.poll() is None:
-                    proc.kill()
-                proc.wait(10.0)
-        stack.callback(reap)
+        procs = reaped(stack)
         buses = []
         for i, case in enumerate(CASES):
             buses.append(stack.enter_context(SimBus.for_test(f'guard{domain_id}_{i}')))
@@ -131,15 +138,7 @@ def test_the_drivers_terminal_neither_stops_it_nor_leaves_its_chip_driven(kind, 
     # A driver in the foreground of its own terminal: Ctrl-Z typed first (it must run on),
     # then the quit key typed, or the terminal hung up.
     with ExitStack() as stack:
-        procs = []
-
-        def reap():
-            for proc in procs:
-                if proc.poll() is None:
-                    proc.kill()
-                proc.wait(10.0)
-                close_terminal(proc)
-        stack.callback(reap)
+        procs = reaped(stack)
         buses = [stack.enter_context(SimBus.for_test(f'tty{domain_id}_{i}'))
                  for i in range(len(TERMINAL_CASES))]
         procs.extend(start_driver(kind, bus.name, tmp_path, tmp_path / f'{kind}_tty{i}.log',
