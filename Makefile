@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-random test-unit test-dds test-system test-gripper-processes bench bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
+.PHONY: demo test test-random test-unit test-dds test-system test-gripper-processes bench bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
 
 # interfaces/: control_msgs' actions (not on PyPI), built into the venv by rosidl.
 INTERFACES := $(wildcard interfaces/*.sh interfaces/*/CMakeLists.txt interfaces/*/package.xml interfaces/*/msg/* interfaces/*/action/*)
@@ -67,6 +67,11 @@ test-gripper-processes: $(STAMP)
 # Record, identify, tune and switch to MPC on the thermal muscle of the sim hand (minutes).
 thermal-workflow: $(STAMP)
 	$(PY) -m pytest test/test_thermal_workflow.py -m slow -s $(PYTEST_ARGS)
+
+# The action servers: goal accepted -> first DAC word against a setpoint's, and the idle
+# hand's CPU with and without them (a few minutes).
+bench-actions: $(STAMP)
+	$(PY) -m tcp_muscle_control.bench.actions $(BENCH_ARGS)
 
 # SIGKILL each muscle driver (dac, pwm, hand) 20 times; worst time to 0 V on the emulated chip.
 REPEATS ?= 20

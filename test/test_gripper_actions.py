@@ -362,7 +362,7 @@ def test_estop_aborts_and_a_timeout_ends_a_goal_stalled(planner, hand):
             slow = planner.send('parallel_gripper_cmd', parallel({'ring': 0.1}))
         planner.wait(slow, timeout_s=10.0)
     finally:
-        set_timeout(planner, 10.0)
+        set_timeout(planner, 20.0)
     assert slow.status == ABORTED and slow.value.stalled and not slow.value.reached_goal
     assert planner.spin_until(lambda: 'timeout: ring not settled' in hand_log(hand), 5.0)
 

@@ -104,7 +104,7 @@ class GripperActionsNode(Node):
                 description=text, floating_point_range=[FloatingPointRange(
                     from_value=low, to_value=high)]))
         number(
-            'goal_timeout_s', 10.0, 'a gripper goal not settled this long after it was sent '
+            'goal_timeout_s', 20.0, 'a gripper goal not settled this long after it was sent '
             'aborts; a trajectory goal with goal_time_tolerance 0 this long after its last '
             'point, s', 0.1, 3600.0)
         number(
