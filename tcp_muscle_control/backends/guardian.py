@@ -19,16 +19,16 @@ when it opens its chip, and runs only while the guardian is armed. The guardian
 It never drives anything but the safe state. It starts in a session of its own (``setsid``,
 done by :class:`Guardian` before the interpreter runs, and checked by the guardian before it
 arms), so a signal to its driver's process group (``kill -9 -PGID``, a script's cleanup of
-its job, a terminal's Ctrl-C, quit key or Ctrl-Z, the hang-up of the terminal) does not reach
-it, and it has no controlling terminal to be stopped by. It ignores the terminal signals
-(:data:`IGNORED_SIGNALS`) and SIGTERM besides, so systemd's SIGTERM to the whole cgroup, or
-a signal sent to it by name, leaves it to see its driver out. It still ends with its driver:
-at the driver's death, once the safe state is written, or at its clean exit, and never
-stays behind otherwise. Under systemd it stays in the unit's cgroup, so a stop of the unit
-that ends in SIGKILL takes both, and the unit's ``ExecStopPost`` (``zero_outputs``) zeroes
-after them. A guardian that cannot leave its driver's session refuses to arm, and the
-driver refuses to start. It depends on no launch file, unit or ``ros2 run``, and imports
-no ROS.
+its job, a terminal's Ctrl-C, quit key or Ctrl-Z, the hang-up of the terminal) does not
+reach it, and it has no controlling terminal to be stopped by. It ignores the terminal
+signals and SIGTERM, SIGABRT, SIGUSR1 and SIGUSR2 besides (:data:`IGNORED_SIGNALS`), so a
+signal to the whole cgroup (``systemctl kill``), or one sent to it by pid, leaves it to see
+its driver out. It still ends with its driver: at the driver's death, once the safe state is
+written, or at its clean exit, and never stays behind otherwise. Under systemd it stays in
+the unit's cgroup, so a stop of the unit that ends in SIGKILL takes both, and the unit's
+``ExecStopPost`` (``zero_outputs``) zeroes after them. A guardian that cannot leave its
+driver's session refuses to arm, and the driver refuses to start. It depends on no launch
+file, unit or ``ros2 run``, and imports no ROS.
 
 ``PR_SET_PDEATHSIG`` is not used: it fires when the *thread* that started the child ends,
 not the process (prctl(2)), and a driver may be built from any thread. The pidfd is tied to
@@ -71,10 +71,13 @@ ZERO_ATTEMPTS = 3
 RT_PRIORITY = 10
 
 #: Signals the guardian ignores: those a terminal sends (SIGINT Ctrl-C, SIGQUIT Ctrl-\,
-#: SIGTSTP Ctrl-Z, SIGHUP at hang-up, SIGTTIN and SIGTTOU to a background job) and SIGTERM
-#: (systemd's stop, sent to the whole cgroup). Its driver's death or exit ends it instead.
+#: SIGTSTP Ctrl-Z, SIGHUP at hang-up, SIGTTIN and SIGTTOU to a background job), SIGTERM (a
+#: stop sent to every process of a unit), and SIGABRT, SIGUSR1 and SIGUSR2 (``systemctl
+#: kill`` sends its signal to every process of the unit too). Its driver's death or exit ends
+#: it instead; SIGKILL still does.
 IGNORED_SIGNALS = (signal.SIGINT, signal.SIGQUIT, signal.SIGTSTP, signal.SIGHUP,
-                   signal.SIGTTIN, signal.SIGTTOU, signal.SIGTERM)
+                   signal.SIGTTIN, signal.SIGTTOU, signal.SIGTERM, signal.SIGABRT,
+                   signal.SIGUSR1, signal.SIGUSR2)
 
 _READY, _ERROR, _QUIT, _ZERO, _VALUES = b'R', b'E', b'Q', b'Z', b'V'
 
