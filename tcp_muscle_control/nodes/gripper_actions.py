@@ -150,17 +150,6 @@ class GripperActionsNode(Node):
         self._state_subs = []
         self._status_since = {}
         self._status_waits = []
-        # Best effort and volatile: every publisher of a command reaches this reader.
-        hear_all = profile(contract.Qos(contract.BEST_EFFORT, contract.VOLATILE, 10))
-        self.create_subscription(JointState, contract.endpoint('force_setpoints').name,
-                                 self._on_foreign_setpoints, hear_all, callback_group=group)
-        self.create_subscription(JointTrajectory, contract.endpoint('force_trajectory').name,
-                                 self._on_foreign_trajectory, hear_all, callback_group=group)
-        for finger in FINGERS:
-            self.create_subscription(
-                Float64, f'{finger}/{contract.endpoint("force_setpoint").name}',
-                lambda msg, f=finger: self._preempt_by_topic(
-                    [f], f'{f}/force_setpoint'), hear_all, callback_group=group)
         self._servers = [ActionServer(
             self, action_type, name, execute_callback=self._execute,
             # A partial of a coroutine function is awaited (a lambda's result would not be).
@@ -177,19 +166,32 @@ class GripperActionsNode(Node):
     # ------------------------------------------------------------------ state on demand
 
     def _ensure_state(self):
-        """Subscribe to force_states and force_status (lock held), if not subscribed."""
+        """Subscribe to the state and command topics (lock held), if not subscribed."""
         self._idle_timer.cancel()
         if self._state_subs:
             return
         self._status_since = {}
+        group = self._group
         self._state_subs = [
             self.create_subscription(
                 JointState, contract.endpoint('force_states').name, self._on_states,
-                profile(contract.endpoint('force_states').writer), callback_group=self._group),
+                profile(contract.endpoint('force_states').writer), callback_group=group),
             self.create_subscription(
                 DiagnosticArray, contract.endpoint('force_status').name, self._on_status,
-                profile(contract.endpoint('force_status').readers[0]),
-                callback_group=self._group)]
+                profile(contract.endpoint('force_status').readers[0]), callback_group=group)]
+        # The command topics, for preemption by other publishers. Best effort and volatile:
+        # every publisher of a command reaches this reader.
+        hear_all = profile(contract.Qos(contract.BEST_EFFORT, contract.VOLATILE, 10))
+        self._state_subs += [
+            self.create_subscription(JointState, contract.endpoint('force_setpoints').name,
+                                     self._on_foreign_setpoints, hear_all, callback_group=group),
+            self.create_subscription(JointTrajectory, contract.endpoint('force_trajectory').name,
+                                     self._on_foreign_trajectory, hear_all,
+                                     callback_group=group)]
+        self._state_subs += [self.create_subscription(
+            Float64, f'{finger}/{contract.endpoint("force_setpoint").name}',
+            lambda msg, f=finger: self._preempt_by_topic([f], f'{f}/force_setpoint'),
+            hear_all, callback_group=group) for finger in FINGERS]
 
     def _drop_state_if_idle(self):
         """Unsubscribe from the state topics once no goal has needed them for a while."""
