@@ -8,9 +8,9 @@ SIGQUIT to the process and to its group, SIGHUP to the group) one driver of each
 armed, its emulated chip set above 0 on the sim bus, and the signal sent; the outputs are
 read on the sim bus, as a probe on the board would read them. Before that, each driver's
 group gets the terminal's stop signals and one guardian every terminal signal, which must
-stop and end nothing. A DAC driver and a hand in the foreground of a pseudo-terminal of
-their own are ended from it (``TERMINAL_CASES``: the quit key typed, the terminal hung up)
-after a Ctrl-Z typed there. ``make bench-guardian`` repeats every case and reports the
+stop and end nothing. DAC drivers in the foreground of a pseudo-terminal of their own are
+ended from it (``TERMINAL_CASES``: the quit key typed, the terminal hung up) after a Ctrl-Z
+typed there. ``make bench-guardian`` repeats every case for every driver and reports the
 worst.
 """
 
@@ -132,11 +132,12 @@ def test_every_signal_to_a_driver_or_its_group_ends_at_0_v(kind, ros_env, tmp_pa
             assert 'safe state written' in text, text[-3000:]
 
 
-@pytest.mark.parametrize('kind', ('dac', 'hand'))
-def test_the_drivers_terminal_neither_stops_it_nor_leaves_its_chip_driven(kind, ros_env,
-                                                                          tmp_path, domain_id):
+def test_the_drivers_terminal_neither_stops_it_nor_leaves_its_chip_driven(ros_env, tmp_path,
+                                                                          domain_id):
     # A driver in the foreground of its own terminal: Ctrl-Z typed first (it must run on),
-    # then the quit key typed, or the terminal hung up.
+    # then the quit key typed, or the terminal hung up. The DAC driver only: every muscle
+    # driver and the hand start the same guardian (make bench-guardian ends all three so).
+    kind = 'dac'
     with ExitStack() as stack:
         procs = reaped(stack)
         buses = [stack.enter_context(SimBus.for_test(f'tty{domain_id}_{i}'))

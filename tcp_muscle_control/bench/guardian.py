@@ -14,8 +14,8 @@ whole exit), from the signal to 0 V, and from the death to 0 V (the guardian's s
 when the outputs were at 0 first: the driver's own exit zero, or the guardian woken by the
 end of file on its socket, which the kernel closes before the pidfd turns readable).
 ``make bench-guardian`` runs it (doc/safety.md has the figures); ``test/test_guardian.py``
-runs every case of :data:`CASES` once per driver, and the terminal's for two, through the
-same helpers.
+runs every case of :data:`CASES` once per driver, and the terminal's for the DAC driver,
+through the same helpers.
 
 Usage: ``python -m tcp_muscle_control.bench.guardian [--repeats 20] [--kind dac]
 [--case SIGKILL:group] [--json out.json]``.
