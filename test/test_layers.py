@@ -39,7 +39,8 @@ ALLOWED = {
               'nodes', 'client', 'bench', 'contract', 'contract_ros'},
 }
 #: Layers that never import ROS: testable and reusable without rclpy.
-PURE = ('hand_names', 'contract', 'input_order', 'hw', 'control', 'params', 'sim', 'backends', 'offline')
+PURE = ('hand_names', 'contract', 'input_order', 'hw', 'control', 'params', 'sim', 'backends',
+        'offline')
 ROS_ROOTS = {'rclpy', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'diagnostic_msgs', 'std_srvs',
              'rcl_interfaces', 'trajectory_msgs', 'builtin_interfaces', 'launch', 'launch_ros'}
 

@@ -98,7 +98,7 @@ class Managed:
 
     @property
     def active(self):
-        """True while the node is active (outputs driven, samples published, control)."""
+        """Say whether the node is in the active state: outputs driven, samples published."""
         return self.lifecycle_state == ACTIVE
 
     def ignore_inactive(self, what):
@@ -175,7 +175,7 @@ class Managed:
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state):
-        """Outputs at 0, the device closed, what configure made destroyed."""
+        """Zero the outputs, close the device, destroy what configure made."""
         self._release()
         self.lifecycle_state = UNCONFIGURED
         return TransitionCallbackReturn.SUCCESS
@@ -187,7 +187,7 @@ class Managed:
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state):
-        """A transition raised: outputs at 0, released; back to unconfigured."""
+        """Recover from a transition that raised: outputs at 0, released, unconfigured."""
         self._release()
         self.lifecycle_state = UNCONFIGURED
         return TransitionCallbackReturn.SUCCESS
@@ -222,4 +222,4 @@ class Managed:
         """Every output to 0 now; stop publishing samples or commands."""
 
     def cleanup_node(self):
-        """Outputs at 0, then release the device (and guardian); idempotent."""
+        """Zero the outputs, then release the device (and guardian); idempotent."""
