@@ -8,10 +8,10 @@ composed simulated hand runs and four ``record`` processes record it side by sid
 package as it was before the checkpoints (``--before``, default the commit before
 ``bag/salvage.py`` was added, extracted with ``git archive``) and as it is now, each in MCAP
 and sqlite3. Each recorder's CPU (user + system, from ``/proc/<pid>/stat``) is taken over
-the same ``--seconds`` after every recorder is up; the bags' messages per second show they
-recorded the same stream, and the index finger's force samples per second show the rate
-the hand kept (a loaded machine does not keep 80 samples/s). Not part of ``make test``: it
-takes about a minute and a half.
+the same ``--seconds`` after every recorder is up; the messages each bag received in that
+window, per second, show they recorded the same stream, and the index finger's force
+samples per second show the rate the hand kept (a loaded machine does not keep 80
+samples/s). Not part of ``make test``: it takes about a minute and a half.
 """
 
 import argparse
@@ -99,8 +99,10 @@ def run_load(name, case, seconds, before_dir, work, env):
             time.sleep(0.2)
         time.sleep(4.0)
         first = {key: cpu_s(proc.pid) for key, (_, proc) in recorders.items()}
+        window = [time.time_ns()]
         time.sleep(seconds)
         used = {key: cpu_s(proc.pid) - first[key] for key, (_, proc) in recorders.items()}
+        window.append(time.time_ns())
     finally:
         for _, proc in recorders.values():
             proc.send_signal(signal.SIGINT)
@@ -113,12 +115,16 @@ def run_load(name, case, seconds, before_dir, work, env):
             log.close()
     rows = []
     for (variant, storage), (bag, _) in recorders.items():
+        # What each recorder received in the CPU window (its receive stamps), not since its
+        # start: a recorder started later under load discovers some publishers later.
+        count = samples = 0
         with BagReader(bag, warn=False) as reader:
-            duration = max(reader.duration_s, 1e-9)
-            rate = reader.message_count / duration
-            samples = reader.topics['/hand/index/force'].count / duration
-        rows.append((name, variant, storage, 100.0 * used[variant, storage] / seconds, rate,
-                     samples))
+            for item in reader.messages():
+                if window[0] <= item.timestamp_ns < window[1]:
+                    count += 1
+                    samples += item.topic == '/hand/index/force'
+        rows.append((name, variant, storage, 100.0 * used[variant, storage] / seconds,
+                     count / seconds, samples / seconds))
     return rows
 
 
