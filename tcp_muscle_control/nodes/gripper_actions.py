@@ -21,8 +21,11 @@ is the pure :mod:`~tcp_muscle_control.control.gripper_goals`; doc/planner_interf
 the semantics and doc/architecture.md why this is a node of its own.
 
 Execute callbacks are coroutines that the executor resumes when a sample or status ends the
-goal, so no thread waits; the events executor cannot run them, and under it every goal is
-refused, saying so.
+goal, so no thread waits; the events executor cannot run them (built with
+``coroutines=False`` for one, the node refuses every goal, saying so). The composed hand
+spins this node on a single-threaded executor of its own (:class:`OwnExecutor`). The state
+and command subscriptions exist only while goals need them (made in the goal callback,
+dropped :data:`IDLE_DROP_S` after the last goal), so an idle server costs nothing per sample.
 """
 
 import functools
