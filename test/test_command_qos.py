@@ -396,14 +396,14 @@ def expected_names(kind, mode='separate'):
     """
     The contract's names of this test's hand (controllers of CONTROLLED only).
 
-    The composed hand's action servers (``<ns>/gripper_actions``) read every finger's
-    ``force_setpoint``, to preempt a goal on a finger commanded by topic.
+    The composed hand's action servers (``<ns>/gripper_actions``) read the command topics
+    only while a goal runs, so an idle hand has no other reader of them (``mode`` is kept
+    for the callers).
     """
     out = {}
     for name, ep in contract.full_names(NS, kind).items():
         finger = name.split('/')[2] if ep.level == 'finger' else None
-        if ep.nodes == ('force_controller',) and finger not in (None, *CONTROLLED) and not (
-                mode == 'composed' and ep.name == 'force_setpoint'):
+        if ep.nodes == ('force_controller',) and finger not in (None, *CONTROLLED):
             continue
         out[name] = ep.type
     return out
