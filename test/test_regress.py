@@ -1,5 +1,6 @@
 """Offline regression on the recorded bags of test/data (no DDS)."""
 
+import functools
 from pathlib import Path
 import subprocess
 import sys
@@ -302,6 +303,12 @@ def _setpoint_received_off(src, dst, shift, statuses):
                                  'diagnostic_msgs/msg/DiagnosticArray')
 
 
+@functools.lru_cache(maxsize=None)
+def _pairs_of_p():
+    (whole,) = regress_bag(DATA / 'p').results
+    return len(whole.pairs)
+
+
 @pytest.mark.unit
 @pytest.mark.parametrize('shift', [4, -2])
 def test_an_input_is_placed_where_the_nodes_status_shows_it_took_effect(tmp_path, shift):
@@ -312,5 +319,4 @@ def test_an_input_is_placed_where_the_nodes_status_shows_it_took_effect(tmp_path
     _setpoint_received_off(DATA / 'p', tmp_path / 'status', shift, statuses=True)
     (result,) = regress_bag(tmp_path / 'status').results
     assert result.ok, result.first_divergence_text()
-    (whole,) = regress_bag(DATA / 'p').results
-    assert result.reordered == 0 and len(result.pairs) == len(whole.pairs)
+    assert result.reordered == 0 and len(result.pairs) == _pairs_of_p()
