@@ -856,11 +856,11 @@ class _SalvagedBag:
             try:
                 self.scans.append(salvage.scan_mcap(file, decompress) if storage_id == 'mcap'
                                   else salvage.scan_sqlite3(file))
-            except salvage.SalvageError as exc:
+            except (salvage.SalvageError, FileNotFoundError) as exc:
                 # A last split that the recorder had only begun: nothing in it yet.
                 if k == 0 or k < len(files) - 1:
                     raise
-                self.problems.append(f'{exc}: left out')
+                self.problems.append(f'{file.name}: {_reason(exc)}: left out')
         # (topic, type) -> [its first file's channel, messages in all files]
         first = {}
         self.maps = []
