@@ -990,9 +990,11 @@ class BagReader:
         if not self.not_closed:
             return ''
         cut = sum(1 for f in self.files if f.cut)
+        left = getattr(self._reader, 'problems', [])
         return (f'warning: {self.path} was not closed ({self.not_closed}): reading the '
                 f'{self.message_count} whole messages it holds'
                 + (f', a torn record cut from {cut} file(s)' if cut else '')
+                + ''.join(f'; {line}' for line in left)
                 + f'; reindex {self.path} makes it whole')
 
     @property
