@@ -860,7 +860,9 @@ class _SalvagedBag:
                 # A last split that the recorder had only begun: nothing in it yet.
                 if k == 0 or k < len(files) - 1:
                     raise
-                self.problems.append(f'{file.name}: {_reason(exc)}: left out')
+                why = f'{file.name} is missing' if isinstance(exc, FileNotFoundError) \
+                    else _reason(exc)
+                self.problems.append(f'{why}: left out')
         # (topic, type) -> [its first file's channel, messages in all files]
         first = {}
         self.maps = []
