@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-random test-unit test-dds test-system test-gripper-processes bench bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
+.PHONY: demo test test-random test-unit test-dds test-system test-gripper-processes test-two-hosts bench bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
 
 # interfaces/: control_msgs' actions (not on PyPI), built into the venv by rosidl.
 INTERFACES := $(wildcard interfaces/*.sh interfaces/*/CMakeLists.txt interfaces/*/package.xml interfaces/*/msg/* interfaces/*/action/*)
@@ -81,6 +81,10 @@ bench-guardian: $(STAMP)
 # Start-up and late-joiner discovery times of the hand against a plain rclpy pair (20 tries).
 bench-startup: $(STAMP)
 	$(PY) -m tcp_muscle_control.bench.startup --tries $(REPEATS) $(BENCH_ARGS)
+
+# The hand and a planner in two network namespaces, through a 5 s and a 30 s link cut (root).
+test-two-hosts: $(STAMP)
+	$(PY) -m pytest test/test_two_hosts.py -m 'slow or not slow' -s $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(PY) -m pytest test/test_lint.py

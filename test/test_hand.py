@@ -169,11 +169,17 @@ def assert_settles_in_time(harness, bus_name, watch, final_n):
     since = time.monotonic()
     with SimBus(bus_name) as bus:
         measured, held = settle_index(harness, final_n, limit + 3.0, bus, watch)
-    # Jitter within a period moves a settling time of seconds by little: only a missed
-    # sample keeps it from being judged.
-    stall = watch.stall('index', since, shares=MISSED_SAMPLE_SHARES)
+        # Jitter within a period moves a settling time of seconds by little: only a missed
+        # sample keeps it from being judged.
+        stall = watch.stall('index', since, shares=MISSED_SAMPLE_SHARES)
+        if not held and stall is not None:
+            # The machine held the pipeline up: the finger must still settle, once it runs.
+            print(f'index: the pipeline stalled ({stall}) before it settled; waiting again')
+            measured, held = settle_index(harness, final_n, limit + 3.0, bus, watch)
     print(f'index: settled in {measured:.2f} s, pure core predicts {predicted:.2f} s')
-    assert held, f'not settled within {limit + 3.0:.2f} s; predicted {predicted:.2f} s'
+    last = [round(f, 4) for _, f in harness.forces['index'][-8:]]
+    assert held, (f'not settled within {limit + 3.0:.2f} s; predicted {predicted:.2f} s; '
+                  f'stall: {stall}; last forces, N: {last}')
     if stall is not None:
         print(f'index: the pipeline stalled ({stall}): the settling time is not judged')
         return

@@ -6,8 +6,8 @@ shared-memory path between them and every sample crosses the link), running with
 default discovery: its multicast stays on the veth pair, nothing leaves the machine. The hand
 (composed, simulated) runs in one, a planner (HandClient) and ``grasp`` in the other. Across
 the link: setpoints, the e-stop, a trajectory and a grasp; then the link is cut for 5 s and
-for 30 s (past the participants' lease), and after each heal ``force_states`` reach the
-planner within 3 s and a new command settles.
+(``make test-two-hosts``, marked slow) for 30 s, past the participants' lease; after each heal
+``force_states`` reach the planner within 3 s and a new command settles.
 
 Needs root (``ip netns``); skips with the reason otherwise.
 """
@@ -135,7 +135,20 @@ def ask(hosts, line, timeout_s=70.0):
     return words
 
 
-def test_a_planner_on_another_host_commands_the_hand_through_link_cuts(hosts):
+def cut_and_heal(hosts, cut_s, value):
+    """Cut the link for ``cut_s``; after the heal force_states come within 3 s, commands apply."""
+    hosts.link(False)
+    time.sleep(cut_s)   # the cut itself: what the test is about, not a wait for a result
+    hosts.link(True)
+    words = ask(hosts, f'states 10 {time.time()}')
+    assert words[1] == 'True', \
+        f'no force_states after a {cut_s:g} s cut (last: {words[3:]})\n{hand_log(hosts)}'
+    print(f'{cut_s:g} s cut: force_states again {float(words[2]):.2f} s after the heal')
+    assert float(words[2]) <= 3.0
+    assert ask(hosts, f'set {value}') == ['set', 'True'], hand_log(hosts)
+
+
+def test_a_planner_on_another_host_commands_the_hand_through_a_link_cut(hosts):
     assert ask(hosts, None, 60.0) == ['up']
     words = ask(hosts, 'ready')
     assert words[1] == 'True', f'not ready across the link: {words}\n{hand_log(hosts)}'
@@ -148,13 +161,11 @@ def test_a_planner_on_another_host_commands_the_hand_through_link_cuts(hosts):
         'index=0.045', '--ramp-s', '0.5', '--timeout-s', '30'), env=hosts.env,
         capture_output=True, text=True, timeout=120, cwd=str(REPO))
     assert grasp.returncode == 0, grasp.stdout + grasp.stderr
-    for cut_s, value in ((5.0, 0.055), (30.0, 0.05)):
-        hosts.link(False)
-        time.sleep(cut_s)   # the cut itself: what the test is about, not a wait for a result
-        hosts.link(True)
-        words = ask(hosts, f'states 10 {time.time()}')
-        assert words[1] == 'True', \
-            f'no force_states after a {cut_s:g} s cut (last: {words[3:]})\n{hand_log(hosts)}'
-        print(f'{cut_s:g} s cut: force_states again {float(words[2]):.2f} s after the heal')
-        assert float(words[2]) <= 3.0
-        assert ask(hosts, f'set {value}') == ['set', 'True'], hand_log(hosts)
+    cut_and_heal(hosts, 5.0, 0.055)
+
+
+@pytest.mark.slow
+def test_the_hand_and_its_planner_find_each_other_after_a_30_s_cut(hosts):
+    # Past the participants' 10 s lease: both sides drop the other, and rediscover it.
+    # make test-two-hosts (30 s of waiting; the 5 s cut above is in make test).
+    cut_and_heal(hosts, 30.0, 0.05)
