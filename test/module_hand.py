@@ -7,7 +7,6 @@ module-scoped fixtures of the tests that share one ``hand`` process for all thei
 
 from contextlib import contextmanager
 import os
-import signal
 import subprocess
 import sys
 import uuid
@@ -16,6 +15,7 @@ import rclpy
 from rclpy.context import Context
 
 from conftest import _reserve_domain_id, CONFIG, REPO
+from tcp_muscle_control.bench.procs import stop
 from tcp_muscle_control.sim.sim_bus import SimBus
 
 HAND = 'tcp_muscle_control.nodes.hand'
@@ -51,13 +51,7 @@ def composed_hand(env, directory, bus_prefix, ros_args=()):
         try:
             yield proc
         finally:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(15.0)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(5.0)
+            stop(proc)
             SimBus.unlink(bus)
 
 

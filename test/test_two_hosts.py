@@ -24,6 +24,7 @@ import pytest
 
 from conftest import CONFIG, REPO
 from tcp_muscle_control.bench.netns import default_discovery_env, Hosts, unavailable
+from tcp_muscle_control.bench.procs import stop
 
 pytestmark = pytest.mark.system
 
@@ -108,13 +109,7 @@ def hosts(tmp_path_factory):
         yield h
     finally:
         for proc in (h.planner, h.hand):
-            if proc.poll() is None:
-                proc.send_signal(2)
-                try:
-                    proc.wait(15.0)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(5.0)
+            stop(proc)
         h.log.close()
         h.teardown()
 

@@ -30,6 +30,7 @@ import uuid
 import numpy as np
 
 from tcp_muscle_control.bench.pipeline import channel_map
+from tcp_muscle_control.bench.procs import stop
 from tcp_muscle_control.hand_names import DEFAULT_NAMESPACE
 
 FINGER = 'index'
@@ -49,16 +50,6 @@ def start_hand(config, bus, env, extra=()):
     return subprocess.Popen([sys.executable, '-m', 'tcp_muscle_control.nodes.hand',
                              '--sim-bus', bus, '--params-file', str(config), *extra],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-
-def stop(proc):
-    """Stop a hand with SIGINT (kill after 15 s)."""
-    proc.send_signal(2)
-    try:
-        proc.wait(15.0)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(5.0)
 
 
 def percentiles_ms(values_s):

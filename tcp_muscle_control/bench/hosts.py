@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import json
 import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 import tempfile
@@ -31,6 +30,7 @@ import uuid
 
 from tcp_muscle_control.bench.netns import default_discovery_env, Hosts, unavailable
 from tcp_muscle_control.bench.pipeline import channel_map, latency_stats_ms
+from tcp_muscle_control.bench.procs import stop
 from tcp_muscle_control.bench.report import fmt, table
 from tcp_muscle_control.sim.sim_bus import DIRECTORY_ENV
 from tcp_muscle_control.sim.stamp_ring import dac_stream, StampRing
@@ -114,12 +114,7 @@ def run_case(name, settings, hosts=None):
                 done = subprocess.run(probe, env=env, capture_output=True, text=True,
                                       timeout=settings.timeout_s)
             finally:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(15.0)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(5.0)
+                stop(proc)
         lines = [line for line in done.stdout.splitlines() if line.startswith('{')]
         result = json.loads(lines[-1]) if lines else {'error': done.stderr[-500:]}
         channel = channel_map(settings.config)[FINGER]

@@ -25,7 +25,6 @@ which gives them an empty profile file instead (Fast DDS's defaults), for the co
 
 import os
 from pathlib import Path
-import signal
 import statistics
 import subprocess
 import sys
@@ -41,6 +40,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 
 from tcp_muscle_control.bench.launch_prefix import LAUNCH_FILE, make_prefix, REPO, RUNNER
+from tcp_muscle_control.bench.procs import stop
 from tcp_muscle_control.nodes.dds_profile import DDS_PROFILE_ENV, package_file, PROFILE_NAME
 from tcp_muscle_control.sim.sim_bus import SimBus
 
@@ -210,13 +210,7 @@ class StartupBench:
 
     @staticmethod
     def _stop(proc):
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(15.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop(proc)
 
     def start_profiled_once(self):
         """Return the seconds from a hand's start to the first sample at a profiled reader."""
