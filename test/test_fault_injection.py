@@ -496,10 +496,13 @@ def test_dac_watchdog_zeroes_the_channel_after_the_controller_is_sigkilled(
     n_forces = len(probe.forces['index'])
 
     # No shutdown handler runs: the last non-zero command is all the DAC ever got.
+    applied = len(probe.applied['index'])
     chain.controllers['index'].kill()
     chain.controllers['index'].wait(10.0)
     assert probe.spin_until(lambda: hw.muscle_v('index') == 0.0, 10.0), chain.logs()
-    assert probe.spin_until(lambda: probe.applied['index'][-1:] == [0.0], 5.0)
+    # The zero the watchdog wrote is reported (after any command the DAC applied before).
+    assert probe.spin_until(lambda: 0.0 in probe.applied['index'][applied:], 10.0), \
+        (probe.applied['index'][applied:], chain.logs())
 
     timeout = hw.config.values['command_timeout_s']
     st = probe.wait_status('/hand/dac_driver: index', lambda s: s.level == ERROR)

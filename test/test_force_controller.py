@@ -362,9 +362,11 @@ def test_stale_measurement_outputs_zero(processes, harness):
     _, commands, sim = harness.close_loop('index', model, 5, t0_s=base)
     assert commands[-1] > 0.0
     n = len(harness.commands['index'])
-    # No more samples: within the timeout (plus slack for a loaded machine) a 0 arrives.
-    assert harness.spin_until(lambda: len(harness.commands['index']) > n, 10.0)
-    assert harness.commands['index'][n] == 0.0
+    # No more samples: within the timeout (plus slack for a loaded machine) a 0 arrives. On a
+    # loaded machine the answer to the last sample can come after close_loop gave up waiting
+    # for it, so the 0 need not be the very next command, only one that follows.
+    assert harness.spin_until(lambda: 0.0 in harness.commands['index'][n:], 10.0), \
+        harness.commands['index'][n:]
     assert harness.wait_status('index', lambda st: st.level == bytes([2])
                                and 'stale' in st.message)
     # Samples resume: so does control, with the setpoint kept.
