@@ -140,14 +140,8 @@ class ProcessGroup:
 
     def stop(self, proc, sig=signal.SIGINT, timeout=10.0):
         """Send ``sig`` and wait; kill after ``timeout``. Returns the exit code."""
-        if proc.poll() is None:
-            proc.send_signal(sig)
-            try:
-                proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5.0)
-        return proc.returncode
+        from tcp_muscle_control.bench.procs import stop
+        return stop(proc, sig, timeout)
 
     def stop_all(self, sig=signal.SIGINT, timeout=10.0):
         """Signal every running process at once, then wait for each (kill after ``timeout``)."""

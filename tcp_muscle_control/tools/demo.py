@@ -36,7 +36,6 @@ import os
 from pathlib import Path
 import random
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -44,6 +43,7 @@ import uuid
 
 import numpy as np
 
+from tcp_muscle_control.bench.procs import stop as stop_process
 from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
                                            FINGERS, NamespaceError)
 from tcp_muscle_control.offline.simulation import PAPER_STEPS_N, step_metrics
@@ -331,14 +331,7 @@ def start_recorder(path, env, out_dir, namespace=DEFAULT_NAMESPACE):
 
 def stop(proc, timeout_s=15.0):
     """SIGINT, wait, then kill; return the exit code."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5.0)
-    return proc.returncode
+    return stop_process(proc, timeout_s=timeout_s)
 
 
 def parse_args(argv):
