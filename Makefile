@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-random test-unit test-dds test-system test-gripper-processes test-two-hosts bench bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
+.PHONY: demo test test-random test-loaded test-unit test-dds test-system test-gripper-processes test-two-hosts bench bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
 
 # interfaces/: control_msgs' actions (not on PyPI), built into the venv by rosidl.
 INTERFACES := $(wildcard interfaces/*.sh interfaces/*/CMakeLists.txt interfaces/*/package.xml interfaces/*/msg/* interfaces/*/action/*)
@@ -41,6 +41,16 @@ test: $(STAMP)
 test-random: $(STAMP)
 	$(PY) -m compileall -q tcp_muscle_control
 	$(PY) -m pytest $(XDIST) --random-order-bucket=global $(RANDOM_ORDER_ARGS) $(PYTEST_ARGS)
+
+# `make test` beside a busy loop pinned to one of the cores for the whole run (LOAD_CPU, the
+# last core unless given), which the target starts and stops itself: the suite must not
+# depend on having the machine to itself.
+LOAD_CPU ?= $(shell echo $$(( $$(nproc) - 1 )))
+test-loaded: $(STAMP)
+	@taskset -c $(LOAD_CPU) $(PY) -c 'while True: pass' & busy=$$!; \
+	trap 'kill $$busy 2>/dev/null' EXIT INT TERM; \
+	echo "busy loop (pid $$busy) pinned to cpu $(LOAD_CPU)"; \
+	$(MAKE) --no-print-directory test
 
 # One test layer at a time (markers in setup.cfg): pure code; nodes over DDS in the test
 # process; the executables as processes and launch.

@@ -1,11 +1,13 @@
 """The muscle thermal guard (pure): heat estimate, derating, limits, cooling."""
 
 import math
+import random
 
 import pytest
 
 from tcp_muscle_control.control.guard import (GUARD_DERATING, GUARD_DISABLED, GUARD_LIMITED,
-                                              GUARD_OK, ThermalGuard, ThermalGuardParams)
+                                              GUARD_OK, HOLD_WINDOW_S, ThermalGuard,
+                                              ThermalGuardParams)
 
 
 pytestmark = pytest.mark.unit
@@ -84,20 +86,81 @@ def test_a_quantised_output_does_not_chatter_above_the_limit(period_s):
     # allowed. Without hysteresis, a code just under the limit let the estimate sag below it,
     # the steep derating line allowed several V**2 more, and the output cycled above 2 V.
     params = ThermalGuardParams(time_constant_s=0.3, limit_v2=4.0, derate_start=0.8,
-                                ceiling_v=6.5)
+                                ceiling_v=6.5, hold_s=period_s)
     lsb_v = 0.0390625
     guard = ThermalGuard(params, 0.0)
-    worst_v = 0.0
+    held = []
     for k in range(1, 400):
         t = k * period_s
         guard.advance(t)
         volts = math.floor(guard.allowed_v() / lsb_v) * lsb_v
         guard.set_applied(volts * volts, t)
+        assert guard.heat_v2 <= params.limit_v2 * (1.0 + 1e-9)
         if t > 5.0:
-            worst_v = max(worst_v, volts)
-            assert guard.state == GUARD_LIMITED
-    assert worst_v <= math.sqrt(params.limit_v2)
-    assert guard.heat_v2 <= params.limit_v2
+            held.append(volts)
+            assert guard.state in (GUARD_DERATING, GUARD_LIMITED)
+    # At most the two codes either side of the limit (a one-code dither that holds the
+    # estimate at the limit on average), never a cycle above it.
+    assert max(held) - min(held) <= lsb_v * 1.001
+    assert max(held) <= math.sqrt(params.limit_v2) + lsb_v
+    assert sum(v * v for v in held) / len(held) <= params.limit_v2
+
+
+# test_dac_driver's settings: 0.3 s against a 4 V**2 limit, looks every 50 ms, 0.1 s hold.
+SHORT = ThermalGuardParams(time_constant_s=0.3, limit_v2=4.0, derate_start=0.8,
+                           ceiling_v=6.5, hold_s=0.1)
+
+
+def _drive(guard, t, intervals, demand_v2=36.0):
+    """From ``t``, ask ``demand_v2`` at looks ``intervals`` apart; return (end, hottest)."""
+    hottest = 0.0
+    guard.set_applied(min(demand_v2, guard.allowed_v2()), t)
+    for dt in intervals:
+        t += dt
+        guard.advance(t)
+        hottest = max(hottest, guard.heat_v2)
+        guard.set_applied(min(demand_v2, guard.allowed_v2()), t)
+    return t, hottest
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_the_limit_holds_for_any_timing_of_the_looks_within_the_hold(seed):
+    # Looks at random intervals up to the hold, some at the hold itself: the estimate may
+    # reach the limit but never pass it, whatever the timing. The old derating line alone
+    # let one 50 ms step in the band carry the estimate 27 % past it.
+    rng = random.Random(seed)
+    intervals = [rng.choice((0.1, rng.uniform(0.001, 0.1))) for _ in range(300)]
+    guard = ThermalGuard(SHORT, 0.0)
+    assert _drive(guard, 0.0, intervals)[1] <= SHORT.limit_v2 * (1.0 + 1e-9)
+    assert guard.state in (GUARD_DERATING, GUARD_LIMITED)
+    assert guard.heat_v2 >= SHORT.limit_v2 * 0.99
+
+
+def test_a_late_look_makes_the_guard_careful_for_a_while():
+    guard = ThermalGuard(SHORT, 0.0)
+    t, _ = _drive(guard, 0.0, [0.05] * 4)
+    assert guard.hold_s == SHORT.hold_s
+    # A 0.4 s stall with the output driven: the next HOLD_WINDOW_S assume a 0.4 s hold.
+    t, hottest = _drive(guard, t, [0.05] * 4 + [0.4] + [0.05] * 20)
+    assert guard.hold_s == pytest.approx(0.4)
+    # Only that first stall could carry it past the limit; from then on it only falls back
+    # towards the limit, however the looks are spaced within the hold.
+    before = guard.heat_v2
+    t, after = _drive(guard, t, [0.05, 0.4, 0.05, 0.4] * 5)
+    assert after <= max(before, SHORT.limit_v2) * (1.0 + 1e-9)
+    print(f'hottest after the first 0.4 s stall: {hottest:.3f} V**2')
+    # Looks on time again for longer than the window: back to the configured hold.
+    _drive(guard, t, [0.05] * int((HOLD_WINDOW_S + 1.0) / 0.05), demand_v2=1.0)
+    assert guard.hold_s == SHORT.hold_s
+
+
+def test_an_interval_at_zero_output_does_not_count():
+    guard, fresh = ThermalGuard(SHORT, 0.0), ThermalGuard(SHORT, 60.0)
+    guard.advance(60.0)  # idle, or the driver inactive, for a minute
+    assert guard.hold_s == SHORT.hold_s
+    assert guard.allowed_v2() == pytest.approx(fresh.allowed_v2())
+    # Cold, a 0.1 s hold allows what heats it to the limit in 0.1 s, not more.
+    assert guard.allowed_v2() == pytest.approx(4.0 / -math.expm1(-0.1 / 0.3))
 
 
 def test_limited_until_the_estimate_falls_to_the_derating_start():
@@ -163,7 +226,7 @@ def test_clock_stepping_back_is_ignored():
 
 @pytest.mark.parametrize('kwargs', [{'time_constant_s': 0.0}, {'limit_v2': -1.0},
                                     {'derate_start': 0.0}, {'derate_start': 1.5},
-                                    {'ceiling_v': math.nan}])
+                                    {'ceiling_v': math.nan}, {'hold_s': 0.0}])
 def test_bad_params_are_refused(kwargs):
     with pytest.raises(ValueError):
         ThermalGuardParams(**kwargs)

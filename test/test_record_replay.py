@@ -26,7 +26,7 @@ from std_msgs.msg import Float64
 
 from conftest import spin_until
 from tcp_muscle_control.bag.convert import event_changes, SNAPSHOT_KEY
-from tcp_muscle_control.bag.storage import BagReader, read_metadata
+from tcp_muscle_control.bag.storage import BagError, BagReader, read_metadata
 from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.sim.sim_bus import SimBus
 
@@ -46,6 +46,21 @@ def _wait_exit(proc, timeout_s):
     while proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.1)
     return proc.poll()
+
+
+def _wait_checkpoint(bag, topic, count, timeout_s=20.0):
+    """Wait until the metadata a running recorder checkpoints counts ``count`` on ``topic``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            counts = {t['topic_metadata']['name']: t['message_count']
+                      for t in read_metadata(bag)['topics_with_message_count']}
+        except (BagError, KeyError, TypeError):
+            counts = {}
+        if counts.get(topic, 0) >= count:
+            return True
+        time.sleep(0.1)
+    return False
 
 
 def _recorded(path, topic):
@@ -108,7 +123,9 @@ def test_record_replayed_run_and_controller_parameters(processes, tmp_path, stor
     replay = _cli(processes, 'replay', SOURCE, '--rate', '4', '--topics', FORCE, SETPOINT,
                   '--delay', '3.0', name='replay')
     assert _wait_exit(replay, 30) == 0, processes.output(replay)
-    time.sleep(0.5)
+    # Every setpoint (reliable) is in the recorder's last checkpoint before it is stopped.
+    assert _wait_checkpoint(bag, SETPOINT, len(_recorded(SOURCE, SETPOINT))), \
+        processes.output(recorder)
     recorder.send_signal(sig)
     assert _wait_exit(recorder, 15) == 0
     output = processes.output(recorder)

@@ -20,6 +20,21 @@ Derating, with ``start = derate_start * limit_v2``:
 * ``heat_v2 >= limit_v2``: only ``limit_v2`` is allowed (state ``limited``). Then
   ``u <= heat_v2``, the estimate cannot rise, and it settles at the limit while the demand
   stays high; it falls again as soon as the demand does.
+* **Hold horizon**: the allowance is also never more than holding it for ``hold`` seconds
+  can take the estimate to, from where it is now, up to the limit::
+
+      cap = heat_v2 + (limit_v2 - heat_v2) / (1 - exp(-hold / time_constant_s))
+
+  because the guard cannot lower an output before it looks again. ``hold`` is the longer of
+  ``hold_s`` (the drivers give twice their watchdog period, so a look one period late is
+  covered) and the longest interval between two looks of the last ``HOLD_WINDOW_S`` during
+  which the output was driven: a process held up by its machine makes the guard more careful
+  for a while. The estimate itself is exact for any timing of the looks (the held input is
+  integrated in closed form); with this cap, whether it passes the limit does not depend on
+  the looks' timing either, as long as no interval is longer than ``hold``. With a long time
+  constant the cap is far above the ceiling until the estimate is close to the limit; with a
+  short one it is what bounds the approach, and the estimate settles at the limit from
+  below (``derating``) instead of passing it.
 * **Hysteresis**: once the estimate has reached the limit, the guard stays ``limited`` until
   the estimate falls back to ``start``. Without it the output chattered around the limit: a
   code a little below ``limit_v2`` lets the estimate sag just below it, where the steep
@@ -31,6 +46,7 @@ Time is injected (``now_s`` arguments, any monotonic clock), so the guard is pur
 tested without ROS.
 """
 
+import collections
 from dataclasses import dataclass
 import math
 
@@ -41,6 +57,9 @@ import math
 # estimate). test_thermal_guard checks both against the model.
 GUARD_TIME_CONSTANT_S = 5.93
 GUARD_LIMIT_V2 = 8.87
+
+#: How long an interval between two looks of the guard keeps it careful, s.
+HOLD_WINDOW_S = 10.0
 
 GUARD_OK = 'ok'
 GUARD_DERATING = 'derating'
@@ -58,6 +77,8 @@ class ThermalGuardParams:
     :param derate_start: fraction of ``limit_v2`` at which derating starts, in (0, 1].
     :param ceiling_v: hardware voltage ceiling, V; the allowance never exceeds its square.
     :param enabled: when false the guard only tracks the estimate and never derates.
+    :param hold_s: the shortest time an output is assumed held before the guard looks
+        again, s (> 0).
     """
 
     time_constant_s: float = GUARD_TIME_CONSTANT_S
@@ -65,6 +86,7 @@ class ThermalGuardParams:
     derate_start: float = 0.8
     ceiling_v: float = 8.0
     enabled: bool = True
+    hold_s: float = 0.1
 
     def __post_init__(self):
         if not (math.isfinite(self.time_constant_s) and self.time_constant_s > 0.0):
@@ -75,6 +97,8 @@ class ThermalGuardParams:
             raise ValueError(f'derate_start must be in (0, 1], got {self.derate_start!r}')
         if not (math.isfinite(self.ceiling_v) and self.ceiling_v >= 0.0):
             raise ValueError(f'ceiling_v must be >= 0, got {self.ceiling_v!r}')
+        if not (math.isfinite(self.hold_s) and self.hold_s > 0.0):
+            raise ValueError(f'hold_s must be > 0, got {self.hold_s!r}')
 
 
 class ThermalGuard:
@@ -91,6 +115,9 @@ class ThermalGuard:
         self._applied_v2 = 0.0
         self._limited = False
         self._last_s = float(now_s)
+        # (end time, length) of driven intervals between looks, lengths decreasing: the
+        # first is the longest of the last HOLD_WINDOW_S.
+        self._gaps = collections.deque()
 
     def reconfigure(self, params):
         """Take new settings, keeping the heat estimate (the muscle does not cool on it)."""
@@ -114,6 +141,11 @@ class ThermalGuard:
         if dt <= 0.0:
             return
         self._last_s = float(now_s)
+        if self._applied_v2 > 0.0:
+            gaps = self._gaps
+            while gaps and gaps[-1][1] <= dt:
+                gaps.pop()
+            gaps.append((self._last_s, dt))
         decay = math.exp(-dt / self.params.time_constant_s)
         self.heat_v2 = self._applied_v2 + (self.heat_v2 - self._applied_v2) * decay
         self._update_limited()
@@ -136,6 +168,22 @@ class ThermalGuard:
         return self._applied_v2
 
     @property
+    def hold_s(self):
+        """How long the guard assumes an output is held before it looks again, s."""
+        gaps = self._gaps
+        while gaps and gaps[0][0] < self._last_s - HOLD_WINDOW_S:
+            gaps.popleft()
+        return max(self.params.hold_s, gaps[0][1]) if gaps else self.params.hold_s
+
+    def _hold_cap_v2(self):
+        """Return the largest v**2 that, held for ``hold_s``, keeps the heat within the limit."""
+        p = self.params
+        if self.heat_v2 >= p.limit_v2:
+            return p.limit_v2
+        rise = -math.expm1(-self.hold_s / p.time_constant_s)
+        return self.heat_v2 + (p.limit_v2 - self.heat_v2) / rise
+
+    @property
     def heat_fraction(self):
         """The heat estimate as a fraction of the limit (1.0 = at the limit)."""
         return self.heat_v2 / self.params.limit_v2
@@ -154,6 +202,8 @@ class ThermalGuard:
         else:
             frac = (self.heat_v2 - start) / (p.limit_v2 - start)
             allowed = ceiling_v2 + (p.limit_v2 - ceiling_v2) * frac
+        if not self._limited:
+            allowed = min(allowed, self._hold_cap_v2())
         # A limit above the ceiling never lifts the ceiling.
         return min(allowed, ceiling_v2)
 
@@ -169,6 +219,7 @@ class ThermalGuard:
             return GUARD_DISABLED
         if self._limited or self.heat_v2 >= p.limit_v2:
             return GUARD_LIMITED
-        if self.heat_v2 > p.derate_start * p.limit_v2:
+        if (self.heat_v2 > p.derate_start * p.limit_v2
+                or self._hold_cap_v2() < p.ceiling_v * p.ceiling_v):
             return GUARD_DERATING
         return GUARD_OK

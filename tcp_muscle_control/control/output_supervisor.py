@@ -329,6 +329,7 @@ class DacSupervisor:
                 'guard_heat_v2': f'{ch.guard.heat_v2:.4f}',
                 'guard_heat_fraction': f'{ch.guard.heat_fraction:.4f}',
                 'guard_limit_v2': f'{ch.dac.guard.limit_v2:g}',
+                'guard_hold_s': f'{ch.guard.hold_s:.3f}',
                 'estop': 'true' if self.estop else 'false',
             }
             out.append(ChannelStatus(finger, ch.dac.channel, level, '; '.join(reasons),

@@ -201,7 +201,9 @@ def finger_guard(values, finger):
         guard = ThermalGuardParams(values[f'{finger}.guard.time_constant_s'],
                                    values[f'{finger}.guard.limit_v2'],
                                    values[f'{finger}.guard.derate_start'], ceiling,
-                                   values[f'{finger}.guard.enabled'])
+                                   values[f'{finger}.guard.enabled'],
+                                   # Covers a watchdog tick one period late.
+                                   2.0 * values['watchdog_period_s'])
     except ValueError as exc:
         raise ParameterError(f'{finger}: {exc}') from None
     return ceiling, guard
