@@ -85,11 +85,14 @@ def test_a_quantised_output_does_not_chatter_above_the_limit(period_s):
     # updates every period, and each output one DAC step (0.039 V) at or below what is
     # allowed. Without hysteresis, a code just under the limit let the estimate sag below it,
     # the steep derating line allowed several V**2 more, and the output cycled above 2 V.
-    params = ThermalGuardParams(time_constant_s=0.3, limit_v2=4.0, derate_start=0.8,
-                                ceiling_v=6.5, hold_s=period_s)
+    # The highest code at or below 2 V is 1.992 V: an estimate within 0.031 V**2 of the
+    # limit is as close as the output can hold it (output_gap_v2), so it counts as there.
     lsb_v = 0.0390625
+    below_v = math.floor(2.0 / lsb_v) * lsb_v
+    params = ThermalGuardParams(time_constant_s=0.3, limit_v2=4.0, derate_start=0.8,
+                                ceiling_v=6.5, hold_s=period_s, output_gap_v2=4.0 - below_v ** 2)
     guard = ThermalGuard(params, 0.0)
-    held = []
+    worst_v = 0.0
     for k in range(1, 400):
         t = k * period_s
         guard.advance(t)
@@ -97,13 +100,9 @@ def test_a_quantised_output_does_not_chatter_above_the_limit(period_s):
         guard.set_applied(volts * volts, t)
         assert guard.heat_v2 <= params.limit_v2 * (1.0 + 1e-9)
         if t > 5.0:
-            held.append(volts)
-            assert guard.state in (GUARD_DERATING, GUARD_LIMITED)
-    # At most the two codes either side of the limit (a one-code dither that holds the
-    # estimate at the limit on average), never a cycle above it.
-    assert max(held) - min(held) <= lsb_v * 1.001
-    assert max(held) <= math.sqrt(params.limit_v2) + lsb_v
-    assert sum(v * v for v in held) / len(held) <= params.limit_v2
+            worst_v = max(worst_v, volts)
+            assert guard.state == GUARD_LIMITED
+    assert worst_v <= math.sqrt(params.limit_v2)
 
 
 # test_dac_driver's settings: 0.3 s against a 4 V**2 limit, looks every 50 ms, 0.1 s hold.
@@ -226,7 +225,8 @@ def test_clock_stepping_back_is_ignored():
 
 @pytest.mark.parametrize('kwargs', [{'time_constant_s': 0.0}, {'limit_v2': -1.0},
                                     {'derate_start': 0.0}, {'derate_start': 1.5},
-                                    {'ceiling_v': math.nan}, {'hold_s': 0.0}])
+                                    {'ceiling_v': math.nan}, {'hold_s': 0.0},
+                                    {'output_gap_v2': -0.1}])
 def test_bad_params_are_refused(kwargs):
     with pytest.raises(ValueError):
         ThermalGuardParams(**kwargs)

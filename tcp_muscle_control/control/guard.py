@@ -34,7 +34,9 @@ Derating, with ``start = derate_start * limit_v2``:
   the looks' timing either, as long as no interval is longer than ``hold``. With a long time
   constant the cap is far above the ceiling until the estimate is close to the limit; with a
   short one it is what bounds the approach, and the estimate settles at the limit from
-  below (``derating``) instead of passing it.
+  below instead of passing it. A quantised output cannot hold the estimate closer to the
+  limit than the highest output at or below it (``output_gap_v2`` under the limit), so an
+  estimate within that gap counts as having reached it (``limited``).
 * **Hysteresis**: once the estimate has reached the limit, the guard stays ``limited`` until
   the estimate falls back to ``start``. Without it the output chattered around the limit: a
   code a little below ``limit_v2`` lets the estimate sag just below it, where the steep
@@ -79,6 +81,8 @@ class ThermalGuardParams:
     :param enabled: when false the guard only tracks the estimate and never derates.
     :param hold_s: the shortest time an output is assumed held before the guard looks
         again, s (> 0).
+    :param output_gap_v2: how far below ``limit_v2`` the highest output at or under it lies,
+        V**2 (>= 0; 0 for an output that is not quantised).
     """
 
     time_constant_s: float = GUARD_TIME_CONSTANT_S
@@ -87,6 +91,7 @@ class ThermalGuardParams:
     ceiling_v: float = 8.0
     enabled: bool = True
     hold_s: float = 0.1
+    output_gap_v2: float = 0.0
 
     def __post_init__(self):
         if not (math.isfinite(self.time_constant_s) and self.time_constant_s > 0.0):
@@ -99,6 +104,8 @@ class ThermalGuardParams:
             raise ValueError(f'ceiling_v must be >= 0, got {self.ceiling_v!r}')
         if not (math.isfinite(self.hold_s) and self.hold_s > 0.0):
             raise ValueError(f'hold_s must be > 0, got {self.hold_s!r}')
+        if not (math.isfinite(self.output_gap_v2) and self.output_gap_v2 >= 0.0):
+            raise ValueError(f'output_gap_v2 must be >= 0, got {self.output_gap_v2!r}')
 
 
 class ThermalGuard:
@@ -126,7 +133,7 @@ class ThermalGuard:
 
     def _update_limited(self):
         p = self.params
-        if self.heat_v2 >= p.limit_v2:
+        if self.heat_v2 >= p.limit_v2 - p.output_gap_v2:
             self._limited = True
         elif self.heat_v2 <= p.derate_start * p.limit_v2:
             self._limited = False

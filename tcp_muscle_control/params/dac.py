@@ -184,26 +184,32 @@ def build_config(values):
             output = ChannelOutput(ch, ref, rng, amp)
         except ValueError as exc:
             raise ParameterError(f'{finger}: {exc}') from None
-        fingers[finger] = FingerDac(finger, output, *finger_guard(values, finger))
+        fingers[finger] = FingerDac(finger, output, *finger_guard(values, finger, output))
     return DacConfig(dict(values), fingers)
 
 
-def finger_guard(values, finger):
+def finger_guard(values, finger, output):
     """
     Return ``(v_ceiling_v, ThermalGuardParams)`` of ``finger`` from ``<finger>.*`` values.
 
     Shared by the DAC and the PWM driver, which declare the same ceiling and guard specs.
+    ``output`` is the finger's quantiser (its ``quantise(v2, ceiling_v)``): how close to the
+    limit it can hold the muscle.
 
     :raises ParameterError: when the guard settings are inconsistent.
     """
     ceiling = values[f'{finger}.v_ceiling_v']
+    limit = values[f'{finger}.guard.limit_v2']
+    gap, top_v2 = 0.0, output.quantise(ceiling ** 2, ceiling).voltage_squared
+    if math.isfinite(limit) and 0.0 < limit < top_v2:
+        # The output can pass the limit: its highest value at or below it.
+        gap = limit - output.quantise(limit, math.sqrt(limit)).voltage_squared
     try:
-        guard = ThermalGuardParams(values[f'{finger}.guard.time_constant_s'],
-                                   values[f'{finger}.guard.limit_v2'],
+        guard = ThermalGuardParams(values[f'{finger}.guard.time_constant_s'], limit,
                                    values[f'{finger}.guard.derate_start'], ceiling,
                                    values[f'{finger}.guard.enabled'],
                                    # Covers a watchdog tick one period late.
-                                   2.0 * values['watchdog_period_s'])
+                                   2.0 * values['watchdog_period_s'], gap)
     except ValueError as exc:
         raise ParameterError(f'{finger}: {exc}') from None
     return ceiling, guard

@@ -109,7 +109,7 @@ def build_config(values):
     fingers = {}
     for finger in FINGERS:
         output = PwmOutput(values[f'{finger}.channel'], values['supply_v'])
-        fingers[finger] = FingerDac(finger, output, *finger_guard(values, finger))
+        fingers[finger] = FingerDac(finger, output, *finger_guard(values, finger, output))
     return PwmConfig(dict(values), fingers)
 
 
