@@ -92,6 +92,26 @@ def test_disable_gives_zero_and_resets_integral(cfg):
     assert loop.on_sample(sim.output()[0], t + 5 * cfg.period_s) > 0.0
 
 
+@pytest.mark.parametrize('law', ['tsk', 'pi', 'mpc'])
+def test_a_0_n_target_releases_without_winding_up(cfg, law):
+    # A 15 mN grasp, released to 0 N while the muscle cools for 10 s, then a ramp: the law
+    # starts as from idle. The paper's integral ran on through the cooling, and the ramp
+    # after it got 0 V**2 for seconds (test_planner_interface's ramp after its e-stop test).
+    config = cfg.revised({'controller': law}, 'index')
+    model = MuscleModel.table2(cfg.period_s)
+    sim = MuscleSimulator(model)
+    loop = FingerLoop(config)
+    run(loop, model, [0.015] * 50, sim=sim)
+    forces, u = run(loop, model, [0.0] * 50, t0=50 * cfg.period_s, sim=sim)
+    assert np.all(u == 0.0) and forces[-1] > 0.0
+    assert loop.mode(100 * cfg.period_s) in ('tracking', 'settled')
+    ramp = [0.001 * k for k in range(1, 11)]
+    forces, after = run(loop, model, ramp, t0=100 * cfg.period_s, sim=sim)
+    # Driven from the first sample at which the target is above the muscle's force.
+    above = np.flatnonzero(np.array(ramp) > forces + 1e-4)
+    assert above.size >= 5 and np.all(after[above[0] + 1:] > 0.0), (forces, after)
+
+
 def test_estop_latches_and_needs_new_setpoint(cfg):
     loop = FingerLoop(cfg)
     loop.set_setpoint(0.08)

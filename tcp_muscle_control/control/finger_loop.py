@@ -30,7 +30,13 @@ Rules the loop enforces (the node documents them to users):
   :meth:`on_sample` returns None and no command is due.
 * **Output.** 0 V**2 whenever there is no setpoint, the finger is disabled, the e-stop is
   latched, or the measurement is not finite; the integral is held at zero meanwhile so that
-  nothing winds up. Otherwise the configured law's output, in ``[0, ceiling]``.
+  nothing winds up. A target of 0 N releases the muscle: 0 V**2, and the law's state (the
+  integral, the MPC's estimate) is held at zero too, as when idle, while the target still
+  counts for the settled rule. No command can pull a muscle below its passive force, so a
+  law driven to 0 N by a loaded muscle only integrates its cooling: with the paper's PI
+  integral (no anti-windup) a 0 N hold of some seconds after a 15 mN grasp left the next
+  ramp's output at 0 for more than 3 s. Otherwise the configured law's output, in
+  ``[0, ceiling]``.
 * **Setpoints** hold until replaced. NaN, +-inf, negative values and values above
   ``max_force_n`` are refused, and so is any setpoint while the e-stop is latched.
 * **Trajectories** (:meth:`follow`, a :class:`~tcp_muscle_control.control.trajectory.
@@ -657,6 +663,11 @@ class FingerLoop:
         self.last_measured_n = measured
         if self.estopped or not self.enabled or self.setpoint_n is None:
             self._zero()
+            return 0.0
+        if self.setpoint_n <= 0.0:
+            # Released: see the module docstring's output rule.
+            self.controller.reset()
+            self._active = (self.setpoint_n, measured, 0.0)
             return 0.0
         u = float(self.controller.step(self.setpoint_n, measured))
         if not (math.isfinite(u) and u >= 0.0):
