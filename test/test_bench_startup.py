@@ -34,11 +34,13 @@ def test_process_cpu_counts_the_work_of_a_process():
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         assert proc.stdout.readline().strip() == 'done'
         return proc
-    idle, busy = start('pass'), start('sum(range(20_000_000))')
+    # /proc counts CPU in clock ticks (10 ms): a bare interpreter's start can take less, so
+    # the lighter process does some work too (about a tenth of the other's).
+    light, busy = start('sum(range(2_000_000))'), start('sum(range(20_000_000))')
     try:
-        assert process_cpu_s(busy.pid) > process_cpu_s(idle.pid) > 0.0
+        assert process_cpu_s(busy.pid) > process_cpu_s(light.pid) > 0.0
     finally:
-        for proc in (idle, busy):
+        for proc in (light, busy):
             proc.communicate('')
 
 

@@ -34,6 +34,7 @@ import yaml
 
 from conftest import call_service, CONFIG, spin_until
 from tcp_muscle_control.client import FingerStatus, HandClient
+from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import COMMAND_QOS, STATUS_SUB_QOS
 from tcp_muscle_control.sim.sim_bus import SimBus
 
@@ -41,6 +42,8 @@ pytestmark = pytest.mark.system
 
 # The settled band is 2 mN; the result carries the last sample, which noise moves too.
 RESULT_BAND_N = 0.004
+# A muscle this far below its first target counts as starting at rest, N.
+REST_N = 0.005
 SUCCEEDED = GoalStatus.STATUS_SUCCEEDED
 ABORTED = GoalStatus.STATUS_ABORTED
 CANCELED = GoalStatus.STATUS_CANCELED
@@ -175,6 +178,17 @@ class Planner:
     def latest(self, finger):
         return next((s for s in reversed(self.statuses) if s.finger == finger), None)
 
+    def rest(self, fingers=FINGERS, below_n=REST_N):
+        """Release ``fingers`` and wait until their muscles have cooled below ``below_n``."""
+        self.hand.release(list(fingers))
+
+        def cooled(finger):
+            s = self.latest(finger)
+            return s is not None and s.force_n is not None and s.force_n < below_n
+
+        assert self.spin_until(lambda: all(cooled(f) for f in fingers), 40.0), \
+            {f: self.latest(f) for f in fingers}
+
 
 @pytest.fixture(scope='module')
 def planner(hand, context):
@@ -216,6 +230,10 @@ def hand_log(hand):
 
 
 def test_three_servers_reach_their_goals_with_feedback_every_round(planner, hand_env):
+    # From muscles at rest, in any order of the tests: another test may have left one
+    # loaded (at 0.1 N), and the paper's law, without anti-windup, undershoots a step down
+    # (a 90 -> 30 mN step to 13 mN, doc/force_controller.md).
+    planner.rest()
     # Meanwhile a client in a process of its own: grasp sends its ramp as a goal.
     grasp = subprocess.Popen([sys.executable, '-m', 'tcp_muscle_control.tools.grasp',
                               '--forces', 'ring=0.03', '--ramp-s', '0.5', '--action'],
@@ -365,6 +383,7 @@ def test_estop_aborts_and_a_timeout_ends_a_goal_stalled(planner, hand):
         set_timeout(planner, 20.0)
     assert slow.status == ABORTED and slow.value.stalled and not slow.value.reached_goal
     assert planner.spin_until(lambda: 'timeout: ring not settled' in hand_log(hand), 5.0)
+    planner.hand.release(['ring'])  # a timed-out goal leaves its force held
 
 
 def set_timeout(planner, seconds):
