@@ -112,6 +112,27 @@ def test_a_0_n_target_releases_without_winding_up(cfg, law):
     assert above.size >= 5 and np.all(after[above[0] + 1:] > 0.0), (forces, after)
 
 
+@pytest.mark.parametrize('finger', FINGERS)
+def test_a_step_down_with_conditional_integration_does_not_undershoot(finger):
+    # Table 6's TSK holding 90 mN for 60 s, then asked for 30 mN: the muscle can only cool.
+    # Paper-faithful (no anti-windup) the integral runs on through the cooling and the force
+    # passes the target by far; conditional integration freezes it while the output is held
+    # at 0 V. Printed: lowest force and settling (+-2 mN) after the step, both ways.
+    figures = {}
+    for aw in ('none', 'conditional'):
+        config = load_finger_config(CONFIG, finger).revised({'anti_windup': aw}, finger)
+        model = MuscleModel.table2(config.period_s)
+        forces, _ = run(FingerLoop(config), model, [0.09] * 300 + [0.03] * 300)
+        after = forces[300:]
+        outside = np.flatnonzero(np.abs(after - 0.03) > 0.002)
+        figures[aw] = (after.min(), (outside[-1] + 1) * config.period_s if outside.size else 0.0)
+    print(finger, {aw: f'lowest {lo * 1e3:.1f} mN, settled in {t:.1f} s'
+                   for aw, (lo, t) in figures.items()})
+    lowest, settle_s = figures['conditional']
+    assert lowest >= 0.03 - 0.002
+    assert settle_s < figures['none'][1]
+
+
 def test_estop_latches_and_needs_new_setpoint(cfg):
     loop = FingerLoop(cfg)
     loop.set_setpoint(0.08)
