@@ -12,7 +12,6 @@ The composed hand's control loop thread (nodes/control_loop.py) with real nodes 
 """
 
 from pathlib import Path
-import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -29,31 +28,11 @@ import yaml
 
 from conftest import call_service, CONFIG, spin_until
 from tcp_muscle_control.bench.pipeline import overlay_params, PipelineCase
+from tcp_muscle_control.bench.spinner import ThreadSpinner
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.hand import Hand
 
 INDEX_CHANNEL = FINGERS.index('index')
-
-
-class Spinner:
-    """Spin an executor in a thread of its own, as ``hand`` spins its executor."""
-
-    def __init__(self, context, nodes):
-        self.executor = SingleThreadedExecutor(context=context)
-        for node in nodes:
-            self.executor.add_node(node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def close(self):
-        self._stop.set()
-        self._thread.join(5.0)
-        self.executor.shutdown()
 
 
 def wait_for(predicate, timeout_s=10.0):
@@ -105,7 +84,7 @@ def test_samples_are_answered_while_the_executor_is_blocked(rclpy_context, bus, 
 
     staller = rclpy.create_node('staller', context=rclpy_context)
     staller.create_service(Trigger, 'stall', stall)
-    spinner = Spinner(rclpy_context, hand.nodes + [staller])
+    spinner = ThreadSpinner(rclpy_context, hand.nodes + [staller])
     try:
         assert wait_for(lambda: hand.loop.rounds >= 3)
         assert call_service(client, client.spin, Trigger, '/stall', Trigger.Request()).success
@@ -162,7 +141,7 @@ def test_commands_are_applied_between_steps_never_during_one(context_80sps, bus)
         setattr(loop, name, checked(getattr(loop, name)))
     # The handlers the command inputs call for each message taken (the executor's thread).
     estop, setpoint = node._on_estop, node._on_setpoint
-    spinner = Spinner(context_80sps, hand.nodes)
+    spinner = ThreadSpinner(context_80sps, hand.nodes)
     try:
         assert wait_for(lambda: state['steps'] >= 3)
         for i in range(1000):
@@ -205,7 +184,7 @@ def test_a_stall_is_an_overrun_and_no_stale_sample_is_published(context_80sps, b
         return start_round()
 
     hand.load_cell.start_round = stalled_round
-    spinner = Spinner(context_80sps, hand.nodes + [probe])
+    spinner = ThreadSpinner(context_80sps, hand.nodes + [probe])
     try:
         assert wait_for(lambda: 'end' in stall and hand.loop.overruns >= 1)
         assert wait_for(lambda: any(int(r['overruns']) >= 1 for r in reports), 5.0)
@@ -222,7 +201,7 @@ def test_a_stall_is_an_overrun_and_no_stale_sample_is_published(context_80sps, b
 @pytest.mark.dds
 def test_tare_and_a_refused_change_with_the_loop_thread(rclpy_context, bus, client):
     hand = Hand('sim', bus.name, context=rclpy_context, fingers=('index',))
-    spinner = Spinner(rclpy_context, hand.nodes)
+    spinner = ThreadSpinner(rclpy_context, hand.nodes)
     driver = hand.load_cell
     try:
         bus.set_force('index', 0.0)

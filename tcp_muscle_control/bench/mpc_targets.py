@@ -45,14 +45,55 @@ STEP_SAMPLES = 150
 
 
 @dataclass(frozen=True)
-class MpcBenchSettings:
-    """What the MPC-targets benchmark runs (``smoke``: a short version for tests)."""
+class FingerBenchSettings:
+    """
+    What a benchmark of every finger on a Monte-Carlo scenario runs.
+
+    ``smoke`` is a short version for tests: two fingers. Each finger's draws are seeded
+    from ``seed`` and its place in the hand.
+    """
+
+    seed: int
+    trajectories: int
+    duration_s: float = 60.0
+    smoke: bool = False
+
+    def fingers(self):
+        """Return the fingers the run covers."""
+        return FINGERS[:2] if self.smoke else FINGERS
+
+    def finger_seed(self, finger):
+        """Return the seed of ``finger``'s draws."""
+        return self.seed + FINGERS.index(finger)
+
+    def scenario(self, model, v_max, finger):
+        """Return ``finger``'s references and noise (:func:`~.tuning.make_scenario`)."""
+        return make_scenario(model, v_max, self.finger_seed(finger), self.trajectories,
+                             self.duration_s)
+
+
+@dataclass(frozen=True)
+class MpcBenchSettings(FingerBenchSettings):
+    """What the MPC-targets benchmark runs."""
 
     seed: int = 20240607
     trajectories: int = 24
-    duration_s: float = 60.0
     timing_steps: int = 3000
-    smoke: bool = False
+
+
+def run_fingers(config_path, tuned_dir, settings, finger_rows):
+    """
+    Run ``finger_rows(model, finger, configs, settings)`` for every finger of the run.
+
+    :return: ``(rows, traces)``: every finger's rows in one list, its traces by finger.
+    """
+    model = load_model(config_path)
+    rows, traces = [], {}
+    for finger in settings.fingers():
+        frows, traces[finger] = finger_rows(
+            model, finger, finger_configs(config_path, finger, tuned_dir), settings)
+        rows.extend(frows.values())
+    return rows, traces
 
 
 def finger_configs(config_path, finger, tuned_dir=None):
@@ -134,8 +175,7 @@ def finger_rows(model, finger, configs, settings):
         pb = np.array([minimum_settling_time_s(pm, s, v_max) for s in steps])
         phys.append(pb / np.maximum(bounds, model.period_s))
     phys = np.array(phys)
-    scenario = make_scenario(model, v_max, settings.seed + FINGERS.index(finger),
-                             settings.trajectories, settings.duration_s)
+    scenario = settings.scenario(model, v_max, finger)
     rows, traces = {}, {}
     for label, cfg in configs.items():
         res = plain_steps(model, cfg)
@@ -198,14 +238,7 @@ def run_mpc_targets(config_path, tuned_dir=None, settings=None):
         for the plot.
     """
     settings = settings or MpcBenchSettings()
-    model = load_model(config_path)
-    fingers = FINGERS[:2] if settings.smoke else FINGERS
-    rows, traces = [], {}
-    for finger in fingers:
-        frows, ftraces = finger_rows(model, finger, finger_configs(config_path, finger,
-                                                                   tuned_dir), settings)
-        rows.extend(frows.values())
-        traces[finger] = ftraces
+    rows, traces = run_fingers(config_path, tuned_dir, settings, finger_rows)
     return {'settings': settings.__dict__, 'targets': {
         'settling_ratio': SETTLING_TARGET, 'overshoot_n': OVERSHOOT_TARGET_N,
         'delta_ratio': DELTA_TARGET}, 'rows': rows, 'summary': summary(rows)}, traces

@@ -44,6 +44,7 @@ import yaml
 from tcp_muscle_control.bench.bus_probe import (latency_stats, match_tagged, period_jitter,
                                                 read_stamps)
 from tcp_muscle_control.bench.report import fmt, table
+from tcp_muscle_control.bench.spinner import ThreadSpinner
 from tcp_muscle_control.hand_names import (controller_node, DEFAULT_NAMESPACE, FINGERS, hand_topic,
                                            join, node_name)
 from tcp_muscle_control.sim.sim_bus import SimBus
@@ -329,7 +330,6 @@ class _StateProbe:
 
         from diagnostic_msgs.msg import DiagnosticArray
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
 
         from tcp_muscle_control.nodes.common import COMMAND_QOS, STATUS_SUB_QOS
@@ -341,18 +341,10 @@ class _StateProbe:
                                       self._on_states, COMMAND_QOS)
         self.node.create_subscription(DiagnosticArray, hand_topic(namespace, 'force_status'),
                                       self._on_status, STATUS_SUB_QOS)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
         # Set by the first message of either topic (force_status is transient-local, so it
         # comes at discovery even when force_states is off): discovery is done.
         self.heard = threading.Event()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
+        self._spinner = ThreadSpinner(context, [self.node])
 
     def _on_states(self, msg):
         self.heard.set()
@@ -367,9 +359,7 @@ class _StateProbe:
             self.status_count += 1
 
     def close(self):
-        self._stop.set()
-        self._thread.join(5.0)
-        self.executor.shutdown()
+        self._spinner.close()
         self.node.destroy_node()
 
 

@@ -26,13 +26,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from tcp_muscle_control.bench.mpc_targets import ceiling_v, finger_configs
-from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.bench.mpc_targets import ceiling_v, FingerBenchSettings, run_fingers
 from tcp_muscle_control.offline.identify import identify, IoData
 from tcp_muscle_control.offline.simulation import PAPER_STEPS_N, SETTLING_BAND_N, SimResult
-from tcp_muscle_control.offline.tuning import make_scenario, settling_times
+from tcp_muscle_control.offline.tuning import settling_times
 from tcp_muscle_control.params.controller import FingerConfig, mpc_model_values
-from tcp_muscle_control.params.muscle_sim import load_model
 from tcp_muscle_control.sim.thermal_plant import (PAPER_GUST_AIR_SPEED_M_S, ThermalMuscle,
                                                   ThermalMuscleParams)
 
@@ -46,13 +44,11 @@ EXCITATION_S = 400.0
 
 
 @dataclass(frozen=True)
-class ThermalBenchSettings:
-    """What the thermal-plant benchmark runs (``smoke``: a short version for tests)."""
+class ThermalBenchSettings(FingerBenchSettings):
+    """What the thermal-plant benchmark runs."""
 
     seed: int = 20261217
     trajectories: int = 16
-    duration_s: float = 60.0
-    smoke: bool = False
 
 
 def simulate_thermal(params, controller, reference_n, trajectories=1, noise_samples_n=None,
@@ -157,10 +153,9 @@ def finger_rows(model, finger, configs, settings):
     bounds = np.array([minimum_settling_time_s(params, s, v_max, period) for s in steps])
     configs = dict(configs)
     configs['mpc_identified'], fitted = identified_mpc_config(
-        configs['mpc'], params, settings.seed + FINGERS.index(finger), period)
-    scenario = make_scenario(model, v_max, settings.seed + FINGERS.index(finger),
-                             settings.trajectories, settings.duration_s)
-    gust_rng = np.random.default_rng(settings.seed + 100 + FINGERS.index(finger))
+        configs['mpc'], params, settings.finger_seed(finger), period)
+    scenario = settings.scenario(model, v_max, finger)
+    gust_rng = np.random.default_rng(settings.finger_seed(finger) + 100)
     gusts = gust_rng.uniform(0.0, PAPER_GUST_AIR_SPEED_M_S, scenario.refs.shape)
     rows, traces = {}, {}
     for label, cfg in configs.items():
@@ -201,14 +196,7 @@ def run_thermal_bench(config_path, tuned_dir=None, settings=None):
     if settings.smoke:
         settings = replace(settings, trajectories=min(settings.trajectories, 4),
                            duration_s=min(settings.duration_s, 30.0))
-    model = load_model(config_path)
-    fingers = FINGERS[:2] if settings.smoke else FINGERS
-    rows, traces = [], {}
-    for finger in fingers:
-        frows, ftraces = finger_rows(model, finger,
-                                     finger_configs(config_path, finger, tuned_dir), settings)
-        rows.extend(frows.values())
-        traces[finger] = ftraces
+    rows, traces = run_fingers(config_path, tuned_dir, settings, finger_rows)
     return {'settings': settings.__dict__,
             'targets': {'settling_ratio': SETTLING_TARGET, 'overshoot_n': OVERSHOOT_TARGET_N},
             'rows': rows, 'summary': summary(rows)}, traces

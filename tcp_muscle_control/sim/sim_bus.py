@@ -56,7 +56,6 @@ value; the simulator applies each update from that time on (:meth:`SimBus.dac_wr
 This module never imports rclpy.
 """
 
-import mmap
 import os
 import re
 import struct
@@ -66,6 +65,8 @@ import time
 import uuid
 
 from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.sim import segment
+from tcp_muscle_control.sim.segment import Segment, SizeMismatch
 
 MAGIC = b'TCPB'
 VERSION = 4
@@ -152,7 +153,7 @@ def _fault_code(mode):
                          f'{", ".join(ADC_FAULTS)}') from None
 
 
-class SimBus:
+class SimBus(Segment):
     """
     A create-or-attach handle on the named sim bus segment.
 
@@ -171,19 +172,13 @@ class SimBus:
         if not self.created and not create:
             self.created = self._create(may_exist=True)
         try:
-            fd = os.open(self.path, os.O_RDWR)
+            self._map_file(self.path, SIZE)
+        except SizeMismatch as exc:
+            raise SimBusError(f'sim bus {name!r} ({self.path}): size {exc.size} bytes, layout '
+                              f'version {VERSION} needs {SIZE}; remove the stale file') from None
         except OSError as exc:
             raise SimBusError(f'sim bus {name!r} ({self.path}): cannot open: '
                               f'{exc.strerror}') from None
-        try:
-            size = os.fstat(fd).st_size
-            if size != SIZE:
-                raise SimBusError(f'sim bus {name!r} ({self.path}): size {size} bytes, layout '
-                                  f'version {VERSION} needs {SIZE}; remove the stale file')
-            self._map = mmap.mmap(fd, SIZE)
-        finally:
-            os.close(fd)
-        self._buf = memoryview(self._map)
         magic, version, n_fingers, n_channels = _HEADER.unpack_from(self._buf, 0)[:4]
         if (magic, version, n_fingers, n_channels) != (MAGIC, VERSION, N_FINGERS, N_CHANNELS):
             self.close()
@@ -195,28 +190,14 @@ class SimBus:
         """Atomically create an initialised segment; return False if it already exists."""
         if may_exist and os.path.exists(self.path):
             return False
-        tmp = f'{self.path}.{os.getpid()}.{uuid.uuid4().hex}.tmp'
         try:
-            with open(tmp, 'wb') as stream:
-                stream.write(_initial_bytes())
-            try:
-                os.link(tmp, self.path)
-            except FileExistsError:
-                if may_exist:
-                    return False
-                raise FileExistsError(f'sim bus {self.name!r} already exists at '
-                                      f'{self.path}') from None
-            return True
+            created = segment.create_file(self.path, _initial_bytes())
         except OSError as exc:
-            if isinstance(exc, FileExistsError):
-                raise
             raise SimBusError(f'sim bus {self.name!r} ({self.path}): cannot create: '
                               f'{exc.strerror}') from None
-        finally:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
+        if not created and not may_exist:
+            raise FileExistsError(f'sim bus {self.name!r} already exists at {self.path}')
+        return created
 
     @classmethod
     def for_test(cls, tag=''):
@@ -236,33 +217,14 @@ class SimBus:
     @staticmethod
     def unlink(name):
         """Remove the segment called ``name``; attached handles keep working until closed."""
-        try:
-            os.unlink(bus_path(name))
-        except FileNotFoundError:
-            pass
+        segment.unlink(bus_path(name))
 
     def close(self):
         """Unmap the segment (and remove it, for a bus from :meth:`for_test`)."""
-        if getattr(self, '_buf', None) is not None:
-            self._buf.release()
-            self._buf = None
-            self._map.close()
+        super().close()
         if self._unlink_on_close:
             self._unlink_on_close = False
             SimBus.unlink(self.name)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def __del__(self):
-        try:
-            if getattr(self, '_buf', None) is not None:
-                self.close()
-        except (BufferError, ValueError):
-            pass
 
     # -- raw field access ---------------------------------------------------------------
 

@@ -26,11 +26,11 @@ seen as lost, never as a wrong stamp.
 This module never imports rclpy.
 """
 
-import mmap
 import os
 import struct
-import uuid
 
+from tcp_muscle_control.sim import segment
+from tcp_muscle_control.sim.segment import Segment, SizeMismatch
 from tcp_muscle_control.sim.sim_bus import bus_directory, bus_path, N_CHANNELS, N_FINGERS
 
 MAGIC = b'TCPS'
@@ -56,7 +56,7 @@ def dac_stream(channel):
     return DAC_BASE + int(channel)
 
 
-class StampRing:
+class StampRing(Segment):
     """
     A handle on the stamp segment of one sim bus.
 
@@ -70,23 +70,14 @@ class StampRing:
         self.name = name
         self.path = stamp_path(name)
         if create:
-            tmp = f'{self.path}.{os.getpid()}.{uuid.uuid4().hex}.tmp'
             data = bytearray(SIZE)
             _HEADER.pack_into(data, 0, MAGIC, VERSION, STREAMS, DEPTH, 0)
-            try:
-                with open(tmp, 'wb') as stream:
-                    stream.write(data)
-                os.link(tmp, self.path)
-            finally:
-                os.unlink(tmp)
-        fd = os.open(self.path, os.O_RDWR)
+            if not segment.create_file(self.path, data):
+                raise FileExistsError(f'{self.path}: a stamp segment exists already')
         try:
-            if os.fstat(fd).st_size != SIZE:
-                raise FileNotFoundError(f'{self.path}: not a stamp segment of this layout')
-            self._map = mmap.mmap(fd, SIZE)
-        finally:
-            os.close(fd)
-        self._buf = memoryview(self._map)
+            self._map_file(self.path, SIZE)
+        except SizeMismatch:
+            raise FileNotFoundError(f'{self.path}: not a stamp segment of this layout') from None
         if _HEADER.unpack_from(self._buf, 0)[:4] != (MAGIC, VERSION, STREAMS, DEPTH):
             self.close()
             raise FileNotFoundError(f'{self.path}: not a stamp segment of this layout')
@@ -102,23 +93,7 @@ class StampRing:
     @staticmethod
     def unlink(name):
         """Remove the stamp segment of sim bus ``name`` (handles keep working until closed)."""
-        try:
-            os.unlink(stamp_path(name))
-        except FileNotFoundError:
-            pass
-
-    def close(self):
-        """Unmap the segment."""
-        if getattr(self, '_buf', None) is not None:
-            self._buf.release()
-            self._buf = None
-            self._map.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
+        segment.unlink(stamp_path(name))
 
     @staticmethod
     def _base(stream):
