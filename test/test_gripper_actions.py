@@ -179,12 +179,19 @@ class Planner:
         return next((s for s in reversed(self.statuses) if s.finger == finger), None)
 
     def rest(self, fingers=FINGERS, below_n=REST_N):
-        """Release ``fingers`` and wait until their muscles have cooled below ``below_n``."""
-        self.hand.release(list(fingers))
+        """
+        Release ``fingers`` and wait until their muscles have cooled below ``below_n``.
+
+        Each must have taken the release first: one still on its way would preempt a goal
+        sent after this returns.
+        """
+        stamp = self.hand.release(list(fingers))
 
         def cooled(finger):
             s = self.latest(finger)
-            return s is not None and s.force_n is not None and s.force_n < below_n
+            return (s is not None and s.target_stamp_s is not None
+                    and abs(s.target_stamp_s - stamp) < 1e-6
+                    and s.force_n is not None and s.force_n < below_n)
 
         assert self.spin_until(lambda: all(cooled(f) for f in fingers), 40.0), \
             {f: self.latest(f) for f in fingers}
@@ -246,10 +253,11 @@ def test_three_servers_reach_their_goals_with_feedback_every_round(planner, hand
     assert grip.handle.accepted and close.handle.accepted and follow.handle.accepted
     planner.wait(grip, close, follow)
 
-    assert grip.status == SUCCEEDED and grip.value.reached_goal and not grip.value.stalled
+    assert grip.status == SUCCEEDED and grip.value.reached_goal and not grip.value.stalled, \
+        (grip.status, grip.value)
     assert list(grip.value.state.name) == ['middle']
     assert abs(grip.value.state.effort[0] - 0.05) <= RESULT_BAND_N, grip.value.state
-    assert close.status == SUCCEEDED and close.value.reached_goal
+    assert close.status == SUCCEEDED and close.value.reached_goal, (close.status, close.value)
     assert abs(close.value.effort - 0.08) <= 2 * RESULT_BAND_N, close.value
     assert follow.status == SUCCEEDED and follow.value.error_code == 0, follow.value
     # Feedback at every sampling round of the goal: as many as the rounds this planner heard

@@ -164,10 +164,11 @@ class SimBus(Segment):
     :raises FileExistsError: with ``create=True`` when the segment already exists.
     """
 
+    _unlink_on_close = False
+
     def __init__(self, name=DEFAULT_NAME, create=False):
         self.name = name
         self.path = bus_path(name)
-        self._unlink_on_close = False
         self.created = self._create() if create else False
         if not self.created and not create:
             self.created = self._create(may_exist=True)
