@@ -29,6 +29,7 @@ The rclpy side of :mod:`tcp_muscle_control.contract`: QoS profiles, command inpu
 """
 
 import collections
+import math
 import threading
 import time
 
@@ -239,6 +240,10 @@ def unheard(info, msg_type_name, readers):
 #: The node name rmw gives an endpoint whose node is not known yet.
 _UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
 
+#: A topic's publishers are read again at least this often, s, whatever their number: a
+#: publisher that left and another that came between two polls leave the number as it was.
+RECHECK_S = 5.0
+
 
 class QosWatch:
     """
@@ -252,6 +257,7 @@ class QosWatch:
         self._inputs = []
         self._counts = {}
         self._unheard = {}
+        self._checked_s = {}
         # Topics with an unheard publisher whose node the graph has not named yet.
         self._unnamed = set()
 
@@ -270,15 +276,24 @@ class QosWatch:
         """How many publishers on the watched topics no reader of this node hears now."""
         return sum(self._unheard.values())
 
-    def poll(self):
-        """Check every watched topic whose publisher count changed; return :attr:`count`."""
+    def poll(self, now_s=None):
+        """
+        Check every watched topic whose publisher count changed; return :attr:`count`.
+
+        A topic is checked again after :data:`RECHECK_S` even when its count did not change.
+
+        :param now_s: a monotonic time, s (default: ``time.monotonic()``).
+        """
+        now_s = time.monotonic() if now_s is None else now_s
         for command_input, type_name in self._inputs:
             if not command_input.subscriptions:
                 continue
             topic = command_input.topic_name
             count = self.node.count_publishers(topic)
-            if self._counts.get(topic) != count or topic in self._unnamed:
+            if (self._counts.get(topic) != count or topic in self._unnamed
+                    or now_s - self._checked_s.get(topic, -math.inf) >= RECHECK_S):
                 self._counts[topic] = count
+                self._checked_s[topic] = now_s
                 self.check(topic, type_name, command_input.readers)
         return self.count
 

@@ -5,12 +5,16 @@ The rules of :class:`~tcp_muscle_control.contract_ros.CommandInput` on a real no
 subscriptions exist), fed the sample identities and the copies its readers would see.
 """
 
+import time
+
 import pytest
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
 from std_msgs.msg import Bool, Float64
 
 from tcp_muscle_control import contract
-from tcp_muscle_control.contract_ros import CommandInput, use_message_info
+from tcp_muscle_control.contract_ros import (CommandInput, profile, QosWatch, RECHECK_S,
+                                             use_message_info)
 from tcp_muscle_control.input_order import COPY_WINDOW_S
 
 pytestmark = pytest.mark.dds
@@ -70,3 +74,40 @@ def test_without_message_info_a_copy_is_an_equal_message_from_another_reader(rcl
     finally:
         use_message_info(True)
         node.destroy_node()
+
+
+def test_a_publisher_swapped_between_two_checks_is_found_at_the_recheck(rclpy_context):
+    # A heard publisher leaves and an unheard one comes between two polls: the number of
+    # publishers is the same, so only the periodic recheck can find it. (A reader that
+    # wants transient-local data cannot hear a volatile writer.)
+    node = Node('swap_check', context=rclpy_context)
+    try:
+        watch = QosWatch(node)
+        topic = '/swap_check/force_setpoint'
+        latched = contract.Qos(contract.RELIABLE, contract.TRANSIENT_LOCAL, 1)
+        watch.add(CommandInput(node, Float64, topic, lambda m: None, (latched,)),
+                  'std_msgs/msg/Float64')
+        heard = node.create_publisher(Float64, topic, profile(latched))
+
+        def volatile_writer():
+            return [i.qos_profile.durability for i in node.get_publishers_info_by_topic(topic)]
+
+        assert wait_until(lambda: node.count_publishers(topic) == 1)
+        assert watch.poll(now_s=0.0) == 0
+        node.destroy_publisher(heard)
+        node.create_publisher(Float64, topic, 10)
+        assert wait_until(lambda: volatile_writer() == [DurabilityPolicy.VOLATILE])
+        assert watch.poll(now_s=1.0) == 0
+        assert watch.poll(now_s=RECHECK_S) == 1
+    finally:
+        node.destroy_node()
+
+
+def wait_until(predicate, timeout_s=10.0):
+    """Poll the graph (no spinning needed: rmw updates it) until true or the timeout."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return bool(predicate())
