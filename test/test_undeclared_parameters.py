@@ -175,9 +175,12 @@ def context_with_args(domain_id):
         rclpy.try_shutdown(context=context)
 
 
-def _controller(context, finger='index'):
+def _controller(context, finger='index', hand=None):
+    """A controller of ``finger`` in ``/hand`` (or in ``hand``, a namespace of its own)."""
     from tcp_muscle_control.nodes.force_controller import ForceControllerNode
-    return ForceControllerNode(finger=finger, context=context)
+    if hand is None:
+        return ForceControllerNode(finger=finger, context=context)
+    return ForceControllerNode(finger=finger, context=context, namespace=f'{hand}/{finger}')
 
 
 @pytest.mark.dds
@@ -187,8 +190,13 @@ def test_a_controller_reports_the_files_typos_and_runs_the_files_gains(context_w
     others = write(tmp_path / 'others.yaml', OTHERS)
     context = context_with_args('--params-file', CONFIG, '--params-file', others,
                                 '--params-file', typos, '-p', 'tsk.kii:=80.0')
-    index = _controller(context)
-    middle = _controller(context, 'middle')
+    # In a hand no other test has used: rclpy's lifecycle state machine keeps a destroyed
+    # node's rcl node until the garbage collector frees it, and finalised after this one was
+    # made, an earlier node of the same name would take this one's /rosout publisher (rcl
+    # keys them by node name).
+    hand = f'/hand_{uuid.uuid4().hex[:8]}'
+    index = _controller(context, hand=hand)
+    middle = _controller(context, 'middle', hand=hand)
     try:
         assert names_of(index.parameters.undeclared) == ['controler', 'tsk.kii', 'tsk.kpp']
         assert index.loop.config.kind == 'tsk' and index.loop.config.tsk.kp == 360.0
@@ -203,7 +211,7 @@ def test_a_controller_reports_the_files_typos_and_runs_the_files_gains(context_w
         executor.add_node(observer)
         deadline = time.monotonic() + 20.0
         while time.monotonic() < deadline and not any(
-                m.name == 'hand.index.force_controller' and m.msg == 'after the probe'
+                m.name == index.get_logger().name and m.msg == 'after the probe'
                 for m in heard):
             index.get_logger().info('after the probe')
             executor.spin_once(timeout_sec=0.1)
