@@ -235,6 +235,16 @@ def spin_until(executor, predicate, timeout_s=10.0, step_s=0.05):
     return bool(predicate())
 
 
+def wait_until(predicate, timeout_s=10.0, step_s=0.01):
+    """Poll ``predicate()`` (nothing to spin: another thread or rmw updates it) until true."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(step_s)
+    return bool(predicate())
+
+
 def call_service(node, spin, srv_type, name, request, timeout_s=15.0, resend_s=3.0):
     """
     Call service ``name`` from ``node`` and return the response; ``spin(predicate, s)`` spins.

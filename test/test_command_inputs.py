@@ -5,13 +5,12 @@ The rules of :class:`~tcp_muscle_control.contract_ros.CommandInput` on a real no
 subscriptions exist), fed the sample identities and the copies its readers would see.
 """
 
-import time
-
 import pytest
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
 from std_msgs.msg import Bool, Float64
 
+from conftest import wait_until
 from tcp_muscle_control import contract
 from tcp_muscle_control.contract_ros import (CommandInput, profile, QosWatch, RECHECK_S,
                                              use_message_info)
@@ -101,13 +100,3 @@ def test_a_publisher_swapped_between_two_checks_is_found_at_the_recheck(rclpy_co
         assert watch.poll(now_s=RECHECK_S) == 1
     finally:
         node.destroy_node()
-
-
-def wait_until(predicate, timeout_s=10.0):
-    """Poll the graph (no spinning needed: rmw updates it) until true or the timeout."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return bool(predicate())

@@ -26,23 +26,13 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 import yaml
 
-from conftest import call_service, CONFIG, spin_until
+from conftest import call_service, CONFIG, spin_until, wait_until
 from tcp_muscle_control.bench.pipeline import overlay_params, PipelineCase
 from tcp_muscle_control.bench.spinner import ThreadSpinner
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.hand import Hand
 
 INDEX_CHANNEL = FINGERS.index('index')
-
-
-def wait_for(predicate, timeout_s=10.0):
-    """Poll ``predicate`` (the executor spins elsewhere) until true or the timeout passes."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return bool(predicate())
 
 
 @pytest.fixture
@@ -86,7 +76,7 @@ def test_samples_are_answered_while_the_executor_is_blocked(rclpy_context, bus, 
     staller.create_service(Trigger, 'stall', stall)
     spinner = ThreadSpinner(rclpy_context, hand.nodes + [staller])
     try:
-        assert wait_for(lambda: hand.loop.rounds >= 3)
+        assert wait_until(lambda: hand.loop.rounds >= 3)
         assert call_service(client, client.spin, Trigger, '/stall', Trigger.Request()).success
         conversions = seen['end'][0] - seen['start'][0]
         writes = seen['end'][1] - seen['start'][1]
@@ -143,7 +133,7 @@ def test_commands_are_applied_between_steps_never_during_one(context_80sps, bus)
     estop, setpoint = node._on_estop, node._on_setpoint
     spinner = ThreadSpinner(context_80sps, hand.nodes)
     try:
-        assert wait_for(lambda: state['steps'] >= 3)
+        assert wait_until(lambda: state['steps'] >= 3)
         for i in range(1000):
             result = node.set_parameters([Parameter('tsk.kp', value=300.0 + i % 2)])[0]
             assert result.successful, result.reason
@@ -186,9 +176,9 @@ def test_a_stall_is_an_overrun_and_no_stale_sample_is_published(context_80sps, b
     hand.load_cell.start_round = stalled_round
     spinner = ThreadSpinner(context_80sps, hand.nodes + [probe])
     try:
-        assert wait_for(lambda: 'end' in stall and hand.loop.overruns >= 1)
-        assert wait_for(lambda: any(int(r['overruns']) >= 1 for r in reports), 5.0)
-        assert wait_for(lambda: any(t > stall['end'] for t in forces), 5.0)
+        assert wait_until(lambda: 'end' in stall and hand.loop.overruns >= 1)
+        assert wait_until(lambda: any(int(r['overruns']) >= 1 for r in reports), 5.0)
+        assert wait_until(lambda: any(t > stall['end'] for t in forces), 5.0)
         # Nothing read during the stall; the first sample after it was read after it.
         assert not [t for t in forces if stall['start'] < t < stall['end']]
         assert hand.controllers['index'].loop.counts['missed_samples'] >= 2
@@ -220,7 +210,7 @@ def test_tare_and_a_refused_change_with_the_loop_thread(rclpy_context, bus, clie
             Parameter('data_ready_timeout_s', value=0.08)])
         assert result.successful, result.reason
         rounds = hand.loop.rounds
-        assert wait_for(lambda: hand.loop.rounds >= rounds + 5, 5.0)
+        assert wait_until(lambda: hand.loop.rounds >= rounds + 5, 5.0)
         assert hand.loop.sample_period_s == 0.1
     finally:
         spinner.close()

@@ -20,7 +20,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool
 
-from conftest import CONFIG, REPO, spin_until
+from conftest import CONFIG, REPO, spin_until, wait_until
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
 from tcp_muscle_control.params.dac import load_dac_config
 from tcp_muscle_control.sim.sim_bus import SimBus
@@ -98,12 +98,7 @@ def muscle_v(config, bus, finger):
 def wait_for(predicate, timeout_s=15.0, executor=None):
     if executor is not None:
         return spin_until(executor, predicate, timeout_s)
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return bool(predicate())
+    return wait_until(predicate, timeout_s, 0.02)
 
 
 def all_zero(bus):
