@@ -25,6 +25,7 @@ from test_fault_injection import probe_fixture  # noqa: F401 (the probe fixture)
 
 from conftest import CONFIG, REPO
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
+from tcp_muscle_control.params.controller import load_finger_config
 
 
 pytestmark = pytest.mark.system
@@ -112,17 +113,30 @@ def test_load_cell_restart_resumes_from_the_held_integral(
     u_before = commands[last_driven]
     assert set(commands[last_driven + 1:]) == {0.0}
     resumed_from = len(commands)
+    y_before = probe.forces['index'][-1][1]
 
+    restarted_s = time.time()
     chain.start_load_cells()
     assert probe.spin_until(
-        lambda: any(v > 0.0 for v in probe.commands['index'][resumed_from:]), 30.0), \
-        chain.logs()
+        lambda: any(v > 0.0 for v in probe.commands['index'][resumed_from:])
+        and any(t > restarted_s for t, _ in probe.forces['index']), 30.0), chain.logs()
     after = probe.commands['index'][resumed_from:]
     u_first = next(v for v in after if v > 0.0)
-    # The integral was held through the outage (the driver reported the 0 V it applied):
-    # the first command is the last one before it plus K_p times the force the muscle lost
-    # at 0 V (a reset integral would give K_p e alone, a preset the old command alone).
-    assert u_first > u_before, (u_before, after[:10])
+    y_first = next(y for t, y in probe.forces['index'] if t > restarted_s)
+    # The integral was held through the outage (the driver reported the 0 V it applied).
+    # PI's command less its proportional part is the integral's share: the first command
+    # after the outage still has it, grown while the force was below the setpoint (a reset
+    # integral would leave K_p e alone), and it is not the old command itself (a preset).
+    # Whether the muscle lost or gained force meanwhile (it held the last command until the
+    # DAC's timeout, then had 0 V) does not count: that is the outage's timing.
+    kp = load_finger_config(CONFIG, 'index').revised({'controller': 'pi'}, 'index') \
+        .controller_gains()['pi_kp']
+    held_before = u_before - kp * (SETPOINT_N - y_before)
+    held_after = u_first - kp * (SETPOINT_N - y_first)
+    print(f'integral share of the command: {held_before:.2f} V**2 before the outage, '
+          f'{held_after:.2f} V**2 after it')
+    assert held_after > 0.5 * held_before > 0.0, (u_before, y_before, u_first, y_first)
+    assert u_first != pytest.approx(u_before, abs=1e-9), (u_before, after[:10])
     st = regulating(probe, hw, 'index', 30.0)
     assert values_of(st)['stale'] == 'false'
 
