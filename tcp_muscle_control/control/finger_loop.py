@@ -30,9 +30,9 @@ Rules the loop enforces (the node documents them to users):
   :meth:`on_sample` returns None and no command is due.
 * **Output.** 0 V**2 whenever there is no setpoint, the finger is disabled, the e-stop is
   latched, or the measurement is not finite; the integral is held at zero meanwhile so that
-  nothing winds up. A target of 0 N releases the muscle: 0 V**2, and the law's state (the
-  integral, the MPC's estimate) is held at zero too, as when idle, while the target still
-  counts for the settled rule. No command can pull a muscle below its passive force, so a
+  nothing winds up. A target of 0 N releases the muscle: 0 V**2, and the law is reset at
+  every such sample (its integral, the MPC's estimate), as when idle, while the target
+  still counts for the settled rule. No command can pull a muscle below its passive force, so a
   law driven to 0 N by a loaded muscle only integrates its cooling: with the paper's PI
   integral (no anti-windup) a 0 N hold of some seconds after a 15 mN grasp left the next
   ramp's output at 0 for more than 3 s. Otherwise the configured law's output, in

@@ -31,10 +31,10 @@ Derating, with ``start = derate_start * limit_v2``:
   which the output was driven: a process held up by its machine makes the guard more careful
   for a while. The estimate itself is exact for any timing of the looks (the held input is
   integrated in closed form); with this cap, whether it passes the limit does not depend on
-  the looks' timing either, as long as no interval is longer than ``hold``. With a long time
-  constant the cap is far above the ceiling until the estimate is close to the limit; with a
-  short one it is what bounds the approach, and the estimate settles at the limit from
-  below instead of passing it. A quantised output cannot hold the estimate closer to the
+  the looks' timing either, as long as no interval is longer than ``hold``. With the
+  defaults' long time constant the cap lies above the derating line everywhere below the
+  limit; with a short one it is what bounds the approach, and the estimate settles at the
+  limit from below instead of passing it. A quantised output cannot hold the estimate closer to the
   limit than the highest output at or below it (``output_gap_v2`` under the limit), so an
   estimate within that gap counts as having reached it (``limited``).
 * **Hysteresis**: once the estimate has reached the limit, the guard stays ``limited`` until
