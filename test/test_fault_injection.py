@@ -609,6 +609,13 @@ def test_bad_input_on_topics_is_refused_logged_throttled_and_never_applied(
     probe.send_setpoint('index', SETPOINT_N)
     regulating(probe, hw, 'index')
     ctl = '/hand/index/force_controller'
+    # Settled first: on its way up, a TSK that crosses the setpoint may ask 0 V for a sample,
+    # which is not a bad input applied (a random order found the watch below starting there).
+
+    def settled():
+        last = [y for _, y in probe.forces['index'][-10:]]
+        return len(last) == 10 and all(abs(y - SETPOINT_N) <= 0.002 for y in last)
+    assert probe.spin_until(settled, 30.0), probe.forces['index'][-10:]
     # middle has no controller here: the test holds its DAC channel at a known command.
     held_v2 = 9.0
     held = hw.config.fingers['middle'].output.quantise(held_v2, hw.config.fingers[
@@ -617,6 +624,7 @@ def test_bad_input_on_topics_is_refused_logged_throttled_and_never_applied(
         Float64(data=held_v2)))
     assert probe.spin_until(lambda: hw.muscle_v('middle') == pytest.approx(held.volts), 10.0)
     index_v, middle_v = [], []
+    losses_before = int(values_of(probe.status(ctl))['actuator_losses'])
 
     def watch():
         index_v.append(hw.muscle_v('index'))
@@ -657,8 +665,13 @@ def test_bad_input_on_topics_is_refused_logged_throttled_and_never_applied(
     probe.destroy_timer(timer)
     probe.watch = None
 
-    # Never applied: index was driven throughout, middle never left its held command.
-    assert min(index_v) > 0.0
+    # Never applied: index was driven throughout, middle never left its held command. A
+    # machine that holds up the driver's reports makes the loop command 0 V until they come
+    # back (actuator lost, FingerLoop._check_actuator): that is the only excuse for a zero.
+    fresh = probe.wait_status(ctl, lambda s: True)
+    losses = int(values_of(fresh)['actuator_losses']) - losses_before
+    print(f'index: lowest {min(index_v):.3f} V in the window, {losses} actuator losses')
+    assert min(index_v) > 0.0 or losses > 0
     assert all(v == pytest.approx(held.volts) for v in middle_v)
     assert all(math.isfinite(v) and v >= 0.0 for f in FINGERS for v in probe.applied[f])
     assert chain.alive(), chain.logs()

@@ -779,7 +779,8 @@ class FingerLoop:
             'source': self.target_source,
         }
         for key in ('samples', 'missed_samples', 'dropped_samples', 'bad_measurements',
-                    'rejected_setpoints', 'rejected_trajectories', 'stale_events'):
+                    'rejected_setpoints', 'rejected_trajectories', 'stale_events',
+                    'actuator_losses', 'not_applied_steps'):
             values[key] = str(self.counts[key])
         return LoopStatus(level, message, values)
 
