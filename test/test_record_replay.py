@@ -24,7 +24,7 @@ from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
 from robot_bags import write_split_bag
 from std_msgs.msg import Float64
 
-from conftest import spin_until
+from conftest import spin_until, wait_until
 from tcp_muscle_control.bag.convert import event_changes, SNAPSHOT_KEY
 from tcp_muscle_control.bag.storage import BagError, BagReader, read_metadata
 from tcp_muscle_control.params.files import ParamFile
@@ -48,19 +48,13 @@ def _wait_exit(proc, timeout_s):
     return proc.poll()
 
 
-def _wait_checkpoint(bag, topic, count, timeout_s=20.0):
-    """Wait until the metadata a running recorder checkpoints counts ``count`` on ``topic``."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            counts = {t['topic_metadata']['name']: t['message_count']
-                      for t in read_metadata(bag)['topics_with_message_count']}
-        except (BagError, KeyError, TypeError):
-            counts = {}
-        if counts.get(topic, 0) >= count:
-            return True
-        time.sleep(0.1)
-    return False
+def _checkpoint_count(bag, topic):
+    """The count of ``topic`` in the metadata a running recorder checkpoints (0: none yet)."""
+    try:
+        return {t['topic_metadata']['name']: t['message_count']
+                for t in read_metadata(bag)['topics_with_message_count']}.get(topic, 0)
+    except (BagError, KeyError, TypeError):
+        return 0
 
 
 def _recorded(path, topic):
@@ -124,7 +118,8 @@ def test_record_replayed_run_and_controller_parameters(processes, tmp_path, stor
                   '--delay', '3.0', name='replay')
     assert _wait_exit(replay, 30) == 0, processes.output(replay)
     # Every setpoint (reliable) is in the recorder's last checkpoint before it is stopped.
-    assert _wait_checkpoint(bag, SETPOINT, len(_recorded(SOURCE, SETPOINT))), \
+    setpoints = len(_recorded(SOURCE, SETPOINT))
+    assert wait_until(lambda: _checkpoint_count(bag, SETPOINT) >= setpoints, 20.0, 0.1), \
         processes.output(recorder)
     recorder.send_signal(sig)
     assert _wait_exit(recorder, 15) == 0

@@ -19,13 +19,12 @@ import sys
 import time
 
 import pytest
-from test_fault_injection import (ERROR, recorded_writes, regulating, SETPOINT_N, start,
-                                  start_recorded, values_of)
+from test_fault_injection import (ERROR, finger_config_from, recorded_writes, regulating,
+                                  SETPOINT_N, start, start_recorded, values_of)
 from test_fault_injection import probe_fixture  # noqa: F401 (the probe fixture)
 
 from conftest import CONFIG, REPO
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
-from tcp_muscle_control.params.controller import load_finger_config
 
 
 pytestmark = pytest.mark.system
@@ -129,8 +128,7 @@ def test_load_cell_restart_resumes_from_the_held_integral(
     # integral would leave K_p e alone), and it is not the old command itself (a preset).
     # Whether the muscle lost or gained force meanwhile (it held the last command until the
     # DAC's timeout, then had 0 V) does not count: that is the outage's timing.
-    kp = load_finger_config(CONFIG, 'index').revised({'controller': 'pi'}, 'index') \
-        .controller_gains()['pi_kp']
+    kp = finger_config_from(chain.overlay, 'index').controller_gains()['pi_kp']
     held_before = u_before - kp * (SETPOINT_N - y_before)
     held_after = u_first - kp * (SETPOINT_N - y_first)
     print(f'integral share of the command: {held_before:.2f} V**2 before the outage, '
