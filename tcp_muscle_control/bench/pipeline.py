@@ -171,6 +171,8 @@ class PipelineSettings:
     :param profile: also run the composed 5-finger 80 sps case under cProfile.
     :param log_dir: where the processes' output goes.
     :param namespace: the hand's namespace.
+    :param preexec_fn: run in each process of the case before it execs (``Popen``'s): the
+        quota cases move it into a cgroup (:mod:`~tcp_muscle_control.bench.cpu_quota`).
     """
 
     duration_s: float = 6.0
@@ -182,6 +184,7 @@ class PipelineSettings:
     log_dir: str = 'bench_out/pipeline_logs'
     extra_env: dict = field(default_factory=dict)
     namespace: str = DEFAULT_NAMESPACE
+    preexec_fn: object = None
 
 
 def _ros_env(settings):
@@ -430,7 +433,8 @@ def run_case(case, settings, profile_path=None):
         for name, argv in process_commands(case, settings, bus_name, profile_path):
             log = open(log_dir / f'{_slug(case)}.{name}.log', 'w+b')
             procs.append((name, subprocess.Popen(argv, env=env, stdout=log,
-                                                 stderr=subprocess.STDOUT), log))
+                                                 stderr=subprocess.STDOUT,
+                                                 preexec_fn=settings.preexec_fn), log))
         setpoints = _Setpoints(case.fingers, settings.setpoint_n, int(env['ROS_DOMAIN_ID']),
                                settings.namespace)
         if case.planner:

@@ -1,0 +1,450 @@
+"""
+Start-up and steady state at a quarter of a core, against a full one, in one run.
+
+``make bench-startup`` runs this after :mod:`~tcp_muscle_control.bench.startup`
+(doc/performance.md, "Start-up at a quarter of a core"). Each process under test joins a
+cgroup of its own before it execs (:mod:`~tcp_muscle_control.bench.cpu_quota`): one with
+the quota of a quarter of one core (2.5 ms per 10 ms, systemd ``CPUQuota=25%``) and one
+without a limit, the same accounting for both. The measuring subscribers stay in this
+process, outside the groups, as a planner's process would be.
+
+* **hand**: from the exec of the composed ``hand`` (sim backend) to the first
+  ``<ns>/index/force`` sample at a subscriber that was already waiting: wall time, and the
+  CPU seconds the group (the hand and its output guardian) had used then, the figure that
+  does not depend on the machine's other load; and per phase, the hand's CPU seconds and
+  wall time at each of its start-up log lines (:data:`HAND_PHASES`).
+* **respawn**: a ``dac_driver`` that was driving ``index`` at 1 V**2 is SIGKILLed (its
+  guardian writes 0 V), and a new one is started in the group, as launch's ``respawn``
+  does: the wall time and the group's CPU from its exec to its first word to the chip (its
+  start-up zero, after the new guardian's own proving write), read from the sim bus, and
+  the largest output voltage the bus showed from the death to that word (0 V: the guardians
+  held the outputs).
+* **steady**: the composed hand at its shipped 0.2 s control period with index at 80 mN,
+  through :func:`~tcp_muscle_control.bench.pipeline.run_case`: samples/s, the p99 deviation
+  of the sample intervals from the period, and the latency from each ADC sample to its DAC
+  word (p50/p99), from the emulators' timestamps.
+* **imports**: the ten imports of the hand's start that took longest (``python -X
+  importtime``, at a full core, outside the groups; wall time, so it moves with the
+  machine's load), and the CPU seconds of the imports alone and of the floor (rclpy, the
+  force message, one node: :data:`~tcp_muscle_control.bench.startup._FLOOR_PROCESS`).
+
+The machine's CPU reference (:func:`cpu_reference_s`, the timeit line of
+doc/development.md) is reported with the figures: CPU seconds scale with it to another
+machine, wall times at a quota are about the CPU seconds over the share.
+"""
+
+import argparse
+import json
+import os
+from pathlib import Path
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import timeit
+
+from std_msgs.msg import Float64
+
+from tcp_muscle_control.bench.cpu_quota import core_share, CpuGroup, QUARTER_CORE, unavailable
+from tcp_muscle_control.bench.pipeline import (channel_map, PipelineCase, PipelineSettings,
+                                               run_case)
+from tcp_muscle_control.bench.procs import stop
+from tcp_muscle_control.bench.report import fmt, table
+from tcp_muscle_control.bench.startup import (_bus_name, _FirstSample, _spin_until,
+                                              process_cpu_s, StartupBench, TRY_TIMEOUT_S)
+from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.sim.sim_bus import N_CHANNELS, SimBus
+
+#: The hand's start-up phases: (name, text of the log line that ends it, how many).
+HAND_PHASES = (
+    ('interpreter, imports, rclpy, DDS participant, DAC driver: its first word',
+     'channels at code 0; channels', 1),
+    ('guardian armed', 'output guardian armed', 1),
+    ('muscle simulator', 'simulating', 1),
+    ('load-cell driver', 'sampling', 1),
+    ('five force controllers', ': controller ', len(FINGERS)),
+    ('action servers, wiring, control loop: hand up', 'hand up in', 1),
+)
+#: The cases: (label, quota).
+CASES = (('full core', None), ('quarter core', QUARTER_CORE))
+#: The DAC driver's start-up zero: the guardian's proving write, then the driver's own.
+WRITES_TO_FIRST_WORD = 2
+#: How often the respawn case reads the sim bus, s.
+POLL_S = 0.001
+
+_IMPORTS = ('import time\n'
+            'import tcp_muscle_control.nodes.hand\n'
+            'import tcp_muscle_control.nodes.dac_driver\n'
+            'import tcp_muscle_control.nodes.muscle_sim\n'
+            'import tcp_muscle_control.nodes.load_cell_driver\n'
+            'import tcp_muscle_control.nodes.force_controller\n'
+            'import tcp_muscle_control.nodes.gripper_actions\n'
+            'import tcp_muscle_control.nodes.control_loop\n'
+            'print(time.process_time(), flush=True)\n')
+
+
+def cpu_reference_s(repeat=3):
+    """Return the machine's CPU reference: the best of ``repeat`` runs of the timeit line."""
+    return min(timeit.repeat('for i in range(10**7): s+=i', 's=0', number=1, repeat=repeat))
+
+
+def parse_importtime(text, top=10):
+    """
+    Return the ``top`` imports of ``python -X importtime`` output by their own time.
+
+    :return: ``[(module, self_ms, cumulative_ms)]``, longest first.
+    """
+    rows = []
+    for line in text.splitlines():
+        if not line.startswith('import time:'):
+            continue
+        parts = line[len('import time:'):].split('|')
+        if len(parts) != 3 or not parts[0].strip().isdigit():
+            continue
+        rows.append((parts[2].strip(), int(parts[0]) / 1e3, int(parts[1]) / 1e3))
+    rows.sort(key=lambda r: -r[1])
+    return rows[:top]
+
+
+def _median(values):
+    ok = [v for v in values if v is not None]
+    return statistics.median(ok) if ok else None
+
+
+class _Lines:
+    """Reads a process's output; stamps each line with the wall time and the process's CPU."""
+
+    def __init__(self, proc, t0):
+        self.lines = []
+        self._thread = threading.Thread(target=self._read, args=(proc, t0), daemon=True)
+        self._thread.start()
+
+    def _read(self, proc, t0):
+        for line in proc.stdout:
+            try:
+                cpu = process_cpu_s(proc.pid)
+            except (OSError, IndexError):
+                cpu = None
+            self.lines.append((time.monotonic() - t0, cpu, line))
+
+    def join(self, timeout_s=5.0):
+        self._thread.join(timeout_s)
+
+    def phases(self):
+        """Return ``[(phase, wall_s, cpu_s)]`` of :data:`HAND_PHASES` (None: not seen)."""
+        out = []
+        for name, marker, count in HAND_PHASES:
+            seen = [(w, c) for w, c, line in self.lines if marker in line]
+            w, c = seen[count - 1] if len(seen) >= count else (None, None)
+            out.append((name, w, c))
+        return out
+
+
+class QuotaBench:
+    """
+    The quota cases, on a :class:`~tcp_muscle_control.bench.startup.StartupBench`'s node.
+
+    :param bench: the start-up benchmark (its node subscribes, its env starts the hand).
+    """
+
+    def __init__(self, bench):
+        self.bench = bench
+        self._count = 0
+
+    def _group(self, tag, quota):
+        self._count += 1
+        return CpuGroup(f'tcp_muscle_{tag}_{os.getpid()}_{self._count}', quota)
+
+    def hand_once(self, quota):
+        """Return one hand start in a group of ``quota``: wall, CPU and phases."""
+        bench = self.bench
+        namespace = bench._namespace('quota')
+        first = _FirstSample(bench.node, f'{namespace}/index/force')
+        bench.executor.spin_once(timeout_sec=0.05)
+        group = self._group('hand', quota)
+        t0 = time.monotonic()
+        proc = subprocess.Popen(bench.hand_command(namespace), env=bench.env,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                preexec_fn=group.preexec)
+        lines = _Lines(proc, t0)
+        try:
+            got = _spin_until(bench.executor, lambda: first.at is not None,
+                              TRY_TIMEOUT_S / (core_share(quota) or 1.0))
+            row = {'wall_s': first.at - t0 if got else None,
+                   'group_cpu_s': group.cpu_s() if got else None,
+                   'hand_cpu_s': process_cpu_s(proc.pid) if got else None,
+                   'throttled': group.throttled()}
+            return row, lines
+        finally:
+            stop(proc)
+            lines.join()
+            proc.stdout.close()
+            bench.node.destroy_subscription(first.sub)
+            SimBus.unlink(_bus_name(namespace))
+            group.close()
+
+    def hand(self, tries):
+        """Return ``{case: {'tries': [...], 'phases': [...]}}`` for both cases, alternating."""
+        out = {label: {'tries': [], 'phase_runs': []} for label, _ in CASES}
+        for _ in range(tries):
+            for label, quota in CASES:
+                row, lines = self.hand_once(quota)
+                out[label]['tries'].append(row)
+                out[label]['phase_runs'].append(lines.phases())
+        for label in out:
+            runs = out[label].pop('phase_runs')
+            out[label]['phases'] = [
+                (name, _median([r[i][1] for r in runs]), _median([r[i][2] for r in runs]))
+                for i, (name, _, _) in enumerate(HAND_PHASES)]
+            for key in ('wall_s', 'group_cpu_s', 'hand_cpu_s'):
+                out[label][key] = _median([t[key] for t in out[label]['tries']])
+        return out
+
+    def _driver_command(self, namespace, bus):
+        return [sys.executable, '-m', 'tcp_muscle_control.nodes.dac_driver', '--ros-args',
+                '--params-file', self.bench.config, '-r', f'__ns:={namespace}',
+                '-p', f'sim_bus:={bus}']
+
+    def respawn_once(self, quota):
+        """
+        Kill a DAC driver that drives index, start a new one in a group of ``quota``.
+
+        :return: ``{'wall_s', 'group_cpu_s', 'held_max_v', 'killed_at_v'}`` (None: no word).
+        """
+        bench = self.bench
+        namespace = bench._namespace('respawn')
+        bus_name = _bus_name(namespace)
+        bus = SimBus(bus_name, create=True)
+        channel = channel_map(bench.config)['index']
+        pub = bench.node.create_publisher(Float64, f'{namespace}/index/voltage_squared', 10)
+        old = subprocess.Popen(self._driver_command(namespace, bus_name), env=bench.env,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        new = group = None
+        try:
+            # The old driver applies 1 V**2 to index: a grasp in progress.
+            driving = _spin_until(bench.executor, lambda: (
+                pub.publish(Float64(data=1.0)) or bus.dac_voltage(channel) > 0.0),
+                TRY_TIMEOUT_S)
+            if not driving:
+                return {'error': 'the first driver never drove index'}
+            killed_at_v = bus.dac_voltage(channel)
+            old.send_signal(signal.SIGKILL)
+            old.wait()
+            # Its guardian writes the safe state at the death.
+            deadline = time.monotonic() + TRY_TIMEOUT_S
+            while bus.dac_voltage(channel) != 0.0 and time.monotonic() < deadline:
+                time.sleep(POLL_S)
+            writes0 = bus.dac_writes(channel)
+            group = self._group('respawn', quota)
+            t0 = time.monotonic()
+            new = subprocess.Popen(self._driver_command(namespace, bus_name), env=bench.env,
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                   preexec_fn=group.preexec)
+            held = 0.0
+            deadline = t0 + TRY_TIMEOUT_S / (core_share(quota) or 1.0)
+            while bus.dac_writes(channel) < writes0 + WRITES_TO_FIRST_WORD:
+                held = max(held, max(abs(v) for v in bus.dac_voltages()[:N_CHANNELS]))
+                if time.monotonic() > deadline or new.poll() is not None:
+                    return {'error': 'the new driver wrote no word', 'held_max_v': held}
+                time.sleep(POLL_S)
+            cpu = group.cpu_s()
+            written = bus.dac_write_times()[channel]
+            return {'wall_s': written - t0, 'group_cpu_s': cpu, 'held_max_v': held,
+                    'killed_at_v': killed_at_v}
+        finally:
+            for proc in (old, new):
+                if proc is not None:
+                    stop(proc)
+            bench.node.destroy_publisher(pub)
+            bus.close()
+            SimBus.unlink(bus_name)
+            if group is not None:
+                group.close()
+
+    def respawn(self, tries):
+        """Return ``{case: {'tries', 'wall_s', 'group_cpu_s', 'held_max_v'}}``."""
+        out = {label: {'tries': []} for label, _ in CASES}
+        for _ in range(tries):
+            for label, quota in CASES:
+                out[label]['tries'].append(self.respawn_once(quota))
+        for label, entry in out.items():
+            ok = [t for t in entry['tries'] if 'error' not in t]
+            entry['failed'] = len(entry['tries']) - len(ok)
+            for key in ('wall_s', 'group_cpu_s'):
+                entry[key] = _median([t[key] for t in ok])
+            entry['held_max_v'] = max((t['held_max_v'] for t in ok), default=None)
+        return out
+
+    def steady(self, duration_s=20.0):
+        """Return ``{case: row}`` of the composed hand at 0.2 s, index at 80 mN."""
+        out = {}
+        case = PipelineCase('hand', FINGERS, 10, sample_period_s=0.2)
+        for label, quota in CASES:
+            group = self._group('steady', quota)
+            log_dir = tempfile.mkdtemp(prefix='startup_quota_steady')
+            try:
+                settings = PipelineSettings(duration_s=duration_s, config=self.bench.config,
+                                            setpoint_n=0.08, log_dir=log_dir,
+                                            namespace=self.bench._namespace('steady'),
+                                            preexec_fn=group.preexec)
+                row = run_case(case, settings)
+                row['group_cpu_s'] = group.cpu_s()
+                row['throttled'] = group.throttled()
+                out[label] = row
+            finally:
+                group.close()
+        return out
+
+
+def imports(bench, top=10):
+    """Return the top imports of a hand start, and the CPU of the imports and the floor."""
+    namespace = bench._namespace('imports')
+    err = tempfile.TemporaryFile(mode='w+')
+    first = _FirstSample(bench.node, f'{namespace}/index/force')
+    bench.executor.spin_once(timeout_sec=0.05)
+    command = bench.hand_command(namespace)
+    proc = subprocess.Popen(command[:1] + ['-X', 'importtime'] + command[1:], env=bench.env,
+                            stdout=subprocess.DEVNULL, stderr=err, text=True)
+    try:
+        _spin_until(bench.executor, lambda: first.at is not None, TRY_TIMEOUT_S)
+    finally:
+        stop(proc)
+        bench.node.destroy_subscription(first.sub)
+        SimBus.unlink(_bus_name(namespace))
+    err.seek(0)
+    out = {'top': parse_importtime(err.read(), top)}
+    err.close()
+    runs = [subprocess.run([sys.executable, '-c', _IMPORTS], env=bench.env, text=True,
+                           capture_output=True) for _ in range(3)]
+    out['imports_cpu_s'] = _median([float(r.stdout.split()[-1]) for r in runs
+                                    if r.returncode == 0 and r.stdout.split()])
+    floor = [bench.cpu_to_ready_once() for _ in range(3)]
+    out['floor_cpu_s'] = _median(floor)
+    return out
+
+
+def run(bench, tries=5, respawn_tries=5, steady_s=20.0):
+    """
+    Run every quota case; return the result, or ``{'skipped': reason}`` without a group.
+
+    :param bench: a :class:`~tcp_muscle_control.bench.startup.StartupBench`.
+    """
+    result = {'reference_s': cpu_reference_s(), 'load_average_1min': os.getloadavg()[0],
+              'imports': imports(bench)}
+    reason = unavailable()
+    if reason is not None:
+        result['skipped'] = reason
+        return result
+    quota = QuotaBench(bench)
+    result['hand'] = quota.hand(tries)
+    result['respawn'] = quota.respawn(respawn_tries)
+    if steady_s:
+        result['steady'] = quota.steady(steady_s)
+    result['load_average_1min_end'] = os.getloadavg()[0]
+    return result
+
+
+def _s(value):
+    return fmt(value, digits=2)
+
+
+def format_report(result):
+    """Return the quota cases as Markdown tables."""
+    out = [f'CPU reference (timeit line): {result["reference_s"]:.3f} s; load average '
+           f'{result["load_average_1min"]:.1f} at the start.']
+    imp = result['imports']
+    out += ['', f"Imports of the hand's node modules alone: {_s(imp['imports_cpu_s'])} CPU s; "
+            'the floor process (rclpy, WrenchStamped, one node): '
+            f'{_s(imp["floor_cpu_s"])} CPU s.',
+            '', "Top ten imports of the hand's start (`-X importtime`, full core, wall ms):", '',
+            table(['module', 'self, ms', 'cumulative, ms'],
+                  [[m, f'{s:.1f}', f'{c:.1f}'] for m, s, c in imp['top']])]
+    if 'skipped' in result:
+        out += ['', f'Quarter-core cases skipped: {result["skipped"]}.']
+        return '\n'.join(out)
+    hand, respawn = result['hand'], result['respawn']
+    labels = [label for label, _ in CASES]
+    rows = [['hand: exec to first force sample, wall s'] + [
+                _s(hand[c]['wall_s']) for c in labels],
+            ['hand: CPU s then (hand and guardian)'] + [
+                _s(hand[c]['group_cpu_s']) for c in labels],
+            ['hand: CPU s then (hand process)'] + [_s(hand[c]['hand_cpu_s']) for c in labels],
+            ['respawned DAC driver: exec to first word, wall s'] + [
+                _s(respawn[c]['wall_s']) for c in labels],
+            ['respawned DAC driver: CPU s then (driver and guardian)'] + [
+                _s(respawn[c]['group_cpu_s']) for c in labels],
+            ['respawn: largest output from the death to the first word, V'] + [
+                fmt(respawn[c]['held_max_v'], digits=3) for c in labels]]
+    steady = result.get('steady', {})
+    if steady:
+        def cell(c, get):
+            row = steady.get(c, {})
+            if 'error' in row:
+                return row['error']
+            try:
+                return get(row)
+            except (KeyError, TypeError):
+                return '-'
+        rows += [['steady: samples/s'] + [cell(c, lambda r: f'{r["samples_per_s_per_finger"]:.2f}')
+                                          for c in labels],
+                 ['steady: sample interval, p99 deviation from 0.2 s, ms'] + [
+                     cell(c, lambda r: f'{r["jitter"]["p99_abs_dev_ms"]:.2f}') for c in labels],
+                 ['steady: ADC sample to DAC word, p50 ms'] + [
+                     cell(c, lambda r: f'{r["latency"]["p50_ms"]:.2f}') for c in labels],
+                 ['steady: ADC sample to DAC word, p99 ms'] + [
+                     cell(c, lambda r: f'{r["latency"]["p99_ms"]:.2f}') for c in labels],
+                 ['steady: CPU, % of one core'] + [
+                     cell(c, lambda r: f'{r["cpu"]["total_percent"]:.1f}') for c in labels]]
+    tries = len(hand[labels[0]]['tries'])
+    out += ['', f'Medians of {tries} hand starts and {len(respawn[labels[0]]["tries"])} '
+            'respawns per case, alternating:', '',
+            table(['figure'] + labels, rows)]
+    phase_rows = []
+    for i, (name, _, _) in enumerate(HAND_PHASES):
+        cells = [name]
+        for c in labels:
+            _, wall, cpu = hand[c]['phases'][i]
+            cells += [_s(cpu), _s(wall)]
+        phase_rows.append(cells)
+    heads = ['hand phase (ends at its log line)']
+    for c in labels:
+        heads += [f'{c}: CPU s', f'{c}: wall s']
+    out += ['', "The hand's own CPU and the wall time at each start-up log line (medians):",
+            '', table(heads, phase_rows)]
+    failed = {c: respawn[c]['failed'] for c in labels if respawn[c]['failed']}
+    if failed:
+        out += ['', f'Respawns without a first word: {failed}.']
+    out += ['', f'Load average at the end: {result["load_average_1min_end"]:.1f}.']
+    return '\n'.join(out)
+
+
+def main(argv=None):
+    """``python -m tcp_muscle_control.bench.startup_quota [--tries N] [--json F]``."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    parser.add_argument('--tries', type=int, default=5,
+                        help='hand starts per case, full and quarter core alternating')
+    parser.add_argument('--respawn-tries', type=int, default=5,
+                        help='DAC driver respawns per case')
+    parser.add_argument('--steady-s', type=float, default=20.0,
+                        help='steady-state window per case, s (0: none)')
+    parser.add_argument('--config', default=str(
+        Path(__file__).resolve().parents[2] / 'config' / 'hbs2_hand.yaml'))
+    parser.add_argument('--json', help='also write the figures here')
+    opts = parser.parse_args(argv)
+    bench = StartupBench(opts.config)
+    try:
+        result = run(bench, opts.tries, opts.respawn_tries, opts.steady_s)
+    finally:
+        bench.close()
+    print(format_report(result))
+    if opts.json:
+        Path(opts.json).write_text(json.dumps(result, indent=1, default=str),
+                                   encoding='utf-8')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
