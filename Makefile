@@ -23,6 +23,7 @@ $(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml $(INTE
 	$(PY) -m pip install --quiet -r requirements.txt -c constraints.txt
 	bash interfaces/build_into_venv.sh $(VENV)
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(PY) -m compileall -q tcp_muscle_control
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -89,8 +90,12 @@ bench-guardian: $(STAMP)
 	$(PY) -m tcp_muscle_control.bench.guardian --repeats $(REPEATS) $(BENCH_ARGS)
 
 # Start-up and late-joiner discovery times of the hand against a plain rclpy pair (20 tries).
+# Then the hand and a respawned DAC driver at a quarter of a core against a full one (the
+# quarter core needs root: skipped, saying why, without it). Compiled first, as installed.
 bench-startup: $(STAMP)
+	$(PY) -m compileall -q tcp_muscle_control
 	$(PY) -m tcp_muscle_control.bench.startup --tries $(REPEATS) $(BENCH_ARGS)
+	$(PY) -m tcp_muscle_control.bench.startup_quota $(QUOTA_ARGS)
 
 # The hand and a planner in two network namespaces, through a 5 s and a 30 s link cut (root).
 test-two-hosts: $(STAMP)

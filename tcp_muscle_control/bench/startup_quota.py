@@ -18,7 +18,8 @@ process, outside the groups, as a planner's process would be.
   does: the wall time and the group's CPU from its exec to its first word to the chip (its
   start-up zero, after the new guardian's own proving write), read from the sim bus, and
   the largest output voltage the bus showed from the death to that word (0 V: the guardians
-  held the outputs).
+  held the outputs); and the wall time to its first word that applies index's command, which
+  is published every 0.2 s throughout, as its controller would (discovery included).
 * **steady**: the composed hand at its shipped 0.2 s control period with index at 80 mN,
   through :func:`~tcp_muscle_control.bench.pipeline.run_case`: samples/s, the p99 deviation
   of the sample intervals from the period, and the latency from each ADC sample to its DAC
@@ -56,7 +57,7 @@ from tcp_muscle_control.bench.report import fmt, table
 from tcp_muscle_control.bench.startup import (_bus_name, _FirstSample, _spin_until,
                                               process_cpu_s, StartupBench, TRY_TIMEOUT_S)
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.sim.sim_bus import N_CHANNELS, SimBus
+from tcp_muscle_control.sim.sim_bus import SimBus
 
 #: The hand's start-up phases: (name, text of the log line that ends it, how many).
 HAND_PHASES = (
@@ -74,6 +75,8 @@ CASES = (('full core', None), ('quarter core', QUARTER_CORE))
 WRITES_TO_FIRST_WORD = 2
 #: How often the respawn case reads the sim bus, s.
 POLL_S = 0.001
+#: How often the respawn case publishes index's command, s (its controller's period).
+COMMAND_PERIOD_S = 0.2
 
 _IMPORTS = ('import time\n'
             'import tcp_muscle_control.nodes.hand\n'
@@ -212,7 +215,13 @@ class QuotaBench:
         """
         Kill a DAC driver that drives index, start a new one in a group of ``quota``.
 
-        :return: ``{'wall_s', 'group_cpu_s', 'held_max_v', 'killed_at_v'}`` (None: no word).
+        Index's command is published every :data:`COMMAND_PERIOD_S` throughout, as its
+        controller would.
+
+        :return: ``{'wall_s'`` (exec to the first word), ``'group_cpu_s'`` (then),
+            ``'commanded_s'`` (exec to the first word that applies the command),
+            ``'held_max_v'`` (the largest output from the death to the first word),
+            ``'killed_at_v'}``, or ``{'error'}``.
         """
         bench = self.bench
         namespace = bench._namespace('respawn')
@@ -220,14 +229,14 @@ class QuotaBench:
         bus = SimBus(bus_name, create=True)
         channel = channel_map(bench.config)['index']
         pub = bench.node.create_publisher(Float64, f'{namespace}/index/voltage_squared', 10)
+        command = Float64(data=1.0)
         old = subprocess.Popen(self._driver_command(namespace, bus_name), env=bench.env,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         new = group = None
         try:
             # The old driver applies 1 V**2 to index: a grasp in progress.
             driving = _spin_until(bench.executor, lambda: (
-                pub.publish(Float64(data=1.0)) or bus.dac_voltage(channel) > 0.0),
-                TRY_TIMEOUT_S)
+                pub.publish(command) or bus.dac_voltage(channel) > 0.0), TRY_TIMEOUT_S)
             if not driving:
                 return {'error': 'the first driver never drove index'}
             killed_at_v = bus.dac_voltage(channel)
@@ -243,17 +252,28 @@ class QuotaBench:
             new = subprocess.Popen(self._driver_command(namespace, bus_name), env=bench.env,
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                    preexec_fn=group.preexec)
-            held = 0.0
+            row = {'held_max_v': 0.0, 'killed_at_v': killed_at_v}
             deadline = t0 + TRY_TIMEOUT_S / (core_share(quota) or 1.0)
-            while bus.dac_writes(channel) < writes0 + WRITES_TO_FIRST_WORD:
-                held = max(held, max(abs(v) for v in bus.dac_voltages()[:N_CHANNELS]))
-                if time.monotonic() > deadline or new.poll() is not None:
-                    return {'error': 'the new driver wrote no word', 'held_max_v': held}
+            next_command = t0
+            while 'commanded_s' not in row:
+                now = time.monotonic()
+                if now >= next_command:
+                    pub.publish(command)
+                    next_command = now + COMMAND_PERIOD_S
+                if 'wall_s' not in row:
+                    row['held_max_v'] = max(row['held_max_v'],
+                                            max(abs(v) for v in bus.dac_voltages()))
+                    if bus.dac_writes(channel) >= writes0 + WRITES_TO_FIRST_WORD:
+                        row['group_cpu_s'] = group.cpu_s()
+                        row['wall_s'] = bus.dac_write_times()[channel] - t0
+                elif bus.dac_voltage(channel) > 0.0:
+                    row['commanded_s'] = bus.dac_write_times()[channel] - t0
+                    row['commanded_cpu_s'] = group.cpu_s()
+                if now > deadline or new.poll() is not None:
+                    return dict(row, error='the new driver wrote no word' if 'wall_s' not in row
+                                else 'the new driver applied no command')
                 time.sleep(POLL_S)
-            cpu = group.cpu_s()
-            written = bus.dac_write_times()[channel]
-            return {'wall_s': written - t0, 'group_cpu_s': cpu, 'held_max_v': held,
-                    'killed_at_v': killed_at_v}
+            return row
         finally:
             for proc in (old, new):
                 if proc is not None:
@@ -265,7 +285,7 @@ class QuotaBench:
                 group.close()
 
     def respawn(self, tries):
-        """Return ``{case: {'tries', 'wall_s', 'group_cpu_s', 'held_max_v'}}``."""
+        """Return ``{case: {'tries', 'wall_s', 'group_cpu_s', 'commanded_s', 'held_max_v'}}``."""
         out = {label: {'tries': []} for label, _ in CASES}
         for _ in range(tries):
             for label, quota in CASES:
@@ -273,7 +293,7 @@ class QuotaBench:
         for label, entry in out.items():
             ok = [t for t in entry['tries'] if 'error' not in t]
             entry['failed'] = len(entry['tries']) - len(ok)
-            for key in ('wall_s', 'group_cpu_s'):
+            for key in ('wall_s', 'group_cpu_s', 'commanded_s', 'commanded_cpu_s'):
                 entry[key] = _median([t[key] for t in ok])
             entry['held_max_v'] = max((t['held_max_v'] for t in ok), default=None)
         return out
@@ -376,6 +396,10 @@ def format_report(result):
                 _s(respawn[c]['wall_s']) for c in labels],
             ['respawned DAC driver: CPU s then (driver and guardian)'] + [
                 _s(respawn[c]['group_cpu_s']) for c in labels],
+            ['respawned DAC driver: exec to the first commanded word, wall s'] + [
+                _s(respawn[c]['commanded_s']) for c in labels],
+            ['respawned DAC driver: CPU s then'] + [
+                _s(respawn[c]['commanded_cpu_s']) for c in labels],
             ['respawn: largest output from the death to the first word, V'] + [
                 fmt(respawn[c]['held_max_v'], digits=3) for c in labels]]
     steady = result.get('steady', {})
