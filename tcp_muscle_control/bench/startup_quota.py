@@ -19,7 +19,8 @@ process, outside the groups, as a planner's process would be.
   start-up zero, after the new guardian's own proving write), read from the sim bus, and
   the largest output voltage the bus showed from the death to that word (0 V: the guardians
   held the outputs); and the wall time to its first word that applies index's command, which
-  is published every 0.2 s throughout, as its controller would (discovery included).
+  is published every 0.2 s throughout by a process on the package's DDS profile, as its
+  controller's would be (discovery included).
 * **steady**: the composed hand at its shipped 0.2 s control period with index at 80 mN,
   through :func:`~tcp_muscle_control.bench.pipeline.run_case`: samples/s, the p99 deviation
   of the sample intervals from the period, and the latency from each ADC sample to its DAC
@@ -46,8 +47,6 @@ import tempfile
 import threading
 import time
 import timeit
-
-from std_msgs.msg import Float64
 
 from tcp_muscle_control.bench.cpu_quota import core_share, CpuGroup, QUARTER_CORE, unavailable
 from tcp_muscle_control.bench.pipeline import (channel_map, PipelineCase, PipelineSettings,
@@ -77,6 +76,23 @@ WRITES_TO_FIRST_WORD = 2
 POLL_S = 0.001
 #: How often the respawn case publishes index's command, s (its controller's period).
 COMMAND_PERIOD_S = 0.2
+
+#: Index's controller in the respawn case: 1 V**2 every period, on the package's profile.
+_COMMANDER = '''
+import sys, rclpy
+from rclpy.node import Node
+from std_msgs.msg import Float64
+from tcp_muscle_control.nodes import dds_profile
+dds_profile.prepare()
+rclpy.init()
+node = Node('respawn_commander')
+pub = node.create_publisher(Float64, sys.argv[1], 10)
+node.create_timer(float(sys.argv[2]), lambda: pub.publish(Float64(data=1.0)))
+try:
+    rclpy.spin(node)
+except Exception:
+    pass
+'''
 
 _IMPORTS = ('import time\n'
             'import tcp_muscle_control.nodes.hand\n'
@@ -215,8 +231,8 @@ class QuotaBench:
         """
         Kill a DAC driver that drives index, start a new one in a group of ``quota``.
 
-        Index's command is published every :data:`COMMAND_PERIOD_S` throughout, as its
-        controller would.
+        Index's command is published every :data:`COMMAND_PERIOD_S` throughout by a process
+        on the package's DDS profile, as its controller's would be.
 
         :return: ``{'wall_s'`` (exec to the first word), ``'group_cpu_s'`` (then),
             ``'commanded_s'`` (exec to the first word that applies the command),
@@ -228,16 +244,20 @@ class QuotaBench:
         bus_name = _bus_name(namespace)
         bus = SimBus(bus_name, create=True)
         channel = channel_map(bench.config)['index']
-        pub = bench.node.create_publisher(Float64, f'{namespace}/index/voltage_squared', 10)
-        command = Float64(data=1.0)
+        # Index's controller: a process of its own on the package's DDS profile.
+        controller = subprocess.Popen(
+            [sys.executable, '-c', _COMMANDER, f'{namespace}/index/voltage_squared',
+             str(COMMAND_PERIOD_S)], env=bench.env, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL)
         old = subprocess.Popen(self._driver_command(namespace, bus_name), env=bench.env,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         new = group = None
         try:
             # The old driver applies 1 V**2 to index: a grasp in progress.
-            driving = _spin_until(bench.executor, lambda: (
-                pub.publish(command) or bus.dac_voltage(channel) > 0.0), TRY_TIMEOUT_S)
-            if not driving:
+            deadline = time.monotonic() + TRY_TIMEOUT_S
+            while bus.dac_voltage(channel) == 0.0 and time.monotonic() < deadline:
+                time.sleep(POLL_S)
+            if bus.dac_voltage(channel) == 0.0:
                 return {'error': 'the first driver never drove index'}
             killed_at_v = bus.dac_voltage(channel)
             old.send_signal(signal.SIGKILL)
@@ -254,12 +274,8 @@ class QuotaBench:
                                    preexec_fn=group.preexec)
             row = {'held_max_v': 0.0, 'killed_at_v': killed_at_v}
             deadline = t0 + TRY_TIMEOUT_S / (core_share(quota) or 1.0)
-            next_command = t0
             while 'commanded_s' not in row:
                 now = time.monotonic()
-                if now >= next_command:
-                    pub.publish(command)
-                    next_command = now + COMMAND_PERIOD_S
                 if 'wall_s' not in row:
                     row['held_max_v'] = max(row['held_max_v'],
                                             max(abs(v) for v in bus.dac_voltages()))
@@ -275,10 +291,9 @@ class QuotaBench:
                 time.sleep(POLL_S)
             return row
         finally:
-            for proc in (old, new):
+            for proc in (old, new, controller):
                 if proc is not None:
                     stop(proc)
-            bench.node.destroy_publisher(pub)
             bus.close()
             SimBus.unlink(bus_name)
             if group is not None:
