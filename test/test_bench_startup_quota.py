@@ -19,7 +19,8 @@ from tcp_muscle_control.bench import cpu_quota
 from tcp_muscle_control.bench.cpu_quota import (core_share, CpuGroup, parse_cpu_stat,
                                                 QUARTER_CORE, quota_text)
 from tcp_muscle_control.bench.procs import stop
-from tcp_muscle_control.bench.startup_quota import _Lines, HAND_PHASES, parse_importtime
+from tcp_muscle_control.bench.startup_quota import (_Lines, HAND_PHASES, median_imports,
+                                                    parse_importtime)
 
 IMPORTTIME = '''import time: self [us] | cumulative | imported package
 import time:       120 |        120 |   _io
@@ -36,6 +37,18 @@ def test_importtime_parser_ranks_imports_by_their_own_time():
     assert top == [('rclpy.impl.implementation_singleton', 7.0, 7.0),
                    ('tcp_muscle_control.nodes.hand', 4.0, 9.0)]
     assert len(parse_importtime(IMPORTTIME)) == 4
+    assert len(parse_importtime(IMPORTTIME, None)) == 4
+
+
+@pytest.mark.unit
+def test_median_imports_ranks_by_the_median_of_the_runs_that_imported_a_module():
+    stalled = IMPORTTIME.replace('      4000 |       9000 |', '     90000 |      95000 |')
+    top = median_imports([IMPORTTIME, IMPORTTIME, stalled], top=2)
+    # One run's stall of the hand's module does not move its median.
+    assert top == [('rclpy.impl.implementation_singleton', 7.0, 7.0),
+                   ('tcp_muscle_control.nodes.hand', 4.0, 9.0)]
+    only_once = 'import time:     30000 |      30000 | late_module\n'
+    assert median_imports([IMPORTTIME, only_once], top=1) == [('late_module', 30.0, 30.0)]
 
 
 @pytest.mark.unit

@@ -26,12 +26,12 @@ process, outside the groups, as a planner's process would be.
   of the sample intervals from the period, and the latency from each ADC sample to its DAC
   word (p50/p99), from the emulators' timestamps.
 * **imports**: the ten imports of the hand's start that took longest (``python -X
-  importtime``, at a full core, outside the groups; wall time, so it moves with the
-  machine's load), and the CPU seconds of the imports alone and of the floor (rclpy, the
-  force message, one node: :data:`~tcp_muscle_control.bench.startup._FLOOR_PROCESS`).
+  importtime``, at a full core, outside the groups, the median of three starts; wall time,
+  so it moves with the machine's load), and the CPU seconds of the imports alone and of the
+  floor (rclpy, the force message, one node: section 3's floor process).
 
 The machine's CPU reference (:func:`cpu_reference_s`, the timeit line of
-doc/development.md) is reported with the figures: CPU seconds scale with it to another
+doc/performance.md, section 7) is reported with the figures: CPU seconds scale with it to another
 machine, wall times at a quota are about the CPU seconds over the share.
 """
 
@@ -114,6 +114,7 @@ def parse_importtime(text, top=10):
     """
     Return the ``top`` imports of ``python -X importtime`` output by their own time.
 
+    :param top: how many (None: all).
     :return: ``[(module, self_ms, cumulative_ms)]``, longest first.
     """
     rows = []
@@ -124,6 +125,24 @@ def parse_importtime(text, top=10):
         if len(parts) != 3 or not parts[0].strip().isdigit():
             continue
         rows.append((parts[2].strip(), int(parts[0]) / 1e3, int(parts[1]) / 1e3))
+    rows.sort(key=lambda r: -r[1])
+    return rows[:top]
+
+
+def median_imports(texts, top=10):
+    """
+    Return the ``top`` imports over several ``-X importtime`` outputs, by their median.
+
+    A module's median is over the runs that imported it: one run's stall does not rank it.
+
+    :return: ``[(module, self_ms, cumulative_ms)]``, longest first.
+    """
+    runs = {}
+    for text in texts:
+        for module, own, cumulative in parse_importtime(text, None):
+            runs.setdefault(module, []).append((own, cumulative))
+    rows = [(m, statistics.median(o for o, _ in v), statistics.median(c for _, c in v))
+            for m, v in runs.items()]
     rows.sort(key=lambda r: -r[1])
     return rows[:top]
 
@@ -334,24 +353,28 @@ class QuotaBench:
         return out
 
 
-def imports(bench, top=10):
-    """Return the top imports of a hand start, and the CPU of the imports and the floor."""
+def _importtime_once(bench):
+    """Return the ``-X importtime`` output of one hand start, to its first sample."""
     namespace = bench._namespace('imports')
-    err = tempfile.TemporaryFile(mode='w+')
     first = _FirstSample(bench.node, f'{namespace}/index/force')
     bench.executor.spin_once(timeout_sec=0.05)
     command = bench.hand_command(namespace)
-    proc = subprocess.Popen(command[:1] + ['-X', 'importtime'] + command[1:], env=bench.env,
-                            stdout=subprocess.DEVNULL, stderr=err, text=True)
-    try:
-        _spin_until(bench.executor, lambda: first.at is not None, TRY_TIMEOUT_S)
-    finally:
-        stop(proc)
-        bench.node.destroy_subscription(first.sub)
-        SimBus.unlink(_bus_name(namespace))
-    err.seek(0)
-    out = {'top': parse_importtime(err.read(), top)}
-    err.close()
+    with tempfile.TemporaryFile(mode='w+') as err:
+        proc = subprocess.Popen(command[:1] + ['-X', 'importtime'] + command[1:],
+                                env=bench.env, stdout=subprocess.DEVNULL, stderr=err, text=True)
+        try:
+            _spin_until(bench.executor, lambda: first.at is not None, TRY_TIMEOUT_S)
+        finally:
+            stop(proc)
+            bench.node.destroy_subscription(first.sub)
+            SimBus.unlink(_bus_name(namespace))
+        err.seek(0)
+        return err.read()
+
+
+def imports(bench, top=10, runs=3):
+    """Return the top imports of a hand start, and the CPU of the imports and the floor."""
+    out = {'top': median_imports([_importtime_once(bench) for _ in range(runs)], top)}
     runs = [subprocess.run([sys.executable, '-c', _IMPORTS], env=bench.env, text=True,
                            capture_output=True) for _ in range(3)]
     out['imports_cpu_s'] = _median([float(r.stdout.split()[-1]) for r in runs
@@ -394,7 +417,8 @@ def format_report(result):
     out += ['', f"Imports of the hand's node modules alone: {_s(imp['imports_cpu_s'])} CPU s; "
             'the floor process (rclpy, WrenchStamped, one node): '
             f'{_s(imp["floor_cpu_s"])} CPU s.',
-            '', "Top ten imports of the hand's start (`-X importtime`, full core, wall ms):", '',
+            '', "Top ten imports of the hand's start (`-X importtime`, full core, wall ms, "
+            'medians of 3 starts):', '',
             table(['module', 'self, ms', 'cumulative, ms'],
                   [[m, f'{s:.1f}', f'{c:.1f}'] for m, s, c in imp['top']])]
     if 'skipped' in result:
