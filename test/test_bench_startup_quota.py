@@ -121,6 +121,13 @@ def test_a_quarter_core_holds_a_child_to_a_quarter():
     assert not group.dirs
 
 
+@pytest.mark.unit
+def test_without_root_the_quota_cases_are_skipped_saying_why(tmp_path):
+    (tmp_path / 'cgroup.controllers').write_text('cpu memory\n')
+    assert 'needs root' in cpu_quota.unavailable(tmp_path, euid=1000)
+    assert cpu_quota.unavailable(tmp_path / 'none', euid=0).startswith('no cgroup')
+
+
 @pytest.mark.system
 def test_every_module_of_the_start_path_in_the_venv_has_its_bytecode():
     # The install compiles bytecode: a read-only install never compiles at a start.

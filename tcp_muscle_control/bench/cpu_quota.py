@@ -44,13 +44,17 @@ def cgroup_version(root=CGROUP_ROOT):
     return None
 
 
-def unavailable(root=CGROUP_ROOT):
-    """Return why a CPU-quota group cannot be made here, or None when it can."""
+def unavailable(root=CGROUP_ROOT, euid=None):
+    """
+    Return why a CPU-quota group cannot be made here, or None when it can.
+
+    :param euid: the effective user id to judge for (default: this process's).
+    """
     version = cgroup_version(root)
     if version is None:
         return (f'no cgroup with a cpu controller under {root} (neither v2 cpu.max nor v1 '
                 'cpu.cfs_quota_us with cpuacct)')
-    if os.geteuid() != 0:
+    if (os.geteuid() if euid is None else euid) != 0:
         return 'making a cgroup with a CPU quota needs root (run the benchmark as root)'
     try:
         group = CpuGroup(f'tcp_muscle_probe_{os.getpid()}', quota=QUARTER_CORE, root=root)
