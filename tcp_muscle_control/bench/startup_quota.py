@@ -29,6 +29,9 @@ process, outside the groups, as a planner's process would be.
   importtime``, at a full core, outside the groups, the median of three starts; wall time,
   so it moves with the machine's load), and the CPU seconds of the imports alone and of the
   floor (rclpy, the force message, one node: section 3's floor process).
+* **drivers**: each process of the launch file alone, at a full core: the CPU seconds to
+  import its module, and to its start-up log line; the difference is rclpy, the DDS
+  participant, the node and its chip.
 
 The machine's CPU reference (:func:`cpu_reference_s`, the timeit line of
 doc/performance.md, section 7) is reported with the figures: CPU seconds scale with it to another
@@ -54,7 +57,8 @@ from tcp_muscle_control.bench.pipeline import (channel_map, PipelineCase, Pipeli
 from tcp_muscle_control.bench.procs import stop
 from tcp_muscle_control.bench.report import fmt, table
 from tcp_muscle_control.bench.startup import (_bus_name, _FirstSample, _spin_until,
-                                              process_cpu_s, StartupBench, TRY_TIMEOUT_S)
+                                              LAUNCH_PROCESSES, process_cpu_s, StartupBench,
+                                              TRY_TIMEOUT_S)
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.sim.sim_bus import SimBus
 
@@ -384,6 +388,32 @@ def imports(bench, top=10, runs=3):
     return out
 
 
+def _import_cpu_s(bench, module):
+    """Return the CPU seconds of a process that imports ``module`` and exits (None: failed)."""
+    code = f'import time\nimport {module}\nprint(time.process_time(), flush=True)\n'
+    result = subprocess.run([sys.executable, '-c', code], env=bench.env, text=True,
+                            capture_output=True)
+    words = result.stdout.split()
+    return float(words[-1]) if result.returncode == 0 and words else None
+
+
+def driver_phases(bench, tries=3):
+    """
+    Return ``{executable: {'imports_cpu_s', 'ready_cpu_s'}}`` of each launch-file process.
+
+    Its CPU to import its module (the interpreter's start included), and to its start-up
+    log line (:meth:`~tcp_muscle_control.bench.startup.StartupBench.cpu_to_ready_once`:
+    rclpy, the DDS participant, the node and its chip), medians of ``tries``, at a full core.
+    """
+    out = {}
+    for name, _, _ in LAUNCH_PROCESSES:
+        module = f'tcp_muscle_control.nodes.{name}'
+        out[name] = {
+            'imports_cpu_s': _median([_import_cpu_s(bench, module) for _ in range(tries)]),
+            'ready_cpu_s': _median([bench.cpu_to_ready_once(name) for _ in range(tries)])}
+    return out
+
+
 def run(bench, tries=5, respawn_tries=5, steady_s=20.0):
     """
     Run every quota case; return the result, or ``{'skipped': reason}`` without a group.
@@ -391,7 +421,7 @@ def run(bench, tries=5, respawn_tries=5, steady_s=20.0):
     :param bench: a :class:`~tcp_muscle_control.bench.startup.StartupBench`.
     """
     result = {'reference_s': cpu_reference_s(), 'load_average_1min': os.getloadavg()[0],
-              'imports': imports(bench)}
+              'imports': imports(bench), 'drivers': driver_phases(bench)}
     reason = unavailable()
     if reason is not None:
         result['skipped'] = reason
@@ -421,6 +451,15 @@ def format_report(result):
             'medians of 3 starts):', '',
             table(['module', 'self, ms', 'cumulative, ms'],
                   [[m, f'{s:.1f}', f'{c:.1f}'] for m, s, c in imp['top']])]
+    drivers = result.get('drivers', {})
+    if drivers:
+        out += ['', 'Each process of the launch file alone, full core (CPU s, medians):', '',
+                table(['process', 'imports (interpreter included)', 'to its start-up line',
+                       'rclpy, participant, node'],
+                      [[name, _s(d['imports_cpu_s']), _s(d['ready_cpu_s']),
+                        _s(None if None in (d['imports_cpu_s'], d['ready_cpu_s'])
+                           else d['ready_cpu_s'] - d['imports_cpu_s'])]
+                       for name, d in drivers.items()])]
     if 'skipped' in result:
         out += ['', f'Quarter-core cases skipped: {result["skipped"]}.']
         return '\n'.join(out)
