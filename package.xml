@@ -33,6 +33,12 @@
   <exec_depend>python3-smbus2-pip</exec_depend>
   <exec_depend>python3-gpiod-pip</exec_depend>
   <exec_depend>python3-sdnotify</exec_depend>
+  <!-- The description (urdf/): expanded by xacro, read by urdf_parser_py, published as TF by
+       robot_state_publisher under the launch file's description:=true (doc/description.md). -->
+  <exec_depend>xacro</exec_depend>
+  <exec_depend>urdfdom_py</exec_depend>
+  <exec_depend>robot_state_publisher</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 

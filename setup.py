@@ -16,6 +16,7 @@ setup(
          glob('config/*.yaml') + glob('config/*.xml')),
         (os.path.join('share', package_name, 'launch'), glob('launch/*.launch.py')),
         (os.path.join('share', package_name, 'systemd'), glob('systemd/*')),
+        (os.path.join('share', package_name, 'urdf'), glob('urdf/*')),
     ],
     install_requires=['setuptools'],
     # The tools' optional packages; the nodes import none of them (package.xml, doc/robot.md).

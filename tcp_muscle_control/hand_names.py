@@ -125,3 +125,17 @@ def default_sim_bus(namespace):
         return DEFAULT_SIM_BUS
     suffix = ns.strip('/').replace('/', '_') or 'root'
     return f'{DEFAULT_SIM_BUS}_{suffix}'
+
+
+#: The hand's one actuated joint in its description (urdf/), after the frame prefix.
+GRIP_JOINT = 'hand_grip'
+
+
+def load_cell_frame(frame_prefix, finger):
+    """
+    Return a load cell's frame, ``<frame_prefix><finger>_load_cell``.
+
+    The load-cell driver stamps it as ``header.frame_id``; the description (urdf/) has a link
+    of this name per finger when its ``prefix`` is the same ``frame_prefix``.
+    """
+    return f'{frame_prefix}{finger}_load_cell'

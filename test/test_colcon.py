@@ -48,6 +48,20 @@ def test_colcon_build_installs_a_ros_package(tmp_path):
     scripts = prefix / 'lib' / 'tcp_muscle_control'
     for name in _console_scripts():
         assert os.access(scripts / name, os.X_OK), f'{name} not installed in lib/'
+    assert sorted(p.name for p in (share / 'urdf').iterdir()) == sorted(
+        p.name for p in (REPO / 'urdf').iterdir())
+    # A robot's description includes the macro by $(find), which the install resolves.
+    robot = tmp_path / 'robot.urdf.xacro'
+    robot.write_text('<robot name="r" xmlns:xacro="http://www.ros.org/wiki/xacro">'
+                     '<xacro:include filename="$(find tcp_muscle_control)/urdf/'
+                     'hbs2_hand_macro.urdf.xacro"/><link name="flange"/>'
+                     '<xacro:hbs2_hand prefix="r_" parent="flange"><origin xyz="0 0 0"/>'
+                     '</xacro:hbs2_hand></robot>')
+    expanded = subprocess.run(
+        [str(Path(sys.executable).with_name('xacro')), str(robot)], capture_output=True,
+        text=True, timeout=60, env=dict(os.environ, AMENT_PREFIX_PATH=str(prefix)))
+    assert expanded.returncode == 0, expanded.stderr
+    assert '<link name="r_index_load_cell">' in expanded.stdout
 
 
 @pytest.mark.unit

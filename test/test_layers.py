@@ -24,6 +24,7 @@ ALLOWED = {
     'input_order': set(),
     'contract_ros': {'hand_names', 'contract', 'input_order'},
     'hw': {'hand_names'},
+    'description': {'hand_names'},
     'control': {'hand_names'},
     'params': {'hand_names', 'control', 'hw'},
     'sim': {'hand_names', 'hw', 'control', 'params'},
@@ -32,15 +33,15 @@ ALLOWED = {
     'offline': {'hand_names', 'control', 'params', 'sim', 'bag'},
     'client': {'hand_names', 'control', 'params', 'contract', 'contract_ros'},
     'nodes': {'hand_names', 'hw', 'control', 'params', 'sim', 'backends', 'bag', 'contract',
-              'contract_ros'},
+              'contract_ros', 'description'},
     'bench': {'hand_names', 'hw', 'control', 'params', 'sim', 'backends', 'bag', 'offline',
-              'nodes', 'client', 'contract', 'contract_ros'},
+              'nodes', 'client', 'contract', 'contract_ros', 'description'},
     'tools': {'hand_names', 'hw', 'control', 'params', 'sim', 'backends', 'bag', 'offline',
-              'nodes', 'client', 'bench', 'contract', 'contract_ros'},
+              'nodes', 'client', 'bench', 'contract', 'contract_ros', 'description'},
 }
 #: Layers that never import ROS: testable and reusable without rclpy.
 PURE = ('hand_names', 'contract', 'input_order', 'hw', 'control', 'params', 'sim', 'backends',
-        'offline')
+        'offline', 'description')
 ROS_ROOTS = {'rclpy', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'diagnostic_msgs', 'std_srvs',
              'rcl_interfaces', 'trajectory_msgs', 'builtin_interfaces', 'launch', 'launch_ros'}
 

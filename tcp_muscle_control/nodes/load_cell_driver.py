@@ -60,7 +60,7 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.hand_names import FINGERS, load_cell_frame
 from tcp_muscle_control.hw.hx711 import (Calibration, CellPoller, Hx711, Hx711Fault, LoadCell,
                                          SpiFault)
 from tcp_muscle_control.hw.hx711_gpio import GpiodLines, GpioError, Hx711Gpio
@@ -153,7 +153,7 @@ class LoadCellDriver(Managed, QuietEvents, LifecycleNode):
                                         for s in specs})
         check_load_cell_values(values, self.get_fully_qualified_name())
         self.values = values
-        self.frame_ids = {f: f'{values["frame_prefix"]}{f}_load_cell' for f in FINGERS}
+        self.frame_ids = {f: load_cell_frame(values['frame_prefix'], f) for f in FINGERS}
         self.ports = {}
         self.hardware_ids = {}
         self._open_backend(values)
