@@ -59,6 +59,10 @@ LATCHED = Qos(RELIABLE, TRANSIENT_LOCAL, 1)
 STATUS = Qos(RELIABLE, TRANSIENT_LOCAL, 5)
 #: ``<ns>/force_status`` readers: one history shared by five writers.
 STATUS_READER = Qos(RELIABLE, TRANSIENT_LOCAL, 50)
+#: ``/tf_static`` (tf2_ros's StaticBroadcasterQoS): every frame once, for late joiners.
+TF_STATIC = Qos(RELIABLE, TRANSIENT_LOCAL, 1)
+#: ``/tf`` (tf2_ros's DynamicBroadcasterQoS).
+TF = Qos(RELIABLE, VOLATILE, 100)
 #: rclpy's ``qos_profile_parameter_events``.
 PARAMETER_EVENTS = Qos(RELIABLE, VOLATILE, 1000)
 #: rcl's ``/rosout`` (its lifespan of 10 s is not modelled).
@@ -197,6 +201,19 @@ ENDPOINTS = (
     Endpoint('true_force', 'finger', 'topic', 'std_msgs/msg/Float64', ('muscle_sim',),
              writer=COMMAND, when='sim',
              meaning="the simulated muscle's noise-free force, N"),
+    Endpoint('joint_states', 'hand', 'topic', 'sensor_msgs/msg/JointState', ('hand_state',),
+             writer=DEFAULT,
+             meaning='`<prefix>hand_grip` (0 open, 1 closed) and every finger joint of the '
+                     'description; effort = measured force, N; >= 10 Hz'),
+    Endpoint('robot_description', 'hand', 'topic', 'std_msgs/msg/String', ('hand_state',),
+             writer=LATCHED, when='description',
+             meaning='the expanded URDF, as robot_state_publisher publishes it'),
+    Endpoint('/tf_static', 'global', 'topic', 'tf2_msgs/msg/TFMessage', ('hand_state',),
+             writer=TF_STATIC, when='description',
+             meaning="the description's fixed joints"),
+    Endpoint('/tf', 'global', 'topic', 'tf2_msgs/msg/TFMessage', ('hand_state',),
+             writer=TF, when='description',
+             meaning='the grip and finger joints, with each joint_states message'),
     Endpoint('/diagnostics', 'global', 'topic', 'diagnostic_msgs/msg/DiagnosticArray', _ALL,
              writer=COMMAND, meaning='per finger and per driver, 1 Hz'),
     Endpoint('/parameter_events', 'global', 'topic', 'rcl_interfaces/msg/ParameterEvent',

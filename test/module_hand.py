@@ -34,9 +34,11 @@ def hand_environment():
 
 
 @contextmanager
-def composed_hand(env, directory, bus_prefix, ros_args=()):
+def composed_hand(env, directory, bus_prefix, ros_args=(), hand_args=()):
     """
     Run ``hand`` (sim backend, a sim bus of its own) until the block ends; yield its Popen.
+
+    ``hand_args`` are the hand's own options (``--description``), ``ros_args`` rcl's.
 
     Its output goes to ``directory/hand.log`` (``proc.log_path``); it is stopped with SIGINT.
     """
@@ -45,7 +47,8 @@ def composed_hand(env, directory, bus_prefix, ros_args=()):
     extra = ['--ros-args', *ros_args] if ros_args else []
     with open(log_path, 'w+b') as log:
         proc = subprocess.Popen([sys.executable, '-m', HAND, '--sim-bus', bus,
-                                 '--params-file', str(CONFIG), *extra], env=env, stdout=log,
+                                 '--params-file', str(CONFIG), *hand_args, *extra], env=env,
+                                stdout=log,
                                 stderr=subprocess.STDOUT, cwd=str(REPO))
         proc.log_path = log_path
         try:

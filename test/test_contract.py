@@ -7,7 +7,7 @@ import pytest
 
 from conftest import REPO
 from tcp_muscle_control import contract
-from tcp_muscle_control.bag.topics import hand_topics
+from tcp_muscle_control.bag.topics import hand_topics, NOT_RECORDED
 
 pytestmark = pytest.mark.unit
 
@@ -84,7 +84,7 @@ def test_readme_service_table_is_the_contract_both_ways():
 
 def test_record_takes_every_topic_the_hand_writes_or_reads():
     recorded = {spec.name: spec for spec in hand_topics(namespace='/left')}
-    want = contract.full_names('/left', include=lambda ep: ep.name != '/rosout')
+    want = contract.full_names('/left', include=lambda ep: ep.name not in NOT_RECORDED)
     assert set(recorded) == set(want)
     assert {'/left/force_states', '/left/force_status'} <= set(recorded)
     for name, spec in recorded.items():

@@ -10,17 +10,9 @@ find_package(sensor_msgs REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(trajectory_msgs REQUIRED)
 
-# The PyPI wheels' CMake exports name the Python and numpy include directories of the
-# machine that built them; point every imported Python typesupport target at this build's.
-if(DEFINED TCP_PYTHON_INCLUDE_DIRS)
-  foreach(_dep builtin_interfaces std_msgs sensor_msgs trajectory_msgs geometry_msgs
-      action_msgs unique_identifier_msgs service_msgs)
-    if(TARGET ${_dep}::${_dep}__rosidl_generator_py)
-      set_target_properties(${_dep}::${_dep}__rosidl_generator_py PROPERTIES
-        INTERFACE_INCLUDE_DIRECTORIES "${TCP_PYTHON_INCLUDE_DIRS}")
-    endif()
-  endforeach()
-endif()
+include(${CMAKE_CURRENT_SOURCE_DIR}/../python_includes.cmake)
+tcp_point_python_includes(builtin_interfaces std_msgs sensor_msgs trajectory_msgs geometry_msgs
+  action_msgs unique_identifier_msgs service_msgs)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   msg/GripperCommand.msg

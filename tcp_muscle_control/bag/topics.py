@@ -124,8 +124,10 @@ SETPOINTS_TOPIC = setpoints_topic()
 ESTOP_TOPIC = estop_topic()
 TRAJECTORY_TOPIC = trajectory_topic()
 
-# The contract's topics that record leaves out by default: rcl's log.
-NOT_RECORDED = ('/rosout',)
+# The contract's topics that record leaves out by default: rcl's log, and the TF topics, which
+# carry every frame of a robot besides the hand's (robot_description and joint_states have
+# the hand's).
+NOT_RECORDED = ('/rosout', '/tf', '/tf_static')
 # In the order of the bags recorded before the contract.
 _FINGER_ORDER = ('force_setpoint', 'force', 'voltage_squared', 'applied_voltage_squared')
 _HAND_ORDER = ('force_setpoints', 'force_trajectory', 'estop')

@@ -194,6 +194,9 @@ def parse_args(argv):
                              'no output driven, for a lifecycle manager or ros2 lifecycle set '
                              '(every hop then goes over topics and the nodes keep their own '
                              'timers)')
+    parser.add_argument('--description', action='store_true',
+                        help='also publish <ns>/robot_description, /tf_static and /tf, as '
+                             'robot_state_publisher does (the pip path; doc/description.md)')
     parser.add_argument('--no-action-servers', action='store_true',
                         help='leave out the control_msgs action servers (<ns>/gripper_actions)')
     parser.add_argument('--fingers', nargs='+', choices=FINGERS, default=list(FINGERS),
@@ -248,6 +251,7 @@ class Hand:
         ``executor`` (the nodes' own timers).
     :param simulator: with the sim backend, compose the muscle simulator (default True).
     :param action_servers: compose the control_msgs action servers (default True).
+    :param description: ``<ns>/hand_state`` also publishes robot_description and TF.
     :raises ParameterError: when a node refuses its parameters (the nodes already built are
         destroyed, the DAC zeroed).
     :raises NamespaceError: on an invalid namespace, before any node is built.
@@ -256,7 +260,7 @@ class Hand:
     def __init__(self, backend='sim', sim_bus=None, context=None, fingers=FINGERS,
                  wiring='direct', executor='single', namespace=names.DEFAULT_NAMESPACE,
                  muscle_driver='dac', control_loop='thread', simulator=True, autostart=True,
-                 action_servers=True):
+                 action_servers=True, description=False):
         if control_loop not in CONTROL_LOOPS:
             raise ValueError(f'control_loop {control_loop!r}: expected thread or executor')
         if wiring not in WIRINGS:
@@ -286,6 +290,7 @@ class Hand:
         self.sim = None
         self.loop = None
         self.actions = None
+        self.state = None
         self.threaded = control_loop == 'thread'
         backend_params = [Parameter('backend', value=backend)]
         driver_backend = 'i2c' if muscle_driver == 'pwm' and backend == 'spidev' else backend
@@ -320,6 +325,15 @@ class Hand:
                                                                       OwnExecutor)
                 self.actions = GripperActionsNode(**common)
                 self._actions_spin = OwnExecutor(self.actions)
+            # <ns>/joint_states (and with description TF), on its own executor too: its
+            # timer never wakes the hand's (doc/description.md).
+            from tcp_muscle_control.nodes.gripper_actions import OwnExecutor
+            from tcp_muscle_control.nodes.hand_state import HandStateNode
+            self.state = HandStateNode(parameter_overrides=[
+                Parameter('frame_prefix', value=self.load_cell.get_parameter(
+                    'frame_prefix').value), Parameter('description', value=description)],
+                **common)
+            self._state_spin = OwnExecutor(self.state)
             advance = self.sim.advance if self.sim is not None and self.threaded else None
             if self.wiring == 'direct':
                 # Before a DAC word the plant only needs to reach the moment the voltage
@@ -456,6 +470,10 @@ class Hand:
             self._actions_spin.stop()
             self.actions.destroy_node()
             self.actions = None
+        if self.state is not None:
+            self._state_spin.stop()
+            self.state.destroy_node()
+            self.state = None
         context_ok = bool(self.nodes) and self.nodes[0].context.ok()
         for finger, node in self.controllers.items():
             if context_ok:
@@ -493,7 +511,7 @@ def main(args=None):
                     executor=opts.executor, namespace=opts.namespace,
                     muscle_driver=opts.muscle_driver, control_loop=opts.control_loop,
                     simulator=not opts.external_sim, autostart=opts.autostart == 'true',
-                    action_servers=not opts.no_action_servers)
+                    action_servers=not opts.no_action_servers, description=opts.description)
         hand.dac.stop_request = stop.request
         executor = make_executor(opts.executor)
         for node in hand.nodes:

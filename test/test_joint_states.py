@@ -1,0 +1,155 @@
+"""
+``<ns>/joint_states`` and the frames of the composed simulated hand over real DDS.
+
+One ``hand --description`` process runs for the module in ``/left_hand`` with
+``frame_prefix`` ``left_`` (two hands' names in one graph). The tests read its joint states,
+robot description and TF as robot_state_publisher, MoveIt and RViz would, and drive it with
+``gripper_command``, a process of its own that judges open and closed from joint_states
+alone, as pymoveit2's GripperCommand does.
+"""
+
+import statistics
+import subprocess
+import sys
+
+from geometry_msgs.msg import WrenchStamped
+from module_hand import composed_hand, domain_context, hand_environment
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
+
+from conftest import REPO, spin_until
+from tcp_muscle_control.description.files import expand
+from tcp_muscle_control.description.model import HandModel
+from tcp_muscle_control.hand_names import FINGERS, load_cell_frame
+
+pytestmark = pytest.mark.system
+
+NAMESPACE = '/left_hand'
+PREFIX = 'left_'
+RELIABLE = QoSProfile(depth=10)
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SENSOR = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+@pytest.fixture(scope='module')
+def hand_env():
+    with hand_environment() as env:
+        yield env
+
+
+@pytest.fixture(scope='module')
+def hand(hand_env, tmp_path_factory):
+    directory = tmp_path_factory.mktemp('joint_states_hand')
+    with composed_hand(hand_env, directory, 'test_js', ['-p', f'frame_prefix:={PREFIX}'],
+                       ['--description', '--namespace', NAMESPACE]) as proc:
+        yield proc
+
+
+@pytest.fixture(scope='module')
+def ros(hand, hand_env):
+    with domain_context(hand_env) as ctx:
+        node = Node('joint_states_probe', context=ctx)
+        exe = SingleThreadedExecutor(context=ctx)
+        exe.add_node(node)
+        yield node, exe
+        node.destroy_node()
+
+
+@pytest.fixture(scope='module')
+def model():
+    return HandModel(expand(PREFIX), PREFIX)
+
+
+def _log(hand):
+    return hand.log_path.read_text(errors='replace')[-4000:]
+
+
+def test_joint_states_names_rate_and_fresh_stamps(ros, hand, model):
+    node, exe = ros
+    since = node.get_clock().now()
+    msgs = []
+    sub = node.create_subscription(JointState, f'{NAMESPACE}/joint_states', msgs.append,
+                                   RELIABLE)
+    try:
+        assert spin_until(exe, lambda: len(msgs) >= 15, 60.0), _log(hand)
+    finally:
+        node.destroy_subscription(sub)
+    for msg in msgs:
+        assert list(msg.name) == list(model.joint_names)
+        assert len(msg.position) == len(msg.effort) == len(msg.name)
+        assert msg.name[0] == f'{PREFIX}hand_grip'
+        # At rest: open, every finger joint at its mimic position of grip 0.
+        assert list(msg.position) == [0.0] * len(msg.name)
+    stamps = [Time.from_msg(m.header.stamp).nanoseconds for m in msgs]
+    # Stamped at each publish, with the hand's clock: never an old stamp, always newer.
+    assert stamps[0] >= since.nanoseconds - 100_000_000
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    # At least 10 Hz: the hand's own spacing of its stamps (its timer period, 0.1 s).
+    assert statistics.median(b - a for a, b in zip(stamps, stamps[1:])) <= 0.105e9
+
+
+def test_description_and_frames_are_the_descriptions(ros, hand, model):
+    node, exe = ros
+    got = {}
+    subs = [
+        node.create_subscription(String, f'{NAMESPACE}/robot_description',
+                                 lambda m: got.setdefault('description', m.data), LATCHED),
+        node.create_subscription(TFMessage, '/tf_static',
+                                 lambda m: got.setdefault('static', m), LATCHED),
+        node.create_subscription(TFMessage, '/tf', lambda m: got.setdefault('tf', m),
+                                 RELIABLE),
+        node.create_subscription(WrenchStamped, f'{NAMESPACE}/index/force',
+                                 lambda m: got.setdefault('force', m), SENSOR)]
+    try:
+        assert spin_until(exe, lambda: len(got) == 4, 60.0), (sorted(got), _log(hand))
+    finally:
+        for sub in subs:
+            node.destroy_subscription(sub)
+    assert got['description'] == expand(PREFIX)
+    links = set(model.links)
+    static = {(t.header.frame_id, t.child_frame_id) for t in got['static'].transforms}
+    assert static == {(t.parent, t.child) for t in model.fixed_transforms()}
+    moving = {(t.header.frame_id, t.child_frame_id) for t in got['tf'].transforms}
+    assert moving == {(t.parent, t.child)
+                      for t in model.moving_transforms(model.positions(0.0))}
+    for parent, child in static | moving:
+        assert {parent, child} <= links
+    # The load-cell driver's frame is a link of the description.
+    assert got['force'].header.frame_id == load_cell_frame(PREFIX, 'index')
+    assert {load_cell_frame(PREFIX, f) for f in FINGERS} <= {c for _, c in static}
+
+
+def test_a_separate_client_closes_and_opens_the_hand_from_joint_states(ros, hand, hand_env):
+    node, exe = ros
+    grips = []
+    sub = node.create_subscription(JointState, f'{NAMESPACE}/joint_states',
+                                   lambda m: grips.append(m.position[0]), RELIABLE)
+    client = subprocess.Popen(
+        [sys.executable, '-m', 'tcp_muscle_control.tools.gripper_command', '--namespace',
+         NAMESPACE, '--prefix', PREFIX, '--max-effort', '0.05', 'state', 'close', 'state',
+         'open', 'state', 'toggle', 'toggle'],
+        env=hand_env, cwd=str(REPO), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True)
+    try:
+        assert spin_until(exe, lambda: client.poll() is not None, 120.0), _log(hand)
+    finally:
+        node.destroy_subscription(sub)
+        if client.poll() is None:
+            client.kill()
+    out = client.stdout.read()
+    assert client.returncode == 0, out + _log(hand)
+    steps = [line for line in out.splitlines()
+             if line.split(':')[0] in ('state', 'open', 'close', 'toggle')]
+    assert steps == [
+        'state: open', 'close: succeeded; closed', 'state: closed', 'open: succeeded; open',
+        'state: open', 'toggle: succeeded; closed', 'toggle: succeeded; open'], out
+    # The grip went from open through the closing fingers' force fractions to exactly 1
+    # (the close held) and back to 0.
+    assert grips[0] == 0.0 and 1.0 in grips and grips[-1] == 0.0
+    assert any(0.0 < g < 1.0 for g in grips[:grips.index(1.0)]), grips
