@@ -38,22 +38,19 @@ SENSOR = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 @pytest.fixture(scope='module')
-def hand_env():
-    with hand_environment() as env:
-        yield env
-
-
-@pytest.fixture(scope='module')
-def hand(hand_env, tmp_path_factory):
+def hand(tmp_path_factory):
+    """The composed hand (``proc.env``: the environment of its domain)."""
     directory = tmp_path_factory.mktemp('joint_states_hand')
-    with composed_hand(hand_env, directory, 'test_js', ['-p', f'frame_prefix:={PREFIX}'],
-                       ['--description', '--namespace', NAMESPACE]) as proc:
+    with hand_environment() as env, composed_hand(
+            env, directory, 'test_js', ['-p', f'frame_prefix:={PREFIX}'],
+            ['--description', '--namespace', NAMESPACE]) as proc:
+        proc.env = env
         yield proc
 
 
 @pytest.fixture(scope='module')
-def ros(hand, hand_env):
-    with domain_context(hand_env) as ctx:
+def ros(hand):
+    with domain_context(hand.env) as ctx:
         node = Node('joint_states_probe', context=ctx)
         exe = SingleThreadedExecutor(context=ctx)
         exe.add_node(node)
@@ -125,7 +122,7 @@ def test_description_and_frames_are_the_descriptions(ros, hand, model):
     assert {load_cell_frame(PREFIX, f) for f in FINGERS} <= {c for _, c in static}
 
 
-def test_a_separate_client_closes_and_opens_the_hand_from_joint_states(ros, hand, hand_env):
+def test_a_separate_client_closes_and_opens_the_hand_from_joint_states(ros, hand):
     node, exe = ros
     grips = []
     sub = node.create_subscription(JointState, f'{NAMESPACE}/joint_states',
@@ -134,7 +131,7 @@ def test_a_separate_client_closes_and_opens_the_hand_from_joint_states(ros, hand
         [sys.executable, '-m', 'tcp_muscle_control.tools.gripper_command', '--namespace',
          NAMESPACE, '--prefix', PREFIX, '--max-effort', '0.05', 'state', 'close', 'state',
          'open', 'state', 'toggle', 'toggle'],
-        env=hand_env, cwd=str(REPO), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        env=hand.env, cwd=str(REPO), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)
     try:
         assert spin_until(exe, lambda: client.poll() is not None, 120.0), _log(hand)
