@@ -17,6 +17,8 @@ setup(
         (os.path.join('share', package_name, 'launch'), glob('launch/*.launch.py')),
         (os.path.join('share', package_name, 'systemd'), glob('systemd/*')),
         (os.path.join('share', package_name, 'urdf'), glob('urdf/*')),
+        (os.path.join('share', package_name, 'config'), glob('config/*.rviz')),
+        (os.path.join('share', package_name, 'config', 'moveit'), glob('config/moveit/*')),
     ],
     install_requires=['setuptools'],
     # The tools' optional packages; the nodes import none of them (package.xml, doc/robot.md).
@@ -62,6 +64,7 @@ setup(
             'grasp = tcp_muscle_control.tools.grasp:main',
             'gripper_command = tcp_muscle_control.tools.gripper_command:main',
             'stress_sigint = tcp_muscle_control.tools.stress_sigint:main',
+            'moveit_config = tcp_muscle_control.tools.moveit_config:main',
         ],
     },
 )

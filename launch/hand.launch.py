@@ -17,6 +17,7 @@ Two hands: include this file twice, with ``namespace:=left_hand`` and
     ros2 launch tcp_muscle_control hand.launch.py on_driver_exit:=shutdown respawn_delay:=1.0
     ros2 launch tcp_muscle_control hand.launch.py strict_parameters:=true
     ros2 launch tcp_muscle_control hand.launch.py autostart:=false
+    ros2 launch tcp_muscle_control hand.launch.py description:=true frame_prefix:=left_
 
 ``muscle_driver`` chooses the muscle driver: ``dac`` (``dac_driver``, default) or ``pwm``
 (``pwm_driver``, a PCA9685; its backend is ``i2c`` when ``backend`` is ``spidev``).
@@ -31,6 +32,13 @@ synchronously in the handler. The controllers and the load-cell driver are respa
 ``strict_parameters:=true`` sets ``strict_parameters`` on every node: a parameter the params
 file names that no node of the package declares then refuses that node's start (exit status
 2) instead of a WARN (doc/configuration.md).
+
+``<ns>/hand_state`` publishes ``<ns>/joint_states`` (doc/description.md).
+``description:=true`` also starts robot_state_publisher in ``<ns>`` with the expanded
+description (``urdf/hbs2_hand.urdf.xacro`` with ``prefix:=<frame_prefix>``, so its frames are
+the load cells' frame ids), reading ``<ns>/joint_states`` and publishing ``/tf``,
+``/tf_static`` and ``<ns>/robot_description``; the default, ``false``, leaves the
+description to the robot's bring-up.
 
 ``autostart:=false`` starts the drivers and controllers unconfigured (managed nodes: nothing
 opened, no output driven) for a lifecycle manager or ``ros2 lifecycle set`` to configure and
@@ -48,14 +56,17 @@ from launch.actions import (DeclareLaunchArgument, ExecuteProcess, LogInfo, Opaq
                             RegisterEventHandler, Shutdown, TimerAction)
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
-from launch.substitutions import EqualsSubstitution, LaunchConfiguration, PythonExpression
+from launch.substitutions import (Command, EqualsSubstitution, FindExecutable,
+                                  LaunchConfiguration, PythonExpression)
 from launch.utilities import normalize_to_list_of_substitutions, perform_substitutions
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import ExecutableInPackage
 
 PACKAGE = 'tcp_muscle_control'
 FINGERS = ('thumb', 'index', 'middle', 'ring', 'little')
 CONFIG_FILE = os.path.join('config', 'hbs2_hand.yaml')
+DESCRIPTION_FILE = os.path.join('urdf', 'hbs2_hand.urdf.xacro')
 # Bound of the synchronous zeroing while launch shuts down, s.
 ZERO_TIMEOUT_S = 20.0
 
@@ -165,6 +176,11 @@ def generate_launch_description():
         DeclareLaunchArgument('frame_prefix', default_value='',
                               description='Prefix of the frame ids of the load cells (e.g. '
                                           'left_), so that the frames of two hands differ.'),
+        DeclareLaunchArgument('description', default_value='false', choices=['true', 'false'],
+                              description='true: start robot_state_publisher with the '
+                                          "hand's description (urdf/, its names prefixed by "
+                                          'frame_prefix), reading <namespace>/joint_states; '
+                                          "false: the robot's bring-up owns the description."),
         DeclareLaunchArgument('muscle_driver', default_value='dac', choices=['dac', 'pwm'],
                               description='Muscle driver: dac (TLV5628) or pwm (PCA9685).'),
         DeclareLaunchArgument('on_driver_exit', default_value='respawn',
@@ -194,5 +210,17 @@ def generate_launch_description():
         # The control_msgs action servers, a client of the controllers (doc/planner_interface.md).
         Node(package=PACKAGE, executable='gripper_actions', name='gripper_actions',
              namespace=namespace, parameters=[config], output='screen'),
+        # <namespace>/joint_states from the forces and targets (doc/description.md).
+        Node(package=PACKAGE, executable='hand_state', name='hand_state', namespace=namespace,
+             parameters=[config, {'frame_prefix': LaunchConfiguration('frame_prefix')}],
+             output='screen'),
+        # description:=true: the robot's TF from the expanded description and joint_states.
+        Node(package='robot_state_publisher', executable='robot_state_publisher',
+             name='robot_state_publisher', namespace=namespace, output='screen',
+             parameters=[{'robot_description': ParameterValue(Command([
+                 FindExecutable(name='xacro'), ' ',
+                 os.path.join(get_package_share_directory(PACKAGE), DESCRIPTION_FILE),
+                 ' prefix:=', LaunchConfiguration('frame_prefix')]), value_type=str)}],
+             condition=IfCondition(LaunchConfiguration('description'))),
     ]
     return LaunchDescription(actions)

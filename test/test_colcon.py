@@ -42,7 +42,10 @@ def test_colcon_build_installs_a_ros_package(tmp_path):
             'tcp_muscle_control').is_file()
     assert (share / 'package.xml').is_file()
     assert sorted(p.name for p in (share / 'config').iterdir()) == sorted(
-        p.name for p in [*(REPO / 'config').glob('*.yaml'), *(REPO / 'config').glob('*.xml')])
+        p.name for p in [*(REPO / 'config').glob('*.yaml'), *(REPO / 'config').glob('*.xml'),
+                         *(REPO / 'config').glob('*.rviz'), REPO / 'config' / 'moveit'])
+    assert sorted(p.name for p in (share / 'config' / 'moveit').iterdir()) == sorted(
+        p.name for p in (REPO / 'config' / 'moveit').iterdir())
     assert sorted(p.name for p in (share / 'launch').iterdir()) == sorted(
         p.name for p in (REPO / 'launch').glob('*.launch.py'))
     scripts = prefix / 'lib' / 'tcp_muscle_control'

@@ -8,7 +8,7 @@ from urdf_parser_py.urdf import URDF
 from tcp_muscle_control.control.grip import GripRule
 from tcp_muscle_control.control.trajectory import ESTOP, IDLE, SETTLED, TRACKING
 from tcp_muscle_control.description.files import expand, load_dimensions
-from tcp_muscle_control.description.model import HandModel, quaternion_multiply, rotate
+from tcp_muscle_control.description.model import HandModel, link_poses
 from tcp_muscle_control.hand_names import FINGERS
 
 
@@ -140,21 +140,6 @@ def test_efforts_are_the_measured_forces(model):
     assert efforts['l_ring_middle_joint'] == 0.03
 
 
-def _chain_to(model, transforms, link):
-    """Compose the transforms from the root to ``link``: (translation, rotation)."""
-    by_child = {t.child: t for t in transforms}
-    chain = []
-    while link in by_child:
-        chain.append(by_child[link])
-        link = by_child[link].parent
-    position, rotation = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
-    for t in reversed(chain):
-        shift = rotate(rotation, t.translation)
-        position = tuple(p + s for p, s in zip(position, shift))
-        rotation = quaternion_multiply(rotation, t.rotation)
-    return position, rotation
-
-
 def test_fingertips_at_rest_and_flexed(model):
     dims = load_dimensions()
     fixed = model.fixed_transforms()
@@ -163,13 +148,13 @@ def test_fingertips_at_rest_and_flexed(model):
     rest = fixed + model.moving_transforms(model.positions(0.0))
     index = dims['fingers']['index']
     length = sum(ph['length'] for ph in index['phalanges'])
-    tip, _ = _chain_to(model, rest, 'l_index_tip')
+    tip, _ = link_poses(rest)['l_index_tip']
     base = index['base_xyz']
     assert tip == pytest.approx((base[0], base[1], base[2] + length))
     # Closed, every joint at its travel: the tip has moved towards the palm's +y side, and
     # its distance from the first joint is that of the planar chain.
     closed = fixed + model.moving_transforms(model.positions(1.0))
-    tip, _ = _chain_to(model, closed, 'l_index_tip')
+    tip, _ = link_poses(closed)['l_index_tip']
     angle, x, y = 0.0, 0.0, 0.0
     for ph in index['phalanges']:
         angle += ph['travel']

@@ -28,8 +28,12 @@ def launch_tree():
     return ast.parse(LAUNCH.read_text(encoding='utf-8'), str(LAUNCH))
 
 
-def node_calls(tree):
-    """Return the keyword arguments of every ``Node(...)`` call, constants only."""
+def node_calls(tree, own=True):
+    """
+    Return the keyword arguments of every ``Node(...)`` call, constants only.
+
+    :param own: only the package's own nodes (``package=PACKAGE``), not robot_state_publisher.
+    """
     calls = []
     for node in ast.walk(tree):
         if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
@@ -42,7 +46,9 @@ def node_calls(tree):
                     kwargs[kw.arg] = ast.unparse(kw.value)
                 else:
                     kwargs[kw.arg] = kw.value
-            calls.append(kwargs)
+            package = kwargs.get('package')
+            if not own or (isinstance(package, ast.Name) and package.id == 'PACKAGE'):
+                calls.append(kwargs)
     return calls
 
 
@@ -82,14 +88,14 @@ def test_graph_matches_the_public_names():
     calls = node_calls(tree)
     by_name = {c['name']: c for c in calls}
     assert {'dac_driver', 'pwm_driver', 'load_cell_driver', 'muscle_sim',
-            'force_controller', 'gripper_actions'} == set(by_name)
+            'force_controller', 'gripper_actions', 'hand_state'} == set(by_name)
     # One setting chooses the muscle driver: each of the two is started on its value only.
     for name, value in (('dac_driver', 'dac'), ('pwm_driver', 'pwm')):
         assert (ast.unparse(by_name[name]['condition'])
                 == f"IfCondition(EqualsSubstitution(muscle_driver, '{value}'))"), name
     # The drivers run in the namespace argument itself, never an absolute namespace.
     for name in ('dac_driver', 'pwm_driver', 'load_cell_driver', 'muscle_sim',
-                 'gripper_actions'):
+                 'gripper_actions', 'hand_state'):
         ns = by_name[name]['namespace']
         assert isinstance(ns, ast.Name) and ns.id == 'namespace', name
     controllers = [c for c in calls if c['executable'] == 'force_controller']
@@ -137,3 +143,23 @@ def test_backend_argument_reaches_the_drivers():
         if call['executable'] in ('dac_driver', 'load_cell_driver'):
             extra = call['parameters'].elts[1]
             assert isinstance(extra, ast.Name) and extra.id == 'wiring'
+
+
+def test_description_argument_starts_robot_state_publisher_in_the_namespace():
+    tree = launch_tree()
+    args = {a.args[0].value: {kw.arg: kw.value for kw in a.keywords} for a in ast.walk(tree)
+            if isinstance(a, ast.Call) and isinstance(a.func, ast.Name)
+            and a.func.id == 'DeclareLaunchArgument'}
+    assert args['description']['default_value'].value == 'false'
+    others = [c for c in node_calls(tree, own=False) if c.get('package') != 'PACKAGE'
+              and not isinstance(c.get('package'), ast.Name)]
+    assert [c['executable'] for c in others] == ['robot_state_publisher']
+    rsp = others[0]
+    assert isinstance(rsp['namespace'], ast.Name) and rsp['namespace'].id == 'namespace'
+    assert ast.unparse(rsp['condition']) == "IfCondition(LaunchConfiguration('description'))"
+    text = ast.unparse(rsp['parameters'])
+    assert 'DESCRIPTION_FILE' in text and "LaunchConfiguration('frame_prefix')" in text
+    assert (REPO / module_constants(tree)['DESCRIPTION_FILE']).is_file()
+    # The hand's own joint states feed it: hand_state gets the same frame_prefix.
+    state = next(c for c in node_calls(tree) if c['name'] == 'hand_state')
+    assert "LaunchConfiguration('frame_prefix')" in ast.unparse(state['parameters'])

@@ -133,3 +133,28 @@ class HandModel:
         joints = self.robot.joint_map
         return [self._joint_transform(joints[name], positions[name])
                 for name in self.joint_names if joints[name].type in MOVING]
+
+
+def link_poses(transforms):
+    """
+    Return ``{link: (position, rotation)}`` in the root link's frame.
+
+    :param transforms: every joint's :class:`Transform` (fixed and moving) of one tree.
+    """
+    by_child = {t.child: t for t in transforms}
+    poses = {}
+
+    def pose(link):
+        if link not in poses:
+            joint = by_child.get(link)
+            if joint is None:
+                poses[link] = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+            else:
+                position, rotation = pose(joint.parent)
+                shift = rotate(rotation, joint.translation)
+                poses[link] = (tuple(p + s for p, s in zip(position, shift)),
+                               quaternion_multiply(rotation, joint.rotation))
+        return poses[link]
+    for t in transforms:
+        pose(t.child)
+    return poses
