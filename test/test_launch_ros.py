@@ -13,6 +13,8 @@ install) and are skipped elsewhere.
 """
 
 import shutil
+import signal
+import subprocess
 
 import pytest
 
@@ -89,6 +91,7 @@ def test_two_hands_under_a_pushed_namespace(share_prefix, started):
     for hand in ('/robot/left_hand', '/robot/right_hand'):
         expected = {f'{hand}/dac_driver', f'{hand}/muscle_sim', f'{hand}/load_cell_driver'}
         expected |= {f'{hand}/{f}/force_controller' for f in FINGERS}
+        expected |= {f'{hand}/gripper_actions', f'{hand}/hand_state'}
         assert expected <= set(by_name), sorted(by_name)
         for finger in FINGERS:
             node = by_name[f'{hand}/{finger}/force_controller']
@@ -102,7 +105,7 @@ def test_two_hands_under_a_pushed_namespace(share_prefix, started):
         values = ParamFile(param_files(driver)).node_params(driver.node_name)
         assert values['backend'] == 'sim' and values['sim_bus'] == ''
         assert values['rate_sps'] == 10  # the hand config's section, in this namespace too
-    assert len(started) == 16
+    assert len(started) == 20
     left = by_name['/robot/left_hand/load_cell_driver']
     right = by_name['/robot/right_hand/load_cell_driver']
     assert ParamFile(param_files(left)).node_params(left.node_name)['frame_prefix'] == 'left_'
@@ -112,7 +115,8 @@ def test_two_hands_under_a_pushed_namespace(share_prefix, started):
 def test_default_namespace_is_hand(share_prefix, started):
     evaluate(LaunchDescription([include()]))
     assert {n.node_name for n in started} == (
-        {'/hand/dac_driver', '/hand/muscle_sim', '/hand/load_cell_driver'}
+        {'/hand/dac_driver', '/hand/muscle_sim', '/hand/load_cell_driver',
+         '/hand/gripper_actions', '/hand/hand_state'}
         | {f'/hand/{f}/force_controller' for f in FINGERS})
 
 
@@ -153,3 +157,63 @@ def test_backend_spidev_means_i2c_for_the_pwm_driver(share_prefix, started):
     evaluate(LaunchDescription([include(muscle_driver='pwm', backend='spidev')]))
     driver = {n.node_name: n for n in started}['/hand/pwm_driver']
     assert ParamFile(param_files(driver)).node_params(driver.node_name)['backend'] == 'i2c'
+
+
+def test_description_true_starts_robot_state_publisher_in_the_namespace(share_prefix, started):
+    evaluate(LaunchDescription([GroupAction([PushRosNamespace('robot'), include(
+        namespace='left_hand', frame_prefix='left_', description='true')])]))
+    by_name = {n.node_name: n for n in started}
+    rsp = by_name['/robot/left_hand/robot_state_publisher']
+    assert rsp.expanded_node_namespace == '/robot/left_hand'
+    state = by_name['/robot/left_hand/hand_state']
+    assert ParamFile(param_files(state)).node_params(state.node_name)['frame_prefix'] == 'left_'
+
+
+def test_description_false_leaves_the_description_to_the_robot(share_prefix, started):
+    evaluate(LaunchDescription([include()]))
+    assert not any(n.node_name.endswith('robot_state_publisher') for n in started)
+
+
+def _installed(package):
+    from ament_index_python.packages import get_package_prefix, PackageNotFoundError
+    try:
+        get_package_prefix(package)
+    except PackageNotFoundError:
+        return False
+    return True
+
+
+@pytest.mark.timeout(120)
+def test_description_true_publishes_the_hands_frames_under_launch(processes, rclpy_context):
+    """``ros2 launch ... description:=true``: robot_state_publisher's TF has the cells."""
+    for package in ('robot_state_publisher', 'xacro', 'tcp_muscle_control'):
+        if not _installed(package) or shutil.which('ros2') is None:
+            pytest.skip(f'{package} is not installed in a sourced ROS prefix (the pip path '
+                        'has no robot_state_publisher: hand --description stands in for it, '
+                        'test_joint_states)')
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node as RclpyNode
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from tf2_msgs.msg import TFMessage
+    from conftest import spin_until
+    launched = subprocess.Popen(['ros2', 'launch', 'tcp_muscle_control', 'hand.launch.py',
+                                 'description:=true', 'frame_prefix:=left_'],
+                                env=processes.env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, start_new_session=True)
+    node = RclpyNode('tf_static_probe', context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    frames = set()
+    node.create_subscription(
+        TFMessage, '/tf_static', lambda m: frames.update(t.child_frame_id for t in m.transforms),
+        QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    want = {f'left_{f}_load_cell' for f in FINGERS}
+    try:
+        assert spin_until(executor, lambda: want <= frames, 90.0), sorted(frames)
+    finally:
+        node.destroy_node()
+        launched.send_signal(signal.SIGINT)
+        try:
+            launched.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            launched.kill()
