@@ -150,3 +150,33 @@ def test_a_separate_client_closes_and_opens_the_hand_from_joint_states(ros, hand
     # (the close held) and back to 0.
     assert grips[0] == 0.0 and 1.0 in grips and grips[-1] == 0.0
     assert any(0.0 < g < 1.0 for g in grips[:grips.index(1.0)]), grips
+
+
+def test_pymoveit2_closes_reads_closed_opens_reads_open(ros, hand):
+    """pymoveit2's own GripperCommand, where it imports (it needs moveit_msgs)."""
+    try:
+        from pymoveit2 import GripperCommand
+    except ImportError as exc:
+        pytest.skip(f'pymoveit2 does not import here ({exc}); gripper_command follows its '
+                    'documented rule instead (the test above)')
+    node, exe = ros
+    client = Node('pymoveit2_gripper', namespace=NAMESPACE, context=node.context)
+    exe.add_node(client)
+    try:
+        gripper = GripperCommand(client, [f'{PREFIX}hand_grip'], 0.0, 1.0, max_effort=0.05,
+                                 gripper_command_action_name='gripper_cmd')
+        assert spin_until(exe, lambda: gripper.joint_state is not None, 30.0)
+        assert gripper.is_open
+        for action, want_open in ((gripper.close, False), (gripper.open, True)):
+            assert action()
+            assert spin_until(exe, lambda: gripper.get_execution_future() is not None
+                              and gripper.get_execution_future().done(), 60.0), _log(hand)
+            assert gripper.motion_succeeded
+            heard = []
+            sub = client.create_subscription(JointState, 'joint_states', heard.append, SENSOR)
+            assert spin_until(exe, lambda: len(heard) >= 2, 10.0)
+            client.destroy_subscription(sub)
+            assert spin_until(exe, lambda: gripper.is_open == want_open, 1.0)
+    finally:
+        exe.remove_node(client)
+        client.destroy_node()
