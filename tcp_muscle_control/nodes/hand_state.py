@@ -25,8 +25,6 @@ import sys
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TransformStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -38,6 +36,7 @@ from tcp_muscle_control.control.grip import GripRule, HOLD_BAND_N
 from tcp_muscle_control.description.files import expand
 from tcp_muscle_control.description.model import HandModel
 from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.nodes.common import run
 
 NODE_NAME = 'hand_state'
 
@@ -138,17 +137,7 @@ class HandStateNode(Node):
 
 def main(args=None):
     """Run ``hand_state`` (``--ros-args -p description:=true`` for TF)."""
-    rclpy.init(args=sys.argv if args is None else args)
-    node = None
-    try:
-        node = HandStateNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run(HandStateNode, args=args)
 
 
 if __name__ == '__main__':
