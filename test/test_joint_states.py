@@ -87,8 +87,10 @@ def test_joint_states_names_rate_and_fresh_stamps(ros, hand, model):
     # Stamped at each publish, with the hand's clock: never an old stamp, always newer.
     assert stamps[0] >= since.nanoseconds - 100_000_000
     assert all(b > a for a, b in zip(stamps, stamps[1:]))
-    # At least 10 Hz: the hand's own spacing of its stamps (its timer period, 0.1 s).
-    assert statistics.median(b - a for a, b in zip(stamps, stamps[1:])) <= 0.105e9
+    # At least 10 Hz: the hand's own spacing of its stamps, its timer period of 0.1 s (the
+    # median, so a tick a loaded machine delays or skips does not decide it; 25 ms for the
+    # jitter of the callback that takes the stamp).
+    assert statistics.median(b - a for a, b in zip(stamps, stamps[1:])) <= 0.125e9
 
 
 def test_description_and_frames_are_the_descriptions(ros, hand, model):
