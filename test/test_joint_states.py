@@ -103,10 +103,12 @@ def test_description_and_frames_are_the_descriptions(ros, hand, model):
                                  lambda m: got.setdefault('static', m), LATCHED),
         node.create_subscription(TFMessage, '/tf', lambda m: got.setdefault('tf', m),
                                  RELIABLE),
-        node.create_subscription(WrenchStamped, f'{NAMESPACE}/index/force',
-                                 lambda m: got.setdefault('force', m), SENSOR)]
+        *(node.create_subscription(WrenchStamped, f'{NAMESPACE}/{f}/force',
+                                   lambda m, f=f: got.setdefault(f, m), SENSOR)
+          for f in FINGERS)]
     try:
-        assert spin_until(exe, lambda: len(got) == 4, 60.0), (sorted(got), _log(hand))
+        assert spin_until(exe, lambda: len(got) == 3 + len(FINGERS), 60.0), \
+            (sorted(got), _log(hand))
     finally:
         for sub in subs:
             node.destroy_subscription(sub)
@@ -119,8 +121,10 @@ def test_description_and_frames_are_the_descriptions(ros, hand, model):
                       for t in model.moving_transforms(model.positions(0.0))}
     for parent, child in static | moving:
         assert {parent, child} <= links
-    # The load-cell driver's frame is a link of the description.
-    assert got['force'].header.frame_id == load_cell_frame(PREFIX, 'index')
+    # The load-cell driver's frames are links of the description.
+    for finger in FINGERS:
+        assert got[finger].header.frame_id == load_cell_frame(PREFIX, finger)
+        assert got[finger].header.frame_id in links
     assert {load_cell_frame(PREFIX, f) for f in FINGERS} <= {c for _, c in static}
 
 
