@@ -3,6 +3,7 @@ The description (urdf/): the real xacro expands it with any prefix, an independe
 (urdf_parser_py) loads it as one tree, and its names and numbers are the hand's.
 """
 
+import ast
 from pathlib import Path
 import subprocess
 import sys
@@ -182,3 +183,18 @@ def test_every_value_of_the_dimensions_file_is_marked_or_exact():
     for line in text.splitlines():
         if 'length:' in line or 'radius:' in line or line.strip().startswith('base_xyz'):
             assert 'approx.' in line, line
+
+
+def test_hand_states_parameters_are_documented():
+    """Every parameter nodes/hand_state.py declares is in doc/description.md's table."""
+    source = (REPO / 'tcp_muscle_control' / 'nodes' / 'hand_state.py').read_text()
+    tree = ast.parse(source)
+    names = {node.args[0].value for node in ast.walk(tree)
+             if isinstance(node, ast.Call) and node.args
+             and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)
+             and getattr(node.func, 'id', getattr(node.func, 'attr', '')) in (
+                 'number', 'declare_parameter')}
+    assert {'frame_prefix', 'description', 'publish_rate_hz', 'hold_band_n'} <= names
+    page = (REPO / 'doc' / 'description.md').read_text()
+    for name in names:
+        assert f'| `{name}` |' in page, name
