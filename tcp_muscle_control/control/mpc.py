@@ -100,6 +100,7 @@ from typing import Optional
 
 import numpy as np
 
+from tcp_muscle_control.control.estimator import EstimatorParams, RlsEstimator
 from tcp_muscle_control.control.laws import ForceController, scalar_or_array
 from tcp_muscle_control.control.model import (MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N,
                                               zoh_discretize)
@@ -144,6 +145,11 @@ class MpcParams:
     :param gain_uncertainty: prior standard deviation of the relative gain error g at the
         start (after a reset), dimensionless; 0 trusts the model's gain.
     :param gain_drift: standard deviation of the per-sample change of g; 0 for a constant.
+    :param adapt: estimate the muscle's model online and predict with it (a first-order
+        model only; see :mod:`tcp_muscle_control.control.estimator`).
+    :param adapt_forgetting: the estimator's forgetting factor lambda, (0, 1].
+    :param adapt_threshold: the relative change of the estimate's time constant or gain
+        that moves the prediction model (a rebuild of the problem), > 0.
     """
 
     v_max_v: float = 5.5
@@ -156,6 +162,9 @@ class MpcParams:
     disturbance_drift_n: float = 0.0003
     gain_uncertainty: float = 0.25
     gain_drift: float = 0.03
+    adapt: bool = False
+    adapt_forgetting: float = 0.995
+    adapt_threshold: float = 0.03
 
     def __post_init__(self):
         if not (math.isfinite(self.v_max_v) and self.v_max_v > 0.0):
@@ -171,10 +180,13 @@ class MpcParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{name} must be finite and >= 0, got {value!r}')
-        for name in ('measurement_noise_n', 'disturbance_drift_n'):
+        for name in ('measurement_noise_n', 'disturbance_drift_n', 'adapt_threshold'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be finite and > 0, got {value!r}')
+        if not 0.0 < self.adapt_forgetting <= 1.0:
+            raise ValueError('adapt_forgetting must be in (0, 1], got '
+                             f'{self.adapt_forgetting!r}')
 
 
 class HeldInput:
@@ -230,6 +242,20 @@ class HeldInput:
             out = zoh_discretize(self._a_c, self._b_c, span_s)
         self._last = (span_s, out)
         return out
+
+
+def make_estimator(model, params, max_force_n=0.2):
+    """
+    Return the online estimator of a first-order ``model`` (``mpc.adapt``).
+
+    :raises ValueError: for a model of higher order.
+    """
+    if model.order != 1:
+        raise ValueError(f'mpc.adapt needs a first-order model, got order {model.order}')
+    return RlsEstimator(float(model.a[0, 0]), float(model.c[0, 0] * model.b[0, 0]),
+                        model.period_s, EstimatorParams(forgetting=params.adapt_forgetting,
+                                                        noise_n=params.measurement_noise_n),
+                        max_force_n)
 
 
 def resample(model, period_s):
@@ -341,7 +367,33 @@ class MpcController(ForceController):
     def __init__(self, params, model: Optional[MuscleModel] = None, period_s=0.2):
         super().__init__(period_s, params.v_max_v)
         self.params = params
-        model = resample(MuscleModel.table2(period_s) if model is None else model, period_s)
+        configured = resample(MuscleModel.table2(period_s) if model is None else model,
+                              period_s)
+        self._build(configured)
+        self.configured_model = self.model
+        self._interval_s = None
+        self._delay_s = None
+        # The median of the last measured actuation delays, s: the next command is planned
+        # to start then (a property of the pipeline, not of the muscle: kept through a
+        # reset; a median, so one slow write is not planned for).
+        self.expected_delay_s = 0.0
+        self._delays = collections.deque(maxlen=EXPECTED_DELAY_SAMPLES)
+        self.estimator = None
+        self.adaptations = 0
+        self._y_last = None
+        if params.adapt:
+            self.estimator = make_estimator(self.model, params)
+        self.reset()
+
+    def _build(self, model, start_covariance=None):
+        """
+        Check ``model`` and make every matrix of the problem and the filter from it.
+
+        :param start_covariance: the filter's covariance after a reset, to keep (a model
+            moved by the estimate keeps the configured one's: its Riccati equation is most
+            of a build's cost); None to solve it for ``model``.
+        """
+        params, period_s = self.params, self.period_s
         if abs(float(model.d[0, 0])) > 0.0:
             raise ValueError('the MPC model must have D = 0 (one sample of delay)')
         if model.order > MAX_MODEL_ORDER:
@@ -399,14 +451,17 @@ class MpcController(ForceController):
         ca = np.zeros((n + 1, 1))
         ca[:n, 0] = self._c
         qa = q[np.ix_([*range(n), n + 1], [*range(n), n + 1])]
-        from scipy.linalg import solve_discrete_are  # only where an MPC is built
-        steady = solve_discrete_are(aa.T, ca, qa + 1e-18 * np.eye(n + 1),
-                                    np.array([[self._r]]))
-        p0 = np.zeros((n + 2, n + 2))
-        idx = [*range(n), n + 1]
-        p0[np.ix_(idx, idx)] = steady
-        p0[n, n] = params.gain_uncertainty ** 2
-        self._p0 = p0
+        if start_covariance is not None:
+            self._p0 = start_covariance
+        else:
+            from scipy.linalg import solve_discrete_are  # only where an MPC is built
+            steady = solve_discrete_are(aa.T, ca, qa + 1e-18 * np.eye(n + 1),
+                                        np.array([[self._r]]))
+            p0 = np.zeros((n + 2, n + 2))
+            idx = [*range(n), n + 1]
+            p0[np.ix_(idx, idx)] = steady
+            p0[n, n] = params.gain_uncertainty ** 2
+            self._p0 = p0
         self._rest = np.linalg.solve(np.eye(n) - model.a, self._b) / gain
         f0 = np.eye(n + 2)
         f0[:n, :n] = model.a
@@ -426,14 +481,6 @@ class MpcController(ForceController):
         if self._continuous is not None:
             self._held_ahead = HeldInput(*self._continuous)
             self._held = HeldInput(*self._continuous)
-        self._interval_s = None
-        self._delay_s = None
-        # The median of the last measured actuation delays, s: the next command is planned
-        # to start then (a property of the pipeline, not of the muscle: kept through a
-        # reset; a median, so one slow write is not planned for).
-        self.expected_delay_s = 0.0
-        self._delays = collections.deque(maxlen=EXPECTED_DELAY_SAMPLES)
-        self.reset()
 
     # ----------------------------------------------------------------- state
 
@@ -447,6 +494,54 @@ class MpcController(ForceController):
         self._hold = False
         self._interval_s = None
         self._delay_s = None
+        self._y_last = None
+
+    def reset_estimate(self):
+        """Return the online estimate (``mpc.adapt``) and the prediction to the configured model."""
+        if self.estimator is not None:
+            self.estimator.reset()
+            self._move_model(self.configured_model, None)
+
+    def _learn(self, y):
+        """Give the estimator the sample ``y`` (one row, one period after the last)."""
+        y1 = float(y[0])
+        if self._y_last is not None and self.u_prev is not None and self._interval_s is None:
+            u = float(self.u_prev[0])
+            if self._delay_s is not None and self.u_before is not None:
+                share = self._delay_s / self.period_s
+                u = share * float(self.u_before[0]) + (1.0 - share) * u
+            self.estimator.update(self._y_last, u, y1)
+        self._y_last = y1
+
+    def _follow(self, setpoint_n):
+        """Move the prediction model to the estimate once it is ``adapt_threshold`` away."""
+        est = self.estimator.estimate
+        c0 = float(self.model.c[0, 0])
+        a_new = est.a
+        b_new = est.gain_at(min(max(setpoint_n, 0.0), self.estimator.max_force_n))
+        a_old = float(self.model.a[0, 0])
+        b_old = c0 * float(self.model.b[0, 0])
+        moved = max(abs(math.log(a_new) / math.log(a_old) - 1.0), abs(b_new / b_old - 1.0))
+        if moved > self.params.adapt_threshold:
+            self._move_model(MuscleModel(a_new, b_new / c0, c0, 0.0, self.period_s), self._p0)
+
+    def _move_model(self, model, start_covariance):
+        """Predict with ``model`` from now on; the force estimate and its offset carry over."""
+        old_gain = self.dc_gain
+        self._build(model, start_covariance)
+        self.adaptations += 1
+        if self.z is not None:
+            ratio = old_gain / self.dc_gain
+            self.z[:, -1] *= ratio
+            self.cov[:, -1, :] *= ratio
+            self.cov[:, :, -1] *= ratio
+
+    @property
+    def force_ceiling_n(self):
+        """The steady force V_max**2 reaches through the (estimated) gain, N."""
+        if self.estimator is None:
+            return self.dc_gain * self.u_max_v2
+        return self.estimator.estimate.steady_force(self.u_max_v2)
 
     def sample_interval(self, interval_s, delay_s=None):
         """
@@ -657,6 +752,9 @@ class MpcController(ForceController):
             shape = np.broadcast(r, y).shape
             r = np.broadcast_to(r, shape).reshape(-1)
             y = np.broadcast_to(y, shape).reshape(-1)
+        adapt = self.estimator is not None and y.size == 1
+        if adapt:
+            self._learn(y)
         if self.z is None or self.z.shape[0] != y.size:
             self._start(y, 0.0, np.zeros(y.size))
         elif self._hold:
@@ -665,6 +763,9 @@ class MpcController(ForceController):
             self._update(y)
         self._interval_s = None
         self._delay_s = None
+        if adapt:
+            self._follow(float(r[0]))
+            r = np.minimum(r, self.force_ceiling_n)
         z = self._ahead(self.z, self.u_prev)
         u = self._cautious(r, self.solve(r, z, self.u_prev), z)
         self.u_before, self.u_prev = self.u_prev, u

@@ -43,6 +43,10 @@ def check_controller_values(values, context=''):
             f'mpc.control_moves, got {values["mpc.horizon"]!r} and '
             f'{values["mpc.control_moves"]!r}')
     check_mpc_model(values, prefix)
+    if values['mpc.adapt'] and len(values['mpc.model.b_d']) != 1:
+        raise ParameterError(
+            f'{prefix}parameter mpc.adapt: needs a first-order mpc.model (1 value in '
+            f'mpc.model.b_d), got order {len(values["mpc.model.b_d"])}')
 
 
 def check_mpc_model(values, prefix=''):
@@ -104,7 +108,8 @@ class FingerConfig:
                          v['mpc.move_weight'], v['mpc.rate_limit_v2_per_s'],
                          v['mpc.measurement_noise_n'], v['mpc.process_noise_n'],
                          v['mpc.disturbance_drift_n'], v['mpc.gain_uncertainty'],
-                         v['mpc.gain_drift'])
+                         v['mpc.gain_drift'], v['mpc.adapt'], v['mpc.adapt_forgetting'],
+                         v['mpc.adapt_threshold'])
 
     @property
     def mpc_model(self):

@@ -84,6 +84,15 @@ CONTROLLER_PARAMS = (
        0.0, 2.0),
     _f('mpc.gain_drift', 0.03, 'MPC observer: standard deviation of the per-sample change of '
        'the relative gain error, dimensionless.', 0.0, 1.0),
+    ParamSpec('mpc.adapt', False, 'MPC: estimate the muscle\'s first-order model online '
+              '(recursive least squares on a, b, a force-dependent gain and an offset) and '
+              'predict with it; an implausible estimate falls back to mpc.model.*. Needs a '
+              'first-order mpc.model.'),
+    _f('mpc.adapt_forgetting', 0.995, 'MPC online estimator: forgetting factor lambda (the '
+       'memory is about 1 / (1 - lambda) excited samples).', 0.5, 1.0, positive=True),
+    _f('mpc.adapt_threshold', 0.03, 'MPC online estimator: relative change of the '
+       "estimate's time constant or gain that moves the prediction model.", 0.0, 1.0,
+       positive=True),
     ParamSpec('mpc.model.a_d', list(MPC_MODEL_DEFAULT['a_d']), 'MPC prediction model A_D, '
               'row-major n*n (n <= 5; default Table 2 at 0.2 s; identify writes an identified '
               'model here).'),

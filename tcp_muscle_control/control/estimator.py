@@ -1,0 +1,278 @@
+"""
+An online estimate of one finger's first-order muscle model: recursive least squares.
+
+The regression is the finger's discrete first-order model with an offset and a gain that
+may change with the force::
+
+    y[k+1] = a y[k] + b (1 + s y[k]) u[k] + c
+
+``a`` is the discrete pole (``exp(-T / tau)``), ``b`` the input gain at rest (N/V**2 a
+sample), ``s`` the relative change of that gain per newton of force (1/N) and ``c`` the
+offset (N a sample: a constant force disturbance, ``c / (1 - a)`` at steady state). A
+linear muscle has ``s = 0``; the thermo-electric one loses gain as it heats (its one-sample
+sensitivity falls from about 1.3 to 0.73 times Table 2's between rest and 100 mN), which
+one constant ``b`` averages over the forces the data happened to visit. The estimate starts
+at, and every reset returns to, the configured model with ``s = c = 0``.
+
+**The update** is recursive least squares with exponential forgetting ``lambda``
+(``forgetting``; memory about ``1 / (1 - lambda)`` samples), weighted by the measurement
+noise. It runs only with excitation: a sample updates only when the force moved by more than
+``excitation_n`` or the input by more than ``excitation_v2`` since the last one. A finger at
+rest or holding a force teaches nothing, and forgetting there would let the covariance of
+the directions it does not excite grow without bound (the classic wind-up of RLS).
+
+**Bounds.** The parameters are kept in ranges (``a`` from the time-constant range, ``b``
+positive and within ``gain_range`` of the configured one, ``|s|`` below ``MAX_GAIN_SLOPE``),
+and the covariance, in units scaled by the prior's standard deviations, between
+``min_covariance`` and 1 in each eigenvalue: it can neither collapse (an estimate that no
+longer listens) nor blow up over hours.
+
+**Plausibility.** An estimate whose time constant leaves ``tau_range_s`` or whose gain turns
+non-positive anywhere in ``[0, max_force_n]`` (a wrong sign), or which moves in one update by
+more than ``jump`` (relative, in time constant or in DC gain), falls back to the configured
+model: :attr:`RlsEstimator.fallbacks` counts them and :attr:`RlsEstimator.last_fallback` says
+why, for the controller's diagnostics.
+
+Pure: numpy only, no rclpy.
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+# Largest |s|, 1/N: the gain may change by at most this share per newton.
+MAX_GAIN_SLOPE = 8.0
+# Prior standard deviations of (a, b / b_0, s, c / y_scale) and the force scale, N.
+PRIOR_STD = (0.01, 0.5, 2.0, 0.1)
+# Updates before a jump counts as implausible (the first ones move from the prior).
+SETTLING_UPDATES = 20
+# The equation error is the noise of two samples and of the loop that fed it back: weighted
+# as this many times the measurement noise.
+NOISE_WEIGHT = 4.0
+FORCE_SCALE_N = 0.01
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """
+    Settings of the online estimator (the ``mpc.adapt_*`` parameters).
+
+    :param forgetting: lambda in (0, 1]: the weight of a sample one excited sample older.
+    :param excitation_n: smallest force change between samples that updates, N.
+    :param excitation_v2: smallest input change between samples that updates, V**2.
+    :param noise_n: standard deviation of the force measurement, N (> 0).
+    :param tau_range_s: plausible time constants, s: ``(lo, hi)``.
+    :param gain_range: plausible DC gains relative to the configured model: ``(lo, hi)``.
+    :param jump: largest plausible relative change of tau or DC gain in one update.
+    :param min_covariance: smallest eigenvalue of the scaled covariance, (0, 1).
+    :param gain_slope: estimate ``s`` too (else it stays 0).
+    """
+
+    forgetting: float = 0.995
+    excitation_n: float = 0.001
+    excitation_v2: float = 0.5
+    noise_n: float = 0.0012
+    tau_range_s: tuple = (0.5, 60.0)
+    gain_range: tuple = (0.25, 4.0)
+    jump: float = 0.5
+    min_covariance: float = 1e-4
+    gain_slope: bool = False
+
+    def __post_init__(self):
+        if not 0.0 < self.forgetting <= 1.0:
+            raise ValueError(f'forgetting must be in (0, 1], got {self.forgetting!r}')
+        for name in ('excitation_n', 'excitation_v2', 'noise_n', 'jump', 'min_covariance'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name} must be finite and > 0, got {value!r}')
+        for name in ('tau_range_s', 'gain_range'):
+            lo, hi = getattr(self, name)
+            if not 0.0 < lo < hi < math.inf:
+                raise ValueError(f'{name} must be 0 < lo < hi, got {(lo, hi)!r}')
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One estimate of the first-order model: ``y+ = a y + b (1 + s y) u + c``."""
+
+    a: float
+    b: float
+    s: float
+    c: float
+    period_s: float
+
+    @property
+    def tau_s(self):
+        """Time constant, s."""
+        return -self.period_s / math.log(self.a)
+
+    def gain_at(self, force_n):
+        """The input gain b (1 + s y) at ``force_n``, N/V**2 a sample."""
+        return self.b * (1.0 + self.s * force_n)
+
+    def dc_gain_at(self, force_n):
+        """The steady force per V**2 at ``force_n``, N/V**2."""
+        return self.gain_at(force_n) / (1.0 - self.a)
+
+    def steady_force(self, u_v2):
+        """The force a held ``u_v2`` settles at, N (inf when the gain grows without bound)."""
+        den = 1.0 - self.a - self.b * self.s * u_v2
+        return (self.b * u_v2 + self.c) / den if den > 0.0 else math.inf
+
+    @property
+    def offset_n(self):
+        """The steady-state force offset ``c / (1 - a)``, N."""
+        return self.c / (1.0 - self.a)
+
+    def values(self):
+        """Return the estimate as ``{name: value}`` (for diagnostics and files)."""
+        return {'a': self.a, 'b': self.b, 'gain_slope_per_n': self.s, 'offset_n': self.offset_n,
+                'tau_s': self.tau_s, 'dc_gain_n_per_v2': self.dc_gain_at(0.0)}
+
+
+class RlsEstimator:
+    """
+    Recursive least squares on one finger's first-order model (see the module text).
+
+    :param a: the configured discrete pole, in (0, 1).
+    :param b: the configured input gain, N/V**2 a sample (> 0).
+    :param period_s: sample period T, s.
+    :param params: :class:`EstimatorParams`.
+    :param max_force_n: the largest force the gain must stay positive up to, N.
+    """
+
+    def __init__(self, a, b, period_s, params=None, max_force_n=0.2):
+        self.params = params or EstimatorParams()
+        if not (0.0 < a < 1.0 and b > 0.0 and period_s > 0.0):
+            raise ValueError(f'need 0 < a < 1, b > 0 and period_s > 0, got {a!r}, {b!r}, '
+                             f'{period_s!r}')
+        self.configured = Estimate(float(a), float(b), 0.0, 0.0, float(period_s))
+        self.max_force_n = float(max_force_n)
+        p = self.params
+        self._scale = np.array([1.0, b, 1.0, FORCE_SCALE_N * (1.0 - a)])
+        self._std = np.array(PRIOR_STD)
+        if not p.gain_slope:
+            self._std[2] = 0.0
+        self._a_range = (math.exp(-period_s / p.tau_range_s[0]),
+                         math.exp(-period_s / p.tau_range_s[1]))
+        self.fallbacks = 0
+        self.last_fallback = 'none'
+        self.updates = 0
+        self.reset()
+
+    def reset(self):
+        """Return to the configured model and its prior covariance."""
+        cfg = self.configured
+        # Scaled parameters: theta = [a, b / b_0, s, c / (y_scale (1 - a_0))].
+        self._theta = np.array([cfg.a, 1.0, 0.0, 0.0])
+        self._cov = np.diag(np.maximum(self._std, 1e-12) ** 2)
+        self._cov[2, 2] = self._std[2] ** 2
+        self._last = None
+
+    @property
+    def estimate(self):
+        """The current :class:`Estimate`."""
+        t = self._theta
+        return Estimate(float(t[0]), float(t[1] * self._scale[1]), float(t[2]),
+                        float(t[3] * self._scale[3]), self.configured.period_s)
+
+    @property
+    def covariance_trace(self):
+        """Trace of the scaled covariance (1 a parameter at the prior)."""
+        return float(np.trace(self._cov))
+
+    def _regressor(self, y, u):
+        t, sc = self._theta, self._scale
+        return np.array([y, sc[1] * u * (1.0 + t[2] * y), sc[1] * t[1] * u * y, sc[3]])
+
+    def update(self, y_prev_n, u_prev_v2, y_n):
+        """
+        Take one sample: ``y_n`` followed ``y_prev_n`` under ``u_prev_v2`` held one period.
+
+        :return: True when the sample updated the estimate.
+        """
+        y0, u0, y1 = float(y_prev_n), float(u_prev_v2), float(y_n)
+        if not all(math.isfinite(v) for v in (y0, u0, y1)):
+            return False
+        last, self._last = self._last, (y0, u0)
+        p = self.params
+        # Excitation from the regressors only: a gate on the measured y1 would pick the
+        # samples whose noise happened to be large, and bias the estimate with them.
+        if last is None or abs(self._predict(y0, u0) - y0) < p.excitation_n:
+            return False
+        # b (1 + s y) u is bilinear: the regressor is its Jacobian at the current estimate.
+        phi = self._regressor(y0, u0)
+        cov = self._cov
+        pphi = cov @ phi
+        lam = p.forgetting
+        r = (NOISE_WEIGHT * p.noise_n) ** 2 * (1.0 + self._theta[0] ** 2)
+        gain = pphi / (lam * r + phi @ pphi)
+        pred = self._predict(y0, u0)
+        before = self.estimate
+        theta = self._theta + gain * (y1 - pred)
+        cov = (cov - np.outer(gain, pphi)) / lam
+        if not p.gain_slope:
+            theta[2] = 0.0
+        self._theta = self._bounded(theta)
+        self._cov = self._bounded_cov(cov)
+        self.updates += 1
+        reason = self._implausible(before, self.estimate)
+        if reason:
+            self.fallback(reason)
+        return True
+
+    def _predict(self, y, u):
+        t, sc = self._theta, self._scale
+        return t[0] * y + t[1] * sc[1] * (1.0 + t[2] * y) * u + t[3] * sc[3]
+
+    def _bounded(self, theta):
+        lo_a, hi_a = self._a_range
+        g_lo, g_hi = self.params.gain_range
+        theta = theta.copy()
+        theta[2] = min(max(theta[2], -MAX_GAIN_SLOPE), MAX_GAIN_SLOPE)
+        theta[0] = min(max(theta[0], 0.5 * lo_a), 1.0 - 0.5 * (1.0 - hi_a))
+        # b / b_0 within the gain range, measured as a DC gain at rest.
+        cfg = self.configured
+        rel = theta[1] * (1.0 - cfg.a) / (1.0 - theta[0])
+        theta[1] *= min(max(rel, 0.5 * g_lo), 2.0 * g_hi) / rel if rel > 0.0 else 1.0
+        return theta
+
+    def _bounded_cov(self, cov):
+        d = self._std.copy()
+        d[d == 0.0] = 1.0
+        scaled = cov / np.outer(d, d)
+        scaled = 0.5 * (scaled + scaled.T)
+        w, v = np.linalg.eigh(scaled)
+        w = np.clip(w, self.params.min_covariance, 1.0)
+        out = (v * w) @ v.T * np.outer(d, d)
+        if not self.params.gain_slope:
+            out[2, :] = out[:, 2] = 0.0
+        return out
+
+    def _implausible(self, before, after):
+        """Return why ``after`` is not a muscle (or a jump from ``before``), else ''."""
+        p = self.params
+        lo, hi = self._a_range
+        if not lo <= after.a <= hi:
+            return (f'time constant {after.tau_s:.3g} s outside [{p.tau_range_s[0]:g}, '
+                    f'{p.tau_range_s[1]:g}] s')
+        if min(after.gain_at(0.0), after.gain_at(self.max_force_n)) <= 0.0:
+            return 'wrong sign: the gain is not positive over the force range'
+        rel = after.dc_gain_at(0.0) / self.configured.dc_gain_at(0.0)
+        if not p.gain_range[0] <= rel <= p.gain_range[1]:
+            return (f'DC gain {rel:.3g} x the configured one, outside [{p.gain_range[0]:g}, '
+                    f'{p.gain_range[1]:g}]')
+        if self.updates <= SETTLING_UPDATES:
+            return ''
+        for name, x0, x1 in (('time constant', before.tau_s, after.tau_s),
+                             ('DC gain', before.dc_gain_at(0.0), after.dc_gain_at(0.0))):
+            if abs(x1 / x0 - 1.0) > p.jump:
+                return f'{name} jumped from {x0:.4g} to {x1:.4g} in one sample'
+        return ''
+
+    def fallback(self, reason):
+        """Return to the configured model because of ``reason`` (counted and kept)."""
+        self.fallbacks += 1
+        self.last_fallback = reason
+        self.reset()
