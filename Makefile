@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-random test-loaded test-unit test-dds test-system test-gripper-processes test-two-hosts bench bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
+.PHONY: demo test test-random test-loaded test-unit test-dds test-system test-gripper-processes test-two-hosts bench bench-drift bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
 
 # interfaces/: control_msgs' actions (not on PyPI), built into the venv by rosidl.
 INTERFACES := $(wildcard interfaces/*.sh interfaces/*/CMakeLists.txt interfaces/*/package.xml interfaces/*/msg/* interfaces/*/action/*)
@@ -65,6 +65,10 @@ test-system: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m tcp_muscle_control.tools.bench $(BENCH_ARGS)
+
+# The fixed and the adaptive MPC (mpc.adapt) on drifting muscles, in simulated time (minutes).
+bench-drift: $(STAMP)
+	$(PY) -m tcp_muscle_control.tools.bench drift --no-plots $(BENCH_ARGS)
 
 # Live CMA-ES fine-tuning against the sim hand with a perturbed muscle (about 12 minutes).
 tune-live: $(STAMP)

@@ -32,6 +32,8 @@
     pi:
       kp: 300.0
       ki: 70.0
+    mpc:
+      adapt: false             # estimate the muscle online and predict with it (mpc only)
 
 # thumb: Table 6, Cont. 1.
 /**/thumb/force_controller:

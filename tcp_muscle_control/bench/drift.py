@@ -311,3 +311,33 @@ def smoke_settings():
     """A short run for tests: two fingers, one plant, the step drift."""
     return replace(DriftSettings(), fingers=FINGERS[:2], plants=('thermal',),
                    scenarios=('step',))
+
+
+def _fmt(values):
+    return ' '.join('inf' if not np.isfinite(v) else f'{v:.2f}' for v in values)
+
+
+def drift_report(result):
+    """Markdown tables of the drift benchmark."""
+    from tcp_muscle_control.bench.report import table
+
+    body = []
+    for r in result['rows']:
+        conv = r['estimate_within_5pct_s']
+        body.append([r['plant'], r['scenario'], r['finger'], r['controller'],
+                     _fmt(r['settling_ratio']), f'{1000 * max(r["overshoot_n"]):.2f}',
+                     f'{1000 * r["use_overshoot_n"]:.2f}',
+                     '' if r['controller'] == 'fixed' else
+                     ('never' if conv is None else f'{conv:.0f}'),
+                     f'{r["max_command_v2"] / r["v_max_v2"]:.2f}', str(r['fallbacks'])])
+    headers = ['plant', 'scenario', 'finger', 'MPC', 'settling / drifted bound (40 ... 100 mN)',
+               'max os mN', 'use: max os mN', 'estimate within 5 % after s',
+               'max u / V_max**2', 'fallbacks']
+    lines = ['### Drifting muscles: the fixed and the adaptive MPC', table(headers, body)]
+    for key, s in result['summary'].items():
+        lines.append(f'{key}: worst settling ratio {s["worst_settling_ratio"]:.2f}, worst '
+                     f'overshoot {1000 * s["worst_overshoot_n"]:.2f} mN (plain steps) and '
+                     f'{1000 * s["worst_use_overshoot_n"]:.2f} mN (use); every plain step '
+                     f'within {SETTLING_TARGET}x and 1 mN: '
+                     f'{"yes" if s["within_targets"] else "no"}.')
+    return '\n\n'.join(lines) + '\n'

@@ -167,6 +167,20 @@ class LoopStatus:
     values: Dict[str, str] = field(default_factory=dict)
 
 
+def estimate_values(controller):
+    """The online estimate of an adaptive MPC (``mpc.adapt``) as diagnostic values."""
+    est = controller.estimator
+    e = est.estimate
+    return {'estimate_tau_s': f'{e.tau_s:.4g}',
+            'estimate_dc_gain_n_per_v2': f'{e.dc_gain_at(0.0):.6g}',
+            'estimate_offset_n': f'{e.offset_n:.5f}',
+            'estimate_updates': str(est.updates),
+            'estimate_model_moves': str(controller.adaptations),
+            'estimate_fallbacks': str(est.fallbacks),
+            'estimate_last_fallback': est.last_fallback,
+            'force_ceiling_n': f'{controller.force_ceiling_n:.4f}'}
+
+
 class FingerLoop:
     """
     The control decisions of one finger: setpoint, enable, e-stop, steps and the watchdog.
@@ -782,6 +796,12 @@ class FingerLoop:
                     'rejected_setpoints', 'rejected_trajectories', 'stale_events',
                     'actuator_losses', 'not_applied_steps'):
             values[key] = str(self.counts[key])
+        estimator = getattr(self.controller, 'estimator', None)
+        if estimator is not None:
+            values.update(estimate_values(self.controller))
+            if estimator.fallbacks and level == OK:
+                level = WARN
+                message = f'{message}; estimate fell back to the configured model'
         return LoopStatus(level, message, values)
 
     # ----------------------------------------------------------------- planner status

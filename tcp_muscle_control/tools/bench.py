@@ -4,6 +4,7 @@
     python -m tcp_muscle_control.tools.bench                 # every benchmark
     python -m tcp_muscle_control.tools.bench quality         # control quality only
     python -m tcp_muscle_control.tools.bench thermal         # every controller, thermal plant
+    python -m tcp_muscle_control.tools.bench drift           # fixed vs adaptive MPC, drift
     python -m tcp_muscle_control.tools.bench pipeline        # ROS pipeline only
     python -m tcp_muscle_control.tools.bench hosts           # command latency across a link
     python -m tcp_muscle_control.tools.bench --smoke         # seconds-long version
@@ -106,6 +107,25 @@ def run_thermal_plant_bench(args, out_dir, command):
     return result
 
 
+def run_drift_bench(args, out_dir, command):
+    """Run the drift benchmark (fixed vs adaptive MPC) and write its outputs."""
+    from tcp_muscle_control.bench import drift
+
+    settings = drift.smoke_settings() if args.smoke else drift.DriftSettings()
+    start = time.perf_counter()
+    result = drift.run_drift_bench(args.config, settings)
+    elapsed = time.perf_counter() - start
+    info = machine_info()
+    write_json(out_dir / 'drift.json', {'machine': info, 'command': command,
+                                        'elapsed_s': elapsed, **result})
+    text = (f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n'
+            + drift.drift_report(result))
+    (out_dir / 'drift.md').write_text(text, encoding='utf-8')
+    print(text)
+    print(f'drift: {elapsed:.1f} s, outputs in {out_dir}/')
+    return result
+
+
 def run_pipeline_bench(args, out_dir, command):
     """Run the pipeline benchmark and write its outputs; return its rows."""
     from tcp_muscle_control.bench import plots
@@ -167,7 +187,7 @@ def build_parser():
         prog='bench', description='Control-quality, thermal-plant, ROS-pipeline and '
         'across-hosts benchmarks.')
     parser.add_argument('which', nargs='*',
-                        choices=('quality', 'thermal', 'pipeline', 'hosts', []),
+                        choices=('quality', 'thermal', 'drift', 'pipeline', 'hosts', []),
                         help='benchmarks to run (default: all four)')
     parser.add_argument('--out', default='bench_out', help='output directory')
     parser.add_argument('--config', default=str(default_config()),
@@ -220,6 +240,8 @@ def main(argv=None):
             run_quality_bench(args, out_dir, command.strip())
         if 'thermal' in which:
             run_thermal_plant_bench(args, out_dir, command.strip())
+        if 'drift' in which:
+            run_drift_bench(args, out_dir, command.strip())
         if 'pipeline' in which:
             run_pipeline_bench(args, out_dir, command.strip())
         if 'hosts' in which:
