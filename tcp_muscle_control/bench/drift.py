@@ -119,13 +119,13 @@ class Plant:
         return -self.model.period_s / np.log(a), self.params.dc_gain
 
     def bound_s(self, final_n, v_max_v, period_s):
-        """The muscle's own minimum-time bound from rest to ``final_n``, s."""
+        """Return the muscle's own minimum-time bound from rest to ``final_n``, s."""
         if self.kind == 'thermal':
             return thermal_bound(self.params, final_n, v_max_v, period_s)
         return minimum_settling_time_s(self.params, final_n, v_max_v)
 
     def at_rest(self):
-        """A copy of this muscle at rest."""
+        """Return a copy of this muscle at rest."""
         out = copy.deepcopy(self)
         if self.kind == 'thermal':
             out.muscle.reset()
@@ -172,7 +172,7 @@ def run_loop(ctrl, plant, refs, noise, period_s, schedule=None, watch=None):
 
 
 def rising_overshoot_n(force, refs):
-    """The largest excess of the force over a target above the force it started from, N."""
+    """Return the largest excess of the force over a target above the force it started from, N."""
     edges = np.flatnonzero(np.diff(refs)) + 1
     worst = 0.0
     for lo, hi in zip(np.r_[0, edges], np.r_[edges, refs.size]):
@@ -209,7 +209,7 @@ def controller_configs(config_path, finger):
 
 
 def plain_steps(ctrl, plant, v_max_v, period_s, samples=STEP_SAMPLES):
-    """The paper's plain steps from rest with the learned ``ctrl`` (copied for each)."""
+    """Run the paper's plain steps from rest with the learned ``ctrl`` (copied for each)."""
     steps = np.asarray(PAPER_STEPS_N)
     force = np.empty((steps.size, samples))
     for i, final in enumerate(steps):
@@ -302,13 +302,13 @@ def summary(rows):
 
 
 def within_targets(row, ratio=SETTLING_TARGET):
-    """The issue's criterion on one row: every plain step within ``ratio`` and 1 mN."""
+    """Check the criterion on one row: every plain step within ``ratio`` and 1 mN."""
     return (max(row['settling_ratio']) <= ratio + 1e-9
             and max(row['overshoot_n']) <= OVERSHOOT_TARGET_N + 1e-12)
 
 
 def smoke_settings():
-    """A short run for tests: two fingers, one plant, the step drift."""
+    """Return a short run for tests: two fingers, one plant, the step drift."""
     return replace(DriftSettings(), fingers=FINGERS[:2], plants=('thermal',),
                    scenarios=('step',))
 

@@ -108,15 +108,15 @@ class Estimate:
         return -self.period_s / math.log(self.a)
 
     def gain_at(self, force_n):
-        """The input gain b (1 + s y) at ``force_n``, N/V**2 a sample."""
+        """Return the input gain b (1 + s y) at ``force_n``, N/V**2 a sample."""
         return self.b * (1.0 + self.s * force_n)
 
     def dc_gain_at(self, force_n):
-        """The steady force per V**2 at ``force_n``, N/V**2."""
+        """Return the steady force per V**2 at ``force_n``, N/V**2."""
         return self.gain_at(force_n) / (1.0 - self.a)
 
     def steady_force(self, u_v2):
-        """The force a held ``u_v2`` settles at, N (inf when the gain grows without bound)."""
+        """Return the force a held ``u_v2`` settles at, N (inf: the gain grows without bound)."""
         den = 1.0 - self.a - self.b * self.s * u_v2
         return (self.b * u_v2 + self.c) / den if den > 0.0 else math.inf
 

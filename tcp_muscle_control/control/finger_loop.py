@@ -168,7 +168,7 @@ class LoopStatus:
 
 
 def estimate_values(controller):
-    """The online estimate of an adaptive MPC (``mpc.adapt``) as diagnostic values."""
+    """Return the online estimate of an adaptive MPC (``mpc.adapt``) as diagnostic values."""
     est = controller.estimator
     e = est.estimate
     return {'estimate_tau_s': f'{e.tau_s:.4g}',

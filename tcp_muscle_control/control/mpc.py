@@ -497,7 +497,7 @@ class MpcController(ForceController):
         self._y_last = None
 
     def reset_estimate(self):
-        """Return the online estimate (``mpc.adapt``) and the prediction to the configured model."""
+        """Return the online estimate (``mpc.adapt``) and the prediction to ``mpc.model``."""
         if self.estimator is not None:
             self.estimator.reset()
             self._move_model(self.configured_model, None)

@@ -84,7 +84,7 @@ CONTROLLER_PARAMS = (
        0.0, 2.0),
     _f('mpc.gain_drift', 0.03, 'MPC observer: standard deviation of the per-sample change of '
        'the relative gain error, dimensionless.', 0.0, 1.0),
-    ParamSpec('mpc.adapt', False, 'MPC: estimate the muscle\'s first-order model online '
+    ParamSpec('mpc.adapt', False, "MPC: estimate the muscle's first-order model online "
               '(recursive least squares on a, b, a force-dependent gain and an offset) and '
               'predict with it; an implausible estimate falls back to mpc.model.*. Needs a '
               'first-order mpc.model.'),
