@@ -10,7 +10,8 @@ from tcp_muscle_control.bench import drift
 from tcp_muscle_control.control.estimator import EstimatorParams, RlsEstimator
 from tcp_muscle_control.control.finger_loop import estimate_values
 from tcp_muscle_control.control.model import MuscleModel
-from tcp_muscle_control.params.controller import (FingerConfig, load_finger_config)
+from tcp_muscle_control.params.controller import (estimate_fragment, FingerConfig,
+                                                  load_finger_config, write_finger_fragment)
 from tcp_muscle_control.params.files import ConfigError, ParamFile
 from tcp_muscle_control.params.spec import ParameterError
 
@@ -169,3 +170,16 @@ def test_copy_of_a_learned_controller_is_independent():
     twin.reset_estimate()
     assert twin.estimator is not ctrl.estimator
     assert isinstance(cfg, FingerConfig)
+
+
+def test_estimate_saved_as_a_config_the_controller_reads_back(tmp_path):
+    cfg = drift.controller_configs(CONFIG, 'index')['adaptive']
+    ctrl = cfg.make_controller()
+    plant = drift.Plant('linear', TABLE2, drift.DRIFT)
+    refs = drift.ordinary_steps(np.random.default_rng(7), 120.0, 0.2)
+    drift.run_loop(ctrl, plant, refs, np.zeros(refs.size), 0.2)
+    assert ctrl.adaptations > 0
+    path = tmp_path / 'index.yaml'
+    saved = write_finger_fragment(path, estimate_fragment(ctrl, 'index'), 'index')
+    assert np.allclose(saved.mpc_model.a, ctrl.model.a)
+    assert np.allclose(saved.mpc_model.b, ctrl.model.b)

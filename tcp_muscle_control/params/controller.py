@@ -276,3 +276,28 @@ def load_hand_config(path, namespace=DEFAULT_NAMESPACE, strict=False):
     """Return ``{finger: FingerConfig}`` for the five fingers of the hand in ``namespace``."""
     pfile = path if isinstance(path, ParamFile) else ParamFile(path)
     return {finger: load_finger_config(pfile, finger, namespace, strict) for finger in FINGERS}
+
+
+def estimate_fragment(controller, finger):
+    """
+    Return the params-file YAML text that makes the MPC start from its online estimate.
+
+    The ``mpc.model.*`` of the model an adaptive MPC (``mpc.adapt``) predicts with now, in
+    a ``/**/<finger>/force_controller`` section as ``identify`` writes its model; write it
+    with :func:`write_finger_fragment` (read back strictly) and give it after the hand's
+    config.
+    """
+    values = mpc_model_values(controller.model)
+    est = controller.estimator.estimate
+
+    def numbers(name):
+        return '[' + ', '.join(f'{v:.10g}' for v in values[name]) + ']'
+
+    return '\n'.join([
+        f'# Online estimate of the {finger} muscle (mpc.adapt): time constant '
+        f'{est.tau_s:.4g} s, DC gain {est.dc_gain_at(0.0):.6g} N/V^2, '
+        f'{controller.estimator.updates} updates, {controller.estimator.fallbacks} fallbacks.',
+        f'/**/{finger}/force_controller:', '  ros__parameters:', '    mpc:', '      model:',
+        f'        a_d: {numbers("mpc.model.a_d")}', f'        b_d: {numbers("mpc.model.b_d")}',
+        f'        c_d: {numbers("mpc.model.c_d")}',
+        f'        period_s: {values["mpc.model.period_s"]:.10g}']) + '\n'
