@@ -77,7 +77,7 @@ class EstimatorParams:
     gain_range: tuple = (0.25, 4.0)
     jump: float = 0.5
     min_covariance: float = 1e-4
-    gain_slope: bool = False
+    gain_slope: bool = True
 
     def __post_init__(self):
         if not 0.0 < self.forgetting <= 1.0:

@@ -125,6 +125,9 @@ EXPECTED_DELAY_SAMPLES = 5
 # slowly drifting gain: white, standard deviation this share of the effective input (the
 # seed: power -> force is linear to about 5 %).
 INPUT_NOISE_SHARE = 0.05
+# The online estimate's gain at a force, relative to its gain at rest, is kept in this range.
+SCHEDULE_RANGE = (0.25, 4.0)
+LEARN_FROM = 'filtered'
 
 
 @dataclass(frozen=True)
@@ -495,6 +498,7 @@ class MpcController(ForceController):
         self._interval_s = None
         self._delay_s = None
         self._y_last = None
+        self._schedule_applied = 1.0
 
     def reset_estimate(self):
         """Return the online estimate (``mpc.adapt``) and the prediction to ``mpc.model``."""
@@ -511,14 +515,26 @@ class MpcController(ForceController):
                 share = self._delay_s / self.period_s
                 u = share * float(self.u_before[0]) + (1.0 - share) * u
             self.estimator.update(self._y_last, u, y1)
-        self._y_last = y1
+        self._y_last = y1 if LEARN_FROM == 'measured' else None
 
-    def _follow(self, setpoint_n):
+    def _schedule(self, z):
+        """
+        Return the estimated gain at the force of ``z`` over the model's, ``1 + s y``.
+
+        The estimate's gain ``b (1 + s y)`` changes with the force (a thermal muscle loses
+        gain as it heats); the model predicts with ``b`` at rest, so a move from force y
+        acts ``1 + s y`` times as strongly as the model's. Kept in ``SCHEDULE_RANGE``.
+        """
+        est = self.estimator.estimate
+        force = float(self._c @ z[0, :self._n])
+        return min(max(1.0 + est.s * max(force, 0.0), SCHEDULE_RANGE[0]), SCHEDULE_RANGE[1])
+
+    def _follow(self):
         """Move the prediction model to the estimate once it is ``adapt_threshold`` away."""
         est = self.estimator.estimate
         c0 = float(self.model.c[0, 0])
         a_new = est.a
-        b_new = est.gain_at(min(max(setpoint_n, 0.0), self.estimator.max_force_n))
+        b_new = est.gain_at(0.0)
         a_old = float(self.model.a[0, 0])
         b_old = c0 * float(self.model.b[0, 0])
         moved = max(abs(math.log(a_new) / math.log(a_old) - 1.0), abs(b_new / b_old - 1.0))
@@ -712,7 +728,7 @@ class MpcController(ForceController):
 
     def _update(self, y):
         """Advance the extended Kalman filter: predict with the last command, correct with y."""
-        n, z, u = self._n, self.z, self.u_prev
+        n, z, u = self._n, self.z, self.u_prev * self._schedule_applied
         f0, b, b_late = self._transition()
         prior = z @ f0.T
         prior[:, :n] += ((1.0 + z[:, n]) * u)[:, None] * b
@@ -723,7 +739,7 @@ class MpcController(ForceController):
         jac = f0 + u[:, None, None] * jac_u
         if b_late is not None and self.u_before is not None:
             # The command before the last one was held until the last one arrived.
-            late = self.u_before - u
+            late = self.u_before * self._schedule_applied - u
             prior[:, :n] += ((1.0 + z[:, n]) * late)[:, None] * b_late
             jac[:, :n, n] += late[:, None] * b_late
         cov = jac @ self.cov @ jac.transpose(0, 2, 1) + self._q
@@ -764,10 +780,18 @@ class MpcController(ForceController):
         self._interval_s = None
         self._delay_s = None
         if adapt:
-            self._follow(float(r[0]))
+            if LEARN_FROM != 'measured':
+                self._y_last = float(self._c @ self.z[0, :self._n])
+            self._follow()
             r = np.minimum(r, self.force_ceiling_n)
         z = self._ahead(self.z, self.u_prev)
+        schedule = self._schedule(z) if adapt else 1.0
+        if schedule != 1.0:
+            # The estimated gain at the force the move starts from, folded into g.
+            z = z.copy()
+            z[:, self._n] = (1.0 + z[:, self._n]) * schedule - 1.0
         u = self._cautious(r, self.solve(r, z, self.u_prev), z)
+        self._schedule_applied = schedule
         self.u_before, self.u_prev = self.u_prev, u
         if not shape:
             return float(u[0])
@@ -810,6 +834,7 @@ class MpcController(ForceController):
         self.cov = np.repeat(self._p0[None], y.size, axis=0)
         self.u_prev = u_prev
         self.u_before = None
+        self._schedule_applied = 1.0
 
     def bumpless_transfer(self, u_v2, setpoint_n, measured_n):
         """
