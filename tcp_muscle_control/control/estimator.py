@@ -27,8 +27,9 @@ and the covariance, in units scaled by the prior's standard deviations, between
 ``min_covariance`` and 1 in each eigenvalue: it can neither collapse (an estimate that no
 longer listens) nor blow up over hours.
 
-**Plausibility.** An estimate whose time constant leaves ``tau_range_s`` or whose gain turns
-non-positive anywhere in ``[0, max_force_n]`` (a wrong sign), or which moves in one update by
+**Plausibility.** An estimate whose time constant leaves ``tau_range_s``, whose gain turns
+non-positive or pole leaves (0, 1) anywhere between 0 and the largest force of the data (a
+wrong sign, an unstable muscle), or which moves in one update by
 more than ``jump`` (relative, in time constant or in DC gain), falls back to the configured
 model: :attr:`RlsEstimator.fallbacks` counts them and :attr:`RlsEstimator.last_fallback` says
 why, for the controller's diagnostics.
@@ -43,8 +44,10 @@ import numpy as np
 
 # Largest |s|, 1/N: the gain may change by at most this share per newton.
 MAX_GAIN_SLOPE = 8.0
-# Prior standard deviations of (a, b / b_0, s, c / y_scale) and the force scale, N.
-PRIOR_STD = (0.01, 0.5, 2.0, 0.1)
+# Largest |q|, 1/N: the pole may move by at most this much per newton.
+MAX_POLE_SLOPE = 0.2
+# Prior standard deviations of (a, b / b_0, s, c / y_scale, q) and the force scale, N.
+PRIOR_STD = (0.01, 0.5, 2.0, 0.1, 0.05)
 # Updates before a jump counts as implausible (the first ones move from the prior).
 SETTLING_UPDATES = 20
 # The equation error is the noise of two samples and of the loop that fed it back: weighted
@@ -94,13 +97,22 @@ class EstimatorParams:
 
 @dataclass(frozen=True)
 class Estimate:
-    """One estimate of the first-order model: ``y+ = a y + b (1 + s y) u + c``."""
+    """One estimate of the first-order model: ``y+ = (a + q y) y + b (1 + s y) u + c``."""
 
     a: float
     b: float
     s: float
     c: float
     period_s: float
+    q: float = 0.0
+
+    def pole_at(self, force_n):
+        """Return the pole ``a + q y`` at ``force_n``."""
+        return self.a + self.q * force_n
+
+    def drift_at(self, force_n):
+        """Return what the model's linear part leaves out at ``force_n``: ``q y**2 + c``, N."""
+        return self.q * force_n * force_n + self.c
 
     @property
     def tau_s(self):
@@ -117,8 +129,16 @@ class Estimate:
 
     def steady_force(self, u_v2):
         """Return the force a held ``u_v2`` settles at, N (inf: the gain grows without bound)."""
-        den = 1.0 - self.a - self.b * self.s * u_v2
-        return (self.b * u_v2 + self.c) / den if den > 0.0 else math.inf
+        # q y**2 + (a - 1 + b s u) y + (b u + c) = 0: the smallest positive root.
+        k2, k1, k0 = self.q, self.a - 1.0 + self.b * self.s * u_v2, self.b * u_v2 + self.c
+        if abs(k2) < 1e-12:
+            return -k0 / k1 if k1 < 0.0 else math.inf
+        disc = k1 * k1 - 4.0 * k2 * k0
+        if disc < 0.0:
+            return math.inf
+        roots = [(-k1 - sign * math.sqrt(disc)) / (2.0 * k2) for sign in (1.0, -1.0)]
+        positive = [x for x in roots if x > 0.0]
+        return min(positive) if positive else math.inf
 
     @property
     def offset_n(self):
@@ -127,7 +147,8 @@ class Estimate:
 
     def values(self):
         """Return the estimate as ``{name: value}`` (for diagnostics and files)."""
-        return {'a': self.a, 'b': self.b, 'gain_slope_per_n': self.s, 'offset_n': self.offset_n,
+        return {'a': self.a, 'b': self.b, 'gain_slope_per_n': self.s, 'pole_slope_per_n': self.q,
+                'offset_n': self.offset_n,
                 'tau_s': self.tau_s, 'dc_gain_n_per_v2': self.dc_gain_at(0.0)}
 
 
@@ -147,13 +168,13 @@ class RlsEstimator:
         if not (0.0 < a < 1.0 and b > 0.0 and period_s > 0.0):
             raise ValueError(f'need 0 < a < 1, b > 0 and period_s > 0, got {a!r}, {b!r}, '
                              f'{period_s!r}')
-        self.configured = Estimate(float(a), float(b), 0.0, 0.0, float(period_s))
+        self.configured = Estimate(float(a), float(b), 0.0, 0.0, float(period_s), 0.0)
         self.max_force_n = float(max_force_n)
         p = self.params
-        self._scale = np.array([1.0, b, 1.0, FORCE_SCALE_N * (1.0 - a)])
+        self._scale = np.array([1.0, b, 1.0, FORCE_SCALE_N * (1.0 - a), 1.0])
         self._std = np.array(PRIOR_STD)
         if not p.gain_slope:
-            self._std[2] = 0.0
+            self._std[2] = self._std[4] = 0.0
         self._a_range = (math.exp(-period_s / p.tau_range_s[0]),
                          math.exp(-period_s / p.tau_range_s[1]))
         self.fallbacks = 0
@@ -164,10 +185,11 @@ class RlsEstimator:
     def reset(self):
         """Return to the configured model and its prior covariance."""
         cfg = self.configured
-        # Scaled parameters: theta = [a, b / b_0, s, c / (y_scale (1 - a_0))].
-        self._theta = np.array([cfg.a, 1.0, 0.0, 0.0])
-        self._cov = np.diag(np.maximum(self._std, 1e-12) ** 2)
-        self._cov[2, 2] = self._std[2] ** 2
+        # Scaled parameters: theta = [a, b / b_0, s, c / (y_scale (1 - a_0)), q].
+        self._theta = np.array([cfg.a, 1.0, 0.0, 0.0, 0.0])
+        # The largest force the data have shown, N: the gain and pole are checked up to it.
+        self.force_seen_n = 0.0
+        self._cov = np.diag(self._std ** 2)
         self._last = None
 
     @property
@@ -175,7 +197,7 @@ class RlsEstimator:
         """The current :class:`Estimate`."""
         t = self._theta
         return Estimate(float(t[0]), float(t[1] * self._scale[1]), float(t[2]),
-                        float(t[3] * self._scale[3]), self.configured.period_s)
+                        float(t[3] * self._scale[3]), self.configured.period_s, float(t[4]))
 
     @property
     def covariance_trace(self):
@@ -184,7 +206,7 @@ class RlsEstimator:
 
     def _regressor(self, y, u):
         t, sc = self._theta, self._scale
-        return np.array([y, sc[1] * u * (1.0 + t[2] * y), sc[1] * t[1] * u * y, sc[3]])
+        return np.array([y, sc[1] * u * (1.0 + t[2] * y), sc[1] * t[1] * u * y, sc[3], y * y])
 
     def update(self, y_prev_n, u_prev_v2, y_n):
         """
@@ -203,6 +225,7 @@ class RlsEstimator:
             return False
         # b (1 + s y) u is bilinear: the regressor is its Jacobian at the current estimate.
         phi = self._regressor(y0, u0)
+        self.force_seen_n = max(self.force_seen_n, y0, y1)
         cov = self._cov
         pphi = cov @ phi
         lam = p.forgetting
@@ -213,7 +236,7 @@ class RlsEstimator:
         theta = self._theta + gain * (y1 - pred)
         cov = (cov - np.outer(gain, pphi)) / lam
         if not p.gain_slope:
-            theta[2] = 0.0
+            theta[2] = theta[4] = 0.0
         self._theta = self._bounded(theta)
         self._cov = self._bounded_cov(cov)
         self.updates += 1
@@ -224,13 +247,14 @@ class RlsEstimator:
 
     def _predict(self, y, u):
         t, sc = self._theta, self._scale
-        return t[0] * y + t[1] * sc[1] * (1.0 + t[2] * y) * u + t[3] * sc[3]
+        return (t[0] + t[4] * y) * y + t[1] * sc[1] * (1.0 + t[2] * y) * u + t[3] * sc[3]
 
     def _bounded(self, theta):
         lo_a, hi_a = self._a_range
         g_lo, g_hi = self.params.gain_range
         theta = theta.copy()
         theta[2] = min(max(theta[2], -MAX_GAIN_SLOPE), MAX_GAIN_SLOPE)
+        theta[4] = min(max(theta[4], -MAX_POLE_SLOPE), MAX_POLE_SLOPE)
         theta[0] = min(max(theta[0], 0.5 * lo_a), 1.0 - 0.5 * (1.0 - hi_a))
         # b / b_0 within the gain range, measured as a DC gain at rest.
         cfg = self.configured
@@ -240,14 +264,15 @@ class RlsEstimator:
 
     def _bounded_cov(self, cov):
         d = self._std.copy()
-        d[d == 0.0] = 1.0
+        off = d == 0.0
+        d[off] = 1.0
         scaled = cov / np.outer(d, d)
         scaled = 0.5 * (scaled + scaled.T)
         w, v = np.linalg.eigh(scaled)
         w = np.clip(w, self.params.min_covariance, 1.0)
         out = (v * w) @ v.T * np.outer(d, d)
-        if not self.params.gain_slope:
-            out[2, :] = out[:, 2] = 0.0
+        out[off, :] = 0.0
+        out[:, off] = 0.0
         return out
 
     def _implausible(self, before, after):
@@ -257,8 +282,12 @@ class RlsEstimator:
         if not lo <= after.a <= hi:
             return (f'time constant {after.tau_s:.3g} s outside [{p.tau_range_s[0]:g}, '
                     f'{p.tau_range_s[1]:g}] s')
-        if min(after.gain_at(0.0), after.gain_at(self.max_force_n)) <= 0.0:
-            return 'wrong sign: the gain is not positive over the force range'
+        top_n = self.force_seen_n
+        top = after.pole_at(top_n)
+        if not 0.0 < top < 1.0:
+            return f'pole {top:.4g} at {top_n:.4g} N: not a stable muscle'
+        if min(after.gain_at(0.0), after.gain_at(top_n)) <= 0.0:
+            return f'wrong sign: the gain is not positive up to {top_n:.4g} N'
         rel = after.dc_gain_at(0.0) / self.configured.dc_gain_at(0.0)
         if not p.gain_range[0] <= rel <= p.gain_range[1]:
             return (f'DC gain {rel:.3g} x the configured one, outside [{p.gain_range[0]:g}, '

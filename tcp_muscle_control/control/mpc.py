@@ -498,7 +498,7 @@ class MpcController(ForceController):
         self._interval_s = None
         self._delay_s = None
         self._y_last = None
-        self._schedule_applied = 1.0
+        self._schedule_applied, self._extra_applied = 1.0, 0.0
 
     def reset_estimate(self):
         """Return the online estimate (``mpc.adapt``) and the prediction to ``mpc.model``."""
@@ -519,15 +519,18 @@ class MpcController(ForceController):
 
     def _schedule(self, z):
         """
-        Return the estimated gain at the force of ``z`` over the model's, ``1 + s y``.
+        Return the estimate at the force y of ``z``, as the linear model takes it.
 
-        The estimate's gain ``b (1 + s y)`` changes with the force (a thermal muscle loses
-        gain as it heats); the model predicts with ``b`` at rest, so a move from force y
-        acts ``1 + s y`` times as strongly as the model's. Kept in ``SCHEDULE_RANGE``.
+        ``(1 + s y, (q y**2 + c) / b)``: the estimate's gain ``b (1 + s y)`` and pole
+        ``a + q y`` change with the force (a thermal muscle loses gain and cools more slowly
+        as it heats), while the model predicts with ``a`` and ``b`` at rest. A move from y
+        acts ``1 + s y`` times as strongly as the model's (kept in ``SCHEDULE_RANGE``), and
+        the force moves by ``q y**2 + c`` more than the model's, as an input ``d`` would.
         """
         est = self.estimator.estimate
-        force = float(self._c @ z[0, :self._n])
-        return min(max(1.0 + est.s * max(force, 0.0), SCHEDULE_RANGE[0]), SCHEDULE_RANGE[1])
+        force = max(float(self._c @ z[0, :self._n]), 0.0)
+        gain = min(max(1.0 + est.s * force, SCHEDULE_RANGE[0]), SCHEDULE_RANGE[1])
+        return gain, est.drift_at(force) / est.b
 
     def _follow(self):
         """Move the prediction model to the estimate once it is ``adapt_threshold`` away."""
@@ -731,7 +734,7 @@ class MpcController(ForceController):
         n, z, u = self._n, self.z, self.u_prev * self._schedule_applied
         f0, b, b_late = self._transition()
         prior = z @ f0.T
-        prior[:, :n] += ((1.0 + z[:, n]) * u)[:, None] * b
+        prior[:, :n] += ((1.0 + z[:, n]) * u + self._extra_applied)[:, None] * b
         jac_u = self._jac_u
         if b is not self._b:
             jac_u = np.zeros_like(f0)
@@ -785,13 +788,15 @@ class MpcController(ForceController):
             self._follow()
             r = np.minimum(r, self.force_ceiling_n)
         z = self._ahead(self.z, self.u_prev)
-        schedule = self._schedule(z) if adapt else 1.0
-        if schedule != 1.0:
-            # The estimated gain at the force the move starts from, folded into g.
+        schedule, extra = self._schedule(z) if adapt else (1.0, 0.0)
+        if adapt:
+            # The estimate at the force the move starts from: its gain folded into g, what
+            # its pole and offset add beyond the linear model into d.
             z = z.copy()
             z[:, self._n] = (1.0 + z[:, self._n]) * schedule - 1.0
+            z[:, -1] += extra
         u = self._cautious(r, self.solve(r, z, self.u_prev), z)
-        self._schedule_applied = schedule
+        self._schedule_applied, self._extra_applied = schedule, extra
         self.u_before, self.u_prev = self.u_prev, u
         if not shape:
             return float(u[0])
@@ -834,7 +839,7 @@ class MpcController(ForceController):
         self.cov = np.repeat(self._p0[None], y.size, axis=0)
         self.u_prev = u_prev
         self.u_before = None
-        self._schedule_applied = 1.0
+        self._schedule_applied, self._extra_applied = 1.0, 0.0
 
     def bumpless_transfer(self, u_v2, setpoint_n, measured_n):
         """
