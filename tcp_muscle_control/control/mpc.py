@@ -153,6 +153,8 @@ class MpcParams:
     :param adapt_forgetting: the estimator's forgetting factor lambda, (0, 1].
     :param adapt_threshold: the relative change of the estimate's time constant or gain
         that moves the prediction model (a rebuild of the problem), > 0.
+    :param adapt_gain_drift: ``gain_drift`` while adapting: the estimate's gain is a fit
+        over the forces and moves of its data, which the gain error g follows within a rise.
     """
 
     v_max_v: float = 5.5
@@ -166,8 +168,9 @@ class MpcParams:
     gain_uncertainty: float = 0.25
     gain_drift: float = 0.03
     adapt: bool = False
-    adapt_forgetting: float = 0.995
+    adapt_forgetting: float = 0.998
     adapt_threshold: float = 0.03
+    adapt_gain_drift: float = 0.1
 
     def __post_init__(self):
         if not (math.isfinite(self.v_max_v) and self.v_max_v > 0.0):
@@ -179,7 +182,7 @@ class MpcParams:
             raise ValueError(f'horizon ({self.horizon!r}) must be >= control_moves '
                              f'({self.control_moves!r})')
         for name in ('move_weight', 'rate_limit_v2_per_s', 'process_noise_n',
-                     'gain_uncertainty', 'gain_drift'):
+                     'gain_uncertainty', 'gain_drift', 'adapt_gain_drift'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{name} must be finite and >= 0, got {value!r}')
@@ -442,7 +445,7 @@ class MpcController(ForceController):
         self._a_t = model.a.T.copy()
         q = np.zeros((n + 2, n + 2))
         q[:n, :n] = np.outer(self._b, self._b) * (params.process_noise_n / gain) ** 2
-        q[n, n] = params.gain_drift ** 2
+        q[n, n] = (params.adapt_gain_drift if params.adapt else params.gain_drift) ** 2
         q[n + 1, n + 1] = (params.disturbance_drift_n / gain) ** 2
         self._q = q
         self._r = params.measurement_noise_n ** 2

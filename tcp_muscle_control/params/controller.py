@@ -109,7 +109,7 @@ class FingerConfig:
                          v['mpc.measurement_noise_n'], v['mpc.process_noise_n'],
                          v['mpc.disturbance_drift_n'], v['mpc.gain_uncertainty'],
                          v['mpc.gain_drift'], v['mpc.adapt'], v['mpc.adapt_forgetting'],
-                         v['mpc.adapt_threshold'])
+                         v['mpc.adapt_threshold'], v['mpc.adapt_gain_drift'])
 
     @property
     def mpc_model(self):

@@ -88,11 +88,14 @@ CONTROLLER_PARAMS = (
               '(recursive least squares on a, b, a force-dependent gain and an offset) and '
               'predict with it; an implausible estimate falls back to mpc.model.*. Needs a '
               'first-order mpc.model.'),
-    _f('mpc.adapt_forgetting', 0.995, 'MPC online estimator: forgetting factor lambda (the '
+    _f('mpc.adapt_forgetting', 0.998, 'MPC online estimator: forgetting factor lambda (the '
        'memory is about 1 / (1 - lambda) excited samples).', 0.5, 1.0, positive=True),
     _f('mpc.adapt_threshold', 0.03, 'MPC online estimator: relative change of the '
        "estimate's time constant or gain that moves the prediction model.", 0.0, 1.0,
        positive=True),
+    _f('mpc.adapt_gain_drift', 0.1, 'MPC observer with mpc.adapt: standard deviation of the '
+       'per-sample change of the relative gain error (mpc.gain_drift without it): the '
+       "estimate's gain is a fit the error follows within a rise.", 0.0, 1.0),
     ParamSpec('mpc.model.a_d', list(MPC_MODEL_DEFAULT['a_d']), 'MPC prediction model A_D, '
               'row-major n*n (n <= 5; default Table 2 at 0.2 s; identify writes an identified '
               'model here).'),
