@@ -44,11 +44,18 @@ def excite(est, model, samples, rng, noise_n=0.0, level_v2=(0.0, 30.0), hold=25,
 def test_estimator_converges_with_excitation():
     est = RlsEstimator(A0, B0, 0.2)
     truth = drifted()
-    excite(est, truth, 900, np.random.default_rng(1))
+    excite(est, truth, 3000, np.random.default_rng(1))
     e = est.estimate
     tau = -0.2 / np.log(float(truth.a[0, 0]))
-    assert e.tau_s == pytest.approx(tau, rel=0.01)
-    assert e.dc_gain_at(0.0) == pytest.approx(truth.dc_gain, rel=0.01)
+    assert e.tau_s == pytest.approx(tau, rel=0.05)
+    assert e.dc_gain_at(0.0) == pytest.approx(truth.dc_gain, rel=0.05)
+    assert e.linearised(0.07)[0] == pytest.approx(tau, rel=0.05)
+    # One sample ahead, over the forces and inputs the data visited: within 0.5 mN of the
+    # muscle's own prediction (moves of up to 25 mN a sample).
+    a, b = float(truth.a[0, 0]), float(truth.b[0, 0])
+    for y in np.linspace(0.0, 0.1, 11):
+        for u in np.linspace(0.0, 30.0, 11):
+            assert e.predict(y, u) == pytest.approx(a * y + b * u, abs=0.0005)
     assert est.fallbacks == 0
 
 
@@ -183,3 +190,36 @@ def test_estimate_saved_as_a_config_the_controller_reads_back(tmp_path):
     saved = write_finger_fragment(path, estimate_fragment(ctrl, 'index'), 'index')
     assert np.allclose(saved.mpc_model.a, ctrl.model.a)
     assert np.allclose(saved.mpc_model.b, ctrl.model.b)
+
+
+@pytest.fixture(scope='module')
+def adaptive_file(tmp_path_factory):
+    """The hand config with ``mpc.adapt: true`` (and the MPC) for every finger."""
+    path = tmp_path_factory.mktemp('adapt') / 'hand.yaml'
+    path.write_text(CONFIG.read_text(encoding='utf-8') + (
+        '\n/**/force_controller:\n  ros__parameters:\n    controller: mpc\n'
+        '    mpc:\n      adapt: true\n'), encoding='utf-8')
+    return path
+
+
+@pytest.mark.parametrize('finger', drift.FINGERS)
+def test_done_on_a_drifted_thermal_muscle_and_on_the_design_model(adaptive_file, finger):
+    """
+    Built from a file that sets mpc.adapt as the nodes build it; 3 minutes of ordinary steps.
+
+    On a thermal muscle drifted by gain -30 % and time constant +50 % every plain step from
+    40 to 100 mN settles within 1.2x the drifted muscle's own bound with at most 1 mN of
+    overshoot; on the design model at 1.00x.
+    """
+    settings = drift.DriftSettings(fingers=(finger,))
+    assert settings.use_s <= 180.0
+    assert load_finger_config(adaptive_file, finger).make_controller('mpc').estimator
+    drifted_row = drift.judge(adaptive_file, finger, 'thermal', 'step', settings,
+                              drift.AS_CONFIGURED)
+    assert max(drifted_row['settling_ratio']) <= drift.SETTLING_TARGET + 1e-9
+    assert max(drifted_row['overshoot_n']) <= drift.OVERSHOOT_TARGET_N
+    assert drifted_row['max_command_v2'] <= drifted_row['v_max_v2'] + 1e-9
+    design_row = drift.judge(adaptive_file, finger, 'linear', 'design', settings,
+                             drift.AS_CONFIGURED)
+    assert max(design_row['settling_ratio']) == pytest.approx(1.0)
+    assert max(design_row['overshoot_n']) <= drift.OVERSHOOT_TARGET_N

@@ -21,7 +21,8 @@ After the use, each of the paper's plain steps runs from rest on the muscle as i
 minimum-time bound (:func:`~tcp_muscle_control.bench.thermal.minimum_settling_time_s`, or
 :func:`~tcp_muscle_control.offline.simulation.minimum_settling_time_s` on the linear
 model), overshoot, and the time until the estimate's time constant and DC gain (at the
-operating force of the calibration) are both within 5 % of the drifted muscle's.
+operating force of the calibration, :meth:`~tcp_muscle_control.control.estimator.Estimate.
+linearised`) are both within 5 % of the drifted muscle's, and stay so.
 """
 
 import copy
@@ -50,6 +51,7 @@ STEP_SAMPLES = 200
 DRIFT = (0.7, 1.5)
 SWAP = (1.25, 0.8)
 SCENARIOS = ('design', 'step', 'slow', 'swap')
+AS_CONFIGURED = 'as_configured'
 
 
 @dataclass(frozen=True)
@@ -228,9 +230,16 @@ def judge(config_path, finger, kind, scenario, settings, label='adaptive'):
     """
     Run one finger's controller through a scenario; return its row.
 
+    ``label`` is ``fixed`` or ``adaptive`` (the file's MPC with ``mpc.adapt`` false or true)
+    or :data:`AS_CONFIGURED`: the MPC exactly as the file configures it, built as the nodes
+    build it (``load_finger_config(path, finger).make_controller('mpc')``).
+
     The use's overshoot is over the targets it rose to (:func:`rising_overshoot_n`).
     """
-    cfg = controller_configs(config_path, finger)[label]
+    if label == AS_CONFIGURED:
+        cfg = load_finger_config(config_path, finger)
+    else:
+        cfg = controller_configs(config_path, finger)[label]
     period = cfg.period_s
     model = load_model(config_path)
     start, schedule = scenario_schedule(scenario, settings, period)
@@ -241,7 +250,7 @@ def judge(config_path, finger, kind, scenario, settings, label='adaptive'):
         total = settings.warmup_s + settings.slow_drift_s + settings.use_s
     refs = ordinary_steps(rng, total, period)
     noise = rng.uniform(-0.5 * settings.noise_n, 0.5 * settings.noise_n, refs.size)
-    ctrl = cfg.make_controller()
+    ctrl = cfg.make_controller('mpc')
     converged = {'k': None}
 
     def watch(k):
@@ -249,9 +258,9 @@ def judge(config_path, finger, kind, scenario, settings, label='adaptive'):
         if est is None:
             return
         tau, gain = plant.truth()
-        e = est.estimate
-        ok = (abs(e.tau_s / tau - 1.0) <= CONVERGED_WITHIN
-              and abs(e.dc_gain_at(OPERATING_FORCE_N) / gain - 1.0) <= CONVERGED_WITHIN)
+        e_tau, e_gain = est.estimate.linearised(OPERATING_FORCE_N)
+        ok = (abs(e_tau / tau - 1.0) <= CONVERGED_WITHIN
+              and abs(e_gain / gain - 1.0) <= CONVERGED_WITHIN)
         if not ok:
             converged['k'] = None
         elif converged['k'] is None:

@@ -127,6 +127,24 @@ class Estimate:
         """Return the steady force per V**2 at ``force_n``, N/V**2."""
         return self.gain_at(force_n) / (1.0 - self.a)
 
+    def predict(self, force_n, u_v2):
+        """Return the force one sample after ``force_n`` under ``u_v2``, N."""
+        return self.pole_at(force_n) * force_n + self.gain_at(force_n) * u_v2 + self.c
+
+    def linearised(self, force_n):
+        """
+        Return ``(tau_s, dc_gain)`` of the estimate linearised at rest at ``force_n``.
+
+        The slopes of :meth:`predict` in the force and the input at the input that holds
+        ``force_n``: comparable with a muscle's small-signal model there.
+        """
+        gain = self.gain_at(force_n)
+        u_hold = (force_n - self.pole_at(force_n) * force_n - self.c) / gain
+        pole = self.a + 2.0 * self.q * force_n + self.b * self.s * u_hold
+        if not 0.0 < pole < 1.0:
+            return math.inf, math.inf
+        return -self.period_s / math.log(pole), gain / (1.0 - pole)
+
     def steady_force(self, u_v2):
         """Return the force a held ``u_v2`` settles at, N (inf: the gain grows without bound)."""
         # q y**2 + (a - 1 + b s u) y + (b u + c) = 0: the smallest positive root.
