@@ -1,38 +1,46 @@
 """
 An online estimate of one finger's first-order muscle model: recursive least squares.
 
-The regression is the finger's discrete first-order model with an offset and a gain that
-may change with the force::
+The regression is the finger's discrete first-order model with an offset, whose pole and
+gain may change with the force::
 
-    y[k+1] = a y[k] + b (1 + s y[k]) u[k] + c
+    y[k+1] = (a + q y[k]) y[k] + b (1 + s y[k]) u[k] + c
 
-``a`` is the discrete pole (``exp(-T / tau)``), ``b`` the input gain at rest (N/V**2 a
-sample), ``s`` the relative change of that gain per newton of force (1/N) and ``c`` the
-offset (N a sample: a constant force disturbance, ``c / (1 - a)`` at steady state). A
-linear muscle has ``s = 0``; the thermo-electric one loses gain as it heats (its one-sample
-sensitivity falls from about 1.3 to 0.73 times Table 2's between rest and 100 mN), which
-one constant ``b`` averages over the forces the data happened to visit. The estimate starts
-at, and every reset returns to, the configured model with ``s = c = 0``.
+``a`` is the discrete pole at rest (``exp(-T / tau)``), ``b`` the input gain at rest (N/V**2
+a sample), ``q`` and ``s`` the change of the pole (1/N) and the relative change of the gain
+(1/N) with the force, and ``c`` the offset (N a sample: a constant force disturbance,
+``c / (1 - a)`` at steady state). A linear muscle has ``q = s = 0``; the thermo-electric one
+loses gain as it heats (its one-sample sensitivity falls from about 1.3 to 0.73 times Table
+2's between rest and 100 mN) and cools relatively more slowly, which one constant ``a`` and
+``b`` would average over the forces the data happened to visit. The estimate starts at, and
+every reset returns to, the configured model with ``q = s = c = 0``.
 
 **The update** is recursive least squares with exponential forgetting ``lambda``
-(``forgetting``; memory about ``1 / (1 - lambda)`` samples), weighted by the measurement
-noise. It runs only with excitation: a sample updates only when the force moved by more than
-``excitation_n`` or the input by more than ``excitation_v2`` since the last one. A finger at
-rest or holding a force teaches nothing, and forgetting there would let the covariance of
-the directions it does not excite grow without bound (the classic wind-up of RLS).
+(``forgetting``; memory about ``1 / (1 - lambda)`` excited samples), the bilinear terms
+linearised at the current estimate (an extended least squares). It runs only with
+excitation: a sample updates only when the estimate predicts the force to move by more than
+``excitation_n``, from the regressors alone (a gate on the measured next force would pick
+the samples whose noise happened to be large). A finger at rest or holding a force teaches
+nothing, and forgetting there would let the covariance of the directions it does not excite
+grow without bound (the classic wind-up of RLS). In closed loop the controller's input
+follows the noise of the force it was computed from, so an equation-error fit on measured
+forces is biased (on the design model, time constant +30 % after 30 minutes); the adaptive
+MPC therefore passes its filter's force estimate as ``y[k]``, whose error is orthogonal to
+what the input was computed from, and the measured force as ``y[k+1]``.
 
 **Bounds.** The parameters are kept in ranges (``a`` from the time-constant range, ``b``
-positive and within ``gain_range`` of the configured one, ``|s|`` below ``MAX_GAIN_SLOPE``),
-and the covariance, in units scaled by the prior's standard deviations, between
-``min_covariance`` and 1 in each eigenvalue: it can neither collapse (an estimate that no
-longer listens) nor blow up over hours.
+positive and within ``gain_range`` of the configured one, ``|s|`` below ``MAX_GAIN_SLOPE``,
+``|q|`` below ``MAX_POLE_SLOPE``), and the covariance, in units scaled by the prior's
+standard deviations, between ``min_covariance`` and 1 in each eigenvalue: it can neither
+collapse (an estimate that no longer listens) nor blow up over hours.
 
 **Plausibility.** An estimate whose time constant leaves ``tau_range_s``, whose gain turns
 non-positive or pole leaves (0, 1) anywhere between 0 and the largest force of the data (a
-wrong sign, an unstable muscle), or which moves in one update by
-more than ``jump`` (relative, in time constant or in DC gain), falls back to the configured
-model: :attr:`RlsEstimator.fallbacks` counts them and :attr:`RlsEstimator.last_fallback` says
-why, for the controller's diagnostics.
+wrong sign, an unstable muscle), whose DC gain leaves ``gain_range`` times the configured
+one, or which moves in one update by more than ``jump`` (relative, in time constant or in DC
+gain; after the first ``SETTLING_UPDATES``), falls back to the configured model:
+:attr:`RlsEstimator.fallbacks` counts them and :attr:`RlsEstimator.last_fallback` says why,
+for the controller's diagnostics.
 
 Pure: numpy only, no rclpy.
 """
@@ -62,30 +70,28 @@ class EstimatorParams:
     Settings of the online estimator (the ``mpc.adapt_*`` parameters).
 
     :param forgetting: lambda in (0, 1]: the weight of a sample one excited sample older.
-    :param excitation_n: smallest force change between samples that updates, N.
-    :param excitation_v2: smallest input change between samples that updates, V**2.
+    :param excitation_n: smallest predicted force change a sample that updates, N.
     :param noise_n: standard deviation of the force measurement, N (> 0).
     :param tau_range_s: plausible time constants, s: ``(lo, hi)``.
     :param gain_range: plausible DC gains relative to the configured model: ``(lo, hi)``.
     :param jump: largest plausible relative change of tau or DC gain in one update.
     :param min_covariance: smallest eigenvalue of the scaled covariance, (0, 1).
-    :param gain_slope: estimate ``s`` too (else it stays 0).
+    :param force_dependent: estimate ``q`` and ``s`` too (else they stay 0).
     """
 
-    forgetting: float = 0.995
+    forgetting: float = 0.998
     excitation_n: float = 0.001
-    excitation_v2: float = 0.5
     noise_n: float = 0.0012
     tau_range_s: tuple = (0.5, 60.0)
     gain_range: tuple = (0.25, 4.0)
     jump: float = 0.5
     min_covariance: float = 1e-4
-    gain_slope: bool = True
+    force_dependent: bool = True
 
     def __post_init__(self):
         if not 0.0 < self.forgetting <= 1.0:
             raise ValueError(f'forgetting must be in (0, 1], got {self.forgetting!r}')
-        for name in ('excitation_n', 'excitation_v2', 'noise_n', 'jump', 'min_covariance'):
+        for name in ('excitation_n', 'noise_n', 'jump', 'min_covariance'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be finite and > 0, got {value!r}')
@@ -191,7 +197,7 @@ class RlsEstimator:
         p = self.params
         self._scale = np.array([1.0, b, 1.0, FORCE_SCALE_N * (1.0 - a), 1.0])
         self._std = np.array(PRIOR_STD)
-        if not p.gain_slope:
+        if not p.force_dependent:
             self._std[2] = self._std[4] = 0.0
         self._a_range = (math.exp(-period_s / p.tau_range_s[0]),
                          math.exp(-period_s / p.tau_range_s[1]))
@@ -208,7 +214,6 @@ class RlsEstimator:
         # The largest force the data have shown, N: the gain and pole are checked up to it.
         self.force_seen_n = 0.0
         self._cov = np.diag(self._std ** 2)
-        self._last = None
 
     @property
     def estimate(self):
@@ -235,13 +240,13 @@ class RlsEstimator:
         y0, u0, y1 = float(y_prev_n), float(u_prev_v2), float(y_n)
         if not all(math.isfinite(v) for v in (y0, u0, y1)):
             return False
-        last, self._last = self._last, (y0, u0)
         p = self.params
+        pred = self._predict(y0, u0)
         # Excitation from the regressors only: a gate on the measured y1 would pick the
         # samples whose noise happened to be large, and bias the estimate with them.
-        if last is None or abs(self._predict(y0, u0) - y0) < p.excitation_n:
+        if abs(pred - y0) < p.excitation_n:
             return False
-        # b (1 + s y) u is bilinear: the regressor is its Jacobian at the current estimate.
+        # The model is bilinear: the regressor is its Jacobian at the current estimate.
         phi = self._regressor(y0, u0)
         self.force_seen_n = max(self.force_seen_n, y0, y1)
         cov = self._cov
@@ -249,11 +254,10 @@ class RlsEstimator:
         lam = p.forgetting
         r = (NOISE_WEIGHT * p.noise_n) ** 2 * (1.0 + self._theta[0] ** 2)
         gain = pphi / (lam * r + phi @ pphi)
-        pred = self._predict(y0, u0)
         before = self.estimate
         theta = self._theta + gain * (y1 - pred)
         cov = (cov - np.outer(gain, pphi)) / lam
-        if not p.gain_slope:
+        if not p.force_dependent:
             theta[2] = theta[4] = 0.0
         self._theta = self._bounded(theta)
         self._cov = self._bounded_cov(cov)
