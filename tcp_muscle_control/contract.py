@@ -216,6 +216,8 @@ ENDPOINTS = (
              meaning='enable or disable one controller'),
     Endpoint('force_controller/reset_integral', 'finger', 'service', 'std_srvs/srv/Trigger',
              _FC, meaning="reset one controller's integral"),
+    Endpoint('force_controller/save_estimate', 'finger', 'service', 'std_srvs/srv/Trigger',
+             _FC, meaning="write the adaptive MPC's model to `estimate_dir`"),
 )
 
 

@@ -352,6 +352,28 @@ def test_disable_enable_and_reset(processes, harness):
         status_value(st, 'integral_n_s')) == 0.0)
 
 
+@pytest.mark.timeout(90)
+def test_adaptive_mpc_shows_its_estimate_and_saves_it(processes, harness):
+    estimates = processes.log_dir / 'estimates'
+    start_controller(processes, controller='mpc', mpc__adapt=True,
+                     estimate_dir=str(estimates))
+    harness.wait_connected()
+    model = MuscleModel.table2(PERIOD_S).perturbed(0.8, 1.0)
+    sim = None
+    for k, target in enumerate((0.05, 0.09, 0.06, 0.1)):
+        harness.send_setpoint('index', target)
+        _, _, sim = harness.close_loop('index', model, 25, t0_s=100.0 * (k + 1), sim=sim)
+    assert harness.wait_status('index', lambda st: status_value(
+        st, 'estimate_updates') not in (None, '0') and status_value(st, 'estimate_fallbacks')
+        == '0')
+    resp = harness.call(Trigger, '/hand/index/force_controller/save_estimate',
+                        Trigger.Request())
+    assert resp.success, resp.message
+    saved = load_finger_config(estimates / 'index.yaml', 'index')
+    assert saved.mpc_model.order == 1
+    assert saved.mpc_model.dc_gain > 0.0
+
+
 @pytest.mark.timeout(60)
 def test_stale_measurement_outputs_zero(processes, harness):
     start_controller(processes, 'index', stale_timeout_periods=4)

@@ -48,7 +48,7 @@ from tcp_muscle_control.nodes.lifecycle import declare_autostart, INACTIVE, Mana
 from tcp_muscle_control.nodes.parameters import (declare_checked, given_value, ParameterBinding,
                                                  start_up_values)
 from tcp_muscle_control.params.controller import (CONTROLLER_PARAMS, finger_config,
-                                                  make_finger_loop)
+                                                  make_finger_loop, save_estimate)
 from tcp_muscle_control.params.spec import ParameterError
 
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -163,6 +163,8 @@ class ForceControllerNode(Managed, QuietEvents, LifecycleNode):
         command_input('estop', Bool, self._on_estop, always=lambda msg: msg.data)
         self.create_service(Trigger, ep('force_controller/reset_integral', 'service').own_name,
                             self._on_reset_integral)
+        self.create_service(Trigger, ep('force_controller/save_estimate', 'service').own_name,
+                            self._on_save_estimate)
         # The planner interface, on the hand level (doc/planner_interface.md). Depth 10:
         # trajectories sent in a burst are each checked (and refused) in order.
         self._trajectory_sub = command_input('force_trajectory', JointTrajectory,
@@ -400,6 +402,14 @@ class ForceControllerNode(Managed, QuietEvents, LifecycleNode):
         self.loop.reset_integral()
         response.success = True
         response.message = f'{self.finger}: integral reset'
+        return response
+
+    @locked
+    def _on_save_estimate(self, request, response):
+        response.success, response.message = save_estimate(
+            self.loop.controller, self.finger, self.loop.config.values['estimate_dir'])
+        if response.success:
+            self.get_logger().info(response.message)
         return response
 
     @locked

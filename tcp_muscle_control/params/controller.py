@@ -11,6 +11,7 @@ values into the control law
 
 from dataclasses import dataclass
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -301,3 +302,22 @@ def estimate_fragment(controller, finger):
         f'        a_d: {numbers("mpc.model.a_d")}', f'        b_d: {numbers("mpc.model.b_d")}',
         f'        c_d: {numbers("mpc.model.c_d")}',
         f'        period_s: {values["mpc.model.period_s"]:.10g}']) + '\n'
+
+
+def save_estimate(controller, finger, directory):
+    """
+    Write an adaptive MPC's model to ``<directory>/<finger>.yaml`` (``~/save_estimate``).
+
+    :return: ``(success, message)``: the path written, or why nothing was.
+    """
+    if getattr(controller, 'estimator', None) is None:
+        return False, f'{finger}: the controller does not adapt (mpc.adapt); nothing saved'
+    if not directory:
+        return False, f'{finger}: estimate_dir is not set; nothing saved'
+    path = Path(directory) / f'{finger}.yaml'
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_finger_fragment(path, estimate_fragment(controller, finger), finger)
+    except (OSError, ConfigError) as exc:
+        return False, f'{finger}: cannot write {path}: {exc}'
+    return True, f'{finger}: estimate written to {path}'

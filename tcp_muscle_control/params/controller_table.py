@@ -106,6 +106,9 @@ CONTROLLER_PARAMS = (
     _f('mpc.model.period_s', MPC_MODEL_DEFAULT['period_s'], 'Sample period of the MPC model, '
        's; resampled (through its continuous equivalent) when it differs from '
        'sample_period_s.', 0.0, 10.0, positive=True),
+    ParamSpec('estimate_dir', '', 'Where ~/save_estimate writes <finger>.yaml, the model the '
+              'adaptive MPC (mpc.adapt) predicts with, as a params-file fragment; relative to '
+              "the node's working directory ('': saving refused).", read_only=True),
     ParamSpec('stale_timeout_periods', 5, 'Stale-measurement watchdog k: when no force sample '
               'has arrived for k * sample_period_s, the controller outputs 0 V**2, resets '
               'its integral and reports an ERROR until samples resume.', 1, 1000),
