@@ -10,7 +10,8 @@ scenarios:
 * **step drift**: DC gain -30 % and time constant +50 % after a warm-up (the muscle's own
   parameters change at once, its state carries on);
 * **slow drift**: the same change spread linearly over an hour of use;
-* **swap**: a different muscle (gain +25 %, time constant -20 %) put in mid-run;
+* **swap**: a different muscle (gain +25 %, time constant -20 %) put in mid-run, cold, while
+  the finger is released;
 * **design**: no drift (the adaptive MPC must not lose what the fixed one has).
 
 The use is ordinary steps (:func:`ordinary_steps`: rest or a target in 40 ... 100 mN, each
@@ -51,6 +52,8 @@ STEP_SAMPLES = 200
 DRIFT = (0.7, 1.5)
 SWAP = (1.25, 0.8)
 SCENARIOS = ('design', 'step', 'slow', 'swap')
+# The finger is released this long before its muscle is swapped, s.
+SWAP_RELEASE_S = 5.0
 AS_CONFIGURED = 'as_configured'
 
 
@@ -79,8 +82,10 @@ class DriftSettings:
 class Plant:
     """One muscle of either kind whose parameters can change while its state carries on."""
 
-    def __init__(self, kind, model, factors=(1.0, 1.0)):
+    def __init__(self, kind, model, factors=(1.0, 1.0), replaced_on_change=False):
         self.kind = kind
+        # A change is a new muscle (cold, at rest), not the old one drifting.
+        self.replaced_on_change = replaced_on_change
         self.model = model
         a_c, b_c = model.continuous()
         self._a_c, self._b_c = float(a_c[0, 0]), float(b_c[0, 0])
@@ -126,13 +131,17 @@ class Plant:
             return thermal_bound(self.params, final_n, v_max_v, period_s)
         return minimum_settling_time_s(self.params, final_n, v_max_v)
 
+    def rest(self):
+        """Put the muscle at rest."""
+        if self.kind == 'thermal':
+            self.muscle.reset()
+        else:
+            self.x = 0.0
+
     def at_rest(self):
         """Return a copy of this muscle at rest."""
         out = copy.deepcopy(self)
-        if self.kind == 'thermal':
-            out.muscle.reset()
-        else:
-            out.x = 0.0
+        out.rest()
         return out
 
 
@@ -160,6 +169,8 @@ def run_loop(ctrl, plant, refs, noise, period_s, schedule=None, watch=None):
             factors = schedule(k)
             if factors != plant.factors:
                 plant.set_factors(*factors)
+                if plant.replaced_on_change:
+                    plant.rest()
         y = plant.force_n
         if r <= 0.0:
             ctrl.reset()
@@ -243,12 +254,16 @@ def judge(config_path, finger, kind, scenario, settings, label='adaptive'):
     period = cfg.period_s
     model = load_model(config_path)
     start, schedule = scenario_schedule(scenario, settings, period)
-    plant = Plant(kind, model, start)
+    plant = Plant(kind, model, start, replaced_on_change=scenario == 'swap')
     rng = np.random.default_rng(settings.seed + FINGERS.index(finger))
     total = settings.warmup_s + settings.use_s
     if scenario == 'slow':
         total = settings.warmup_s + settings.slow_drift_s + settings.use_s
     refs = ordinary_steps(rng, total, period)
+    if scenario == 'swap':
+        # The finger is released while its muscle is swapped.
+        warm = int(round(settings.warmup_s / period))
+        refs[warm - int(round(SWAP_RELEASE_S / period)):warm + 1] = 0.0
     noise = rng.uniform(-0.5 * settings.noise_n, 0.5 * settings.noise_n, refs.size)
     ctrl = cfg.make_controller('mpc')
     converged = {'k': None}

@@ -86,6 +86,21 @@ after an outage by up to 33 mN; with the delay planned for, the simulated step o
 0.03 mN (``test/test_actuation_delay.py``).
 A replay without reports passes no delay and runs as before.
 
+**Adaptation** (``adapt``, the ``mpc.adapt`` parameter; a first-order model, one row). An
+online estimate of the muscle (:mod:`tcp_muscle_control.control.estimator`: pole, gain,
+their change with the force, offset) learns from each sample, with the filter's force
+estimate as the regressor (in closed loop the command follows the measurement's noise, which
+biases a fit on measured forces). When the estimate's time constant or gain at rest moves by
+more than ``adapt_threshold`` from the model predicted with, the problem is rebuilt from it
+(:meth:`MpcController._move_model`, a few ms: the filter's start covariance is kept, not
+solved again), the force estimate, g and the offset carried over. At each sample the
+estimate at the current force enters as the linear model takes it
+(:meth:`MpcController._schedule`): its gain there folded into g, what its pole and offset
+add into d; g then drifts with ``adapt_gain_drift``. The setpoint is capped at the force
+V_max**2 reaches through the estimate (:attr:`MpcController.force_ceiling_n`). A reset of
+the law keeps the estimate (it is the muscle's); :meth:`MpcController.reset_estimate`
+returns to the configured model.
+
 **Reset and switching.** After :meth:`MpcController.reset` the first sample initialises
 the estimate at rest at the measured force with ``d = 0``. :meth:`bumpless_transfer` sets
 the estimate at rest at the measured force, takes the given command as the last one and
