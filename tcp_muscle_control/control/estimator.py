@@ -223,6 +223,11 @@ class RlsEstimator:
                         float(t[3] * self._scale[3]), self.configured.period_s, float(t[4]))
 
     @property
+    def gain_uncertainty(self):
+        """Relative standard deviation of the gain at rest ``b``, from the covariance."""
+        return float(math.sqrt(max(self._cov[1, 1], 0.0)) / max(self._theta[1], 1e-9))
+
+    @property
     def covariance_trace(self):
         """Trace of the scaled covariance (1 a parameter at the prior)."""
         return float(np.trace(self._cov))

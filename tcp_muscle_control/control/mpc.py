@@ -142,6 +142,8 @@ EXPECTED_DELAY_SAMPLES = 5
 INPUT_NOISE_SHARE = 0.05
 # The online estimate's gain at a force, relative to its gain at rest, is kept in this range.
 SCHEDULE_RANGE = (0.25, 4.0)
+# The smallest prior of the gain error after a reset with an online estimate.
+ADAPT_MIN_GAIN_UNCERTAINTY = 0.05
 LEARN_FROM = 'filtered'
 
 
@@ -854,10 +856,26 @@ class MpcController(ForceController):
 
     def _start(self, y, disturbance_v2, u_prev):
         self.z = self._at_rest(y, disturbance_v2)
-        self.cov = np.repeat(self._p0[None], y.size, axis=0)
+        self.cov = np.repeat(self._start_covariance()[None], y.size, axis=0)
         self.u_prev = u_prev
         self.u_before = None
         self._schedule_applied, self._extra_applied = 1.0, 0.0
+
+    def _start_covariance(self):
+        """
+        Return the filter's covariance after a reset.
+
+        With an online estimate (``adapt``) the gain error's prior is what the estimate
+        still does not know of the gain at rest (at least ``ADAPT_MIN_GAIN_UNCERTAINTY``, at
+        most ``gain_uncertainty``), so a first move from rest is no more cautious than that.
+        """
+        if self.estimator is None:
+            return self._p0
+        p0 = self._p0.copy()
+        known = min(max(self.estimator.gain_uncertainty, ADAPT_MIN_GAIN_UNCERTAINTY),
+                    self.params.gain_uncertainty)
+        p0[self._n, self._n] = known ** 2
+        return p0
 
     def bumpless_transfer(self, u_v2, setpoint_n, measured_n):
         """
