@@ -11,7 +11,8 @@ from tcp_muscle_control.control.estimator import EstimatorParams, RlsEstimator
 from tcp_muscle_control.control.finger_loop import estimate_values
 from tcp_muscle_control.control.model import MuscleModel
 from tcp_muscle_control.params.controller import (estimate_fragment, FingerConfig,
-                                                  load_finger_config, write_finger_fragment)
+                                                  load_finger_config, make_finger_loop,
+                                                  write_finger_fragment)
 from tcp_muscle_control.params.files import ConfigError, ParamFile
 from tcp_muscle_control.params.spec import ParameterError
 
@@ -223,3 +224,15 @@ def test_done_on_a_drifted_thermal_muscle_and_on_the_design_model(adaptive_file,
                              drift.AS_CONFIGURED)
     assert max(design_row['settling_ratio']) == pytest.approx(1.0)
     assert max(design_row['overshoot_n']) <= drift.OVERSHOOT_TARGET_N
+
+
+def test_a_fallback_is_a_warning_on_the_finger_status():
+    loop = make_finger_loop('index', {'controller': 'mpc', 'mpc.adapt': True})
+    status = loop.status(0.0)
+    assert status.level == 0
+    assert status.values['estimate_fallbacks'] == '0'
+    loop.controller.estimator.fallback('wrong sign: the gain is not positive up to 0.1 N')
+    status = loop.status(0.0)
+    assert status.level == 1
+    assert 'configured model' in status.message
+    assert status.values['estimate_last_fallback'].startswith('wrong sign')
