@@ -155,12 +155,13 @@ def ordinary_steps(rng, seconds, period_s):
     return np.array(out[:n])
 
 
-def run_loop(ctrl, plant, refs, noise, period_s, schedule=None, watch=None):
+def run_loop(ctrl, plant, refs, noise, period_s, schedule=None, watch=None, timing=None):
     """
     Run ``ctrl`` on ``plant`` over ``refs``; a 0 N target releases the finger.
 
     :param schedule: ``schedule(k)`` -> the plant's factors at sample k, or None.
     :param watch: ``watch(k)``, called after each sample (for the convergence time).
+    :param timing: a list the wall time of every ``step`` is appended to, s, or None.
     :return: ``(force, u)``, arrays of the true force and the command.
     """
     force, command = np.empty(refs.size), np.empty(refs.size)
@@ -176,7 +177,10 @@ def run_loop(ctrl, plant, refs, noise, period_s, schedule=None, watch=None):
             ctrl.reset()
             u = 0.0
         else:
+            began = time.perf_counter()
             u = float(ctrl.step(float(r), y + float(noise[k])))
+            if timing is not None:
+                timing.append(time.perf_counter() - began)
         force[k], command[k] = y, u
         plant.step(u, period_s)
         if watch is not None:
@@ -281,9 +285,8 @@ def judge(config_path, finger, kind, scenario, settings, label='adaptive'):
         elif converged['k'] is None:
             converged['k'] = k
 
-    began = time.perf_counter()
-    force, command = run_loop(ctrl, plant, refs, noise, period, schedule, watch)
-    wall = time.perf_counter() - began
+    steps_s = []
+    force, command = run_loop(ctrl, plant, refs, noise, period, schedule, watch, steps_s)
     over = rising_overshoot_n(force, refs)
     change = int(round(settings.warmup_s / period))
     if scenario == 'slow':
@@ -295,7 +298,7 @@ def judge(config_path, finger, kind, scenario, settings, label='adaptive'):
            'estimate_within_5pct_s': None if (k is None or scenario == 'design')
            else max(k - change, 0) * period,
            'estimate_converged': k is not None,
-           'wall_s_per_sample': wall / refs.size,
+           'step_s_median': float(np.median(steps_s)), 'step_s_max': float(np.max(steps_s)),
            'adaptations': getattr(ctrl, 'adaptations', 0),
            'fallbacks': ctrl.estimator.fallbacks if getattr(ctrl, 'estimator', None) else 0}
     row.update(plain_steps(ctrl, plant, cfg.values['mpc.v_max_v'], period))
@@ -317,7 +320,10 @@ def summary(rows):
     for r in rows:
         key = f'{r["plant"]}/{r["scenario"]}/{r["controller"]}'
         s = out.setdefault(key, {'worst_settling_ratio': 0.0, 'worst_overshoot_n': 0.0,
-                                 'worst_use_overshoot_n': 0.0, 'within_targets': True})
+                                 'worst_use_overshoot_n': 0.0, 'within_targets': True,
+                                 'step_s_median': 0.0, 'step_s_max': 0.0})
+        s['step_s_median'] = max(s['step_s_median'], r['step_s_median'])
+        s['step_s_max'] = max(s['step_s_max'], r['step_s_max'])
         s['worst_settling_ratio'] = max(s['worst_settling_ratio'], max(r['settling_ratio']))
         s['worst_overshoot_n'] = max(s['worst_overshoot_n'], max(r['overshoot_n']))
         s['worst_use_overshoot_n'] = max(s['worst_use_overshoot_n'], r['use_overshoot_n'])
@@ -363,5 +369,7 @@ def drift_report(result):
                      f'overshoot {1000 * s["worst_overshoot_n"]:.2f} mN (plain steps) and '
                      f'{1000 * s["worst_use_overshoot_n"]:.2f} mN (use); every plain step '
                      f'within {SETTLING_TARGET}x and 1 mN: '
-                     f'{"yes" if s["within_targets"] else "no"}.')
+                     f'{"yes" if s["within_targets"] else "no"}; a step takes at most '
+                     f'{1e6 * s["step_s_median"]:.0f} us (median of a run), '
+                     f'{1e3 * s["step_s_max"]:.1f} ms (slowest).')
     return '\n\n'.join(lines) + '\n'
