@@ -144,7 +144,10 @@ INPUT_NOISE_SHARE = 0.05
 SCHEDULE_RANGE = (0.25, 4.0)
 # The smallest prior of the gain error after a reset with an online estimate.
 ADAPT_MIN_GAIN_UNCERTAINTY = 0.05
-LEARN_FROM = 'filtered'
+# A first move from rest that the estimate predicts to raise the force by at least this much,
+# N, updates the mean square of its relative prediction error with this weight.
+FIRST_MOVE_MIN_RISE_N = 0.005
+FIRST_MOVE_WEIGHT = 0.2
 
 
 @dataclass(frozen=True)
@@ -403,6 +406,10 @@ class MpcController(ForceController):
         self._delays = collections.deque(maxlen=EXPECTED_DELAY_SAMPLES)
         self.estimator = None
         self.adaptations = 0
+        # The mean square relative error of the estimate's prediction of a first move from
+        # rest (the muscle's, kept through a reset); the gain prior starts there.
+        self.first_move_error2 = params.gain_uncertainty ** 2
+        self._from_rest = False
         self._y_last = None
         if params.adapt:
             self.estimator = make_estimator(self.model, params)
@@ -524,6 +531,7 @@ class MpcController(ForceController):
         """Return the online estimate (``mpc.adapt``) and the prediction to ``mpc.model``."""
         if self.estimator is not None:
             self.estimator.reset()
+            self.first_move_error2 = self.params.gain_uncertainty ** 2
             self._move_model(self.configured_model, None)
 
     def _learn(self, y):
@@ -534,8 +542,19 @@ class MpcController(ForceController):
             if self._delay_s is not None and self.u_before is not None:
                 share = self._delay_s / self.period_s
                 u = share * float(self.u_before[0]) + (1.0 - share) * u
+            if self._from_rest:
+                self._judge_first_move(self._y_last, u, y1)
             self.estimator.update(self._y_last, u, y1)
-        self._y_last = y1 if LEARN_FROM == 'measured' else None
+        self._from_rest = False
+        self._y_last = None
+
+    def _judge_first_move(self, y0, u, y1):
+        """Keep how far off the estimate's prediction of a first move from rest was."""
+        pred = self.estimator.estimate.predict(y0, u)
+        rise = pred - y0
+        if rise > FIRST_MOVE_MIN_RISE_N:
+            rel = (y1 - pred) / rise
+            self.first_move_error2 += FIRST_MOVE_WEIGHT * (rel * rel - self.first_move_error2)
 
     def _schedule(self, z):
         """
@@ -794,7 +813,8 @@ class MpcController(ForceController):
         adapt = self.estimator is not None and y.size == 1
         if adapt:
             self._learn(y)
-        if self.z is None or self.z.shape[0] != y.size:
+        started = self.z is None or self.z.shape[0] != y.size
+        if started:
             self._start(y, 0.0, np.zeros(y.size))
         elif self._hold:
             self._hold = False
@@ -803,8 +823,9 @@ class MpcController(ForceController):
         self._interval_s = None
         self._delay_s = None
         if adapt:
-            if LEARN_FROM != 'measured':
-                self._y_last = float(self._c @ self.z[0, :self._n])
+            # The filter's force estimate is the next regression's y[k] (see the module text).
+            self._y_last = float(self._c @ self.z[0, :self._n])
+            self._from_rest = started
             self._follow()
             r = np.minimum(r, self.force_ceiling_n)
         z = self._ahead(self.z, self.u_prev)
@@ -865,14 +886,16 @@ class MpcController(ForceController):
         """
         Return the filter's covariance after a reset.
 
-        With an online estimate (``adapt``) the gain error's prior is what the estimate
-        still does not know of the gain at rest (at least ``ADAPT_MIN_GAIN_UNCERTAINTY``, at
-        most ``gain_uncertainty``), so a first move from rest is no more cautious than that.
+        With an online estimate (``adapt``) the gain error's prior is how far off the
+        estimate has been on first moves from rest (the root mean square of their relative
+        errors, :attr:`first_move_error2`; at least ``ADAPT_MIN_GAIN_UNCERTAINTY``, at most
+        ``gain_uncertainty``), so a first move is as cautious as that record: a swapped or
+        drifted muscle makes it cautious again until the estimate has caught up.
         """
         if self.estimator is None:
             return self._p0
         p0 = self._p0.copy()
-        known = min(max(self.estimator.gain_uncertainty, ADAPT_MIN_GAIN_UNCERTAINTY),
+        known = min(max(math.sqrt(self.first_move_error2), ADAPT_MIN_GAIN_UNCERTAINTY),
                     self.params.gain_uncertainty)
         p0[self._n, self._n] = known ** 2
         return p0
