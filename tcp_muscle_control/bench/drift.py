@@ -288,6 +288,12 @@ def judge(config_path, finger, kind, scenario, settings, label='adaptive'):
     steps_s = []
     force, command = run_loop(ctrl, plant, refs, noise, period, schedule, watch, steps_s)
     over = rising_overshoot_n(force, refs)
+    est = getattr(ctrl, 'estimator', None)
+    errors = (None, None)
+    if est is not None:
+        tau, gain = plant.truth()
+        e_tau, e_gain = est.estimate.linearised(OPERATING_FORCE_N)
+        errors = (e_tau / tau - 1.0, e_gain / gain - 1.0)
     change = int(round(settings.warmup_s / period))
     if scenario == 'slow':
         change += int(round(settings.slow_drift_s / period))
@@ -298,6 +304,7 @@ def judge(config_path, finger, kind, scenario, settings, label='adaptive'):
            'estimate_within_5pct_s': None if (k is None or scenario == 'design')
            else max(k - change, 0) * period,
            'estimate_converged': k is not None,
+           'estimate_tau_error': errors[0], 'estimate_gain_error': errors[1],
            'step_s_median': float(np.median(steps_s)), 'step_s_max': float(np.max(steps_s)),
            'adaptations': getattr(ctrl, 'adaptations', 0),
            'fallbacks': ctrl.estimator.fallbacks if getattr(ctrl, 'estimator', None) else 0}
@@ -358,10 +365,14 @@ def drift_report(result):
                      _fmt(r['settling_ratio']), f'{1000 * max(r["overshoot_n"]):.2f}',
                      f'{1000 * r["use_overshoot_n"]:.2f}',
                      '' if r['controller'] == 'fixed' else
-                     ('never' if conv is None else f'{conv:.0f}'),
+                     ('no' if conv is None else f'{conv:.0f}'),
+                     '' if r['estimate_tau_error'] is None else
+                     f'{100 * r["estimate_tau_error"]:+.0f} / '
+                     f'{100 * r["estimate_gain_error"]:+.0f}',
                      f'{r["max_command_v2"] / r["v_max_v2"]:.2f}', str(r['fallbacks'])])
     headers = ['plant', 'scenario', 'finger', 'MPC', 'settling / drifted bound (40 ... 100 mN)',
                'max os mN', 'use: max os mN', 'estimate within 5 % after s',
+               'estimate error at the end: tau / gain %',
                'max u / V_max**2', 'fallbacks']
     lines = ['### Drifting muscles: the fixed and the adaptive MPC', table(headers, body)]
     for key, s in result['summary'].items():
