@@ -16,6 +16,9 @@ setup(
          glob('config/*.yaml') + glob('config/*.xml')),
         (os.path.join('share', package_name, 'launch'), glob('launch/*.launch.py')),
         (os.path.join('share', package_name, 'systemd'), glob('systemd/*')),
+        (os.path.join('share', package_name, 'urdf'), glob('urdf/*')),
+        (os.path.join('share', package_name, 'config'), glob('config/*.rviz')),
+        (os.path.join('share', package_name, 'config', 'moveit'), glob('config/moveit/*')),
     ],
     install_requires=['setuptools'],
     # The tools' optional packages; the nodes import none of them (package.xml, doc/robot.md).
@@ -42,6 +45,7 @@ setup(
             'muscle_sim = tcp_muscle_control.nodes.muscle_sim:main',
             'force_controller = tcp_muscle_control.nodes.force_controller:main',
             'gripper_actions = tcp_muscle_control.nodes.gripper_actions:main',
+            'hand_state = tcp_muscle_control.nodes.hand_state:main',
             'hand = tcp_muscle_control.nodes.hand:main',
             'zero_outputs = tcp_muscle_control.nodes.zero_outputs:main',
             'hand_service_check = tcp_muscle_control.tools.service:check_main',
@@ -58,7 +62,9 @@ setup(
             'tune = tcp_muscle_control.tools.tune:main',
             'bench = tcp_muscle_control.tools.bench:main',
             'grasp = tcp_muscle_control.tools.grasp:main',
+            'gripper_command = tcp_muscle_control.tools.gripper_command:main',
             'stress_sigint = tcp_muscle_control.tools.stress_sigint:main',
+            'moveit_config = tcp_muscle_control.tools.moveit_config:main',
         ],
     },
 )
