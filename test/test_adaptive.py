@@ -10,9 +10,8 @@ from tcp_muscle_control.bench import drift
 from tcp_muscle_control.control.estimator import EstimatorParams, RlsEstimator
 from tcp_muscle_control.control.finger_loop import estimate_values
 from tcp_muscle_control.control.model import MuscleModel
-from tcp_muscle_control.params.controller import (estimate_fragment, FingerConfig,
-                                                  load_finger_config, make_finger_loop,
-                                                  write_finger_fragment)
+from tcp_muscle_control.params.controller import (estimate_fragment, load_finger_config,
+                                                  make_finger_loop, write_finger_fragment)
 from tcp_muscle_control.params.files import ConfigError, ParamFile
 from tcp_muscle_control.params.spec import ParameterError
 
@@ -171,13 +170,15 @@ def test_adaptive_beats_fixed_on_a_drifted_thermal_muscle(finger):
 
 
 def test_copy_of_a_learned_controller_is_independent():
-    cfg = drift.controller_configs(CONFIG, 'thumb')['adaptive']
-    ctrl = cfg.make_controller()
-    ctrl.step(0.05, 0.0)
+    ctrl = drift.controller_configs(CONFIG, 'thumb')['adaptive'].make_controller()
+    plant = drift.Plant('linear', TABLE2, drift.DRIFT)
+    refs = drift.ordinary_steps(np.random.default_rng(8), 60.0, 0.2)
+    drift.run_loop(ctrl, plant, refs, np.zeros(refs.size), 0.2)
+    learned = ctrl.estimator.estimate
     twin = copy.deepcopy(ctrl)
     twin.reset_estimate()
-    assert twin.estimator is not ctrl.estimator
-    assert isinstance(cfg, FingerConfig)
+    assert twin.estimator.estimate == twin.estimator.configured
+    assert ctrl.estimator.estimate == learned != ctrl.estimator.configured
 
 
 def test_estimate_saved_as_a_config_the_controller_reads_back(tmp_path):
