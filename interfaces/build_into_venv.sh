@@ -17,7 +17,7 @@ here=$(cd "$(dirname "$0")" && pwd)
 py="$venv/bin/python"
 python_inc=$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
 numpy_inc=$("$py" -c 'import numpy; print(numpy.get_include())')
-for pkg in control_msgs tf2_msgs; do
+for pkg in control_msgs tf2_msgs moveit_msgs; do
   build="$venv/build/$pkg"
   mkdir -p "$build"
   PATH="$venv/bin:$PATH" cmake -S "$here/$pkg" -B "$build" -Wno-dev \

@@ -7,6 +7,8 @@ consecutive tests never see each other's nodes.
 """
 
 import fcntl
+import importlib
+import json
 import os
 from pathlib import Path
 import random
@@ -243,6 +245,20 @@ def wait_until(predicate, timeout_s=10.0, step_s=0.01):
             return True
         time.sleep(step_s)
     return bool(predicate())
+
+
+def built_type_hash(package, name):
+    """
+    The RIHS01 type hash of ``package``'s ``name`` (``msg/X``, ``action/X``) as it was built.
+
+    Read from the type description of the package that Python imports (the venv's on the pip
+    path, the distribution's on a ROS install); returns its type name and hash string.
+    """
+    module = importlib.import_module(package)
+    # <prefix>/lib/pythonX.Y/site-packages/<package>/__init__.py
+    share = Path(module.__file__).resolve().parents[4] / 'share' / package
+    own = json.loads((share / f'{name}.json').read_text())['type_hashes'][0]
+    return own['type_name'], own['hash_string']
 
 
 def call_service(node, spin, srv_type, name, request, timeout_s=15.0, resend_s=3.0):

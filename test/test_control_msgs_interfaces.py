@@ -7,12 +7,9 @@ description must be upstream's (control_msgs 5.x for Jazzy), so a client built f
 upstream package talks to the hand's servers.
 """
 
-import json
-from pathlib import Path
-
 import pytest
 
-from conftest import REPO
+from conftest import built_type_hash, REPO
 
 pytestmark = pytest.mark.unit
 
@@ -32,19 +29,10 @@ UPSTREAM_RIHS01 = {
 }
 
 
-def _share_of_imported_package():
-    """The share directory of the control_msgs that Python imports (venv or ROS prefix)."""
-    import control_msgs
-    # <prefix>/lib/pythonX.Y/site-packages/control_msgs/__init__.py
-    return Path(control_msgs.__file__).resolve().parents[4] / 'share' / 'control_msgs'
-
-
 @pytest.mark.parametrize('name', sorted(UPSTREAM_RIHS01))
 def test_type_hash_is_upstreams(name):
-    description = json.loads((_share_of_imported_package() / f'{name}.json').read_text())
-    own = description['type_hashes'][0]
-    assert own['type_name'] == f'control_msgs/{name}'
-    assert own['hash_string'] == f'RIHS01_{UPSTREAM_RIHS01[name]}'
+    assert built_type_hash('control_msgs', name) == (
+        f'control_msgs/{name}', f'RIHS01_{UPSTREAM_RIHS01[name]}')
 
 
 def test_the_served_types_import():

@@ -5,7 +5,8 @@ One ``hand --description`` process runs for the module in ``/left_hand`` with
 ``frame_prefix`` ``left_`` (two hands' names in one graph). The tests read its joint states,
 robot description and TF as robot_state_publisher, MoveIt and RViz would, and drive it with
 ``gripper_command``, a process of its own that judges open and closed from joint_states
-alone, as pymoveit2's GripperCommand does.
+alone, as pymoveit2's GripperCommand does, and with pymoveit2's GripperCommand itself, its
+code as pymoveit2 ships it (``pymoveit2_gripper``), in this process.
 """
 
 import statistics
@@ -14,6 +15,7 @@ import sys
 
 from geometry_msgs.msg import WrenchStamped
 from module_hand import composed_hand, domain_context, hand_environment
+from pymoveit2_gripper import load_gripper_command
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -159,30 +161,43 @@ def test_a_separate_client_closes_and_opens_the_hand_from_joint_states(ros, hand
 
 
 def test_pymoveit2_closes_reads_closed_opens_reads_open(ros, hand):
-    """pymoveit2's own GripperCommand, where it imports (it needs moveit_msgs)."""
+    """pymoveit2's own GripperCommand, unchanged, reading the hand from joint_states alone."""
     try:
-        from pymoveit2 import GripperCommand
+        gripper_command = load_gripper_command()
     except ImportError as exc:
-        pytest.skip(f'pymoveit2 does not import here ({exc}); gripper_command follows its '
-                    'documented rule instead (the test above)')
+        pytest.skip(f"pymoveit2's gripper_command does not import here ({exc})")
     node, exe = ros
+    grips = []
+    probe = node.create_subscription(JointState, f'{NAMESPACE}/joint_states',
+                                     lambda m: grips.append(m.position[0]), RELIABLE)
+    # A node of the user's in the hand's namespace: the GripperCommand reads its relative
+    # joint_states and calls its relative gripper_cmd, so <ns>/joint_states, <ns>/gripper_cmd.
     client = Node('pymoveit2_gripper', namespace=NAMESPACE, context=node.context)
     exe.add_node(client)
+    gripper = gripper_command.GripperCommand(
+        client, [f'{PREFIX}hand_grip'], open_gripper_joint_positions=0.0,
+        closed_gripper_joint_positions=1.0, max_effort=0.05,
+        gripper_command_action_name='gripper_cmd')
+    idle = gripper_command.MoveIt2State.IDLE
     try:
-        gripper = GripperCommand(client, [f'{PREFIX}hand_grip'], 0.0, 1.0, max_effort=0.05,
-                                 gripper_command_action_name='gripper_cmd')
-        assert spin_until(exe, lambda: gripper.joint_state is not None, 30.0)
-        assert gripper.is_open
-        for action, want_open in ((gripper.close, False), (gripper.open, True)):
-            assert action()
-            assert spin_until(exe, lambda: gripper.get_execution_future() is not None
-                              and gripper.get_execution_future().done(), 60.0), _log(hand)
-            assert gripper.motion_succeeded
-            heard = []
-            sub = client.create_subscription(JointState, 'joint_states', heard.append, SENSOR)
-            assert spin_until(exe, lambda: len(heard) >= 2, 10.0)
-            client.destroy_subscription(sub)
-            assert spin_until(exe, lambda: gripper.is_open == want_open, 1.0)
+        assert spin_until(exe, lambda: gripper.joint_state is not None
+                          and gripper.gripper_command_action_client.server_is_ready(),
+                          30.0), _log(hand)
+        assert gripper.is_open and not gripper.is_closed
+        for step, reads_closed in (('close', True), ('open', False), ('toggle', True),
+                                   ('toggle', False)):
+            assert getattr(gripper, step)(), (step, _log(hand))
+            # The goal's result (reached_goal), then the hand as joint_states shows it.
+            assert spin_until(exe, lambda: gripper.query_state() == idle, 60.0), \
+                (step, _log(hand))
+            assert gripper.motion_succeeded, (step, gripper.last_failure())
+            assert spin_until(exe, lambda: gripper.is_closed if reads_closed
+                              else gripper.is_open, 10.0), (step, grips[-20:])
+        assert spin_until(exe, lambda: grips[-1] == 0.0, 10.0), grips[-20:]
     finally:
+        gripper.destroy()
         exe.remove_node(client)
         client.destroy_node()
+        node.destroy_subscription(probe)
+    # Closed was exactly 1 (the closes held), and the hand was at rest before and after.
+    assert grips[0] == 0.0 and 1.0 in grips, grips

@@ -8,33 +8,20 @@ Jazzy type store (its own copy of the distribution's definitions, its own RIHS01
 TF listener built from the upstream package hears the hand.
 """
 
-import json
-from pathlib import Path
-
 import pytest
 from rosbags.typesys import get_typestore, Stores
 
-from conftest import REPO
+from conftest import built_type_hash, REPO
 
 pytestmark = pytest.mark.unit
 
 TYPES = ('msg/TFMessage', 'msg/TF2Error')
 
 
-def _share_of_imported_package():
-    """The share directory of the tf2_msgs that Python imports (venv or ROS prefix)."""
-    import tf2_msgs
-    # <prefix>/lib/pythonX.Y/site-packages/tf2_msgs/__init__.py
-    return Path(tf2_msgs.__file__).resolve().parents[4] / 'share' / 'tf2_msgs'
-
-
 @pytest.mark.parametrize('name', TYPES)
 def test_type_hash_is_upstreams(name):
     upstream = get_typestore(Stores.ROS2_JAZZY).hash_rihs01(f'tf2_msgs/{name}')
-    description = json.loads((_share_of_imported_package() / f'{name}.json').read_text())
-    own = description['type_hashes'][0]
-    assert own['type_name'] == f'tf2_msgs/{name}'
-    assert own['hash_string'] == upstream
+    assert built_type_hash('tf2_msgs', name) == (f'tf2_msgs/{name}', upstream)
 
 
 def test_the_message_is_transform_stamped_list():
