@@ -53,6 +53,11 @@
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
+  <!-- test/test_joint_states.py drives the hand with pymoveit2's GripperCommand (which
+       imports moveit_msgs); the pip path pins pymoveit2 and builds the one moveit_msgs
+       message it needs from interfaces/ (doc/development.md). -->
+  <test_depend>pymoveit2</test_depend>
+  <test_depend>moveit_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

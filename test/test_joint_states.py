@@ -161,7 +161,13 @@ def test_a_separate_client_closes_and_opens_the_hand_from_joint_states(ros, hand
 
 
 def test_pymoveit2_closes_reads_closed_opens_reads_open(ros, hand):
-    """pymoveit2's own GripperCommand, unchanged, reading the hand from joint_states alone."""
+    """
+    pymoveit2's own GripperCommand, unchanged, reading the hand from joint_states alone.
+
+    Only the API that pymoveit2 4.2 (rosdistro Jazzy's) and 5.0 (PyPI's) share: joint
+    positions as lists, open/close/toggle, is_open/is_closed. New calls are not ignored while
+    a goal runs, so a step never waits for the result of the one before.
+    """
     try:
         gripper_command = load_gripper_command()
     except ImportError as exc:
@@ -175,29 +181,26 @@ def test_pymoveit2_closes_reads_closed_opens_reads_open(ros, hand):
     client = Node('pymoveit2_gripper', namespace=NAMESPACE, context=node.context)
     exe.add_node(client)
     gripper = gripper_command.GripperCommand(
-        client, [f'{PREFIX}hand_grip'], open_gripper_joint_positions=0.0,
-        closed_gripper_joint_positions=1.0, max_effort=0.05,
-        gripper_command_action_name='gripper_cmd')
-    idle = gripper_command.MoveIt2State.IDLE
+        client, [f'{PREFIX}hand_grip'], open_gripper_joint_positions=[0.0],
+        closed_gripper_joint_positions=[1.0], max_effort=0.05,
+        ignore_new_calls_while_executing=False, gripper_command_action_name='gripper_cmd')
     try:
-        assert spin_until(exe, lambda: gripper.joint_state is not None
+        assert spin_until(exe, lambda: gripper.joint_state is not None and grips
                           and gripper.gripper_command_action_client.server_is_ready(),
                           30.0), _log(hand)
         assert gripper.is_open and not gripper.is_closed
-        for step, reads_closed in (('close', True), ('open', False), ('toggle', True),
-                                   ('toggle', False)):
-            assert getattr(gripper, step)(), (step, _log(hand))
-            # The goal's result (reached_goal), then the hand as joint_states shows it.
-            assert spin_until(exe, lambda: gripper.query_state() == idle, 60.0), \
-                (step, _log(hand))
-            assert gripper.motion_succeeded, (step, gripper.last_failure())
-            assert spin_until(exe, lambda: gripper.is_closed if reads_closed
-                              else gripper.is_open, 10.0), (step, grips[-20:])
-        assert spin_until(exe, lambda: grips[-1] == 0.0, 10.0), grips[-20:]
+        for step, closed in (('close', True), ('open', False), ('toggle', True),
+                             ('toggle', False)):
+            getattr(gripper, step)()
+            # pymoveit2's reading, and the grip as this probe hears it: exactly 1 while the
+            # close holds (every finger settled), 0 once the open has released the fingers.
+            assert spin_until(exe, lambda: (gripper.is_closed if closed else gripper.is_open)
+                              and grips[-1] == (1.0 if closed else 0.0), 60.0), \
+                (step, grips[-20:], _log(hand))
     finally:
-        gripper.destroy()
+        gripper.gripper_command_action_client.destroy()
         exe.remove_node(client)
         client.destroy_node()
         node.destroy_subscription(probe)
-    # Closed was exactly 1 (the closes held), and the hand was at rest before and after.
-    assert grips[0] == 0.0 and 1.0 in grips, grips
+    # The grip rose through the closing fingers' force fractions on the way to 1.
+    assert any(0.0 < g < 1.0 for g in grips[:grips.index(1.0)]), grips
