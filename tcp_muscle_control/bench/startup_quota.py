@@ -34,7 +34,7 @@ process, outside the groups, as a planner's process would be.
   participant, the node and its chip.
 
 The machine's CPU reference (:func:`cpu_reference_s`, the timeit line of
-doc/performance.md, section 7) is reported with the figures: CPU seconds scale with it to another
+doc/performance.md, section 8) is reported with the figures: CPU seconds scale with it to another
 machine, wall times at a quota are about the CPU seconds over the share.
 """
 
