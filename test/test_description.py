@@ -14,6 +14,7 @@ import yaml
 
 from conftest import CONFIG, REPO
 from tcp_muscle_control.description.files import DIMENSIONS, expand, MACRO, TOP_LEVEL
+from tcp_muscle_control.description.joints import from_dimensions
 from tcp_muscle_control.hand_names import FINGERS, GRIP_JOINT, load_cell_frame
 
 
@@ -167,6 +168,20 @@ def test_two_hands_fit_one_urdf(tmp_path):
     mounts = [j for j in model.joints if j.parent == 'torso']
     assert sorted(j.child for j in mounts) == ['left_palm', 'right_palm']
     assert model.joint_map['left_palm_mount_joint'].origin.xyz == pytest.approx([0, 0.3, 0])
+
+
+def test_the_joints_read_without_xacro_are_the_expanded_descriptions(robot):
+    """The hand's start reads its joints from the dimensions file: they are the URDF's."""
+    prefix, model = robot
+    grip = f'{prefix}{GRIP_JOINT}'
+    expanded = {j.name: (j.mimic.multiplier, j.mimic.offset) for j in model.joints
+                if j.mimic is not None and j.mimic.joint == grip}
+    cheap = from_dimensions(prefix)
+    # The same joints in the same order, and the same numbers the xacro wrote.
+    assert cheap.joint_names == (grip, *expanded)
+    assert cheap.mimics == expanded
+    movable = [j.name for j in model.joints if j.type != 'fixed']
+    assert sorted(cheap.joint_names) == sorted(movable)
 
 
 def test_the_python_expansion_is_the_executables():

@@ -16,7 +16,8 @@ from typing import Tuple
 
 from urdf_parser_py.urdf import URDF
 
-from tcp_muscle_control.hand_names import FINGERS, GRIP_JOINT
+from tcp_muscle_control.description.joints import GripJoints
+from tcp_muscle_control.hand_names import GRIP_JOINT
 
 MOVING = ('revolute', 'continuous', 'prismatic')
 
@@ -61,9 +62,9 @@ def _axis_angle(axis, angle):
     return (axis[0] * s, axis[1] * s, axis[2] * s, math.cos(angle / 2))
 
 
-class HandModel:
+class HandModel(GripJoints):
     """
-    One hand's description: what its joint states and frames are.
+    One hand's description: its joint states (:class:`~.joints.GripJoints`) and its frames.
 
     :param urdf_text: the expanded URDF (one hand, or a robot holding hands).
     :param prefix: the hand's prefix, so the model finds ``<prefix>hand_grip``.
@@ -72,40 +73,14 @@ class HandModel:
 
     def __init__(self, urdf_text, prefix=''):
         self.robot = URDF.from_xml_string(urdf_text)
-        self.prefix = prefix
-        self.grip_joint = f'{prefix}{GRIP_JOINT}'
-        joints = self.robot.joint_map
-        if self.grip_joint not in joints:
-            raise ValueError(f'the description has no joint {self.grip_joint}')
-        self._mimics = {j.name: (j.mimic.multiplier if j.mimic.multiplier is not None else 1.0,
-                                 j.mimic.offset or 0.0)
-                        for j in self.robot.joints
-                        if j.mimic is not None and j.mimic.joint == self.grip_joint}
-        #: The names of ``joint_states``: the grip, then its mimic joints.
-        self.joint_names = (self.grip_joint, *self._mimics)
-        #: finger -> its joints (by the ``<prefix><finger>_`` start of their names).
-        self.finger_joints = {f: tuple(n for n in self._mimics if n.startswith(f'{prefix}{f}_'))
-                              for f in FINGERS}
+        grip_joint = f'{prefix}{GRIP_JOINT}'
+        if grip_joint not in self.robot.joint_map:
+            raise ValueError(f'the description has no joint {grip_joint}')
+        super().__init__({j.name: (j.mimic.multiplier if j.mimic.multiplier is not None
+                                   else 1.0, j.mimic.offset or 0.0)
+                          for j in self.robot.joints
+                          if j.mimic is not None and j.mimic.joint == grip_joint}, prefix)
         self.links = tuple(link.name for link in self.robot.links)
-
-    def positions(self, grip):
-        """Return ``{joint: position}`` of every joint of :attr:`joint_names` at ``grip``."""
-        out = {self.grip_joint: float(grip)}
-        for name, (multiplier, offset) in self._mimics.items():
-            out[name] = multiplier * grip + offset
-        return out
-
-    def efforts(self, forces_n):
-        """
-        Return ``{joint: effort}``, N.
-
-        The grip's effort is the fingers' summed force, a finger joint's its finger's force.
-        """
-        out = {self.grip_joint: float(sum(forces_n.get(f, 0.0) for f in FINGERS))}
-        for finger, names in self.finger_joints.items():
-            for name in names:
-                out[name] = float(forces_n.get(finger, 0.0))
-        return out
 
     def _joint_transform(self, joint, position):
         origin = joint.origin

@@ -16,8 +16,10 @@ With ``description`` true (``hand --description``, the pip path, where robot_sta
 does not exist) it also does what robot_state_publisher does: ``<ns>/robot_description``
 (std_msgs/String, transient local) with the expanded URDF, ``/tf_static`` with every fixed
 joint once, and ``/tf`` with every moving joint at each joint_states message. The
-transforms come from :class:`~tcp_muscle_control.description.model.HandModel`. See
-doc/description.md.
+transforms come from :class:`~tcp_muscle_control.description.model.HandModel`. Without
+``description`` the joints come from the dimensions file the xacro reads
+(:func:`~tcp_muscle_control.description.joints.from_dimensions`), so neither xacro nor
+urdf_parser_py is imported and nothing is expanded. See doc/description.md.
 """
 
 import sys
@@ -33,8 +35,7 @@ from tf2_msgs.msg import TFMessage
 from tcp_muscle_control import contract
 from tcp_muscle_control.contract_ros import profile
 from tcp_muscle_control.control.grip import GripRule, HOLD_BAND_N
-from tcp_muscle_control.description.files import expand
-from tcp_muscle_control.description.model import HandModel
+from tcp_muscle_control.description import joints
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import run
 
@@ -79,8 +80,6 @@ class HandStateNode(Node):
                          10.0, 200.0)
         band = number('hold_band_n', HOLD_BAND_N, 'a finger within this of its target holds '
                       'it (grip fraction 1 while the target stands), N', 0.0, 10.0)
-        urdf_text = expand(self.frame_prefix)
-        self.model = HandModel(urdf_text, self.frame_prefix)
         self.rule = GripRule(FINGERS, band)
 
         self._states_pub = self.create_publisher(
@@ -93,7 +92,16 @@ class HandStateNode(Node):
             DiagnosticArray, contract.endpoint('force_status').name, self._on_status,
             profile(contract.endpoint('force_status').readers[0]))
         self._tf_pub = None
-        if self.description:
+        if not self.description:
+            # The names and mimics from the dimensions file the xacro reads: nothing expanded.
+            self.model = joints.from_dimensions(self.frame_prefix)
+        else:
+            # Only here: xacro, urdf_parser_py and the expansion are no part of the hand's
+            # start without the description (doc/performance.md, section 8).
+            from tcp_muscle_control.description.files import expand
+            from tcp_muscle_control.description.model import HandModel
+            urdf_text = expand(self.frame_prefix)
+            self.model = HandModel(urdf_text, self.frame_prefix)
             description_pub = self.create_publisher(
                 String, contract.endpoint('robot_description').name,
                 profile(contract.endpoint('robot_description').writer))
