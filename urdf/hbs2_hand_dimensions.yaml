@@ -94,3 +94,18 @@ fingers:
       - {name: distal, length: 0.018, radius: 0.0068, mass: 0.003, travel: 1.00}    # approx.
     load_cell_xyz: [-0.030, 0.0, 0.020]      # approx.
     load_cell_rpy: [3.14159265358979, 0.0, 0.0]
+
+# For physics models (the URDF has no tendon): each finger's one tendon runs over every joint
+# of the finger at the same moment arm, from its muscle (anchored at the finger's load cell)
+# to the distal phalanx; return springs at the joints open the finger when the tendon slackens.
+tendon:
+  moment_arm: 0.005                # m at every finger joint; approx.
+  # The tendon force (above the pretension the return springs balance when open) at which a
+  # free finger reaches every joint's travel: each joint's return spring is
+  # moment_arm * close_force_n / travel, so a free finger closes in the mimic rule's shape.
+  close_force_n: 0.030             # approx.
+  joint_damping: 2.0e-4            # N m s/rad at every finger joint; approx.
+# Surfaces: the finger pads' and the palm's sliding friction (an object's own friction, set
+# by the simulation's scenario, takes over where it touches them).
+contact:
+  friction: 0.5                    # approx.
