@@ -372,6 +372,10 @@ class Hand:
         if self.sim is not None and self.sim.true_force_period_s is not None:
             jobs.append(Job('true_force', lambda: self.sim.true_force_period_s,
                             self.sim.publish_true_force))
+        if self.sim is not None and self.sim.state_period_s is not None:
+            # The MuJoCo plant's joint_states, contacts and slips (doc/mujoco.md).
+            jobs.append(Job('grasp_state', lambda: self.sim.state_period_s,
+                            self.sim.publish_state))
         # The load cells read the plant as it is at the moment of the read.
         self.loop = ControlLoop(self.load_cell, jobs, logger=self.load_cell.get_logger(),
                                 before_read=advance)

@@ -25,16 +25,22 @@ Optionally publishes the noise-free force on ``<ns>/<finger>/true_force``
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
 import numpy as np
 from rclpy.node import Node
-from std_msgs.msg import Float64
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64
 
-from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.hand_names import FINGERS, GRIP_JOINT
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
-from tcp_muscle_control.nodes.common import resolve_sim_bus, run, sim_bus_default
+from tcp_muscle_control.nodes.common import (publish_statuses, resolve_sim_bus, run,
+                                             sim_bus_default)
 from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBinding
 from tcp_muscle_control.params.muscle_sim import (check_muscle_sim_values, finger_specs,
                                                   MUSCLE_SIM_PARAMS, simulated_continuous)
+from tcp_muscle_control.sim.mujoco_plant import MujocoHandPlant, muscle_spring, object_spec
 from tcp_muscle_control.sim.muscle_plant import FingerPlant, HandPlant
 from tcp_muscle_control.sim.sim_bus import N_CHANNELS, SimBus
 from tcp_muscle_control.sim.thermal_plant import thermal_air, thermal_muscles, ThermalHandPlant
@@ -74,6 +80,11 @@ class MuscleSim(Node):
             self.plant = ThermalHandPlant(fingers, values['step_period_s'],
                                           thermal=thermal_muscles(values, FINGERS),
                                           air=thermal_air(values), **kwargs)
+        elif values['plant'] == 'mujoco':
+            self.plant = MujocoHandPlant(
+                fingers, values['mujoco.timestep_s'], thermal=thermal_muscles(values, FINGERS),
+                air=thermal_air(values), obj=object_spec(values), spring=muscle_spring(values),
+                slip_speed_m_s=values['mujoco.slip_speed_m_s'], **kwargs)
         else:
             self.plant = HandPlant(fingers, values['step_period_s'], **kwargs)
         self._apply(values)
@@ -97,6 +108,13 @@ class MuscleSim(Node):
                 self.create_timer(values['true_force_period_s'], self._publish_true_force)
         if not self.on_demand:
             self.create_timer(values['step_period_s'], self._tick)
+        self.grasp = None
+        if isinstance(self.plant, MujocoHandPlant):
+            self.grasp = GraspOutputs(self, values['frame_prefix'])
+            if not self.on_demand:
+                self.create_timer(values['mujoco.state_period_s'], self.publish_state)
+            self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+            self.diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
             f'simulating 5 muscles at {values["step_period_s"]:g} s steps on sim bus '
             f'{values["sim_bus"]!r} ({values["plant"]} plant, '
@@ -133,6 +151,11 @@ class MuscleSim(Node):
         plant.fingers = rebuilt
         if isinstance(plant, ThermalHandPlant):
             plant.air = thermal_air(values)
+        if isinstance(plant, MujocoHandPlant):
+            plant.slip_speed_m_s = values['mujoco.slip_speed_m_s']
+            plant.set_support_drop(values['mujoco.support_drop_m'])
+            if values['mujoco.pull_n'] != plant.pull_n:
+                plant.set_pull(values['mujoco.pull_n'])
 
     def _on_change(self, changed, values):
         if self.on_demand:
@@ -235,6 +258,44 @@ class MuscleSim(Node):
         """The period of the ``true_force`` publishes, s, or None when they are off."""
         return self.values['true_force_period_s'] if self._pubs else None
 
+    @property
+    def state_period_s(self):
+        """The period of the grasp state's publishes, s, or None without the MuJoCo plant."""
+        return self.values['mujoco.state_period_s'] if self.grasp is not None else None
+
+    def publish_state(self):
+        """Publish joint_states, object_pose, contacts and slips (advanced first on demand)."""
+        if self.on_demand:
+            self.advance()
+        with self._lock:
+            if self.bus is None:
+                return
+            positions = self.plant.joint_positions()
+            velocities = self.plant.joint_velocities()
+            grip = self.plant.grip(positions)
+            state = self.plant.grasp_state()
+            forces = {f: self.plant.true_force(f) for f in FINGERS}
+        self.grasp.publish(positions, velocities, grip, state, forces)
+
+    def collect_diagnostics(self):
+        """Return the grasp's status as ``/diagnostics`` carries it (MuJoCo plant only)."""
+        if self.grasp is None:
+            return []
+        with self._lock:
+            state = self.plant.grasp_state()
+            values = self.grasp.diagnostic_values(state)
+        touching = [f for f in FINGERS if state.fingers[f].touching]
+        slipping = [f for f in FINGERS if state.fingers[f].slipping]
+        message = (f'touching: {", ".join(touching) or "none"}; '
+                   f'slipping: {", ".join(slipping) or "none"}')
+        level = DiagnosticStatus.WARN if slipping else DiagnosticStatus.OK
+        return [DiagnosticStatus(level=level, name=self.get_fully_qualified_name() + ': grasp',
+                                 message=message, hardware_id='mujoco',
+                                 values=[KeyValue(key=k, value=v) for k, v in values])]
+
+    def _publish_diagnostics(self):
+        publish_statuses(self, self._diag_pub, self.collect_diagnostics())
+
     def _publish_true_force(self):
         for finger, pub in self._pubs.items():
             pub.publish(Float64(data=self.plant.true_force(finger)))
@@ -245,6 +306,75 @@ class MuscleSim(Node):
                 self.bus.close()
                 self.bus = None
         return super().destroy_node()
+
+
+class GraspOutputs:
+    """
+    The MuJoCo plant's state for planners: joint_states, object_pose, contacts and slips.
+
+    ``joint_states`` (sensor_msgs/JointState, reliable, volatile, 10): every finger joint under
+    the URDF's name and the ``hand_grip`` derived from them, angle and velocity;
+    ``<finger>/contact`` (std_msgs/Bool, reliable, transient local, 1): true while the finger
+    touches the object, published on each change; ``<finger>/slip`` (std_msgs/Bool, reliable,
+    volatile, 10): true when a slip starts (a slip event), false when it ends;
+    ``object_pose`` (geometry_msgs/PoseStamped, reliable, volatile, 10): the object in the
+    palm frame ``<frame_prefix>palm``.
+    """
+
+    def __init__(self, node, frame_prefix):
+        self.node = node
+        self.prefix = frame_prefix
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.joint_pub = node.create_publisher(JointState, 'joint_states', 10)
+        self.pose_pub = node.create_publisher(PoseStamped, 'object_pose', 10)
+        self.contact_pubs = {f: node.create_publisher(Bool, f'{f}/contact', latched)
+                             for f in FINGERS}
+        self.slip_pubs = {f: node.create_publisher(Bool, f'{f}/slip', 10) for f in FINGERS}
+        self._touching = dict.fromkeys(FINGERS)
+        self._slips = dict.fromkeys(FINGERS, 0)
+        self._slipping = dict.fromkeys(FINGERS, False)
+
+    def publish(self, positions, velocities, grip, state, forces):
+        """Publish one round of the grasp state."""
+        stamp = self.node.get_clock().now().to_msg()
+        msg = JointState()
+        msg.header.stamp = stamp
+        msg.name = [self.prefix + name for name in positions] + [self.prefix + GRIP_JOINT]
+        msg.position = list(positions.values()) + [grip]
+        msg.velocity = list(velocities.values()) + [0.0]
+        self.joint_pub.publish(msg)
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        pose.header.frame_id = self.prefix + 'palm'
+        p, q = pose.pose.position, pose.pose.orientation
+        p.x, p.y, p.z = state.object_xyz_m
+        q.w, q.x, q.y, q.z = state.object_quat
+        self.pose_pub.publish(pose)
+        for finger in FINGERS:
+            contact = state.fingers[finger]
+            if contact.touching != self._touching[finger]:
+                self._touching[finger] = contact.touching
+                self.contact_pubs[finger].publish(Bool(data=contact.touching))
+            if contact.slips > self._slips[finger]:
+                self._slips[finger] = contact.slips
+                self._slipping[finger] = True
+                self.slip_pubs[finger].publish(Bool(data=True))
+            elif self._slipping[finger] and not contact.slipping:
+                self._slipping[finger] = False
+                self.slip_pubs[finger].publish(Bool(data=False))
+
+    @staticmethod
+    def diagnostic_values(state):
+        """Return ``[(key, text)]``: per finger contact, normal force, slips; the object."""
+        out = []
+        for finger, c in state.fingers.items():
+            out += [(f'{finger}.touching', str(c.touching).lower()),
+                    (f'{finger}.normal_force_n', f'{c.normal_force_n:.4f}'),
+                    (f'{finger}.slip_speed_m_s', f'{c.slip_speed_m_s:.4f}'),
+                    (f'{finger}.slip_events', str(c.slips))]
+        out.append(('object_xyz_m', ' '.join(f'{v:.4f}' for v in state.object_xyz_m)))
+        return out
 
 
 def main(args=None):

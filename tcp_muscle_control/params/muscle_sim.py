@@ -66,12 +66,60 @@ THERMAL_PARAMS = (
        'reference ambient of the tare, K.', -50.0, 50.0),
 )
 
+#: The MuJoCo hand's physics, object and scenario (``plant: mujoco``, doc/mujoco.md). The hand's
+#: own dimensions come from urdf/hbs2_hand_dimensions.yaml; the muscles' heat from thermal.*.
+MUJOCO_PARAMS = (
+    _f('mujoco.timestep_s', 0.002, 'MuJoCo plant: the physics step, s (at least 500 Hz); '
+       'the heat model steps with it.', 0.0001, 0.002, positive=True, read_only=True),
+    _f('mujoco.muscle_stiffness_n_per_m', 4.0, "MuJoCo plant: the cold muscle's stiffness "
+       'along its tendon, N/m (approx.: a free stroke of 25 mm at 0.1 N, 23 % of the 110 mm '
+       'muscle).', 0.0, 1000.0, positive=True, read_only=True),
+    _f('mujoco.stiffness_tempco_per_k', -0.003, "MuJoCo plant: the muscle stiffness's "
+       'temperature coefficient, 1/K, k = k_0 (1 + beta theta) (approx.: nylon softens as it '
+       'heats); must keep k > 0 up to thermal.max_temperature_rise_k.', -1.0, 1.0,
+       read_only=True),
+    ParamSpec('mujoco.object', 'cylinder', 'MuJoCo plant: the object in the palm: cylinder '
+              "(upright, across the palm), box, sphere or none.",
+              choices=('cylinder', 'box', 'sphere', 'none'), read_only=True),
+    _f('mujoco.object_mass_kg', 0.003, "MuJoCo plant: the object's mass, kg (3 g: what five "
+       '80 mN tendons hold by friction, doc/mujoco.md).', 0.0, 10.0, positive=True,
+       read_only=True),
+    _f('mujoco.object_radius_m', 0.020, "MuJoCo plant: a cylinder's or sphere's radius, or "
+       "half a box's side along the palm's y and z, m.", 0.0, 0.2, positive=True,
+       read_only=True),
+    _f('mujoco.object_half_length_m', 0.040, "MuJoCo plant: half a cylinder's length, or half "
+       "a box's side along the palm's x (upright), m.", 0.0, 0.2, positive=True,
+       read_only=True),
+    _f('mujoco.object_friction', 1.0, "MuJoCo plant: the object's sliding friction (it takes "
+       "over from the hand's surfaces where they touch).", 0.0, 10.0, read_only=True),
+    _f('mujoco.object_x_m', 0.0, "MuJoCo plant: the object's centre in the palm frame, x "
+       '(towards the thumb), m.', -0.2, 0.2, read_only=True),
+    _f('mujoco.object_y_m', 0.036, "MuJoCo plant: the object's centre in the palm frame, y "
+       '(out of the grasping side), m.', -0.2, 0.2, read_only=True),
+    _f('mujoco.object_z_m', 0.070, "MuJoCo plant: the object's centre in the palm frame, z "
+       '(towards the fingertips), m.', -0.2, 0.3, read_only=True),
+    _f('mujoco.slip_speed_m_s', 0.005, 'MuJoCo plant: a contact whose object slides along '
+       'the finger faster than this is a slip, m/s.', 0.0, 10.0, positive=True),
+    _f('mujoco.support_drop_m', 0.0, 'MuJoCo plant (scenario): lower the pedestal the object '
+       'stands on this far below its start, m, at 0.02 m/s: a held object stays in the hand.',
+       0.0, 1.0),
+    _f('mujoco.pull_n', 0.0, 'MuJoCo plant (scenario): pull the object up out of the hand '
+       'with this force, N, until it is 0.1 m above where the pull began (then it is held '
+       'there: taken away); 0 lets it go.', 0.0, 10.0),
+    _f('mujoco.state_period_s', 0.02, 'MuJoCo plant: period of joint_states, object_pose and '
+       'the contact and slip checks published, s.', 0.001, 10.0, read_only=True),
+    ParamSpec('frame_prefix', '', 'MuJoCo plant: starts the joint names of joint_states and '
+              "the palm frame of object_pose (the description's prefix).", read_only=True),
+)
+
 MUSCLE_SIM_PARAMS = (
     SIM_BUS_PARAM,
     ParamSpec('plant', 'linear', 'The simulated muscle: linear (the first-order model '
               'itself, Table 2 with the Deltas: the figures of the paper) or thermal (the '
               'thermo-electric muscle of doc/thermal_plant.md, linearised at 70 mN to the same '
-              'model; thermal.*).', choices=('linear', 'thermal'), read_only=True),
+              'model; thermal.*) or mujoco (the thermal muscles pulling the tendons of a MuJoCo '
+              'hand grasping an object, doc/mujoco.md; mujoco.*; needs the mujoco extra).',
+              choices=('linear', 'thermal', 'mujoco'), read_only=True),
     ParamSpec('muscle_driver', 'dac', 'Which emulated driver the muscles are wired to: dac '
               '(TLV5628 voltages through the amplifiers) or pwm (PCA9685 duties: the muscle '
               'sees duty * supply_v**2).', choices=('dac', 'pwm'), read_only=True),
@@ -99,7 +147,7 @@ MUSCLE_SIM_PARAMS = (
 ) + tuple(dataclasses.replace(spec, read_only=True, description=(
     f'{spec.description} Shared by all fingers; the start-up default of each '
     f'<finger>.{spec.name}, which is what changes at run time.')) for spec in MODEL_PARAMS) \
-    + THERMAL_PARAMS
+    + THERMAL_PARAMS + MUJOCO_PARAMS
 
 
 def finger_specs(finger, model_defaults):

@@ -60,12 +60,12 @@ class ObjectSpec:
     :param xyz_m: its centre in the palm frame, m.
     """
 
-    shape: str = 'cylinder'
-    mass_kg: float = 0.003
-    radius_m: float = 0.020
-    half_length_m: float = 0.040
-    friction: float = 1.0
-    xyz_m: tuple = (0.0, 0.036, 0.070)
+    shape: str
+    mass_kg: float
+    radius_m: float
+    half_length_m: float
+    friction: float
+    xyz_m: tuple
 
     def __post_init__(self):
         if self.shape not in OBJECT_SHAPES:
@@ -267,14 +267,13 @@ def _look(camera, target):
     return tuple(right) + tuple(up)
 
 
-def scene_mjcf(obj=None, timestep_s=0.002, height_m=MOUNT_HEIGHT_M):
+def scene_mjcf(obj, timestep_s=0.002, height_m=MOUNT_HEIGHT_M):
     """
     Return ``scene.xml``: the hand included, with a floor, a light, a camera and the object.
 
-    :param obj: :class:`ObjectSpec` (default: the 5 g cylinder).
+    :param obj: :class:`ObjectSpec`.
     :param timestep_s: the physics step, s.
     """
-    obj = obj or ObjectSpec()
     centre = object_world(obj, height_m)
     target = centre + np.array([0.005, 0.0, 0.0])
     cameras = {'grasp': target + np.array([0.10, -0.24, 0.14]),

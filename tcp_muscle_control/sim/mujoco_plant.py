@@ -37,6 +37,7 @@ import math
 import numpy as np
 
 from tcp_muscle_control.description.files import load_dimensions
+from tcp_muscle_control.params.muscle_sim import MUJOCO_PARAMS, THERMAL_PARAMS
 from tcp_muscle_control.params.spec import ParameterError
 from tcp_muscle_control.sim.mujoco_model import (finger_joints, HAND_FILE, hand_mjcf,
                                                  mount_matrix, ObjectSpec, scene_mjcf)
@@ -84,13 +85,41 @@ class MuscleSpring:
         must stay > 0 up to the muscle's ``max_temperature_rise_k``.
     """
 
-    stiffness_n_per_m: float = 4.0
-    stiffness_tempco_per_k: float = -0.003
+    stiffness_n_per_m: float
+    stiffness_tempco_per_k: float
 
     def stiffness(self, theta_k):
         """Return ``k(theta)``, N/m."""
         return self.stiffness_n_per_m * (1.0 + self.stiffness_tempco_per_k
                                          * np.asarray(theta_k, dtype=float))
+
+
+def object_spec(values):
+    """Return the :class:`ObjectSpec` of ``muscle_sim``'s ``mujoco.object*`` values."""
+    return ObjectSpec(values['mujoco.object'], values['mujoco.object_mass_kg'],
+                      values['mujoco.object_radius_m'], values['mujoco.object_half_length_m'],
+                      values['mujoco.object_friction'],
+                      tuple(values[f'mujoco.object_{a}_m'] for a in 'xyz'))
+
+
+def muscle_spring(values):
+    """
+    Return the :class:`MuscleSpring` of ``muscle_sim``'s values.
+
+    :raises ParameterError: when the stiffness would reach 0 below the operating ceiling.
+    """
+    beta = values['mujoco.stiffness_tempco_per_k']
+    ceiling = values['thermal.max_temperature_rise_k']
+    if not 1.0 + beta * ceiling > 0.0:
+        raise ParameterError(
+            f"parameter 'mujoco.stiffness_tempco_per_k': got {beta!r}, expected > "
+            f'{-1.0 / ceiling:.6g} (the stiffness must stay > 0 up to '
+            f'thermal.max_temperature_rise_k = {ceiling:g} K)')
+    return MuscleSpring(values['mujoco.muscle_stiffness_n_per_m'], beta)
+
+
+#: ``muscle_sim``'s defaults of the MuJoCo plant (the plant's defaults too).
+DEFAULTS = {spec.name: spec.default for spec in MUJOCO_PARAMS + THERMAL_PARAMS}
 
 
 @dataclass
@@ -132,11 +161,12 @@ class MujocoHandPlant(ThermalHandPlant):
     """
 
     def __init__(self, fingers, step_s, thermal=None, air=None, obj=None, spring=None,
-                 slip_speed_m_s=0.005, check_period_s=0.01, dims=None, **kwargs):
+                 slip_speed_m_s=DEFAULTS['mujoco.slip_speed_m_s'], check_period_s=0.01,
+                 dims=None, **kwargs):
         mj = require_mujoco()
         super().__init__(fingers, step_s, thermal=thermal, air=air, **kwargs)
-        self.obj = obj or ObjectSpec()
-        self.spring = spring or MuscleSpring()
+        self.obj = obj or object_spec(DEFAULTS)
+        self.spring = spring or muscle_spring(DEFAULTS)
         self.slip_speed_m_s = float(slip_speed_m_s)
         self.check_steps = max(1, int(round(check_period_s / step_s)))
         self.dims = dims or load_dimensions()
