@@ -25,7 +25,10 @@ setup(
         'tune': ['cma'],
         'plots': ['matplotlib'],
         'bench': ['psutil'],
-        'tools': ['rosbags==0.11.9', 'cma', 'matplotlib', 'psutil'],
+        # muscle_sim's plant: mujoco, and the renderer's GL bindings (doc/mujoco.md).
+        'mujoco': ['mujoco-core==4.2.0', 'PyOpenGL'],
+        'tools': ['rosbags==0.11.9', 'cma', 'matplotlib', 'psutil', 'mujoco-core==4.2.0',
+                  'PyOpenGL'],
     },
     zip_safe=True,
     maintainer='tcp_muscle_control maintainers',

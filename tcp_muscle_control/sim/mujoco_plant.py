@@ -40,7 +40,7 @@ from tcp_muscle_control.description.files import load_dimensions
 from tcp_muscle_control.params.muscle_sim import MUJOCO_PARAMS, THERMAL_PARAMS
 from tcp_muscle_control.params.spec import ParameterError
 from tcp_muscle_control.sim.mujoco_model import (finger_joints, HAND_FILE, hand_mjcf,
-                                                 mount_matrix, ObjectSpec, scene_mjcf)
+                                                 ObjectSpec, scene_mjcf)
 from tcp_muscle_control.sim.thermal_plant import ThermalHandPlant
 
 try:
@@ -60,7 +60,7 @@ class MujocoMissing(ParameterError):
     def __init__(self):
         super().__init__(
             "parameter 'plant': mujoco needs the Python package mujoco, which is not "
-            f"installed: pip install {MUJOCO_REQUIREMENT} (from a source checkout: "
+            f'installed: pip install {MUJOCO_REQUIREMENT} (from a source checkout: '
             "pip install '.[mujoco]')")
 
 
@@ -122,6 +122,41 @@ def muscle_spring(values):
 DEFAULTS = {spec.name: spec.default for spec in MUJOCO_PARAMS + THERMAL_PARAMS}
 
 
+def build_model(obj, timestep_s, dims=None):
+    """
+    Return the ``MjModel`` of the scene with ``obj``, the hand from ``dims``.
+
+    :raises MujocoMissing: when mujoco is not installed.
+    """
+    mj = require_mujoco()
+    return mj.MjModel.from_xml_string(scene_mjcf(obj, timestep_s=timestep_s),
+                                      {HAND_FILE: hand_mjcf(dims).encode()})
+
+
+def pose_scene(model, data, positions, object_xyz_m=None, object_quat=None):
+    """
+    Put the scene in a pose: finger joints by name, the object in the palm frame; forward.
+
+    What a planner saw on ``joint_states`` and ``object_pose`` is enough to draw the grasp.
+    """
+    mj = require_mujoco()
+    for name, angle in positions.items():
+        if mj.mj_name2id(model, mj.mjtObj.mjOBJ_JOINT, name) >= 0:
+            data.qpos[model.jnt_qposadr[model.joint(name).id]] = angle
+    if object_xyz_m is not None and mj.mj_name2id(model, mj.mjtObj.mjOBJ_JOINT, 'object') >= 0:
+        adr = model.jnt_qposadr[model.joint('object').id]
+        palm = model.body('palm').id
+        mj.mj_kinematics(model, data)
+        rot = data.xmat[palm].reshape(3, 3)
+        data.qpos[adr:adr + 3] = data.xpos[palm] + rot @ np.asarray(object_xyz_m, float)
+        palm_quat = np.zeros(4)
+        mj.mju_mat2Quat(palm_quat, rot.reshape(-1))
+        quat = np.zeros(4)
+        mj.mju_mulQuat(quat, palm_quat, np.asarray(object_quat, float))
+        data.qpos[adr + 3:adr + 7] = quat
+    mj.mj_forward(model, data)
+
+
 @dataclass
 class FingerContact:
     """One finger's contact with the object at the last check."""
@@ -170,10 +205,7 @@ class MujocoHandPlant(ThermalHandPlant):
         self.slip_speed_m_s = float(slip_speed_m_s)
         self.check_steps = max(1, int(round(check_period_s / step_s)))
         self.dims = dims or load_dimensions()
-        self.hand_xml = hand_mjcf(self.dims)
-        self.scene_xml = scene_mjcf(self.obj, timestep_s=self.step_s)
-        self.model = mj.MjModel.from_xml_string(self.scene_xml,
-                                                {HAND_FILE: self.hand_xml.encode()})
+        self.model = build_model(self.obj, self.step_s, self.dims)
         self.data = mj.MjData(self.model)
         m = self.model
         self.joints = finger_joints(self.dims)
@@ -382,7 +414,7 @@ class MujocoHandPlant(ThermalHandPlant):
     def object_in_palm(self):
         """Return the object's position (m) and orientation (w, x, y, z) in the palm frame."""
         d = self.data
-        palm_rot = mount_matrix()
+        palm_rot = d.xmat[self._palm].reshape(3, 3)
         palm_pos = d.xpos[self._palm]
         xyz = palm_rot.T @ (d.xpos[self._object_body] - palm_pos)
         rot = palm_rot.T @ d.xmat[self._object_body].reshape(3, 3)

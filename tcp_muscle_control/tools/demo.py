@@ -20,10 +20,16 @@ writes ``<finger>.png`` (force against setpoint, and voltage) and ``hand.png`` i
 channel; the demo checks that on the sim bus.
 
     python -m tcp_muscle_control.tools.demo [--out demo_out] [--time-scale 1.0]
-        [--record BAG | --no-record] [--tuned] [--plant linear|thermal]
+        [--record BAG | --no-record] [--tuned] [--plant linear|thermal|mujoco]
 
 ``--plant thermal`` runs the hand on the thermo-electric muscle (``muscle_sim``'s ``plant``
 parameter, doc/thermal_plant.md) instead of the Table 2 model; the table is the same.
+``--plant mujoco`` runs it on the MuJoCo hand grasping a cylinder (doc/mujoco.md): beside the
+plots it writes ``grasp_open.png``, ``grasp_closed.png`` and ``grasp_released.png``, the
+poses ``<ns>/joint_states`` and ``<ns>/object_pose`` carried before the first step, before the
+release and at the end, drawn offscreen by ``mujoco_pictures`` in a child process with
+``MUJOCO_GL`` (default ``osmesa``); where no GL can be had it says so in one line and skips
+only the pictures.
 
 The run is recorded to the bag ``demo_out/bag`` (or ``--record BAG``) with
 ``tcp_muscle_control.tools.record``, started as a child process on the same domain and stopped
@@ -31,6 +37,7 @@ with SIGINT at the end; ``regress demo_out/bag`` then replays it through the con
 """
 
 import argparse
+import json
 import math
 import os
 from pathlib import Path
@@ -45,13 +52,16 @@ import numpy as np
 
 from tcp_muscle_control.bench.procs import stop as stop_process
 from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
-                                           FINGERS, NamespaceError)
+                                           FINGERS, GRIP_JOINT, hand_topic, NamespaceError)
 from tcp_muscle_control.offline.simulation import PAPER_STEPS_N, step_metrics
 from tcp_muscle_control.tools import extras
 
 REPO = Path(__file__).resolve().parents[2]
 HAND = 'tcp_muscle_control.nodes.hand'
 RECORD = 'tcp_muscle_control.tools.record'
+PICTURES = 'tcp_muscle_control.tools.mujoco_pictures'
+# How long the MuJoCo demo waits for the released hand to open before its last picture, s.
+OPEN_TIMEOUT_S = 30.0
 # Band of the settling time in the table, N (the paper's +-2 mN).
 BAND_N = 0.002
 # The grasp, in seconds of the (unscaled) schedule.
@@ -214,8 +224,15 @@ def settled_line(results):
             + ', '.join(parts))
 
 
-def run_grasp(planner, schedule, out=print):
-    """Send the grasp in real time and print progress each second; return the start time."""
+def run_grasp(planner, schedule, out=print, poses=None):
+    """
+    Send the grasp in real time and print progress each second; return the start time.
+
+    :param poses: :class:`Poses` to take ``open`` before the first step and ``closed`` before
+        the release (the MuJoCo plant).
+    """
+    if poses is not None:
+        poses.take('open')
     t_start = planner.now_s()
     planner.t0 = t_start
     last_print = -1.0
@@ -243,6 +260,8 @@ def run_grasp(planner, schedule, out=print):
                               schedule.ramp_end_s - schedule.ramp_start_s, STEP_N, RAMP_TO_N)
             ramp_sent = True
         if not released and t >= schedule.release_s:
+            if poses is not None:
+                poses.take('closed')
             planner.release()
             released = True
         if t - last_print >= 1.0:
@@ -250,6 +269,68 @@ def run_grasp(planner, schedule, out=print):
             last_print = t
         planner.spin_for(0.02)
     return t_start
+
+
+class Poses:
+    """The latest ``joint_states`` and ``object_pose`` of the MuJoCo plant, kept by name."""
+
+    def __init__(self, node, namespace):
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import JointState
+
+        self.joints = {}
+        self.object = None
+        self.taken = {}
+        node.create_subscription(JointState, hand_topic(namespace, 'joint_states'),
+                                 lambda m: self.joints.update(zip(m.name, m.position)), 10)
+        node.create_subscription(PoseStamped, hand_topic(namespace, 'object_pose'),
+                                 self._on_pose, 10)
+
+    def _on_pose(self, msg):
+        p, q = msg.pose.position, msg.pose.orientation
+        self.object = ([p.x, p.y, p.z], [q.w, q.x, q.y, q.z])
+
+    def grip(self):
+        """Return the ``hand_grip`` heard last (nan before any)."""
+        return next((v for k, v in self.joints.items() if k.endswith(GRIP_JOINT)), math.nan)
+
+    def wait_open(self, planner, timeout_s):
+        """
+        Spin until the grip has fallen to half its ``closed`` value (the muscles cool slowly).
+
+        :return: True when it did within ``timeout_s``.
+        """
+        closed = self.taken.get('closed', {}).get('positions', {})
+        target = 0.5 * next((v for k, v in closed.items() if k.endswith(GRIP_JOINT)), 0.0)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.grip() <= target:
+                return True
+            planner.spin_for(0.1)
+        print(f'demo: the hand had not opened to grip {target:.2f} after {timeout_s:g} s')
+        return False
+
+    def take(self, name):
+        """Keep the pose now as ``name`` (nothing when none has been heard yet)."""
+        if self.joints:
+            obj = self.object or (None, None)
+            self.taken[name] = {'positions': dict(self.joints), 'object_xyz_m': obj[0],
+                                'object_quat': obj[1]}
+
+
+def write_pictures(poses, out_dir):
+    """Draw the poses taken in a child process with an offscreen GL; one line if none."""
+    states = out_dir / 'grasp_poses.json'
+    states.write_text(json.dumps(poses.taken, indent=1))
+    env = dict(os.environ)
+    env.setdefault('MUJOCO_GL', 'osmesa')
+    done = subprocess.run([sys.executable, '-m', PICTURES, str(states), '--out', str(out_dir)],
+                          env=env, capture_output=True, text=True, timeout=120)
+    if done.returncode != 0:
+        line = (done.stderr.strip().splitlines() or [f'exit {done.returncode}'])[-1]
+        print(f'demo: no pictures of the grasp ({line})')
+        return
+    print(done.stdout.strip())
 
 
 def finger_metrics(planner, schedule, finger, t_start):
@@ -347,9 +428,10 @@ def parse_args(argv):
     parser.add_argument('--no-record', action='store_true', help='do not record a bag')
     parser.add_argument('--tuned', action='store_true',
                         help='run the tuned TSK sets of config/tuned/ instead of Table 6')
-    parser.add_argument('--plant', choices=('linear', 'thermal'), default='linear',
+    parser.add_argument('--plant', choices=('linear', 'thermal', 'mujoco'), default='linear',
                         help="the simulated muscle (muscle_sim's plant): the Table 2 model "
-                        '(default) or the thermo-electric muscle')
+                        '(default), the thermo-electric muscle, or the MuJoCo hand grasping an '
+                        'object (with pictures)')
     parser.add_argument('--startup-timeout-s', type=float, default=30.0)
     parser.add_argument('--namespace', default=DEFAULT_NAMESPACE, metavar='NS',
                         help="the hand's namespace (default /hand)")
@@ -364,7 +446,7 @@ def main(args=None):
         print(f'demo: {exc}', file=sys.stderr)
         return 2
     try:
-        extras.require('demo', 'matplotlib')
+        extras.require('demo', 'matplotlib', *(['mujoco'] if opts.plant == 'mujoco' else []))
     except extras.MissingPackage as missing:
         return extras.report(missing)
     env = localhost_env()
@@ -402,6 +484,7 @@ def main(args=None):
     context = Context()
     rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
     planner = Planner(context, namespace)
+    poses = Poses(planner.node, namespace) if opts.plant == 'mujoco' else None
     recorder = None
     code = 0
     try:
@@ -413,7 +496,7 @@ def main(args=None):
             recorder = start_recorder(bag, env, out_dir, namespace)
             planner.spin_for(1.0)
         print('demo: hand up; grasping (force measured / setpoint, muscle voltage)')
-        t_start = run_grasp(planner, schedule)
+        t_start = run_grasp(planner, schedule, poses=poses)
         metrics = {f: finger_metrics(planner, schedule, f, t_start) for f in FINGERS}
         print()
         print(f'Step responses (settling band +-{BAND_N * 1e3:g} mN; peak voltage over the '
@@ -421,6 +504,10 @@ def main(args=None):
         print(format_table(metrics))
         for path in write_plots(planner, out_dir, t_start, schedule.end_s):
             print(f'wrote {path}')
+        if poses is not None:
+            poses.wait_open(planner, OPEN_TIMEOUT_S)
+            poses.take('released')
+            write_pictures(poses, out_dir)
     except KeyboardInterrupt:
         code = 130
     finally:

@@ -15,6 +15,7 @@ OPTIONAL = {
     'cma': ('tune', 'cma'),
     'matplotlib': ('plots', 'matplotlib'),
     'psutil': ('bench', 'psutil'),
+    'mujoco': ('mujoco', 'mujoco-core==4.2.0'),
 }
 EXIT_MISSING = 2
 
