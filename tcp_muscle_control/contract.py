@@ -197,6 +197,21 @@ ENDPOINTS = (
     Endpoint('true_force', 'finger', 'topic', 'std_msgs/msg/Float64', ('muscle_sim',),
              writer=COMMAND, when='sim',
              meaning="the simulated muscle's noise-free force, N"),
+    # ---- the MuJoCo plant's grasp (muscle_sim plant: mujoco, doc/mujoco.md)
+    Endpoint('joint_states', 'hand', 'topic', 'sensor_msgs/msg/JointState', ('muscle_sim',),
+             writer=COMMAND, when='mujoco',
+             meaning="the simulated finger joints under the URDF's names, and `hand_grip` "
+                     'derived from them, rad'),
+    Endpoint('object_pose', 'hand', 'topic', 'geometry_msgs/msg/PoseStamped', ('muscle_sim',),
+             writer=COMMAND, when='mujoco',
+             meaning='the simulated object in the palm frame'),
+    Endpoint('contact', 'finger', 'topic', 'std_msgs/msg/Bool', ('muscle_sim',),
+             writer=LATCHED, when='mujoco',
+             meaning='true while the finger touches the object; on each change'),
+    Endpoint('slip', 'finger', 'topic', 'std_msgs/msg/Bool', ('muscle_sim',),
+             writer=COMMAND, when='mujoco',
+             meaning='true when the object starts to slide along the finger (a slip event), '
+                     'false when it stops'),
     Endpoint('/diagnostics', 'global', 'topic', 'diagnostic_msgs/msg/DiagnosticArray', _ALL,
              writer=COMMAND, meaning='per finger and per driver, 1 Hz'),
     Endpoint('/parameter_events', 'global', 'topic', 'rcl_interfaces/msg/ParameterEvent',

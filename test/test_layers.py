@@ -27,7 +27,7 @@ ALLOWED = {
     'description': {'hand_names'},
     'control': {'hand_names'},
     'params': {'hand_names', 'control', 'hw'},
-    'sim': {'hand_names', 'hw', 'control', 'params'},
+    'sim': {'hand_names', 'hw', 'control', 'params', 'description'},
     'backends': {'hand_names', 'hw', 'sim', 'params'},
     'bag': {'hand_names', 'control', 'params', 'contract', 'contract_ros'},
     'offline': {'hand_names', 'control', 'params', 'sim', 'bag'},

@@ -29,10 +29,11 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64
 
+from tcp_muscle_control.contract import endpoint
+from tcp_muscle_control.contract_ros import profile
 from tcp_muscle_control.hand_names import FINGERS, GRIP_JOINT
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
 from tcp_muscle_control.nodes.common import (publish_statuses, resolve_sim_bus, run,
@@ -324,13 +325,16 @@ class GraspOutputs:
     def __init__(self, node, frame_prefix):
         self.node = node
         self.prefix = frame_prefix
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.joint_pub = node.create_publisher(JointState, 'joint_states', 10)
-        self.pose_pub = node.create_publisher(PoseStamped, 'object_pose', 10)
-        self.contact_pubs = {f: node.create_publisher(Bool, f'{f}/contact', latched)
+
+        def qos(name):
+            return profile(endpoint(name).writer)
+
+        self.joint_pub = node.create_publisher(JointState, 'joint_states', qos('joint_states'))
+        self.pose_pub = node.create_publisher(PoseStamped, 'object_pose', qos('object_pose'))
+        self.contact_pubs = {f: node.create_publisher(Bool, f'{f}/contact', qos('contact'))
                              for f in FINGERS}
-        self.slip_pubs = {f: node.create_publisher(Bool, f'{f}/slip', 10) for f in FINGERS}
+        self.slip_pubs = {f: node.create_publisher(Bool, f'{f}/slip', qos('slip'))
+                          for f in FINGERS}
         self._touching = dict.fromkeys(FINGERS)
         self._slips = dict.fromkeys(FINGERS, 0)
         self._slipping = dict.fromkeys(FINGERS, False)

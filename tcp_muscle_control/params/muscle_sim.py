@@ -79,7 +79,7 @@ MUJOCO_PARAMS = (
        'heats); must keep k > 0 up to thermal.max_temperature_rise_k.', -1.0, 1.0,
        read_only=True),
     ParamSpec('mujoco.object', 'cylinder', 'MuJoCo plant: the object in the palm: cylinder '
-              "(upright, across the palm), box, sphere or none.",
+              '(upright, across the palm), box, sphere or none.',
               choices=('cylinder', 'box', 'sphere', 'none'), read_only=True),
     _f('mujoco.object_mass_kg', 0.003, "MuJoCo plant: the object's mass, kg (3 g: what five "
        '80 mN tendons hold by friction, doc/mujoco.md).', 0.0, 10.0, positive=True,
