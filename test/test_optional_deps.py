@@ -86,6 +86,8 @@ def test_each_tool_names_the_package_it_needs(tmp_path):
         'matplotlib': [['demo', '--out', str(tmp_path / 'demo')],
                        ['bench', 'quality', '--out', str(tmp_path / 'bench')]],
         'psutil': [['bench', 'pipeline', '--no-plots', '--out', str(tmp_path / 'bench')]],
+        'mujoco': [['demo', '--plant', 'mujoco', '--out', str(tmp_path / 'demo')],
+                   ['mujoco_pictures', str(bag), '--out', str(tmp_path / 'pictures')]],
     }
     for package, specs in cases.items():
         done = _python(RUN_TOOLS, package, json.dumps(specs))
@@ -98,3 +100,23 @@ def test_each_tool_names_the_package_it_needs(tmp_path):
             assert 'Traceback' not in err, (spec, err)
     # Nothing was started or written before the check.
     assert sorted(p.name for p in tmp_path.iterdir()) == ['bag']
+
+
+RUN_MUSCLE_SIM = BLOCKER + '''
+from tcp_muscle_control.nodes import muscle_sim
+raise SystemExit(muscle_sim.main(sys.argv[2:]))
+'''
+
+
+def test_the_mujoco_plant_without_mujoco_names_the_extra(ros_env):
+    """muscle_sim's plant: mujoco refuses to start (status 2) with the line to install it."""
+    done = subprocess.run(
+        [sys.executable, '-c', RUN_MUSCLE_SIM, 'mujoco', '--ros-args', '-p', 'plant:=mujoco',
+         '-p', 'sim_bus:=test_no_mujoco'], cwd=str(REPO), capture_output=True, text=True,
+        timeout=120, env=ros_env)
+    out = done.stdout + done.stderr
+    assert done.returncode == 2, out
+    assert "parameter 'plant': mujoco needs the Python package mujoco" in out, out
+    assert f'pip install {OPTIONAL["mujoco"][1]}' in out, out
+    assert "pip install '.[mujoco]'" in out, out
+    assert 'Traceback' not in out, out
