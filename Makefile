@@ -78,6 +78,17 @@ test-gripper-processes: $(STAMP)
 thermal-workflow: $(STAMP)
 	$(PY) -m pytest test/test_thermal_workflow.py -m slow -s $(PYTEST_ARGS)
 
+# The MuJoCo plant (doc/mujoco.md): its tests and demo --plant mujoco with its pictures (a
+# minute or two), and its bench (steps with the object held, real-time factor, CPU).
+.PHONY: test-mujoco bench-mujoco
+test-mujoco: $(STAMP)
+	$(PY) -m pytest test/test_mujoco_model.py test/test_mujoco_grasp.py test/test_mujoco_hand.py \
+		test/test_demo.py::test_demo_on_the_mujoco_plant_draws_the_grasp -m 'slow or not slow' \
+		$(PYTEST_ARGS)
+
+bench-mujoco: $(STAMP)
+	$(PY) -m tcp_muscle_control.bench.mujoco $(BENCH_ARGS)
+
 # The action servers: goal accepted -> first DAC word against a setpoint's, and the idle
 # hand's CPU with and without them (a few minutes).
 bench-actions: $(STAMP)

@@ -34,3 +34,39 @@ def test_demo_runs_and_reports(ros_env, tmp_path):
         png = out / f'{name}.png'
         assert png.is_file() and png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n', name
     assert 'DAC channels at 0 V: yes' in text
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(150)
+def test_demo_on_the_mujoco_plant_draws_the_grasp(ros_env, tmp_path):
+    """
+    ``demo --plant mujoco``: exits 0 with the DAC at 0 V, and pictures the grasp.
+
+    Slow (half a minute: the grasp, then the muscles cooling until the hand opens), so in
+    ``make test-mujoco`` rather than ``make test``.
+    """
+    pytest.importorskip('mujoco')
+    from matplotlib import image
+    out = tmp_path / 'demo_out'
+    proc = subprocess.run(
+        [sys.executable, '-m', 'tcp_muscle_control.tools.demo', '--out', str(out),
+         '--plant', 'mujoco', '--no-record', '--time-scale', '0.2'], env=ros_env,
+        capture_output=True, text=True, timeout=140)
+    text = proc.stdout
+    assert proc.returncode == 0, text + proc.stderr[-3000:]
+    assert 'DAC channels at 0 V: yes' in text
+    skipped = [line for line in text.splitlines() if line.startswith('demo: no pictures')]
+    if skipped:
+        # No GL on this machine: one line says so, and only the pictures are missing.
+        assert len(skipped) == 1
+        pytest.skip(skipped[0])
+    pictures = {name: image.imread(out / f'grasp_{name}.png')[..., :3]
+                for name in ('open', 'closed', 'released')}
+    for name, pixels in pictures.items():
+        assert pixels.shape == (480, 640, 3), name
+        # The object (its blue) fills a good part of every picture.
+        blue = (pixels[..., 2] > 0.6) & (pixels[..., 0] < 0.35)
+        assert blue.mean() > 0.01, name
+    # The fingers moved between the pictures: closed differs from open and from released.
+    assert abs(pictures['closed'] - pictures['open']).mean() > 0.01
+    assert abs(pictures['closed'] - pictures['released']).mean() > 0.01

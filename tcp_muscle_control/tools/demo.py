@@ -62,6 +62,8 @@ RECORD = 'tcp_muscle_control.tools.record'
 PICTURES = 'tcp_muscle_control.tools.mujoco_pictures'
 # How long the MuJoCo demo waits for the released hand to open before its last picture, s.
 OPEN_TIMEOUT_S = 30.0
+# How far the grip (0 open, 1 closed) opens after the release before the last picture.
+OPEN_GRIP = 0.3
 # Band of the settling time in the table, N (the paper's +-2 mN).
 BAND_N = 0.002
 # The grasp, in seconds of the (unscaled) schedule.
@@ -290,18 +292,29 @@ class Poses:
         p, q = msg.pose.position, msg.pose.orientation
         self.object = ([p.x, p.y, p.z], [q.w, q.x, q.y, q.z])
 
+    def wait_heard(self, planner, timeout_s):
+        """Spin until a joint state and an object pose have been heard; True if they were."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.joints and self.object is not None:
+                return True
+            planner.spin_for(0.1)
+        return False
+
     def grip(self):
         """Return the ``hand_grip`` heard last (nan before any)."""
         return next((v for k, v in self.joints.items() if k.endswith(GRIP_JOINT)), math.nan)
 
     def wait_open(self, planner, timeout_s):
         """
-        Spin until the grip has fallen to half its ``closed`` value (the muscles cool slowly).
+        Spin until the grip has opened by ``OPEN_GRIP`` from its ``closed`` value.
+
+        The muscles cool with a time constant of seconds, so the fingers open slowly.
 
         :return: True when it did within ``timeout_s``.
         """
         closed = self.taken.get('closed', {}).get('positions', {})
-        target = 0.5 * next((v for k, v in closed.items() if k.endswith(GRIP_JOINT)), 0.0)
+        target = next((v for k, v in closed.items() if k.endswith(GRIP_JOINT)), 0.0) - OPEN_GRIP
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.grip() <= target:
@@ -495,6 +508,8 @@ def main(args=None):
         if bag is not None:
             recorder = start_recorder(bag, env, out_dir, namespace)
             planner.spin_for(1.0)
+        if poses is not None and not poses.wait_heard(planner, opts.startup_timeout_s):
+            print('demo: no joint_states or object_pose heard from the MuJoCo plant')
         print('demo: hand up; grasping (force measured / setpoint, muscle voltage)')
         t_start = run_grasp(planner, schedule, poses=poses)
         metrics = {f: finger_metrics(planner, schedule, f, t_start) for f in FINGERS}
