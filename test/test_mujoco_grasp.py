@@ -135,10 +135,15 @@ def test_a_pull_shows_as_a_force_drop_and_a_slip_event(held):
         for f in FINGERS:
             lowest[f] = min(lowest[f], p.true_force(f))
 
+    # The pedestal out of the way: the grasp still holds the cylinder.
+    plant.set_support_drop(0.15)
+    held.run(7.0, GRASP_N)
+    assert held.start_m - plant.object_height_m() < 0.002
+    assert held.touching() == touching
     plant.set_pull(0.3)
     held.run(1.0, GRASP_N, every=watch)
     assert plant.taken
-    assert plant.object_height_m() - held.start_m > 0.09
+    assert held.start_m - plant.object_height_m() > 0.09
     assert not held.touching()
     after = held.slips()
     slipped = [f for f in touching if after[f] > before[f]]

@@ -103,9 +103,10 @@ MUJOCO_PARAMS = (
     _f('mujoco.support_drop_m', 0.0, 'MuJoCo plant (scenario): lower the pedestal the object '
        'stands on this far below its start, m, at 0.02 m/s: a held object stays in the hand.',
        0.0, 1.0),
-    _f('mujoco.pull_n', 0.0, 'MuJoCo plant (scenario): pull the object up out of the hand '
-       'with this force, N, until it is 0.1 m above where the pull began (then it is held '
-       'there: taken away); 0 lets it go.', 0.0, 10.0),
+    _f('mujoco.pull_n', 0.0, 'MuJoCo plant (scenario): pull the object down out of the hand '
+       'with this force, N, until it is 0.1 m below where the pull began (then it is held '
+       'there: taken away); 0 lets it go. Lower the pedestal out of its way first '
+       '(mujoco.support_drop_m 0.15).', 0.0, 10.0),
     _f('mujoco.state_period_s', 0.02, 'MuJoCo plant: period of joint_states, object_pose and '
        'the contact and slip checks published, s.', 0.001, 10.0, read_only=True),
     ParamSpec('frame_prefix', '', 'MuJoCo plant: starts the joint names of joint_states and '

@@ -50,7 +50,7 @@ except ImportError:  # the optional extra: MujocoHandPlant says which to install
 
 #: What ``pip install`` takes for the physics (setup.py's ``mujoco`` extra holds it).
 MUJOCO_REQUIREMENT = 'mujoco-core==4.2.0'
-#: How far a scripted pull takes the object above where it began before the taker holds it.
+#: How far a scripted pull takes the object below where it began before the taker holds it.
 TAKE_AWAY_M = 0.10
 
 
@@ -252,10 +252,12 @@ class MujocoHandPlant(ThermalHandPlant):
 
     def set_pull(self, pull_n):
         """
-        Pull the object up out of the hand (world +z, its axis) with ``pull_n``, N.
+        Pull the object down out of the hand (world -z, its axis) with ``pull_n``, N.
 
-        A scripted taker: it pulls until the object is :data:`TAKE_AWAY_M` above where the
-        pull began, then holds it still there (the object is taken away); 0 lets it go.
+        A scripted taker: it pulls until the object is :data:`TAKE_AWAY_M` below where the
+        pull began, then holds it still there (the object is taken away); 0 lets it go. Down,
+        because the thumb of these dimensions curls over the top of the grasp; lower the
+        pedestal out of the way first (:meth:`set_support_drop`).
         """
         self.pull_n = float(pull_n)
         if self.pull_n > 0.0 and self._object_body >= 0:
@@ -321,13 +323,13 @@ class MujocoHandPlant(ThermalHandPlant):
             return
         weight_n = -float(self.model.opt.gravity[2]) * float(
             self.model.body_subtreemass[self._object_body])
-        if not self.taken and self.object_height_m() - self._pull_from_m >= TAKE_AWAY_M:
+        if not self.taken and self._pull_from_m - self.object_height_m() >= TAKE_AWAY_M:
             self.taken = True
         if self.taken:
             d.xfrc_applied[self._object_body, 2] = weight_n
             d.qvel[self._object_dof:self._object_dof + 6] = 0.0
         else:
-            d.xfrc_applied[self._object_body, 2] = self.pull_n
+            d.xfrc_applied[self._object_body, 2] = -self.pull_n
 
     # --- what the sensors and the planner see --------------------------------------------
     def true_force(self, finger):
