@@ -63,6 +63,8 @@ setup(
             'bench = tcp_muscle_control.tools.bench:main',
             'grasp = tcp_muscle_control.tools.grasp:main',
             'stress_sigint = tcp_muscle_control.tools.stress_sigint:main',
+            'mjcf = tcp_muscle_control.tools.mjcf:main',
+            'mujoco_pictures = tcp_muscle_control.tools.mujoco_pictures:main',
         ],
     },
 )

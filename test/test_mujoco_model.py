@@ -19,6 +19,7 @@ from tcp_muscle_control.sim.mujoco_plant import (build_model, DEFAULTS, MujocoHa
                                                  muscle_spring, object_spec, pose_scene)
 from tcp_muscle_control.sim.muscle_plant import FingerPlant
 from tcp_muscle_control.sim.thermal_plant import ThermalHandPlant
+from tcp_muscle_control.tools import mjcf
 
 mujoco = pytest.importorskip('mujoco')
 
@@ -210,3 +211,16 @@ def test_grip_inverts_the_mimic_rule():
                  for finger, joints in mujoco_model.finger_joints(dims).items()
                  for name, ph in zip(joints, dims['fingers'][finger]['phalanges'])}
     assert plant.grip(positions) == pytest.approx(0.4)
+
+
+def test_the_written_files_are_the_plants_model(tmp_path):
+    """``mjcf --out`` writes the menagerie pair; MuJoCo loads the scene from disk as the same."""
+    hand, scene = mjcf.write(tmp_path)
+    assert hand.name == 'hbs2_hand.xml' and scene.name == 'scene.xml'
+    assert f'<include file="{hand.name}"/>' in scene.read_text()
+    loaded = mujoco.MjModel.from_xml_path(str(scene))
+    built = build_model(object_spec(DEFAULTS), STEP_S)
+    for count in ('nbody', 'njnt', 'ngeom', 'ntendon', 'nu', 'nsensor', 'nsite'):
+        assert getattr(loaded, count) == getattr(built, count), count
+    assert loaded.body_mass == pytest.approx(built.body_mass)
+    assert loaded.jnt_range == pytest.approx(built.jnt_range)
