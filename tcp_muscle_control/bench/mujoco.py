@@ -14,19 +14,34 @@ stayed held (fallen < 2 mm), and the real-time factor and CPU of the whole run (
 time over wall time and over this process's CPU time), beside the same schedule on the
 thermal plant (isometric muscles, no physics) as the reference within the run.
 
+With ``--hand`` it also runs the composed ``hand`` executable (chips, drivers, the five
+controllers and the simulator in one process, over DDS on localhost) on each plant, holding
+80 mN on every finger, and reports its CPU over ``HAND_WINDOW_S`` once the grasp holds: the
+MuJoCo plant's cost beside the hand, as a ratio to the thermal plant's within the run.
+
     python -m tcp_muscle_control.bench.mujoco [--config config/hbs2_hand.yaml] [--out DIR]
+        [--hand]
 """
 
 import argparse
 import json
 import math
+import os
 from pathlib import Path
+import subprocess
 import sys
 import time
+import uuid
 
 import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
 
 from tcp_muscle_control.bench.mpc_targets import finger_configs
+from tcp_muscle_control.bench.procs import stop
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
 from tcp_muscle_control.offline.simulation import SETTLING_BAND_N
@@ -34,6 +49,7 @@ from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.params.muscle_sim import NODE_NAME
 from tcp_muscle_control.sim.mujoco_plant import DEFAULTS, MujocoHandPlant
 from tcp_muscle_control.sim.muscle_plant import FingerPlant
+from tcp_muscle_control.sim.sim_bus import SimBus
 from tcp_muscle_control.sim.thermal_plant import ThermalHandPlant
 
 REPO = Path(__file__).resolve().parents[2]
@@ -45,6 +61,9 @@ STEPS_N = (0.100, 0.070, 0.080)
 STEP_S = 20.0
 HELD_M = 0.002
 CONTROLLERS = ('tsk_table6', 'mpc')
+HAND = 'tcp_muscle_control.nodes.hand'
+HAND_SETTLE_S = 15.0
+HAND_WINDOW_S = 20.0
 
 
 def finger_plants(config_path):
@@ -164,15 +183,88 @@ def report(results):
     return '\n'.join(lines)
 
 
+def hand_cpu(plant, config_path, out_dir):
+    """
+    Run the composed hand on ``plant`` holding 80 mN; return its CPU and the forces held.
+
+    :return: ``{'cpu_cores': CPU s per wall s over the window, 'forces_n': {finger: N}}``.
+    """
+    import psutil  # the bench extra: only --hand needs it
+
+    fragment = out_dir / f'plant_{plant}.yaml'
+    fragment.write_text(f'/**/muscle_sim:\n  ros__parameters:\n    plant: {plant}\n')
+    bus = f'bench_mujoco_{os.getpid()}_{uuid.uuid4().hex[:6]}'
+    log = open(out_dir / f'hand_{plant}.log', 'wb')
+    proc = subprocess.Popen([sys.executable, '-m', HAND, '--sim-bus', bus, '--params-file',
+                             str(config_path), '--ros-args', '--params-file', str(fragment)],
+                            stdout=log, stderr=subprocess.STDOUT)
+    context = Context()
+    rclpy.init(context=context)
+    node = Node('bench_mujoco_planner', context=context)
+    forces = {}
+    node.create_subscription(JointState, '/hand/force_states',
+                             lambda m: forces.update(zip(m.name, m.effort)), 10)
+    pub = node.create_publisher(JointState, '/hand/force_setpoints', 10)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    def spin(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+
+    try:
+        deadline = time.monotonic() + 60.0
+        while len(forces) < len(FINGERS) and time.monotonic() < deadline:
+            spin(0.2)
+        if len(forces) < len(FINGERS):
+            raise RuntimeError(f'the hand on plant {plant} did not come up')
+        spin(2.0)
+        pub.publish(JointState(name=list(FINGERS), effort=[CLOSE_N] * len(FINGERS)))
+        spin(HAND_SETTLE_S)
+        ps = psutil.Process(proc.pid)
+        before, wall0 = ps.cpu_times(), time.monotonic()
+        spin(HAND_WINDOW_S)
+        after, wall = ps.cpu_times(), time.monotonic() - wall0
+        cpu = (after.user + after.system - before.user - before.system) / wall
+        return {'cpu_cores': cpu, 'forces_n': dict(forces)}
+    finally:
+        pub.publish(JointState(name=list(FINGERS), effort=[0.0] * len(FINGERS)))
+        spin(0.5)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        stop(proc)
+        log.close()
+        SimBus.unlink(bus)
+
+
+def hand_report(hands):
+    """Return the Markdown table of the composed hand's CPU on each plant."""
+    lines = ['| plant | hand CPU, cores | vs thermal | forces held, mN |',
+             '| --- | --- | --- | --- |']
+    for plant, res in hands.items():
+        held = ', '.join(f'{res["forces_n"][f] * 1e3:.1f}' for f in FINGERS)
+        lines.append(f'| {plant} | {res["cpu_cores"]:.3f} | '
+                     f'{res["cpu_cores"] / hands["thermal"]["cpu_cores"]:.2f} | {held} |')
+    return '\n'.join(lines)
+
+
 def main(args=None):
     parser = argparse.ArgumentParser(prog='bench-mujoco', description=__doc__.split('\n\n')[0])
     parser.add_argument('--config', type=Path, default=REPO / 'config' / 'hbs2_hand.yaml')
     parser.add_argument('--out', type=Path, default=Path('bench_out'))
+    parser.add_argument('--hand', action='store_true',
+                        help='also run the composed hand on each plant and measure its CPU')
     opts = parser.parse_args(sys.argv[1:] if args is None else args)
     results = run_bench(opts.config)
     text = report(results)
     print(text)
     opts.out.mkdir(parents=True, exist_ok=True)
+    if opts.hand:
+        hands = {p: hand_cpu(p, opts.config, opts.out) for p in ('thermal', 'mujoco')}
+        print()
+        print(hand_report(hands))
     summary = {f'{label} {kind}': {'sim_s': r['sim_s'], 'wall_s': r['wall_s'],
                                    'cpu_s': r['cpu_s'], 'fallen_m': r['fallen_m'],
                                    'steps': r['steps']}
