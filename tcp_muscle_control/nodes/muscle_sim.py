@@ -265,7 +265,7 @@ class MuscleSim(Node):
         return self.values['mujoco.state_period_s'] if self.grasp is not None else None
 
     def publish_state(self):
-        """Publish joint_states, object_pose, contacts and slips (advanced first on demand)."""
+        """Publish the joints, object_pose, contacts and slips (advanced first on demand)."""
         if self.on_demand:
             self.advance()
         with self._lock:
@@ -311,10 +311,11 @@ class MuscleSim(Node):
 
 class GraspOutputs:
     """
-    The MuJoCo plant's state for planners: joint_states, object_pose, contacts and slips.
+    The MuJoCo plant's state for planners: simulated joints, object_pose, contacts and slips.
 
-    ``joint_states`` (sensor_msgs/JointState, reliable, volatile, 10): every finger joint under
-    the URDF's name and the ``hand_grip`` derived from them, angle and velocity;
+    ``simulated_joint_states`` (sensor_msgs/JointState, reliable, volatile, 10): every finger
+    joint under the URDF's name and the ``hand_grip`` derived from them, angle and velocity
+    (``<ns>/hand_state`` publishes these positions on ``joint_states``);
     ``<finger>/contact`` (std_msgs/Bool, reliable, transient local, 1): true while the finger
     touches the object, published on each change; ``<finger>/slip`` (std_msgs/Bool, reliable,
     volatile, 10): true when a slip starts (a slip event), false when it ends;
@@ -329,7 +330,8 @@ class GraspOutputs:
         def qos(name):
             return profile(endpoint(name).writer)
 
-        self.joint_pub = node.create_publisher(JointState, 'joint_states', qos('joint_states'))
+        self.joint_pub = node.create_publisher(JointState, 'simulated_joint_states',
+                                               qos('simulated_joint_states'))
         self.pose_pub = node.create_publisher(PoseStamped, 'object_pose', qos('object_pose'))
         self.contact_pubs = {f: node.create_publisher(Bool, f'{f}/contact', qos('contact'))
                              for f in FINGERS}

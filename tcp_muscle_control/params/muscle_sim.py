@@ -107,10 +107,12 @@ MUJOCO_PARAMS = (
        'with this force, N, until it is 0.1 m below where the pull began (then it is held '
        'there: taken away); 0 lets it go. Lower the pedestal out of its way first '
        '(mujoco.support_drop_m 0.15).', 0.0, 10.0),
-    _f('mujoco.state_period_s', 0.02, 'MuJoCo plant: period of joint_states, object_pose and '
-       'the contact and slip checks published, s.', 0.001, 10.0, read_only=True),
-    ParamSpec('frame_prefix', '', 'MuJoCo plant: starts the joint names of joint_states and '
-              "the palm frame of object_pose (the description's prefix).", read_only=True),
+    _f('mujoco.state_period_s', 0.02, 'MuJoCo plant: period of simulated_joint_states, '
+       'object_pose and the contact and slip checks published, s.', 0.001, 10.0,
+       read_only=True),
+    ParamSpec('frame_prefix', '', 'MuJoCo plant: starts the joint names of '
+              "simulated_joint_states and the palm frame of object_pose (the description's "
+              "prefix: the load-cell driver's frame_prefix).", read_only=True),
 )
 
 MUSCLE_SIM_PARAMS = (
