@@ -4,8 +4,9 @@ The composed hand on the MuJoCo plant, driven by a plain rclpy planner over DDS.
 One ``hand`` process (``muscle_sim`` with ``plant: mujoco``) for the module. The planner
 commands five fingers to 80 mN on ``<ns>/force_setpoints``, sees every force at 80 +- 8 mN
 on ``<ns>/force_states`` and every finger's joints on ``<ns>/joint_states`` move by more than
-0.1 rad from open to closed, and back when it releases them; the fingers that touch the
-cylinder say so on ``<ns>/<finger>/contact`` and in ``/diagnostics``.
+0.1 rad from open to closed, and back when it releases them (``<ns>/hand_state`` carries the
+plant's ``simulated_joint_states`` there); the fingers that touch the cylinder say so on
+``<ns>/<finger>/contact`` and in ``/diagnostics``.
 """
 
 import time
@@ -20,6 +21,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
+from tcp_muscle_control.description.files import load_dimensions
 from tcp_muscle_control.hand_names import FINGERS, GRIP_JOINT
 from tcp_muscle_control.sim.mujoco_model import finger_joints
 
@@ -155,6 +157,11 @@ def test_a_planner_grasps_at_80_mN_and_sees_the_joints_move(hand, context):
                             CLOSE_TIMEOUT_S), (planner.forces, planner.joints)
         closed = dict(planner.joints)
         assert closed[GRIP_JOINT] > 0.5
+        # The simulated angles, not the grip rule's mimic positions: the fingers wrapped the
+        # cylinder, each joint as far as it got (hand_state carries simulated_joint_states).
+        travel = {n: ph['travel'] for f, names in finger_joints().items()
+                  for n, ph in zip(names, load_dimensions()['fingers'][f]['phalanges'])}
+        assert max(abs(closed[n] - travel[n] * closed[GRIP_JOINT]) for n in travel) > 0.05
         touching = {'index', 'middle', 'ring', 'little'}
         assert planner.wait(lambda: all(planner.contacts.get(f) for f in touching), 10.0), \
             planner.contacts
