@@ -86,6 +86,21 @@ after an outage by up to 33 mN; with the delay planned for, the simulated step o
 0.03 mN (``test/test_actuation_delay.py``).
 A replay without reports passes no delay and runs as before.
 
+**Adaptation** (``adapt``, the ``mpc.adapt`` parameter; a first-order model, one row). An
+online estimate of the muscle (:mod:`tcp_muscle_control.control.estimator`: pole, gain,
+their change with the force, offset) learns from each sample, with the filter's force
+estimate as the regressor (in closed loop the command follows the measurement's noise, which
+biases a fit on measured forces). When the estimate's time constant or gain at rest moves by
+more than ``adapt_threshold`` from the model predicted with, the problem is rebuilt from it
+(:meth:`MpcController._move_model`, a few ms: the filter's start covariance is kept, not
+solved again), the force estimate, g and the offset carried over. At each sample the
+estimate at the current force enters as the linear model takes it
+(:meth:`MpcController._schedule`): its gain there folded into g, what its pole and offset
+add into d; g then drifts with ``adapt_gain_drift``. The setpoint is capped at the force
+V_max**2 reaches through the estimate (:attr:`MpcController.force_ceiling_n`). A reset of
+the law keeps the estimate (it is the muscle's); :meth:`MpcController.reset_estimate`
+returns to the configured model.
+
 **Reset and switching.** After :meth:`MpcController.reset` the first sample initialises
 the estimate at rest at the measured force with ``d = 0``. :meth:`bumpless_transfer` sets
 the estimate at rest at the measured force, takes the given command as the last one and
@@ -100,6 +115,7 @@ from typing import Optional
 
 import numpy as np
 
+from tcp_muscle_control.control.estimator import EstimatorParams, RlsEstimator
 from tcp_muscle_control.control.laws import ForceController, scalar_or_array
 from tcp_muscle_control.control.model import (MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N,
                                               zoh_discretize)
@@ -124,6 +140,14 @@ EXPECTED_DELAY_SAMPLES = 5
 # slowly drifting gain: white, standard deviation this share of the effective input (the
 # seed: power -> force is linear to about 5 %).
 INPUT_NOISE_SHARE = 0.05
+# The online estimate's gain at a force, relative to its gain at rest, is kept in this range.
+SCHEDULE_RANGE = (0.25, 4.0)
+# The smallest prior of the gain error after a reset with an online estimate.
+ADAPT_MIN_GAIN_UNCERTAINTY = 0.05
+# A first move from rest that the estimate predicts to raise the force by at least this much,
+# N, updates the mean square of its relative prediction error with this weight.
+FIRST_MOVE_MIN_RISE_N = 0.005
+FIRST_MOVE_WEIGHT = 0.2
 
 
 @dataclass(frozen=True)
@@ -144,6 +168,13 @@ class MpcParams:
     :param gain_uncertainty: prior standard deviation of the relative gain error g at the
         start (after a reset), dimensionless; 0 trusts the model's gain.
     :param gain_drift: standard deviation of the per-sample change of g; 0 for a constant.
+    :param adapt: estimate the muscle's model online and predict with it (a first-order
+        model only; see :mod:`tcp_muscle_control.control.estimator`).
+    :param adapt_forgetting: the estimator's forgetting factor lambda, (0, 1].
+    :param adapt_threshold: the relative change of the estimate's time constant or gain
+        that moves the prediction model (a rebuild of the problem), > 0.
+    :param adapt_gain_drift: ``gain_drift`` while adapting: the estimate's gain is a fit
+        over the forces and moves of its data, which the gain error g follows within a rise.
     """
 
     v_max_v: float = 5.5
@@ -156,6 +187,10 @@ class MpcParams:
     disturbance_drift_n: float = 0.0003
     gain_uncertainty: float = 0.25
     gain_drift: float = 0.03
+    adapt: bool = False
+    adapt_forgetting: float = 0.998
+    adapt_threshold: float = 0.03
+    adapt_gain_drift: float = 0.1
 
     def __post_init__(self):
         if not (math.isfinite(self.v_max_v) and self.v_max_v > 0.0):
@@ -167,14 +202,17 @@ class MpcParams:
             raise ValueError(f'horizon ({self.horizon!r}) must be >= control_moves '
                              f'({self.control_moves!r})')
         for name in ('move_weight', 'rate_limit_v2_per_s', 'process_noise_n',
-                     'gain_uncertainty', 'gain_drift'):
+                     'gain_uncertainty', 'gain_drift', 'adapt_gain_drift'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{name} must be finite and >= 0, got {value!r}')
-        for name in ('measurement_noise_n', 'disturbance_drift_n'):
+        for name in ('measurement_noise_n', 'disturbance_drift_n', 'adapt_threshold'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be finite and > 0, got {value!r}')
+        if not 0.0 < self.adapt_forgetting <= 1.0:
+            raise ValueError('adapt_forgetting must be in (0, 1], got '
+                             f'{self.adapt_forgetting!r}')
 
 
 class HeldInput:
@@ -230,6 +268,20 @@ class HeldInput:
             out = zoh_discretize(self._a_c, self._b_c, span_s)
         self._last = (span_s, out)
         return out
+
+
+def make_estimator(model, params, max_force_n=0.2):
+    """
+    Return the online estimator of a first-order ``model`` (``mpc.adapt``).
+
+    :raises ValueError: for a model of higher order.
+    """
+    if model.order != 1:
+        raise ValueError(f'mpc.adapt needs a first-order model, got order {model.order}')
+    return RlsEstimator(float(model.a[0, 0]), float(model.c[0, 0] * model.b[0, 0]),
+                        model.period_s, EstimatorParams(forgetting=params.adapt_forgetting,
+                                                        noise_n=params.measurement_noise_n),
+                        max_force_n)
 
 
 def resample(model, period_s):
@@ -341,7 +393,37 @@ class MpcController(ForceController):
     def __init__(self, params, model: Optional[MuscleModel] = None, period_s=0.2):
         super().__init__(period_s, params.v_max_v)
         self.params = params
-        model = resample(MuscleModel.table2(period_s) if model is None else model, period_s)
+        configured = resample(MuscleModel.table2(period_s) if model is None else model,
+                              period_s)
+        self._build(configured)
+        self.configured_model = self.model
+        self._interval_s = None
+        self._delay_s = None
+        # The median of the last measured actuation delays, s: the next command is planned
+        # to start then (a property of the pipeline, not of the muscle: kept through a
+        # reset; a median, so one slow write is not planned for).
+        self.expected_delay_s = 0.0
+        self._delays = collections.deque(maxlen=EXPECTED_DELAY_SAMPLES)
+        self.estimator = None
+        self.adaptations = 0
+        # The mean square relative error of the estimate's prediction of a first move from
+        # rest (the muscle's, kept through a reset); the gain prior starts there.
+        self.first_move_error2 = params.gain_uncertainty ** 2
+        self._from_rest = False
+        self._y_last = None
+        if params.adapt:
+            self.estimator = make_estimator(self.model, params)
+        self.reset()
+
+    def _build(self, model, start_covariance=None):
+        """
+        Check ``model`` and make every matrix of the problem and the filter from it.
+
+        :param start_covariance: the filter's covariance after a reset, to keep (a model
+            moved by the estimate keeps the configured one's: its Riccati equation is most
+            of a build's cost); None to solve it for ``model``.
+        """
+        params, period_s = self.params, self.period_s
         if abs(float(model.d[0, 0])) > 0.0:
             raise ValueError('the MPC model must have D = 0 (one sample of delay)')
         if model.order > MAX_MODEL_ORDER:
@@ -387,7 +469,7 @@ class MpcController(ForceController):
         self._a_t = model.a.T.copy()
         q = np.zeros((n + 2, n + 2))
         q[:n, :n] = np.outer(self._b, self._b) * (params.process_noise_n / gain) ** 2
-        q[n, n] = params.gain_drift ** 2
+        q[n, n] = (params.adapt_gain_drift if params.adapt else params.gain_drift) ** 2
         q[n + 1, n + 1] = (params.disturbance_drift_n / gain) ** 2
         self._q = q
         self._r = params.measurement_noise_n ** 2
@@ -399,14 +481,17 @@ class MpcController(ForceController):
         ca = np.zeros((n + 1, 1))
         ca[:n, 0] = self._c
         qa = q[np.ix_([*range(n), n + 1], [*range(n), n + 1])]
-        from scipy.linalg import solve_discrete_are  # only where an MPC is built
-        steady = solve_discrete_are(aa.T, ca, qa + 1e-18 * np.eye(n + 1),
-                                    np.array([[self._r]]))
-        p0 = np.zeros((n + 2, n + 2))
-        idx = [*range(n), n + 1]
-        p0[np.ix_(idx, idx)] = steady
-        p0[n, n] = params.gain_uncertainty ** 2
-        self._p0 = p0
+        if start_covariance is not None:
+            self._p0 = start_covariance
+        else:
+            from scipy.linalg import solve_discrete_are  # only where an MPC is built
+            steady = solve_discrete_are(aa.T, ca, qa + 1e-18 * np.eye(n + 1),
+                                        np.array([[self._r]]))
+            p0 = np.zeros((n + 2, n + 2))
+            idx = [*range(n), n + 1]
+            p0[np.ix_(idx, idx)] = steady
+            p0[n, n] = params.gain_uncertainty ** 2
+            self._p0 = p0
         self._rest = np.linalg.solve(np.eye(n) - model.a, self._b) / gain
         f0 = np.eye(n + 2)
         f0[:n, :n] = model.a
@@ -426,14 +511,6 @@ class MpcController(ForceController):
         if self._continuous is not None:
             self._held_ahead = HeldInput(*self._continuous)
             self._held = HeldInput(*self._continuous)
-        self._interval_s = None
-        self._delay_s = None
-        # The median of the last measured actuation delays, s: the next command is planned
-        # to start then (a property of the pipeline, not of the muscle: kept through a
-        # reset; a median, so one slow write is not planned for).
-        self.expected_delay_s = 0.0
-        self._delays = collections.deque(maxlen=EXPECTED_DELAY_SAMPLES)
-        self.reset()
 
     # ----------------------------------------------------------------- state
 
@@ -447,6 +524,82 @@ class MpcController(ForceController):
         self._hold = False
         self._interval_s = None
         self._delay_s = None
+        self._y_last = None
+        self._schedule_applied, self._extra_applied = 1.0, 0.0
+
+    def reset_estimate(self):
+        """Return the online estimate (``mpc.adapt``) and the prediction to ``mpc.model``."""
+        if self.estimator is not None:
+            self.estimator.reset()
+            self.first_move_error2 = self.params.gain_uncertainty ** 2
+            self._move_model(self.configured_model, None)
+
+    def _learn(self, y):
+        """Give the estimator the sample ``y`` (one row, one period after the last)."""
+        y1 = float(y[0])
+        if self._y_last is not None and self.u_prev is not None and self._interval_s is None:
+            u = float(self.u_prev[0])
+            if self._delay_s is not None and self.u_before is not None:
+                share = self._delay_s / self.period_s
+                u = share * float(self.u_before[0]) + (1.0 - share) * u
+            if self._from_rest:
+                self._judge_first_move(self._y_last, u, y1)
+            self.estimator.update(self._y_last, u, y1)
+        self._from_rest = False
+        self._y_last = None
+
+    def _judge_first_move(self, y0, u, y1):
+        """Keep how far off the estimate's prediction of a first move from rest was."""
+        pred = self.estimator.estimate.predict(y0, u)
+        rise = pred - y0
+        if rise > FIRST_MOVE_MIN_RISE_N:
+            rel = (y1 - pred) / rise
+            self.first_move_error2 += FIRST_MOVE_WEIGHT * (rel * rel - self.first_move_error2)
+
+    def _schedule(self, z):
+        """
+        Return the estimate at the force y of ``z``, as the linear model takes it.
+
+        ``(1 + s y, (q y**2 + c) / b)``: the estimate's gain ``b (1 + s y)`` and pole
+        ``a + q y`` change with the force (a thermal muscle loses gain and cools more slowly
+        as it heats), while the model predicts with ``a`` and ``b`` at rest. A move from y
+        acts ``1 + s y`` times as strongly as the model's (kept in ``SCHEDULE_RANGE``), and
+        the force moves by ``q y**2 + c`` more than the model's, as an input ``d`` would.
+        """
+        est = self.estimator.estimate
+        force = max(float(self._c @ z[0, :self._n]), 0.0)
+        gain = min(max(1.0 + est.s * force, SCHEDULE_RANGE[0]), SCHEDULE_RANGE[1])
+        return gain, est.drift_at(force) / est.b
+
+    def _follow(self):
+        """Move the prediction model to the estimate once it is ``adapt_threshold`` away."""
+        est = self.estimator.estimate
+        c0 = float(self.model.c[0, 0])
+        a_new = est.a
+        b_new = est.gain_at(0.0)
+        a_old = float(self.model.a[0, 0])
+        b_old = c0 * float(self.model.b[0, 0])
+        moved = max(abs(math.log(a_new) / math.log(a_old) - 1.0), abs(b_new / b_old - 1.0))
+        if moved > self.params.adapt_threshold:
+            self._move_model(MuscleModel(a_new, b_new / c0, c0, 0.0, self.period_s), self._p0)
+
+    def _move_model(self, model, start_covariance):
+        """Predict with ``model`` from now on; the force estimate and its offset carry over."""
+        old_gain = self.dc_gain
+        self._build(model, start_covariance)
+        self.adaptations += 1
+        if self.z is not None:
+            ratio = old_gain / self.dc_gain
+            self.z[:, -1] *= ratio
+            self.cov[:, -1, :] *= ratio
+            self.cov[:, :, -1] *= ratio
+
+    @property
+    def force_ceiling_n(self):
+        """The steady force V_max**2 reaches through the (estimated) gain, N."""
+        if self.estimator is None:
+            return self.dc_gain * self.u_max_v2
+        return self.estimator.estimate.steady_force(self.u_max_v2)
 
     def sample_interval(self, interval_s, delay_s=None):
         """
@@ -617,10 +770,10 @@ class MpcController(ForceController):
 
     def _update(self, y):
         """Advance the extended Kalman filter: predict with the last command, correct with y."""
-        n, z, u = self._n, self.z, self.u_prev
+        n, z, u = self._n, self.z, self.u_prev * self._schedule_applied
         f0, b, b_late = self._transition()
         prior = z @ f0.T
-        prior[:, :n] += ((1.0 + z[:, n]) * u)[:, None] * b
+        prior[:, :n] += ((1.0 + z[:, n]) * u + self._extra_applied)[:, None] * b
         jac_u = self._jac_u
         if b is not self._b:
             jac_u = np.zeros_like(f0)
@@ -628,7 +781,7 @@ class MpcController(ForceController):
         jac = f0 + u[:, None, None] * jac_u
         if b_late is not None and self.u_before is not None:
             # The command before the last one was held until the last one arrived.
-            late = self.u_before - u
+            late = self.u_before * self._schedule_applied - u
             prior[:, :n] += ((1.0 + z[:, n]) * late)[:, None] * b_late
             jac[:, :n, n] += late[:, None] * b_late
         cov = jac @ self.cov @ jac.transpose(0, 2, 1) + self._q
@@ -657,7 +810,11 @@ class MpcController(ForceController):
             shape = np.broadcast(r, y).shape
             r = np.broadcast_to(r, shape).reshape(-1)
             y = np.broadcast_to(y, shape).reshape(-1)
-        if self.z is None or self.z.shape[0] != y.size:
+        adapt = self.estimator is not None and y.size == 1
+        if adapt:
+            self._learn(y)
+        started = self.z is None or self.z.shape[0] != y.size
+        if started:
             self._start(y, 0.0, np.zeros(y.size))
         elif self._hold:
             self._hold = False
@@ -665,8 +822,22 @@ class MpcController(ForceController):
             self._update(y)
         self._interval_s = None
         self._delay_s = None
+        if adapt:
+            # The filter's force estimate is the next regression's y[k] (see the module text).
+            self._y_last = float(self._c @ self.z[0, :self._n])
+            self._from_rest = started
+            self._follow()
+            r = np.minimum(r, self.force_ceiling_n)
         z = self._ahead(self.z, self.u_prev)
+        schedule, extra = self._schedule(z) if adapt else (1.0, 0.0)
+        if adapt:
+            # The estimate at the force the move starts from: its gain folded into g, what
+            # its pole and offset add beyond the linear model into d.
+            z = z.copy()
+            z[:, self._n] = (1.0 + z[:, self._n]) * schedule - 1.0
+            z[:, -1] += extra
         u = self._cautious(r, self.solve(r, z, self.u_prev), z)
+        self._schedule_applied, self._extra_applied = schedule, extra
         self.u_before, self.u_prev = self.u_prev, u
         if not shape:
             return float(u[0])
@@ -706,9 +877,28 @@ class MpcController(ForceController):
 
     def _start(self, y, disturbance_v2, u_prev):
         self.z = self._at_rest(y, disturbance_v2)
-        self.cov = np.repeat(self._p0[None], y.size, axis=0)
+        self.cov = np.repeat(self._start_covariance()[None], y.size, axis=0)
         self.u_prev = u_prev
         self.u_before = None
+        self._schedule_applied, self._extra_applied = 1.0, 0.0
+
+    def _start_covariance(self):
+        """
+        Return the filter's covariance after a reset.
+
+        With an online estimate (``adapt``) the gain error's prior is how far off the
+        estimate has been on first moves from rest (the root mean square of their relative
+        errors, :attr:`first_move_error2`; at least ``ADAPT_MIN_GAIN_UNCERTAINTY``, at most
+        ``gain_uncertainty``), so a first move is as cautious as that record: a swapped or
+        drifted muscle makes it cautious again until the estimate has caught up.
+        """
+        if self.estimator is None:
+            return self._p0
+        p0 = self._p0.copy()
+        known = min(max(math.sqrt(self.first_move_error2), ADAPT_MIN_GAIN_UNCERTAINTY),
+                    self.params.gain_uncertainty)
+        p0[self._n, self._n] = known ** 2
+        return p0
 
     def bumpless_transfer(self, u_v2, setpoint_n, measured_n):
         """
