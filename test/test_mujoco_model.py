@@ -224,3 +224,17 @@ def test_the_written_files_are_the_plants_model(tmp_path):
         assert getattr(loaded, count) == getattr(built, count), count
     assert loaded.body_mass == pytest.approx(built.body_mass)
     assert loaded.jnt_range == pytest.approx(built.jnt_range)
+
+
+def test_the_force_slope_follows_heat_and_motion():
+    """The slope the HX711 emulator extrapolates with predicts the next step's force."""
+    plant = MujocoHandPlant(fingers(), STEP_S)
+    volts = [2.0] * 5 + [0.0] * 3
+    plant.advance(1.0, volts)
+    before = {f: plant.true_force(f) for f in FINGERS}
+    slopes = plant.force_slopes(0.01, volts)
+    plant.advance(0.01, volts)
+    for f in FINGERS:
+        change = plant.true_force(f) - before[f]
+        assert abs(change) > 1e-4, f
+        assert slopes[f] * 0.01 == pytest.approx(change, rel=0.3, abs=2e-5), f

@@ -337,6 +337,21 @@ class MujocoHandPlant(ThermalHandPlant):
         return float(self.data.sensordata[self._cell[finger]]) \
             + self.external_force_n.get(finger, 0.0)
 
+    def force_slopes(self, dt_s, dac_volts, pwm_duties=None):
+        """
+        Return ``{finger: N/s}`` over the next ``dt_s``, inputs held (state unchanged).
+
+        The heat's slope of ``F_iso`` (the thermal plant's) less ``k(theta)`` times the
+        tendon's speed now: the load cell's force changes as the muscle heats and as the
+        finger moves.
+        """
+        slopes = super().force_slopes(dt_s, dac_volts, pwm_duties)
+        speed = self.data.actuator_velocity
+        for i, finger in enumerate(self.fingers):
+            k = float(self.spring.stiffness(self.muscles[finger].theta))
+            slopes[finger] -= k * float(speed[self._act[i]])
+        return slopes
+
     def joint_positions(self):
         """Return ``{joint name: angle, rad}`` of every finger joint (the URDF's names)."""
         q = self.data.qpos
