@@ -1,5 +1,6 @@
 """``make demo`` end to end, on a shortened schedule: it runs, reports, plots and exits 0."""
 
+import os
 import subprocess
 import sys
 
@@ -70,3 +71,18 @@ def test_demo_on_the_mujoco_plant_draws_the_grasp(ros_env, tmp_path):
     # The fingers moved between the pictures: closed differs from open and from released.
     assert abs(pictures['closed'] - pictures['open']).mean() > 0.01
     assert abs(pictures['closed'] - pictures['released']).mean() > 0.01
+
+
+def test_without_gl_the_pictures_say_so_in_one_line(tmp_path):
+    """No GL context (here: MUJOCO_GL=glfw, which mujoco-core has no module for): status 3."""
+    pytest.importorskip('mujoco')
+    states = tmp_path / 'poses.json'
+    states.write_text('{"open": {"positions": {}, "object_xyz_m": null, "object_quat": null}}')
+    env = dict(os.environ, MUJOCO_GL='glfw')
+    proc = subprocess.run([sys.executable, '-m', 'tcp_muscle_control.tools.mujoco_pictures',
+                           str(states), '--out', str(tmp_path / 'out')], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('mujoco_pictures: no OpenGL'), lines
+    assert not list((tmp_path / 'out').glob('*.png'))
