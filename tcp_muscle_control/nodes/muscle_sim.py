@@ -41,7 +41,6 @@ from tcp_muscle_control.nodes.common import (publish_statuses, resolve_sim_bus, 
 from tcp_muscle_control.nodes.parameters import declare_parameters, ParameterBinding
 from tcp_muscle_control.params.muscle_sim import (check_muscle_sim_values, finger_specs,
                                                   MUSCLE_SIM_PARAMS, simulated_continuous)
-from tcp_muscle_control.sim.mujoco_plant import MujocoHandPlant, muscle_spring, object_spec
 from tcp_muscle_control.sim.muscle_plant import FingerPlant, HandPlant
 from tcp_muscle_control.sim.sim_bus import N_CHANNELS, SimBus
 from tcp_muscle_control.sim.thermal_plant import thermal_air, thermal_muscles, ThermalHandPlant
@@ -77,11 +76,16 @@ class MuscleSim(Node):
         self.values = values
         fingers = {f: self._finger_plant(values, f) for f in FINGERS}
         kwargs = dict(rng=np.random.default_rng(values['seed']), drive=values['muscle_driver'])
+        self._mujoco = values['plant'] == 'mujoco'
         if values['plant'] == 'thermal':
             self.plant = ThermalHandPlant(fingers, values['step_period_s'],
                                           thermal=thermal_muscles(values, FINGERS),
                                           air=thermal_air(values), **kwargs)
-        elif values['plant'] == 'mujoco':
+        elif self._mujoco:
+            # Imported for this plant only: mujoco and xacro cost every other plant's start
+            # about 0.1 s of CPU (doc/performance.md, start-up at a quarter of a core).
+            from tcp_muscle_control.sim.mujoco_plant import (MujocoHandPlant, muscle_spring,
+                                                             object_spec)
             self.plant = MujocoHandPlant(
                 fingers, values['mujoco.timestep_s'], thermal=thermal_muscles(values, FINGERS),
                 air=thermal_air(values), obj=object_spec(values), spring=muscle_spring(values),
@@ -110,7 +114,7 @@ class MuscleSim(Node):
         if not self.on_demand:
             self.create_timer(values['step_period_s'], self._tick)
         self.grasp = None
-        if isinstance(self.plant, MujocoHandPlant):
+        if self._mujoco:
             self.grasp = GraspOutputs(self, values['frame_prefix'])
             if not self.on_demand:
                 self.create_timer(values['mujoco.state_period_s'], self.publish_state)
@@ -152,7 +156,7 @@ class MuscleSim(Node):
         plant.fingers = rebuilt
         if isinstance(plant, ThermalHandPlant):
             plant.air = thermal_air(values)
-        if isinstance(plant, MujocoHandPlant):
+        if self._mujoco:
             plant.slip_speed_m_s = values['mujoco.slip_speed_m_s']
             plant.set_support_drop(values['mujoco.support_drop_m'])
             if values['mujoco.pull_n'] != plant.pull_n:
