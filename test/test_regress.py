@@ -5,6 +5,7 @@ from pathlib import Path
 import subprocess
 import sys
 
+from effect_bags import setpoint_received_off
 import numpy as np
 import pytest
 
@@ -253,56 +254,6 @@ def test_an_input_a_node_behind_handled_late_moves_past_the_samples_it_was_behin
     assert result.reordered == 2
 
 
-def _status_array(finger, values):
-    types = typestore().types
-    status = types['diagnostic_msgs/msg/DiagnosticStatus'](
-        level=0, name=finger, message=values['mode'], hardware_id=f'{finger}_muscle',
-        values=[types['diagnostic_msgs/msg/KeyValue'](key=k, value=v)
-                for k, v in values.items()])
-    header = types['std_msgs/msg/Header'](
-        stamp=types['builtin_interfaces/msg/Time'](sec=0, nanosec=0), frame_id='')
-    return types['diagnostic_msgs/msg/DiagnosticArray'](header=header, status=[status])
-
-
-def _setpoint_received_off(src, dst, shift, statuses):
-    """
-    Rewrite ``src`` with its first setpoint reaching the recorder ``shift`` samples off.
-
-    Positive: after the sample ``shift`` samples past the one that answered it (a latched
-    setpoint whose first delivery to the recorder was lost and repaired); negative: before
-    a sample it did not yet take effect at (the node's executor ran behind its loop).
-    With ``statuses``, the node's ``force_status`` is recorded as the node publishes it:
-    after every sample, and right when it applied each setpoint, carrying the stamp of the
-    last sample it had handled (where it was applied in ``src``).
-    """
-    topic = '/hand/index/force_setpoint'
-    with BagReader(src) as bag, BagWriter(dst) as writer:
-        items = list(bag.messages())
-        for name, info in bag.topics.items():
-            writer.add_topic(name, info.msgtype, info.offered_qos)
-        samples = [i for i, m in enumerate(items) if m.topic == force_topic('index')]
-        first = next(i for i, m in enumerate(items) if m.topic == topic)
-        answer = next(k for k, i in enumerate(samples) if i > first)
-        moved = items[samples[answer + shift]].timestamp_ns + 50_000_000 if shift > 0 else \
-            items[samples[answer + shift]].timestamp_ns - 50_000_000
-        state = {'mode': 'idle', 'target_n': 'none', 'source': 'none',
-                 'target_stamp': 'none', 'stamp': 'none'}
-        for i, m in enumerate(items):
-            writer.write(m.topic, moved if i == first else m.timestamp_ns, m.data)
-            if not statuses or m.topic not in (topic, force_topic('index')):
-                continue
-            msg = m.decode()
-            if m.topic == topic:
-                state.update(mode='tracking', target_n=f'{msg.data:.6f}', source='setpoint',
-                             target_stamp=f'{m.timestamp_ns * 1e-9:.9f}')
-            else:
-                stamp = msg.header.stamp
-                state['stamp'] = f'{stamp.sec}.{stamp.nanosec:09d}'
-            writer.write_message('/hand/force_status', m.timestamp_ns + 1_000_000,
-                                 _status_array('index', dict(state)),
-                                 'diagnostic_msgs/msg/DiagnosticArray')
-
-
 @functools.lru_cache(maxsize=None)
 def _pairs_of_p():
     (whole,) = regress_bag(DATA / 'p').results
@@ -314,9 +265,9 @@ def _pairs_of_p():
 def test_an_input_is_placed_where_the_nodes_status_shows_it_took_effect(tmp_path, shift):
     # Four samples (0.8 s) late or two early: beyond the slack and any backlog, so without
     # the node's status the recorder's order is a divergence.
-    _setpoint_received_off(DATA / 'p', tmp_path / 'bare', shift, statuses=False)
+    setpoint_received_off(DATA / 'p', tmp_path / 'bare', shift, statuses=False)
     assert not regress_bag(tmp_path / 'bare').ok
-    _setpoint_received_off(DATA / 'p', tmp_path / 'status', shift, statuses=True)
+    setpoint_received_off(DATA / 'p', tmp_path / 'status', shift, statuses=True)
     (result,) = regress_bag(tmp_path / 'status').results
     assert result.ok, result.first_divergence_text()
     assert result.reordered == 0 and len(result.pairs) == _pairs_of_p()

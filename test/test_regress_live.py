@@ -12,9 +12,13 @@ import subprocess
 import sys
 import time
 
+from effect_bags import setpoint_received_off
 import pytest
 
-from tcp_muscle_control.bag.live import attribute, compare_attributed, replay_gap
+from tcp_muscle_control.bag.live import attribute, compare_attributed, live_retiming, replay_gap
+from tcp_muscle_control.bag.regression import regress_bag
+from tcp_muscle_control.bag.storage import BagReader
+from tcp_muscle_control.bag.topics import force_topic, setpoint_topic
 
 DATA = Path(__file__).resolve().parent / 'data'
 REPO = DATA.parents[1]
@@ -136,3 +140,40 @@ def test_a_replay_that_stalls_is_told_apart():
     # Live 1.3 s without a sample where the recording had 0.1 s (at rate 2).
     assert replay_gap(recorded, [10.0, 10.1, 11.4, 11.5], 2.0, 1.0) == \
         pytest.approx((0.4, 1.3, 0.1))
+
+
+@pytest.mark.unit
+def test_a_live_replay_publishes_an_input_where_it_took_effect(tmp_path):
+    setpoint_received_off(DATA / 'p', tmp_path / 'status', 4, statuses=True)
+    ((topic, received_ns), at_ns), = live_retiming(tmp_path / 'status', ['index'],
+                                                   '/hand').items()
+    assert topic == setpoint_topic('index')
+    # Published in the sample interval where it took effect: where the fixture has it.
+    with BagReader(DATA / 'p') as bag:
+        sent_ns = next(m.timestamp_ns for m in bag.messages({topic}))
+        samples = [m.timestamp_ns for m in bag.messages({force_topic('index')})]
+    before = max(t for t in samples if t < sent_ns)
+    after = min(t for t in samples if t > sent_ns)
+    assert before < at_ns < after < received_ns
+    # Without the node's status, the bag's receive time is all there is.
+    setpoint_received_off(DATA / 'p', tmp_path / 'bare', 4, statuses=False)
+    assert live_retiming(tmp_path / 'bare', ['index'], '/hand') == {}
+
+
+@pytest.mark.system
+def test_live_regress_places_inputs_where_they_took_effect(processes, tmp_path):
+    # The setpoint reached the recorder four samples after it took effect (0.8 s, two
+    # samples at rate 2): offline regress places it by the node's status, and so must live.
+    setpoint_received_off(DATA / 'p', tmp_path / 'status', 4, statuses=True)
+    assert regress_bag(tmp_path / 'status').ok
+    proc, _ = _against_fresh_controller(processes, '/hand/index', tmp_path / 'status',
+                                        '--rate', '2')
+    assert 'Traceback' not in proc.stderr, proc.stderr
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'PASS' in proc.stdout
+    # Published at its receive time (the placement before), the same input diverges.
+    setpoint_received_off(DATA / 'p', tmp_path / 'bare', 4, statuses=False)
+    proc, _ = _against_fresh_controller(processes, '/hand/index', tmp_path / 'bare',
+                                        '--rate', '2')
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert 'first divergence at t =' in proc.stdout

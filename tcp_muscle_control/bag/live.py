@@ -19,6 +19,13 @@ Comparing starts at the first sample from which both runs answer the next
 :data:`~tcp_muscle_control.bag.regression.SYNC_SAMPLES` samples with exactly one command each
 (a freshly started node sends watchdog zeros until samples arrive); commands before it are
 skipped.
+
+**Where inputs are published.** As offline (doc/bags.md), each input is delivered where the
+finger's recorded ``force_status`` shows it took effect, not at its receive time in the bag:
+one the node applied in another sample interval than the recorder received it in is
+published in the middle of that interval
+(:func:`~tcp_muscle_control.bag.regression.effect_times`). The recorded ``force_status``
+itself, like the commands, is the node's output and is not replayed.
 """
 
 import math
@@ -34,8 +41,8 @@ from std_msgs.msg import Float64
 from tcp_muscle_control.bag.convert import event_changes
 from tcp_muscle_control.bag.player import Player
 from tcp_muscle_control.bag.recorder import rclpy_qos
-from tcp_muscle_control.bag.regression import (FingerResult, hand_in_bag, input_topics, Pair,
-                                               Report, SYNC_SAMPLES)
+from tcp_muscle_control.bag.regression import (effect_times, FingerResult, hand_in_bag,
+                                               input_topics, Pair, Report, SYNC_SAMPLES)
 from tcp_muscle_control.bag.storage import BagError, BagReader
 from tcp_muscle_control.bag.topics import (COMMAND, command_topic, force_topic, move_topic,
                                            PARAMETER_EVENTS_TOPIC)
@@ -189,10 +196,18 @@ class _Collector(Node):
 
 
 class _TimedPlayer(Player):
-    """A Player that notes when it published each force sample."""
+    """
+    A Player that notes when it published each force sample.
 
-    def __init__(self, *args, sample_topics=(), **kwargs):
+    :param retime: ``{(topic, recorded ns): ns}``: messages to publish at another time.
+    """
+
+    def __init__(self, *args, sample_topics=(), retime=None, **kwargs):
         super().__init__(*args, **kwargs)
+        if retime:
+            self._messages = sorted(
+                ((topic, retime.get((topic, t_ns), t_ns), data)
+                 for topic, t_ns, data in self._messages), key=lambda m: m[1])
         self.sample_times = {t: [] for t in sample_topics}
         for topic in self.sample_times:
             if topic in self._bag_publishers:
@@ -208,6 +223,27 @@ class _Noting:
     def publish(self, data):
         self.times.append(time.monotonic())
         self.publisher.publish(data)
+
+
+def live_retiming(path, fingers, namespace):
+    """
+    Return ``{(topic, recorded ns): ns}``: the inputs a live replay publishes elsewhere.
+
+    Each finger's inputs go where its recorded ``force_status`` shows they took effect
+    (:func:`~tcp_muscle_control.bag.regression.effect_times`). A hand-level input (all
+    fingers at once, the e-stop) is published once: the first finger that moves it decides.
+    """
+    read = set()
+    for finger in fingers:
+        read |= set(input_topics(finger, namespace))
+    with BagReader(path) as bag:
+        messages = list(bag.decoded(read))
+    out = {}
+    for finger in fingers:
+        for index, t_ns in effect_times(messages, finger, namespace).items():
+            item = messages[index][0]
+            out.setdefault((item.topic, item.timestamp_ns), t_ns)
+    return out
 
 
 def _recorded_runs(path, fingers, namespace):
@@ -269,7 +305,7 @@ def regress_live(path, params_file=None, fingers=None, tolerance=1e-6, rate=1.0,
     inputs = set()
     for finger in fingers:
         inputs |= {t for t, kind in input_topics(finger, bag_namespace).items()
-                   if kind not in ('command', 'parameters')}
+                   if kind not in ('command', 'parameters', 'status')}
     player = None
     timeouts = {}
     try:
@@ -288,6 +324,7 @@ def regress_live(path, params_file=None, fingers=None, tolerance=1e-6, rate=1.0,
         remap = {t: move_topic(t, bag_namespace, namespace) for t in topics}
         player = _TimedPlayer(path, rate, topics, remap=remap, delay_s=settle_s,
                               sample_topics=[force_topic(f, bag_namespace) for f in fingers],
+                              retime=live_retiming(path, fingers, bag_namespace),
                               node_name='regress_live_player', **kwargs)
         executor.add_node(player)
         player.start()

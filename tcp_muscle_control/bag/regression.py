@@ -95,6 +95,8 @@ DEFAULT_SLACK_S = 0.05
 SYNC_SAMPLES = 3
 # At most this many input/sample orders are swapped to explain a race (see regress_bag).
 MAX_REORDERS = 8
+# The inputs the node's force_status announces, placed where they took effect.
+_PLACED_INPUTS = ('setpoint', 'joint_setpoints', 'trajectory', 'estop')
 _CONTROLLER_NAMES = frozenset(s.name for s in CONTROLLER_PARAMS)
 
 
@@ -311,8 +313,7 @@ def place_inputs_where_they_took_effect(events, statuses, finger):
     :return: the events, the announced inputs moved before the first sample stamped after
         the announced ``stamp`` (before the first sample when none had been handled).
     """
-    inputs = [ev for ev in events if ev.kind in ('setpoint', 'joint_setpoints', 'trajectory',
-                                                 'estop')]
+    inputs = [ev for ev in events if ev.kind in _PLACED_INPUTS]
     placed = {}
     taken = set()
     for kind, status in _announcements(statuses):
@@ -339,6 +340,47 @@ def place_inputs_where_they_took_effect(events, statuses, finger):
         index = next((i for i, e in enumerate(out) if e.kind == 'sample'
                       and (after_ns is None or e.value[1] > after_ns + 1000)), len(out))
         out.insert(index, ev)
+    return out
+
+
+def effect_times(messages, finger, namespace=DEFAULT_NAMESPACE):
+    """
+    Return ``{message index: time, ns}``: when a replay should deliver each placed input.
+
+    For a live replay, which can only publish at times: each of the finger's inputs whose
+    place (:func:`place_inputs_where_they_took_effect`) is another sample interval than its
+    receive time's gets the middle of that interval (receive times of the samples either
+    side), far from both samples, so the node gets it there whatever the transport's jitter;
+    before the first sample, it goes half a sample period before it, after the last one
+    half a period after. A "start now" trajectory gets the time it started at.
+
+    :param messages: the decoded ``(item, msg)`` of the bag, in its order; the returned
+        indices are positions in this list.
+    """
+    events = _finger_events(messages, finger, namespace)
+    samples = [i for i, ev in enumerate(events) if ev.kind == 'sample']
+    if not samples:
+        return {}
+    times = [events[i].t_ns for i in samples]
+    half_ns = (times[-1] - times[0]) // max(2 * (len(times) - 1), 1)
+    out = {}
+    for i, ev in enumerate(events):
+        if ev.kind not in _PLACED_INPUTS:
+            continue
+        received = messages[ev.order][0].timestamp_ns
+        before = sum(1 for j in samples if j < i)
+        low = times[before - 1] if before else None
+        high = times[before] if before < len(times) else None
+        if ev.t_ns != received or not ((low is None or low < received)
+                                       and (high is None or received < high)):
+            if ev.kind == 'trajectory' and ev.t_ns != received:
+                out[ev.order] = ev.t_ns
+            elif low is None:
+                out[ev.order] = high - half_ns
+            elif high is None:
+                out[ev.order] = low + half_ns
+            else:
+                out[ev.order] = (low + high) // 2
     return out
 
 
@@ -620,7 +662,7 @@ def regress_bag(path, params_file=None, fingers=None, tolerance=DEFAULT_TOLERANC
     return Report(str(path), start_s, results, notes)
 
 
-_INPUTS = ('setpoint', 'joint_setpoints', 'trajectory', 'estop', 'parameters')
+_INPUTS = _PLACED_INPUTS + ('parameters',)
 
 
 def _first_bad_s(result):
