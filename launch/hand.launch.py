@@ -30,7 +30,9 @@ synchronously in the handler. The controllers and the load-cell driver are respa
 
 ``strict_parameters:=true`` sets ``strict_parameters`` on every node: a parameter the params
 file names that no node of the package declares then refuses that node's start (exit status
-2) instead of a WARN (doc/configuration.md).
+2) instead of a WARN (doc/configuration.md). A section of the params file that names none of
+the hand's nodes (``/hand/load_cel_driver:``) is a WARN at launch, and with
+``strict_parameters:=true`` starts nothing (exit status 2).
 
 ``autostart:=false`` starts the drivers and controllers unconfigured (managed nodes: nothing
 opened, no output driven) for a lifecycle manager or ``ros2 lifecycle set`` to configure and
@@ -70,6 +72,42 @@ def check_namespace(context):
         print(f'hand.launch.py: argument namespace: {exc}', file=sys.stderr)
         # SystemExit passes through the launch service, which has started nothing yet.
         raise SystemExit(2) from None
+    return []
+
+
+def check_sections(context):
+    """
+    Name every section of the params file that matches none of the hand's nodes.
+
+    One WARN per section, with the nearest node names; an INFO for a section of a node that
+    this launch does not start. With ``strict_parameters:=true`` such a section refuses the
+    start before any process runs: exit status 2.
+    """
+    from launch.logging import get_logger
+    from tcp_muscle_control.hand_names import FINGERS as fingers, join
+    from tcp_muscle_control.params.declared import section_reports
+    from tcp_muscle_control.params.files import ParamFile
+    value = LaunchConfiguration('namespace').perform(context)
+    # The namespace of an including file's PushRosNamespace goes in front of a relative one.
+    pushed = context.launch_configurations.get('ros_namespace', '') or '/'
+    namespace = value if value.startswith('/') else join(pushed, value) if value else pushed
+    driver = LaunchConfiguration('muscle_driver').perform(context)
+    started = [join(namespace, f'{driver}_driver'), join(namespace, 'load_cell_driver'),
+               join(namespace, 'gripper_actions')]
+    started += [join(namespace, finger, 'force_controller') for finger in fingers]
+    if LaunchConfiguration('backend').perform(context) == 'sim':
+        started.append(join(namespace, 'muscle_sim'))
+    unmatched, idle = section_reports(
+        ParamFile(LaunchConfiguration('params_file').perform(context)), namespace, started)
+    logger = get_logger('hand.launch.py')
+    for text in idle:
+        logger.info(text)
+    if unmatched and LaunchConfiguration('strict_parameters').perform(context) == 'true':
+        for text in unmatched:
+            print(f'hand.launch.py: {text} (strict_parameters is true)', file=sys.stderr)
+        raise SystemExit(2)
+    for text in unmatched:
+        logger.warning(text)
     return []
 
 
@@ -184,6 +222,7 @@ def generate_launch_description():
                                           'unconfigured, no output driven, for a lifecycle '
                                           'manager or ros2 lifecycle set.'),
         OpaqueFunction(function=check_namespace),
+        OpaqueFunction(function=check_sections),
         # The muscle driver first: it writes 0 to every output before anything else runs.
         *_muscle_driver(namespace, config, wiring, muscle_driver),
         Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace=namespace,

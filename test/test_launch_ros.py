@@ -12,6 +12,7 @@ launch and launch_ros are not on PyPI: these tests run where they can be importe
 install) and are skipped elsewhere.
 """
 
+import logging
 import shutil
 
 import pytest
@@ -24,6 +25,8 @@ from launch.actions import GroupAction, IncludeLaunchDescription  # noqa: E402
 from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
 from launch.utilities import visit_all_entities_and_collect_futures  # noqa: E402
 from launch_ros.actions import Node, PushRosNamespace  # noqa: E402
+from test_undeclared_parameters import MISNAMED  # noqa: E402
+import yaml  # noqa: E402
 
 from conftest import CONFIG, REPO  # noqa: E402, I100
 from tcp_muscle_control.control.laws import TABLE6  # noqa: E402
@@ -153,3 +156,40 @@ def test_backend_spidev_means_i2c_for_the_pwm_driver(share_prefix, started):
     evaluate(LaunchDescription([include(muscle_driver='pwm', backend='spidev')]))
     driver = {n.node_name: n for n in started}['/hand/pwm_driver']
     assert ParamFile(param_files(driver)).node_params(driver.node_name)['backend'] == 'i2c'
+
+
+def _with_misnamed_sections(tmp_path):
+    """The hand config and two sections that name no node, in one file."""
+    path = tmp_path / 'sections.yaml'
+    path.write_text(CONFIG.read_text(encoding='utf-8') + yaml.safe_dump(MISNAMED),
+                    encoding='utf-8')
+    return str(path)
+
+
+def test_each_section_of_no_node_is_one_warn_at_launch(
+        share_prefix, started, tmp_path, caplog):
+    with caplog.at_level(logging.INFO, logger='hand.launch.py'):
+        evaluate(LaunchDescription([include(params_file=_with_misnamed_sections(tmp_path),
+                                            backend='spidev')]))
+    records = [r for r in caplog.records if r.name == 'hand.launch.py']
+    warned = [r.getMessage() for r in records if r.levelno == logging.WARNING]
+    assert len(warned) == 2, warned
+    assert any("'/**/indx/force_controller'" in w
+               and 'nearest node names: /hand/index/force_controller' in w for w in warned)
+    assert any("'/hand/load_cel_driver'" in w
+               and 'nearest node names: /hand/load_cell_driver' in w for w in warned)
+    # The simulator and the PWM driver exist but are not started: INFO, not an error.
+    told = [r.getMessage() for r in records if r.levelno == logging.INFO]
+    assert any("'/**/muscle_sim'" in t and 'does not start' in t for t in told), told
+    assert '/hand/index/force_controller' in {n.node_name for n in started}
+
+
+def test_strict_parameters_refuses_a_section_of_no_node_at_launch(
+        share_prefix, started, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        evaluate(LaunchDescription([include(params_file=_with_misnamed_sections(tmp_path),
+                                            strict_parameters='true')]))
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "'/hand/load_cel_driver'" in err and "'/**/indx/force_controller'" in err
+    assert started == []

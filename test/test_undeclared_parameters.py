@@ -30,8 +30,9 @@ from tcp_muscle_control.offline.live_tuning import params_from_values
 from tcp_muscle_control.params.calibration import fragment_text
 from tcp_muscle_control.params.controller import (CONTROLLER_PARAMS, load_finger_config,
                                                   write_finger_fragment)
-from tcp_muscle_control.params.declared import (check_section, node_tables, own_names,
-                                                package_names, undeclared)
+from tcp_muscle_control.params.declared import (check_section, hand_nodes, node_tables,
+                                                own_names, package_names, section_reports,
+                                                undeclared)
 from tcp_muscle_control.params.files import ConfigError, ParamFile
 from tcp_muscle_control.params.spec import ParameterError, ParamSpec, STRICT_PARAM
 from tcp_muscle_control.sim.sim_bus import SimBus
@@ -43,6 +44,9 @@ TUNED = sorted((REPO / 'config' / 'tuned').glob('*.yaml'))
 INDEX = '/hand/index/force_controller'
 TYPOS = {'/**/index/force_controller': {
     'ros__parameters': {'tsk.kpp': 300.0, 'controler': 'pi'}}}
+# Two sections that name no node: a finger misspelled, a driver misspelled.
+MISNAMED = {'/**/indx/force_controller': {'ros__parameters': {'tsk': {'kp': 300.0}}},
+            '/hand/load_cel_driver': {'ros__parameters': {'rate_sps': 10}}}
 # Names other nodes of the package declare, for every node: not typos.
 OTHERS = {'/**': {'ros__parameters': {'sim_bus': 'x_bus', 'frame_prefix': 'left_',
                                       'index': {'offset_counts': 12.0}, 'seed': 3,
@@ -109,6 +113,25 @@ def test_every_node_is_quiet_on_the_shipped_files(namespace):
                   if n != 'force_controller'})
     for node, specs in nodes.items():
         assert check_section(pfile, node, specs, strict=True) == [], node
+
+
+@pytest.mark.unit
+def test_sections_that_name_no_node_are_told_from_nodes_not_started(tmp_path):
+    doc = dict(MISNAMED, **{'/left_hand/load_cell_driver': {'ros__parameters': {'seed': 1}}})
+    pfile = ParamFile([CONFIG, write(tmp_path / 'sections.yaml', doc)])
+    no_thumb = [n for n in hand_nodes('/hand') if '/thumb/' not in n and 'pwm' not in n]
+    unmatched, idle = section_reports(pfile, '/hand', no_thumb)
+    assert len(unmatched) == 2, unmatched
+    indx, cel = unmatched
+    assert "'/**/indx/force_controller'" in indx
+    assert 'nearest node names: /hand/index/force_controller' in indx
+    assert "'/hand/load_cel_driver'" in cel and 'nearest node names: /hand/load_cell_driver' in cel
+    # Left out (the thumb, the PWM driver) or another hand's: no error.
+    assert len(idle) == 3 and "'/**/thumb/force_controller'" in idle[0], idle
+    assert "'/**/pwm_driver'" in idle[1] and 'another namespace' in idle[2]
+    # The shipped files name nodes only, in any namespace.
+    every = hand_nodes('/robot/left_hand')
+    assert section_reports(ParamFile([CONFIG, *TUNED]), '/robot/left_hand', every) == ([], [])
 
 
 @pytest.mark.unit
@@ -331,23 +354,60 @@ def _start_hand(processes, bus_name, name, *options, ros_args=()):
     return proc
 
 
-@pytest.mark.system
-def test_hand_warns_once_per_typo_and_strict_exits_2(processes, tmp_path, bus_name):
-    typos = write(tmp_path / 'typos.yaml', TYPOS)
-    others = write(tmp_path / 'others.yaml', OTHERS)
-    files = ('--params-file', others, '--params-file', typos)
+def _strict_and_lenient(processes, bus_name, files, *options):
+    """
+    Start the hand with ``files`` strictly and not; return (refusal, hand, its start-up).
+
+    The strict one must exit 2 saying it refuses; the other must come up.
+    """
     strict = _start_hand(processes, bus_name + 's', 'hand_strict', '--strict-parameters',
-                         ros_args=files)
-    proc = _start_hand(processes, bus_name, 'hand', ros_args=files)
+                         *options, ros_args=files)
+    proc = _start_hand(processes, bus_name, 'hand', *options, ros_args=files)
     try:
         assert strict.wait(60.0) == 2, processes.output(strict)
     finally:
         SimBus.unlink(bus_name + 's')
     refused = processes.output(strict)
-    assert 'refusing to start' in refused and "'tsk.kpp'" in refused, refused
+    assert 'refusing to start' in refused, refused
     text = _wait_output(processes, proc, ['hand up in /hand'])
     assert 'hand up in /hand' in text, text
+    return refused, proc, text
+
+
+@pytest.mark.system
+def test_hand_warns_once_per_typo_and_strict_exits_2(processes, tmp_path, bus_name):
+    typos = write(tmp_path / 'typos.yaml', TYPOS)
+    others = write(tmp_path / 'others.yaml', OTHERS)
+    files = ('--params-file', others, '--params-file', typos)
+    refused, proc, text = _strict_and_lenient(processes, bus_name, files)
+    assert "'tsk.kpp'" in refused, refused
     # Eight nodes, one /** section of other nodes' names: only index's two typos.
     lines = _warnings(text)
     assert len(lines) == 2 and all(INDEX in line for line in lines), text
+    assert processes.stop(proc) == 0
+
+
+def _section_warnings(text):
+    return [line for line in text.splitlines() if 'matches none of the nodes' in line]
+
+
+@pytest.mark.system
+def test_hand_names_each_section_of_no_node_once_and_strict_exits_2(
+        processes, tmp_path, bus_name):
+    files = ('--params-file', write(tmp_path / 'sections.yaml', MISNAMED))
+    # The thumb left out: its section of the hand config is not an error.
+    refused, proc, text = _strict_and_lenient(processes, bus_name, files, '--fingers',
+                                              *[f for f in FINGERS if f != 'thumb'])
+    assert "'/hand/load_cel_driver'" in refused, refused
+    assert "'/**/indx/force_controller'" in refused
+    lines = _section_warnings(text)
+    assert len(lines) == 2 and all('WARN' in line for line in lines), text
+    assert any("'/**/indx/force_controller'" in line
+               and 'nearest node names: /hand/index/force_controller' in line for line in lines)
+    assert any("'/hand/load_cel_driver'" in line
+               and 'nearest node names: /hand/load_cell_driver' in line for line in lines)
+    # Within the start-up, before the hand says it is up.
+    assert text.index(lines[-1]) < text.index('hand up in /hand')
+    (thumb,) = [line for line in text.splitlines() if "'/**/thumb/force_controller'" in line]
+    assert 'INFO' in thumb and 'does not start' in thumb
     assert processes.stop(proc) == 0

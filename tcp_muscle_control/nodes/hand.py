@@ -53,8 +53,9 @@ Everything after ``--ros-args`` but the ``__ns`` remap goes to rcl unchanged; no
 ``-p name:=value`` applies to ``/**`` and so loses to a node's own section of the YAML (rcl's
 precedence): override per-node values with a second ``--params-file``.
 ``--strict-parameters`` adds ``-p strict_parameters:=true``: a params file or ``-p`` that names
-a parameter no node of the package declares then refuses the start (exit status 2) instead
-of a WARN (``doc/configuration.md``).
+a parameter no node of the package declares, or a params-file section that names none of the
+hand's nodes, then refuses the start (exit status 2) instead of a WARN
+(``doc/configuration.md``).
 
 The composed controllers read each other's ``max_force_n`` directly for the whole-message
 checks of ``<ns>/force_setpoints`` and ``<ns>/force_trajectory`` (separate processes learn
@@ -88,6 +89,7 @@ from tcp_muscle_control.contract_ros import use_message_info
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes import dds_profile
 from tcp_muscle_control.nodes.common import publish_statuses, spin_until_stopped, StopSignals
+from tcp_muscle_control.nodes.parameters import check_sections, params_files
 from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
 from tcp_muscle_control.params.spec import ParameterError
 
@@ -495,6 +497,8 @@ def main(args=None):
                     simulator=not opts.external_sim, autostart=opts.autostart == 'true',
                     action_servers=not opts.no_action_servers)
         hand.dac.stop_request = stop.request
+        check_sections([opts.params_file, *params_files(ros_args)], hand.namespace, hand.nodes,
+                       logger, [hand.actions.get_fully_qualified_name()] if hand.actions else [])
         executor = make_executor(opts.executor)
         for node in hand.nodes:
             executor.add_node(node)

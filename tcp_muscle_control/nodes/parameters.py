@@ -23,6 +23,8 @@ parameters, and it uses rclpy's public API only.
   (:func:`check_given`, :mod:`tcp_muscle_control.params.declared`): a name no node of the
   package declares is logged as a WARN with the nearest declared names, or, with the
   node's ``strict_parameters`` true, refuses the start (``ParameterError``, exit status 2).
+* :func:`check_sections` does the same for whole sections of the hand's params files that
+  name none of its nodes (:func:`~tcp_muscle_control.params.declared.section_reports`).
 """
 
 import sys
@@ -32,7 +34,8 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from tcp_muscle_control.params.declared import refusal, undeclared
+from tcp_muscle_control.params.declared import refusal, section_reports, undeclared
+from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.params.spec import ParameterError, STRICT_PARAM
 
 _INT_MAX = 2 ** 63 - 1
@@ -189,6 +192,42 @@ def check_given(node, strict):
         raise refusal(found)
     for item in found:
         node.get_logger().warning(item.message())
+    return found
+
+
+def params_files(ros_args):
+    """Return the paths given as ``--params-file PATH`` in rcl arguments, in order."""
+    return [ros_args[i + 1] for i, arg in enumerate(ros_args[:-1]) if arg == '--params-file']
+
+
+def check_sections(paths, namespace, nodes, logger, also=()):
+    """
+    Report the sections of the params files that name none of a hand's nodes.
+
+    One WARN per such section, with the nearest node names; one INFO per section for a node
+    of the hand that is not started (or the hand's nodes in another namespace). Strict
+    when any of ``nodes`` has ``strict_parameters`` true.
+
+    :param paths: the params files, in order.
+    :param nodes: the hand's started nodes.
+    :param also: full names of further started nodes (spun elsewhere).
+    :param logger: an rclpy logger.
+    :return: the texts of the sections that match no node.
+    :raises ParameterError: when strict and a section matches no node.
+    """
+    started = [node.get_fully_qualified_name() for node in nodes] + list(also)
+    strict = any(node.has_parameter(STRICT_PARAM.name)
+                 and node.get_parameter(STRICT_PARAM.name).value for node in nodes)
+    found = []
+    for path in paths:
+        unmatched, idle = section_reports(ParamFile(path), namespace, started)
+        for text in idle:
+            logger.info(text)
+        found += unmatched
+    if found and strict:
+        raise ParameterError('; '.join(found) + f' ({STRICT_PARAM.name} is true)')
+    for text in found:
+        logger.warning(text)
     return found
 
 

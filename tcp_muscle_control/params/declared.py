@@ -18,8 +18,16 @@ The set of every node's names is derived from the nodes' tables in this package
 declares on every node, :data:`~tcp_muscle_control.params.spec.STRICT_PARAM` and
 :data:`~tcp_muscle_control.params.spec.AUTOSTART_PARAM`. The nodes run
 the check at start-up (:mod:`tcp_muscle_control.nodes.parameters`), the params-file loaders
-and the tools on every file they read or write (:func:`check_section`). Nothing here imports
-ROS.
+and the tools on every file they read or write (:func:`check_section`).
+
+A whole section can miss too: ``/**/indx/force_controller:`` or ``/hand/load_cel_driver:``
+names no node, so none of its values applies. :func:`section_reports` sorts a file's sections
+for one hand: a section that matches none of the hand's nodes is reported with the nearest
+node names (a WARN; ``strict_parameters`` refuses it); one that matches only nodes of the
+hand it does not start (a finger left out, the other muscle driver, the simulator on
+hardware), or the hand's nodes in another namespace (a file shared by two hands), is said at
+INFO. The hand runs it at start-up, composed (:mod:`tcp_muscle_control.nodes.hand`) and under
+launch (``launch/hand.launch.py``). Nothing here imports ROS.
 """
 
 from dataclasses import dataclass
@@ -28,13 +36,17 @@ import functools
 import logging
 from typing import Any, Tuple
 
-from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.hand_names import FINGERS, join
+from tcp_muscle_control.params.files import ConfigError, pattern_matches
 from tcp_muscle_control.params.spec import AUTOSTART_PARAM, ParameterError, STRICT_PARAM
 
 #: Parameters rclpy declares on every node (its time source and type description service).
 RCLPY_NODE_PARAMS = ('use_sim_time', 'start_type_description_service')
 #: How many of the nearest declared names a report lists.
 NEAREST_COUNT = 3
+#: Every node of one hand, relative to its namespace (which of them run depends on options).
+HAND_NODES = (('dac_driver', 'pwm_driver', 'muscle_sim', 'load_cell_driver', 'gripper_actions')
+              + tuple(f'{finger}/force_controller' for finger in FINGERS))
 
 _log = logging.getLogger(__name__)
 
@@ -134,10 +146,67 @@ def check_section(pfile, node_name, specs, strict=False, warn=None):
     :return: the :class:`Undeclared` found (empty when strict, or it raises).
     :raises ConfigError: when ``strict`` and a name is undeclared, naming the file.
     """
-    from tcp_muscle_control.params.files import ConfigError
     found = undeclared(pfile.node_params(node_name), own_names(specs), node_name)
     if found and strict:
         raise ConfigError(f'{pfile.path}: {refusal(found, "")}')
     for item in found:
         (warn or _log.warning)(f'{pfile.path}: {item.message()}')
     return found
+
+
+def hand_nodes(namespace):
+    """Return the full names of every node a hand in ``namespace`` can run."""
+    return [join(namespace, *relative.split('/')) for relative in HAND_NODES]
+
+
+def _token_matches(token, name):
+    return token == '**' or pattern_matches('/' + token, '/' + name)
+
+
+def _another_hands(section):
+    """Say whether ``section`` ends in a hand node's relative name (another namespace's)."""
+    tokens = section.strip('/').split('/')
+    for relative in HAND_NODES:
+        want = relative.split('/')
+        if len(tokens) >= len(want) and all(
+                _token_matches(t, w) for t, w in zip(tokens[-len(want):], want)):
+            return True
+    return False
+
+
+def section_reports(pfile, namespace, started):
+    """
+    Sort the sections of a params file that apply to none of a hand's started nodes.
+
+    :param pfile: a :class:`~tcp_muscle_control.params.files.ParamFile` (one file, so the
+        reports name it).
+    :param namespace: the hand's namespace.
+    :param started: the full names of the nodes the hand starts.
+    :return: ``(unmatched, idle)``, one text per section: ``unmatched`` for each section
+        that matches none of the hand's nodes, with the nearest node names (its values
+        apply to nothing: a WARN, or a refusal in strict mode); ``idle`` for each that
+        matches only nodes of the hand it does not start, or hand nodes of another
+        namespace (INFO).
+    """
+    every = hand_nodes(namespace)
+    unmatched, idle = [], []
+    for section, _ in pfile.sections:
+        if any(pattern_matches(section, node) for node in started):
+            continue
+        absent = [node for node in every if pattern_matches(section, node)]
+        if absent:
+            idle.append(f'{pfile.path}: section {section!r} is for {", ".join(absent)}, '
+                        'which this hand does not start; its values are not used')
+        elif _another_hands(section):
+            idle.append(f'{pfile.path}: section {section!r} is for a hand in another '
+                        f'namespace than {namespace}; not used here')
+        else:
+            # Wildcards read as this hand's namespace for the comparison.
+            near = difflib.get_close_matches(section.replace('/**', namespace, 1),
+                                             sorted(every), n=NEAREST_COUNT, cutoff=0.6)
+            unmatched.append(
+                f'{pfile.path}: section {section!r} matches none of the nodes of the hand '
+                f'in {namespace}, so none of its values applies; '
+                + (f'nearest node names: {", ".join(near)}' if near
+                   else 'no node name is near it'))
+    return unmatched, idle

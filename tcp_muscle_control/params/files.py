@@ -50,7 +50,7 @@ def _node_sections(tree, path=''):
                               'ros__parameters, got a value')
 
 
-def _pattern_matches(pattern, node_name):
+def pattern_matches(pattern, node_name):
     """Match rcl's node-name wildcards: ``/**`` any namespaces, ``*`` one token."""
     if pattern in ('/**', '**'):
         return True
@@ -131,6 +131,6 @@ class ParamFile:
         """Return the parameters that apply to ``node_name`` (fully qualified)."""
         out = {}
         for pattern, params in self.sections:
-            if _pattern_matches(pattern, node_name):
+            if pattern_matches(pattern, node_name):
                 out.update(params)
         return out
