@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 import sys
 
-import yaml
+from tcp_muscle_control.params.yaml_text import dump
 
 # rcl_interfaces/msg/ParameterType.
 PARAMETER_NOT_SET = 0
@@ -125,7 +125,7 @@ def snapshot_yaml(node_values):
             else:
                 where[parts[-1]] = value
         tree[node] = {'ros__parameters': params}
-    return yaml.safe_dump(tree, sort_keys=False)
+    return dump(tree)
 
 
 def import_message(msgtype):

@@ -37,6 +37,7 @@ import termios
 import time
 
 from tcp_muscle_control.hand_names import check_namespace, DEFAULT_NAMESPACE, node_name
+from tcp_muscle_control.params.yaml_text import scalar
 from tcp_muscle_control.sim.sim_bus import SimBus
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'hbs2_hand.yaml'
@@ -90,7 +91,7 @@ def driver_command(kind, bus_name, workdir, namespace=DEFAULT_NAMESPACE, config=
     module = _MODULES[kind]
     overlay = Path(workdir) / f'{kind}_{bus_name}.yaml'
     overlay.write_text(f'{node_name(namespace, module)}:\n  ros__parameters:\n'
-                       f'    sim_bus: {bus_name}\n')
+                       f'    sim_bus: {scalar(bus_name)}\n')
     return [sys.executable, '-m', f'tcp_muscle_control.nodes.{module}', '--ros-args',
             '-r', f'__ns:={namespace}', '--params-file', str(config), '--params-file',
             str(overlay)]

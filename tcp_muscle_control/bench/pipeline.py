@@ -39,7 +39,6 @@ import time
 import uuid
 
 import psutil
-import yaml
 
 from tcp_muscle_control.bench.bus_probe import (latency_stats, match_tagged, period_jitter,
                                                 read_stamps)
@@ -47,6 +46,7 @@ from tcp_muscle_control.bench.report import fmt, table
 from tcp_muscle_control.bench.spinner import ThreadSpinner
 from tcp_muscle_control.hand_names import (controller_node, DEFAULT_NAMESPACE, FINGERS, hand_topic,
                                            join, node_name)
+from tcp_muscle_control.params.yaml_text import dump
 from tcp_muscle_control.sim.sim_bus import SimBus
 from tcp_muscle_control.sim.stamp_ring import StampRing
 
@@ -226,8 +226,7 @@ def overlay_params(case, bus_name, namespace=DEFAULT_NAMESPACE):
 def _common_args(case, settings, bus_name, overlay_path):
     """ROS arguments every process of the case takes."""
     with open(overlay_path, 'w', encoding='utf-8') as stream:
-        yaml.safe_dump(overlay_params(case, bus_name, settings.namespace), stream,
-                       sort_keys=False)
+        dump(overlay_params(case, bus_name, settings.namespace), stream)
     return ['--params-file', str(settings.config), '--params-file', str(overlay_path)]
 
 

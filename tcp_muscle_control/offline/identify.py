@@ -36,6 +36,7 @@ from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 from tcp_muscle_control.control.model import MuscleModel
+from tcp_muscle_control.params.yaml_text import scalar, scalar_list
 
 MAX_ORDER = 5
 # Smallest input standard deviation, relative to the input's RMS, that counts as excitation.
@@ -525,7 +526,7 @@ def load_data(path, finger=None, input_topic='applied', period_s=None, namespace
 
 
 def _fmt_list(values):
-    return '[' + ', '.join(f'{float(v):.10g}' for v in values) + ']'
+    return scalar_list((float(v) for v in values), 10)
 
 
 def model_fragment(result, finger):
@@ -566,29 +567,29 @@ def model_fragment(result, finger):
         else:
             lines += ['/**/muscle_sim:', '  ros__parameters:', f'    {finger}:',
                       '      model:',
-                      f'        a_c: {a_c:.10g}            # 1/s (A_D = '
+                      f'        a_c: {scalar(a_c, 10)}            # 1/s (A_D = '
                       f'{-first.a_coeffs[0]:.6g})',
-                      f'        b_c: {b_c:.10g}            # N/(V^2 s) (B_D = '
+                      f'        b_c: {scalar(b_c, 10)}            # N/(V^2 s) (B_D = '
                       f'{first.b_coeffs[0]:.6g})']
     a_d = rec.a_d.reshape(-1)
     lines += [f'/**/{finger}/identified_model:', '  ros__parameters:',
               f'    order: {rec.order}',
-              f'    period_s: {rec.period_s:.10g}',
+              f'    period_s: {scalar(rec.period_s, 10)}',
               f'    a_d: {_fmt_list(a_d)}',
               f'    b_d: {_fmt_list(rec.b_d.reshape(-1))}',
               f'    c_d: {_fmt_list(rec.c_d.reshape(-1))}',
               '    d_d: 0.0',
-              f'    offset_n: {rec.offset_n:.10g}',
-              f'    dc_gain_n_per_v2: {rec.dc_gain:.10g}',
-              f'    fitness_estimation_pct: {rec.fitness_estimation_pct:.4f}',
-              f'    fitness_validation_pct: {rec.fitness_validation_pct:.4f}',
+              f'    offset_n: {scalar(rec.offset_n, 10)}',
+              f'    dc_gain_n_per_v2: {scalar(rec.dc_gain, 10)}',
+              f'    fitness_estimation_pct: {scalar(round(rec.fitness_estimation_pct, 4))}',
+              f'    fitness_validation_pct: {scalar(round(rec.fitness_validation_pct, 4))}',
               '# The MPC predicts with the recommended model (controller: mpc).',
               f'/**/{finger}/force_controller:', '  ros__parameters:', '    mpc:',
               '      model:',
               f'        a_d: {_fmt_list(a_d)}',
               f'        b_d: {_fmt_list(rec.b_d.reshape(-1))}',
               f'        c_d: {_fmt_list(rec.c_d.reshape(-1))}',
-              f'        period_s: {rec.period_s:.10g}']
+              f'        period_s: {scalar(rec.period_s, 10)}']
     return '\n'.join(lines) + '\n'
 
 

@@ -41,6 +41,7 @@ from tcp_muscle_control.control.model import PAPER_DISTURBANCE_N, PAPER_NOISE_N
 from tcp_muscle_control.offline.robust_pi import design_robust_pi, family
 from tcp_muscle_control.offline.simulation import (minimum_settling_time_s, PAPER_STEPS_N,
                                                    SETTLING_BAND_N)
+from tcp_muscle_control.params.yaml_text import scalar
 
 OVERSHOOT_LIMIT_N = 0.002
 SETTLING_RATIO_TARGET = 1.3
@@ -524,10 +525,12 @@ def fragment(result, finger, model_source, command=''):
 
 def fragment_lines(finger, p, anti_windup, tracking_time_s):
     """Return the ``/**/<finger>/force_controller`` section of a TSK set as YAML lines."""
+    def six(value):
+        return scalar(value, 6)
     return [f'/**/{finger}/force_controller:', '  ros__parameters:', f'    finger: {finger}',
-            '    controller: tsk', f'    anti_windup: {anti_windup}',
-            f'    tracking_time_s: {tracking_time_s:.6g}', '    tsk:',
-            f'      v_max_v: {p.v_max_v:.6g}', f'      m_nb_n: {p.m_nb_n:.6g}',
-            f'      sigma_nb_n: {p.sigma_nb_n:.6g}', f'      sigma_s_n: {p.sigma_s_n:.6g}',
-            f'      m_pb_n: {p.m_pb_n:.6g}', f'      sigma_pb_n: {p.sigma_pb_n:.6g}',
-            f'      kp: {p.kp:.6g}', f'      ki: {p.ki:.6g}']
+            '    controller: tsk', f'    anti_windup: {scalar(anti_windup)}',
+            f'    tracking_time_s: {six(tracking_time_s)}', '    tsk:',
+            f'      v_max_v: {six(p.v_max_v)}', f'      m_nb_n: {six(p.m_nb_n)}',
+            f'      sigma_nb_n: {six(p.sigma_nb_n)}', f'      sigma_s_n: {six(p.sigma_s_n)}',
+            f'      m_pb_n: {six(p.m_pb_n)}', f'      sigma_pb_n: {six(p.sigma_pb_n)}',
+            f'      kp: {six(p.kp)}', f'      ki: {six(p.ki)}']

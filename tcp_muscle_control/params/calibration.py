@@ -32,6 +32,7 @@ import tempfile
 from tcp_muscle_control.params.declared import check_section, node_tables
 from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.params.spec import ParameterError
+from tcp_muscle_control.params.yaml_text import scalar
 
 #: Standard gravity, m/s**2 (a mass in kg times this is its weight in N).
 STANDARD_GRAVITY = 9.80665
@@ -135,8 +136,8 @@ def fragment_text(node_name, cells):
     for finger, (offset, scale) in cells.items():
         if not (math.isfinite(offset) and math.isfinite(scale)):
             raise ValueError(f'{finger}: calibration is not finite')
-        lines.append(f'    {finger}: {{offset_counts: {float(offset)!r}, '
-                     f'scale_n_per_count: {float(scale)!r}}}')
+        lines.append(f'    {finger}: {{offset_counts: {scalar(float(offset))}, '
+                     f'scale_n_per_count: {scalar(float(scale))}}}')
     text = '\n'.join(lines) + '\n'
     check_section(ParamFile.from_text(text, f'calibration fragment of {node_name}'), node_name,
                   node_tables()['load_cell_driver'], strict=True)

@@ -10,13 +10,16 @@ overriding an earlier one, as rclpy applies them. With several ``--params-file``
 rcl merges the files first: a node-name key keeps the place where it first appeared and a
 later file only updates its values, so a wildcard section repeated in a second file still
 applies before an exact-name section of the first. ``-p name:=value`` is filed under
-``/**`` and so loses to any section naming the node. Parameters nested under
+``/**`` and so loses to any section naming the node. Numbers are typed as rcl types them
+(``3e-06`` is a float, :func:`~tcp_muscle_control.params.yaml_text.load`). Parameters nested under
 ``ros__parameters`` become dotted names (``tsk: {kp: 375}`` is ``tsk.kp``).
 """
 
 import re
 
 import yaml
+
+from tcp_muscle_control.params.yaml_text import load
 
 
 class ConfigError(ValueError):
@@ -101,7 +104,7 @@ class ParamFile:
         pfile = cls.__new__(cls)
         pfile.path = str(path)
         try:
-            tree = yaml.safe_load(text)
+            tree = load(text)
         except yaml.YAMLError as exc:
             raise ConfigError(f'{path}: not valid YAML: {exc}') from None
         pfile.sections = _merge([cls._sections(tree, path)])
@@ -111,7 +114,7 @@ class ParamFile:
     def _read(cls, path):
         try:
             with open(path, encoding='utf-8') as stream:
-                tree = yaml.safe_load(stream)
+                tree = load(stream)
         except OSError as exc:
             raise ConfigError(f'{path}: cannot read: {exc.strerror}') from None
         except yaml.YAMLError as exc:

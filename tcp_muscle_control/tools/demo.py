@@ -47,6 +47,7 @@ from tcp_muscle_control.bench.procs import stop as stop_process
 from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
                                            FINGERS, NamespaceError)
 from tcp_muscle_control.offline.simulation import PAPER_STEPS_N, step_metrics
+from tcp_muscle_control.params.yaml_text import scalar
 from tcp_muscle_control.tools import extras
 
 REPO = Path(__file__).resolve().parents[2]
@@ -391,7 +392,7 @@ def main(args=None):
     if opts.plant != 'linear':
         fragment = out_dir / 'plant.yaml'
         fragment.write_text('/**/muscle_sim:\n  ros__parameters:\n'
-                            f'    plant: {opts.plant}\n')
+                            f'    plant: {scalar(opts.plant)}\n')
         ros_args += ['--params-file', str(fragment)]
         print(f'demo: {opts.plant} muscle plant')
     if ros_args:

@@ -21,6 +21,7 @@ import tempfile
 
 import yaml
 
+from tcp_muscle_control.params.yaml_text import dump, load
 from tcp_muscle_control.tools.bag_cli import plain_args
 
 # rosbags is one of the tools' optional packages: without it, say which to install.
@@ -108,7 +109,7 @@ def overlay_params(base_file, bag, sets, tmp_dir, namespace):
         text = recorded_parameters(bag, namespace)
     else:
         text = Path(base_file).read_text()
-    tree = yaml.safe_load(text) or {}
+    tree = load(text) or {}
     for finger, values in sets.items():
         nested = {}
         for name, value in values.items():
@@ -122,7 +123,7 @@ def overlay_params(base_file, bag, sets, tmp_dir, namespace):
         _deep_merge(node.setdefault('ros__parameters', {}), nested)
         tree[name] = node
     path = Path(tmp_dir) / 'params.yaml'
-    path.write_text(yaml.safe_dump(tree, sort_keys=False))
+    path.write_text(dump(tree))
     return str(path)
 
 
