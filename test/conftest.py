@@ -218,6 +218,22 @@ def _heaviest_files_first(items):
     items.sort(key=lambda item: (-weight[item.path], first_seen[item.path]))
 
 
+def pytest_sessionfinish(session, exitstatus):
+    """
+    At the end of the run (``make test``), remove the Fast DDS files of dead processes.
+
+    Killed test processes leave their shared-memory segments in /dev/shm; a live process's
+    (another run's) are never touched (``nodes/dds_shm.py``). Once, in the run's main process
+    (xdist workers skip it); the exit status is the suite's.
+    """
+    if hasattr(session.config, 'workerinput'):
+        return
+    from tcp_muscle_control.nodes.dds_shm import remove_stale
+    removed = remove_stale()
+    if removed:
+        print(f'\nremoved {len(removed)} Fast DDS shared-memory files of dead processes')
+
+
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
 def pytest_runtest_makereport(item, call):
     outcome = yield

@@ -137,27 +137,32 @@ def spin_until(client, predicate, timeout_s):
     return bool(predicate())
 
 
-def measure_idle_cpu(config, env, domain_id, window_s, repeats):
-    """Return ``{'servers': [CPU s / s], 'none': [...]}`` of the idle hand, alternating."""
+def measure_idle_cpu(config, env, domain_id, window_s, repeats, variants=None):
+    """
+    Return ``{variant: [CPU s / s]}`` of the idle hand, the variants alternating round by round.
+
+    :param variants: ``{name: extra hand arguments}`` in round order (default: the action
+        servers, ``servers``, against ``--no-action-servers``, ``none``).
+    """
     from tcp_muscle_control.sim.sim_bus import SimBus
-    out = {'servers': [], 'none': []}
-    for i in range(2 * repeats):
-        kind = 'servers' if i % 2 == 0 else 'none'
-        bus = f'bench_act_{uuid.uuid4().hex[:8]}'
-        proc = start_hand(config, bus, env, () if kind == 'servers' else
-                          ('--no-action-servers',))
-        client = _Client(domain_id)
-        try:
-            assert client.hand.wait_ready(timeout_s=60.0), client.hand.not_ready()
-            client.hand.destroy()
-            client.node.destroy_node()
-            before, t0 = _cpu_s(proc.pid), time.monotonic()
-            time.sleep(window_s)
-            out[kind].append((_cpu_s(proc.pid) - before) / (time.monotonic() - t0))
-        finally:
-            client.rclpy.try_shutdown(context=client.context)
-            stop(proc)
-            SimBus.unlink(bus)
+    variants = variants or {'servers': (), 'none': ('--no-action-servers',)}
+    out = {kind: [] for kind in variants}
+    for _ in range(repeats):
+        for kind, extra in variants.items():
+            bus = f'bench_act_{uuid.uuid4().hex[:8]}'
+            proc = start_hand(config, bus, env, extra)
+            client = _Client(domain_id)
+            try:
+                assert client.hand.wait_ready(timeout_s=60.0), client.hand.not_ready()
+                client.hand.destroy()
+                client.node.destroy_node()
+                before, t0 = _cpu_s(proc.pid), time.monotonic()
+                time.sleep(window_s)
+                out[kind].append((_cpu_s(proc.pid) - before) / (time.monotonic() - t0))
+            finally:
+                client.rclpy.try_shutdown(context=client.context)
+                stop(proc)
+                SimBus.unlink(bus)
     return out
 
 

@@ -87,7 +87,7 @@ from tcp_muscle_control import hand_names as names
 from tcp_muscle_control.backends.guardian import GuardianError, prestart
 from tcp_muscle_control.contract_ros import use_message_info
 from tcp_muscle_control.hand_names import FINGERS
-from tcp_muscle_control.nodes import dds_profile
+from tcp_muscle_control.nodes import dds_profile, dds_shm
 from tcp_muscle_control.nodes.common import publish_statuses, spin_until_stopped, StopSignals
 from tcp_muscle_control.nodes.parameters import check_sections, params_files
 from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
@@ -198,6 +198,10 @@ def parse_args(argv):
                              'timers)')
     parser.add_argument('--no-action-servers', action='store_true',
                         help='leave out the control_msgs action servers (<ns>/gripper_actions)')
+    parser.add_argument('--no-lifecycle-services', action='store_true',
+                        help='the managed nodes without their lifecycle services and '
+                             'transition_event publishers (to measure their cost: nothing '
+                             'can then change a node state from outside)')
     parser.add_argument('--fingers', nargs='+', choices=FINGERS, default=list(FINGERS),
                         metavar='FINGER',
                         help='compose the controllers of these fingers only (default: all '
@@ -250,6 +254,9 @@ class Hand:
         ``executor`` (the nodes' own timers).
     :param simulator: with the sim backend, compose the muscle simulator (default True).
     :param action_servers: compose the control_msgs action servers (default True).
+    :param lifecycle_services: give the managed nodes their lifecycle services and
+        ``transition_event`` publishers (default True; False only to measure their cost:
+        nothing can then change a node's state from outside).
     :raises ParameterError: when a node refuses its parameters (the nodes already built are
         destroyed, the DAC zeroed).
     :raises NamespaceError: on an invalid namespace, before any node is built.
@@ -258,7 +265,7 @@ class Hand:
     def __init__(self, backend='sim', sim_bus=None, context=None, fingers=FINGERS,
                  wiring='direct', executor='single', namespace=names.DEFAULT_NAMESPACE,
                  muscle_driver='dac', control_loop='thread', simulator=True, autostart=True,
-                 action_servers=True):
+                 action_servers=True, lifecycle_services=True):
         if control_loop not in CONTROL_LOOPS:
             raise ValueError(f'control_loop {control_loop!r}: expected thread or executor')
         if wiring not in WIRINGS:
@@ -294,12 +301,13 @@ class Hand:
         bus = [Parameter('sim_bus', value=sim_bus)] if sim_bus else []
         common = {'context': context} if context is not None else {}
         common['namespace'] = self.namespace
+        lifecycle = {'enable_communication_interface': bool(lifecycle_services)}
         managed = [] if self.autostart else [Parameter('autostart', value=False)]
         try:
             # The muscle driver first: its start-up zero precedes everything else.
             self.dac = self._add(DriverNode(
                 parameter_overrides=[Parameter('backend', value=driver_backend)] + bus
-                + managed, **common))
+                + managed, **common, **lifecycle))
             if backend == 'sim' and simulator:
                 from tcp_muscle_control.nodes.muscle_sim import MuscleSim
                 self.sim = self._add(MuscleSim(parameter_overrides=bus + [
@@ -307,11 +315,11 @@ class Hand:
                     on_demand=self.threaded, **common))
             self.load_cell = self._add(LoadCellDriver(
                 parameter_overrides=backend_params + bus + managed,
-                coroutine_services=executor != 'events', **common))
+                coroutine_services=executor != 'events', **common, **lifecycle))
             for finger in FINGERS:
                 if finger in fingers:
                     self.controllers[finger] = self._add(ForceControllerNode(
-                        finger=finger, parameter_overrides=managed,
+                        finger=finger, parameter_overrides=managed, **lifecycle,
                         **dict(common, namespace=names.join(self.namespace, finger))))
             # The control_msgs action servers (doc/planner_interface.md), a client of the
             # controllers like any planner.
@@ -481,10 +489,14 @@ def main(args=None):
     # The muscle driver's output guardian starts now, so its Python start overlaps the hand's.
     prestart('pca9685' if opts.muscle_driver == 'pwm' else 'tlv5628')
     dds_profile.prepare()
+    # Fast DDS files of killed processes (a robot that restarts its hand often, doc/robot.md).
+    stale = dds_shm.remove_stale()
     if opts.strict_parameters:
         rcl_args += ['-p', 'strict_parameters:=true']
     rclpy.init(args=rcl_args, signal_handler_options=SignalHandlerOptions.NO)
     logger = rclpy.logging.get_logger('hand')
+    if stale:
+        logger.info(f'removed {len(stale)} Fast DDS shared-memory files of dead processes')
     notifier = ServiceNotifier()
     hand = None
     executor = None
@@ -495,7 +507,8 @@ def main(args=None):
                     executor=opts.executor, namespace=opts.namespace,
                     muscle_driver=opts.muscle_driver, control_loop=opts.control_loop,
                     simulator=not opts.external_sim, autostart=opts.autostart == 'true',
-                    action_servers=not opts.no_action_servers)
+                    action_servers=not opts.no_action_servers,
+                    lifecycle_services=not opts.no_lifecycle_services)
         hand.dac.stop_request = stop.request
         check_sections([opts.params_file, *params_files(ros_args)], hand.namespace, hand.nodes,
                        logger, [hand.actions.get_fully_qualified_name()] if hand.actions else [])

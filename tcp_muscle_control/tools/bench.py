@@ -6,11 +6,13 @@
     python -m tcp_muscle_control.tools.bench thermal         # every controller, thermal plant
     python -m tcp_muscle_control.tools.bench pipeline        # ROS pipeline only
     python -m tcp_muscle_control.tools.bench hosts           # command latency across a link
+    python -m tcp_muscle_control.tools.bench lifecycle       # idle CPU with/without lifecycle
     python -m tcp_muscle_control.tools.bench --smoke         # seconds-long version
 
 Outputs go to ``--out`` (default ``bench_out/``): ``control_quality.json``,
 ``control_quality.md``, ``thermal_plant.json``, ``thermal_plant.md``, ``pipeline.json``,
-``pipeline.md``, ``hosts.json``, ``hosts.md`` and the plots. The machine the
+``pipeline.md``, ``hosts.json``, ``hosts.md``, ``lifecycle.json``, ``lifecycle.md`` and the
+plots. The machine the
 run happened on is written into every JSON and Markdown file.
 """
 
@@ -162,13 +164,33 @@ def run_hosts_bench(args, out_dir, command):
     return rows
 
 
+def run_lifecycle_bench(args, out_dir, command):
+    """Run the lifecycle services' idle-CPU comparison and write its outputs."""
+    from tcp_muscle_control.bench.lifecycle import report, run
+
+    rounds, window_s = (1, 5.0) if args.smoke else (4, 15.0)
+    start = time.perf_counter()
+    result = run(str(args.config), rounds, window_s)
+    elapsed = time.perf_counter() - start
+    info = machine_info()
+    write_json(out_dir / 'lifecycle.json', {'machine': info, 'command': command,
+                                            'elapsed_s': elapsed, **result})
+    text = f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n' + report(result)
+    (out_dir / 'lifecycle.md').write_text(text, encoding='utf-8')
+    if args.doc:
+        update_doc(args.doc, 'lifecycle', text)
+    print(text)
+    print(f'lifecycle: {elapsed:.1f} s, outputs in {out_dir}/')
+    return result
+
+
 def build_parser():
     parser = argparse.ArgumentParser(
         prog='bench', description='Control-quality, thermal-plant, ROS-pipeline and '
         'across-hosts benchmarks.')
     parser.add_argument('which', nargs='*',
-                        choices=('quality', 'thermal', 'pipeline', 'hosts', []),
-                        help='benchmarks to run (default: all four)')
+                        choices=('quality', 'thermal', 'pipeline', 'hosts', 'lifecycle', []),
+                        help='benchmarks to run (default: all five)')
     parser.add_argument('--out', default='bench_out', help='output directory')
     parser.add_argument('--config', default=str(default_config()),
                         help='hand params file (rcl --params-file form)')
@@ -203,7 +225,7 @@ def main(argv=None):
     except NamespaceError as exc:
         print(f'bench: {exc}', file=sys.stderr)
         return 2
-    which = args.which or ['quality', 'thermal', 'pipeline', 'hosts']
+    which = args.which or ['quality', 'thermal', 'pipeline', 'hosts', 'lifecycle']
     # Plots need matplotlib, the pipeline's CPU figures psutil (both optional packages).
     needed = [] if args.no_plots else ['matplotlib']
     if 'pipeline' in which:
@@ -224,6 +246,8 @@ def main(argv=None):
             run_pipeline_bench(args, out_dir, command.strip())
         if 'hosts' in which:
             run_hosts_bench(args, out_dir, command.strip())
+        if 'lifecycle' in which:
+            run_lifecycle_bench(args, out_dir, command.strip())
     except KeyboardInterrupt:
         return 130
     except ValueError as exc:
