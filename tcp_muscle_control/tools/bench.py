@@ -141,6 +141,19 @@ def run_pipeline_bench(args, out_dir, command):
     return rows
 
 
+def _publish(args, out_dir, key, command, elapsed, report_text, data):
+    """Write ``<key>.json`` and ``<key>.md``, the doc's block ``key`` if asked; print it."""
+    info = machine_info()
+    write_json(out_dir / f'{key}.json', {'machine': info, 'command': command,
+                                         'elapsed_s': elapsed, **data})
+    text = f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n' + report_text
+    (out_dir / f'{key}.md').write_text(text, encoding='utf-8')
+    if args.doc:
+        update_doc(args.doc, key, text)
+    print(text)
+    print(f'{key}: {elapsed:.1f} s, outputs in {out_dir}/')
+
+
 def run_hosts_bench(args, out_dir, command):
     """Run the one-host/two-host command latency benchmark and write its outputs."""
     from tcp_muscle_control.bench.hosts import hosts_report, HostsSettings, run_hosts
@@ -150,17 +163,8 @@ def run_hosts_bench(args, out_dir, command):
     start = time.perf_counter()
     rows, ratios = run_hosts(settings, progress=print)
     elapsed = time.perf_counter() - start
-    info = machine_info()
-    write_json(out_dir / 'hosts.json', {'machine': info, 'command': command,
-                                        'elapsed_s': elapsed, 'settings': vars(settings),
-                                        'cases': rows, 'ratios': ratios})
-    text = (f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n'
-            + hosts_report(rows, ratios))
-    (out_dir / 'hosts.md').write_text(text, encoding='utf-8')
-    if args.doc:
-        update_doc(args.doc, 'hosts', text)
-    print(text)
-    print(f'hosts: {elapsed:.1f} s, outputs in {out_dir}/')
+    _publish(args, out_dir, 'hosts', command, elapsed, hosts_report(rows, ratios),
+             {'settings': vars(settings), 'cases': rows, 'ratios': ratios})
     return rows
 
 
@@ -172,15 +176,7 @@ def run_lifecycle_bench(args, out_dir, command):
     start = time.perf_counter()
     result = run(str(args.config), rounds, window_s)
     elapsed = time.perf_counter() - start
-    info = machine_info()
-    write_json(out_dir / 'lifecycle.json', {'machine': info, 'command': command,
-                                            'elapsed_s': elapsed, **result})
-    text = f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n' + report(result)
-    (out_dir / 'lifecycle.md').write_text(text, encoding='utf-8')
-    if args.doc:
-        update_doc(args.doc, 'lifecycle', text)
-    print(text)
-    print(f'lifecycle: {elapsed:.1f} s, outputs in {out_dir}/')
+    _publish(args, out_dir, 'lifecycle', command, elapsed, report(result), result)
     return result
 
 
