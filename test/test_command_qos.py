@@ -380,7 +380,7 @@ STANDARD_SERVICES = ('describe_parameters', 'get_parameter_types', 'get_paramete
                      'change_state', 'get_state', 'get_available_states',
                      'get_available_transitions', 'get_transition_graph')
 #: Topics rclpy makes for a managed node and an action server: standard, as the services
-#: above (the README names them; the actions have their own table).
+#: above (doc/bringup.md names them; the README has the actions in their own table).
 STANDARD_TOPICS = ('/transition_event', '/_action/feedback', '/_action/status')
 
 

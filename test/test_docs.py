@@ -41,3 +41,9 @@ def test_readme_links_resolve_and_name_the_public_topics():
                   '<ns>/estop', '/diagnostics', 'make demo', 'make test', '`/hand` by default',
                   'PushRosNamespace', 'frame_prefix'):
         assert topic in readme, topic
+
+
+def test_readme_stays_short():
+    # Detail belongs in doc/, behind one link each; the README is the way in.
+    lines = (REPO / 'README.md').read_text().count('\n')
+    assert lines <= 250, f'README.md has {lines} lines; move detail into doc/'
