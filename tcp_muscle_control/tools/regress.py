@@ -19,8 +19,6 @@ from pathlib import Path
 import sys
 import tempfile
 
-import yaml
-
 from tcp_muscle_control.params.yaml_text import dump, load
 from tcp_muscle_control.tools.bag_cli import plain_args
 
@@ -69,7 +67,7 @@ def build_parser():
 
 
 def parse_sets(items):
-    """``['index:tsk.kp=400']`` -> ``{finger: {name: value}}`` (YAML-typed values)."""
+    """``['index:tsk.kp=400']`` -> ``{finger: {name: value}}`` (values typed as rcl types them)."""
     out = {}
     for item in items:
         target, sep, value = item.partition('=')
@@ -80,7 +78,7 @@ def parse_sets(items):
         if finger != '*' and finger not in FINGERS:
             raise ValueError(f'--set {item!r}: unknown finger {finger!r}')
         for f in fingers:
-            out.setdefault(f, {})[name] = yaml.safe_load(value)
+            out.setdefault(f, {})[name] = load(value)
     return out
 
 
