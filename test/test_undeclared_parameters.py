@@ -117,7 +117,8 @@ def test_every_node_is_quiet_on_the_shipped_files(namespace):
 
 @pytest.mark.unit
 def test_sections_that_name_no_node_are_told_from_nodes_not_started(tmp_path):
-    doc = dict(MISNAMED, **{'/left_hand/load_cell_driver': {'ros__parameters': {'seed': 1}}})
+    doc = dict(MISNAMED, **{'/left_hand/load_cell_driver': {'ros__parameters': {'seed': 1}},
+                            '/**/index/identified_model': {'ros__parameters': {'order': 1}}})
     pfile = ParamFile([CONFIG, write(tmp_path / 'sections.yaml', doc)])
     no_thumb = [n for n in hand_nodes('/hand') if '/thumb/' not in n and 'pwm' not in n]
     unmatched, idle = section_reports(pfile, '/hand', no_thumb)
@@ -127,8 +128,11 @@ def test_sections_that_name_no_node_are_told_from_nodes_not_started(tmp_path):
     assert 'nearest node names: /hand/index/force_controller' in indx
     assert "'/hand/load_cel_driver'" in cel and 'nearest node names: /hand/load_cell_driver' in cel
     # Left out (the thumb, the PWM driver) or another hand's: no error.
-    assert len(idle) == 3 and "'/**/thumb/force_controller'" in idle[0], idle
-    assert "'/**/pwm_driver'" in idle[1] and 'another namespace' in idle[2]
+    assert len(idle) == 4 and "'/**/thumb/force_controller'" in idle[0], idle
+    assert "'/**/pwm_driver'" in idle[1]
+    # identify's model, given after the hand's file, is for the tools.
+    assert any("'/**/index/identified_model'" in t and 'read by the tools' in t for t in idle)
+    assert any("'/left_hand/load_cell_driver'" in t and 'another namespace' in t for t in idle)
     # The shipped files name nodes only, in any namespace.
     every = hand_nodes('/robot/left_hand')
     assert section_reports(ParamFile([CONFIG, *TUNED]), '/robot/left_hand', every) == ([], [])

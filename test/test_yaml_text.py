@@ -4,8 +4,9 @@ Numbers stay numbers: every YAML the package writes or ships, read by PyYAML and
 PyYAML (YAML 1.1) reads ``3e-06`` as a str, rcl's parser as a double. Each writer's output
 (the helper itself with tiny and huge values, the calibration fragment, ``identify``'s and
 ``tune``'s fragments, parameter snapshots and ``regress``'s overlay, the benchmarks'
-overlays) and every file of ``config/`` are read by both, and every value must come back
-with the same type and value. rcl's own parser is called through ctypes (test/rcl_yaml.py).
+overlays) and every params file of ``config/`` are read by both, and every value must come
+back with the same type and value; the other YAML files there (MoveIt's, RViz's) must type
+every plain scalar under YAML 1.1 as rcl's rules type it. rcl's own parser is called through ctypes (test/rcl_yaml.py).
 """
 
 import dataclasses
@@ -110,10 +111,26 @@ def test_the_package_reads_numbers_as_rcl_does(tmp_path):
     assert load('a: 1.5E+3') == {'a': 1500.0}
 
 
-@pytest.mark.parametrize('path', sorted((REPO / 'config').rglob('*.yaml')),
-                         ids=lambda p: str(p.relative_to(REPO)))
-def test_every_shipped_params_file_reads_back_alike(path):
-    assert read_alike(path)
+def _same_tree(a, b):
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same_tree(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same_tree(x, y) for x, y in zip(a, b))
+    return _same(a, b)
+
+
+SHIPPED = sorted([*(REPO / 'config').rglob('*.yaml'), *(REPO / 'config').rglob('*.rviz')])
+
+
+@pytest.mark.parametrize('path', SHIPPED, ids=lambda p: str(p.relative_to(REPO)))
+def test_every_shipped_yaml_file_reads_back_alike(path):
+    text = path.read_text(encoding='utf-8')
+    if 'ros__parameters' in text:
+        assert read_alike(path)
+    else:
+        # Not a params file (MoveIt's, RViz's): every plain scalar typed by YAML 1.1 as
+        # rcl's rules type it.
+        assert _same_tree(yaml.safe_load(text), load(text)), path
 
 
 def test_the_calibration_fragment(tmp_path):

@@ -45,8 +45,11 @@ RCLPY_NODE_PARAMS = ('use_sim_time', 'start_type_description_service')
 #: How many of the nearest declared names a report lists.
 NEAREST_COUNT = 3
 #: Every node of one hand, relative to its namespace (which of them run depends on options).
-HAND_NODES = (('dac_driver', 'pwm_driver', 'muscle_sim', 'load_cell_driver', 'gripper_actions')
+HAND_NODES = (('dac_driver', 'pwm_driver', 'muscle_sim', 'load_cell_driver', 'gripper_actions',
+               'hand_state', 'robot_state_publisher')
               + tuple(f'{finger}/force_controller' for finger in FINGERS))
+#: Sections no node reads but the tools do (``identify``'s model, given with the hand's file).
+TOOL_SECTIONS = tuple(f'{finger}/identified_model' for finger in FINGERS)
 
 _log = logging.getLogger(__name__)
 
@@ -192,6 +195,11 @@ def section_reports(pfile, namespace, started):
     unmatched, idle = [], []
     for section, _ in pfile.sections:
         if any(pattern_matches(section, node) for node in started):
+            continue
+        if any(pattern_matches(section, join(namespace, *relative.split('/')))
+               for relative in TOOL_SECTIONS):
+            idle.append(f'{pfile.path}: section {section!r} is read by the tools (identify\'s '
+                        'model), by no node')
             continue
         absent = [node for node in every if pattern_matches(section, node)]
         if absent:
