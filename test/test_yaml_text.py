@@ -6,7 +6,8 @@ PyYAML (YAML 1.1) reads ``3e-06`` as a str, rcl's parser as a double. Each write
 ``tune``'s fragments, parameter snapshots and ``regress``'s overlay, the benchmarks'
 overlays) and every params file of ``config/`` are read by both, and every value must come
 back with the same type and value; the other YAML files there (MoveIt's, RViz's) must type
-every plain scalar under YAML 1.1 as rcl's rules type it. rcl's own parser is called through ctypes (test/rcl_yaml.py).
+every plain scalar under YAML 1.1 as rcl's rules type it. rcl's own parser is called through
+ctypes (test/rcl_yaml.py).
 """
 
 import dataclasses

@@ -198,8 +198,8 @@ def section_reports(pfile, namespace, started):
             continue
         if any(pattern_matches(section, join(namespace, *relative.split('/')))
                for relative in TOOL_SECTIONS):
-            idle.append(f'{pfile.path}: section {section!r} is read by the tools (identify\'s '
-                        'model), by no node')
+            idle.append(f'{pfile.path}: section {section!r} is read by the tools (the model '
+                        'identify writes), by no node')
             continue
         absent = [node for node in every if pattern_matches(section, node)]
         if absent:
