@@ -14,7 +14,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-random test-loaded test-unit test-dds test-system test-gripper-processes test-two-hosts bench bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
+.PHONY: demo test test-random test-loaded test-unit test-dds test-system test-gripper-processes test-two-hosts bench bench-drift bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
 
 # interfaces/: control_msgs' actions (not on PyPI), built into the venv by rosidl.
 INTERFACES := $(wildcard interfaces/*.sh interfaces/*/CMakeLists.txt interfaces/*/package.xml interfaces/*/msg/* interfaces/*/action/*)
@@ -23,6 +23,7 @@ $(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml $(INTE
 	$(PY) -m pip install --quiet -r requirements.txt -c constraints.txt
 	bash interfaces/build_into_venv.sh $(VENV)
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(PY) -m compileall -q tcp_muscle_control
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -66,6 +67,10 @@ test-system: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m tcp_muscle_control.tools.bench $(BENCH_ARGS)
 
+# The fixed and the adaptive MPC (mpc.adapt) on drifting muscles, in simulated time (minutes).
+bench-drift: $(STAMP)
+	$(PY) -m tcp_muscle_control.tools.bench drift --no-plots $(BENCH_ARGS)
+
 # Live CMA-ES fine-tuning against the sim hand with a perturbed muscle (about 12 minutes).
 tune-live: $(STAMP)
 	$(PY) -m pytest test/test_tune_live.py -m slow -s $(PYTEST_ARGS)
@@ -89,8 +94,12 @@ bench-guardian: $(STAMP)
 	$(PY) -m tcp_muscle_control.bench.guardian --repeats $(REPEATS) $(BENCH_ARGS)
 
 # Start-up and late-joiner discovery times of the hand against a plain rclpy pair (20 tries).
+# Then the hand and a respawned DAC driver at a quarter of a core against a full one (the
+# quarter core needs root: skipped, saying why, without it). Compiled first, as installed.
 bench-startup: $(STAMP)
+	$(PY) -m compileall -q tcp_muscle_control
 	$(PY) -m tcp_muscle_control.bench.startup --tries $(REPEATS) $(BENCH_ARGS)
+	$(PY) -m tcp_muscle_control.bench.startup_quota $(QUOTA_ARGS)
 
 # The hand and a planner in two network namespaces, through a 5 s and a 30 s link cut (root).
 test-two-hosts: $(STAMP)

@@ -11,6 +11,7 @@ values into the control law
 
 from dataclasses import dataclass
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -43,6 +44,10 @@ def check_controller_values(values, context=''):
             f'mpc.control_moves, got {values["mpc.horizon"]!r} and '
             f'{values["mpc.control_moves"]!r}')
     check_mpc_model(values, prefix)
+    if values['mpc.adapt'] and len(values['mpc.model.b_d']) != 1:
+        raise ParameterError(
+            f'{prefix}parameter mpc.adapt: needs a first-order mpc.model (1 value in '
+            f'mpc.model.b_d), got order {len(values["mpc.model.b_d"])}')
 
 
 def check_mpc_model(values, prefix=''):
@@ -104,7 +109,8 @@ class FingerConfig:
                          v['mpc.move_weight'], v['mpc.rate_limit_v2_per_s'],
                          v['mpc.measurement_noise_n'], v['mpc.process_noise_n'],
                          v['mpc.disturbance_drift_n'], v['mpc.gain_uncertainty'],
-                         v['mpc.gain_drift'])
+                         v['mpc.gain_drift'], v['mpc.adapt'], v['mpc.adapt_forgetting'],
+                         v['mpc.adapt_threshold'], v['mpc.adapt_gain_drift'])
 
     @property
     def mpc_model(self):
@@ -271,3 +277,47 @@ def load_hand_config(path, namespace=DEFAULT_NAMESPACE, strict=False):
     """Return ``{finger: FingerConfig}`` for the five fingers of the hand in ``namespace``."""
     pfile = path if isinstance(path, ParamFile) else ParamFile(path)
     return {finger: load_finger_config(pfile, finger, namespace, strict) for finger in FINGERS}
+
+
+def estimate_fragment(controller, finger):
+    """
+    Return the params-file YAML text that makes the MPC start from its online estimate.
+
+    The ``mpc.model.*`` of the model an adaptive MPC (``mpc.adapt``) predicts with now, in
+    a ``/**/<finger>/force_controller`` section as ``identify`` writes its model; write it
+    with :func:`write_finger_fragment` (read back strictly) and give it after the hand's
+    config.
+    """
+    values = mpc_model_values(controller.model)
+    est = controller.estimator.estimate
+
+    def numbers(name):
+        return '[' + ', '.join(f'{v:.10g}' for v in values[name]) + ']'
+
+    return '\n'.join([
+        f'# Online estimate of the {finger} muscle (mpc.adapt): time constant '
+        f'{est.tau_s:.4g} s, DC gain {est.dc_gain_at(0.0):.6g} N/V^2, '
+        f'{controller.estimator.updates} updates, {controller.estimator.fallbacks} fallbacks.',
+        f'/**/{finger}/force_controller:', '  ros__parameters:', '    mpc:', '      model:',
+        f'        a_d: {numbers("mpc.model.a_d")}', f'        b_d: {numbers("mpc.model.b_d")}',
+        f'        c_d: {numbers("mpc.model.c_d")}',
+        f'        period_s: {values["mpc.model.period_s"]:.10g}']) + '\n'
+
+
+def save_estimate(controller, finger, directory):
+    """
+    Write an adaptive MPC's model to ``<directory>/<finger>.yaml`` (``~/save_estimate``).
+
+    :return: ``(success, message)``: the path written, or why nothing was.
+    """
+    if getattr(controller, 'estimator', None) is None:
+        return False, f'{finger}: the controller does not adapt (mpc.adapt); nothing saved'
+    if not directory:
+        return False, f'{finger}: estimate_dir is not set; nothing saved'
+    path = Path(directory) / f'{finger}.yaml'
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_finger_fragment(path, estimate_fragment(controller, finger), finger)
+    except (OSError, ConfigError) as exc:
+        return False, f'{finger}: cannot write {path}: {exc}'
+    return True, f'{finger}: estimate written to {path}'
