@@ -326,6 +326,24 @@ class Hand:
                     self.controllers[finger] = self._add(ForceControllerNode(
                         finger=finger, parameter_overrides=managed, **lifecycle,
                         **dict(common, namespace=names.join(self.namespace, finger))))
+            # The control_msgs action servers (doc/planner_interface.md), a client of the
+            # controllers like any planner.
+            if action_servers:
+                # On an executor and a thread of their own: the hand's executor never wakes
+                # for their state subscriptions (doc/performance.md, the action servers).
+                from tcp_muscle_control.nodes.gripper_actions import (GripperActionsNode,
+                                                                      OwnExecutor)
+                self.actions = GripperActionsNode(**common)
+                self._actions_spin = OwnExecutor(self.actions)
+            # <ns>/joint_states (and with description TF), on its own executor too: its
+            # timer never wakes the hand's (doc/description.md).
+            from tcp_muscle_control.nodes.gripper_actions import OwnExecutor
+            from tcp_muscle_control.nodes.hand_state import HandStateNode
+            self.state = HandStateNode(parameter_overrides=[
+                Parameter('frame_prefix', value=self.load_cell.get_parameter(
+                    'frame_prefix').value), Parameter('description', value=description)],
+                **common)
+            self._state_spin = OwnExecutor(self.state)
             advance = self.sim.advance if self.sim is not None and self.threaded else None
             if self.wiring == 'direct':
                 # Before a DAC word the plant only needs to reach the moment the voltage
@@ -348,26 +366,6 @@ class Hand:
                 # Wired into this process at start: a cleanup here is final.
                 for node in [self.dac, self.load_cell] + list(self.controllers.values()):
                     node.reconfigurable = False
-            # The sample path runs from here on (the loop thread, or the executor once spun);
-            # what the first force sample does not need is built after it.
-            # The control_msgs action servers (doc/planner_interface.md), a client of the
-            # controllers like any planner.
-            if action_servers:
-                # On an executor and a thread of their own: the hand's executor never wakes
-                # for their state subscriptions (doc/performance.md, the action servers).
-                from tcp_muscle_control.nodes.gripper_actions import (GripperActionsNode,
-                                                                      OwnExecutor)
-                self.actions = GripperActionsNode(**common)
-                self._actions_spin = OwnExecutor(self.actions)
-            # <ns>/joint_states (and with description TF), on its own executor too: its
-            # timer never wakes the hand's (doc/description.md).
-            from tcp_muscle_control.nodes.gripper_actions import OwnExecutor
-            from tcp_muscle_control.nodes.hand_state import HandStateNode
-            self.state = HandStateNode(parameter_overrides=[
-                Parameter('frame_prefix', value=self.load_cell.get_parameter(
-                    'frame_prefix').value), Parameter('description', value=description)],
-                **common)
-            self._state_spin = OwnExecutor(self.state)
         except BaseException:
             self.shutdown()
             raise
