@@ -14,23 +14,36 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-random test-loaded test-unit test-dds test-system test-gripper-processes test-two-hosts bench bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
+.PHONY: demo lock test test-random test-loaded test-unit test-dds test-system test-gripper-processes test-two-hosts bench bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
 
-# interfaces/: control_msgs' actions (not on PyPI), built into the venv by rosidl.
-INTERFACES := $(wildcard interfaces/*.sh interfaces/*/CMakeLists.txt interfaces/*/package.xml interfaces/*/msg/* interfaces/*/action/*)
-$(STAMP): requirements.txt constraints.txt setup.py setup.cfg package.xml $(INTERFACES)
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet -r requirements.txt -c constraints.txt
-	bash interfaces/build_into_venv.sh $(VENV)
-	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+# The install (scripts/install.sh): uv (scripts/uv.sh brings it to the user's cache; pip
+# when it cannot) installs requirements.lock, hashes checked; interfaces/ builds the
+# interface packages (control_msgs' actions, not on PyPI) into the venv, or copies them from
+# the cache of built interfaces; then this package, editable. Each phase is timed, and
+# `make demo` and `make test` print the times after their run.
+INTERFACES := $(wildcard interfaces/*.sh interfaces/*.py interfaces/cmake/*/* interfaces/*/CMakeLists.txt interfaces/*/package.xml interfaces/*/msg/* interfaces/*/action/* interfaces/*/srv/*)
+$(STAMP): requirements.lock setup.py setup.cfg package.xml scripts/install.sh scripts/uv.sh $(INTERFACES)
+	bash scripts/install.sh $(VENV) $(PYTHON)
 	touch $(STAMP)
 
-demo: $(STAMP)
-	$(PY) -m tcp_muscle_control.tools.demo $(DEMO_ARGS)
+# When this make run started: an install older than it is reported as not part of the run.
+MAKE_START := $(shell date +%s)
+PHASES = $(PY) -m tcp_muscle_control.tools.phases --phases $(VENV)/.phases --since $(MAKE_START)
+export TCP_PHASES := $(VENV)/.phases
+export TCP_PHASES_SINCE := $(MAKE_START)
 
-# Two test files at a time (TEST_JOBS=1: all in one process). The package's modules
-# are compiled first: every process a test starts then reads them instead of compiling them.
-TEST_JOBS ?= 2
+# requirements.lock (and constraints.txt, written from it) from requirements.txt: run after
+# each change of requirements.txt (UPGRADE=1: every package to its newest allowed release).
+lock:
+	bash scripts/lock.sh
+
+demo: $(STAMP)
+	@$(PHASES) --name demo -- $(PY) -m tcp_muscle_control.tools.demo $(DEMO_ARGS)
+
+# As many test files at a time as the machine has cores (TEST_JOBS=1: all in one process).
+# The package's modules are compiled first: every process a test starts then reads them
+# instead of compiling them.
+TEST_JOBS ?= $(shell nproc)
 XDIST = $(if $(filter-out 0 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile,)
 test: $(STAMP)
 	$(PY) -m compileall -q tcp_muscle_control

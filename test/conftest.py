@@ -18,6 +18,8 @@ import time
 
 import pytest
 
+from tcp_muscle_control.tools import phases
+
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'hbs2_hand.yaml'
 
@@ -216,6 +218,21 @@ def _heaviest_files_first(items):
         weight[item.path] = weight.get(item.path, 0) + _LAYER_WEIGHT[layer]
     first_seen = {path: i for i, path in enumerate(dict.fromkeys(i.path for i in items))}
     items.sort(key=lambda item: (-weight[item.path], first_seen[item.path]))
+
+
+_SUITE_START_S = time.monotonic()
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    """``make test``: the install's phases and the suite's own time (TCP_PHASES, the Makefile)."""
+    path = os.environ.get('TCP_PHASES')
+    if not path or hasattr(config, 'workerinput'):
+        return
+    lines = phases.report(path, float(os.environ.get('TCP_PHASES_SINCE', '0')), 'suite',
+                          time.monotonic() - _SUITE_START_S)
+    terminalreporter.write_sep('-', lines[0])
+    for line in lines[1:]:
+        terminalreporter.write_line(line)
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
