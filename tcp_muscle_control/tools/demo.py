@@ -43,7 +43,7 @@ import uuid
 
 import numpy as np
 
-from tcp_muscle_control.bench.procs import stop as stop_process
+from tcp_muscle_control.bench.procs import stop_all
 from tcp_muscle_control.hand_names import (check_namespace, DEFAULT_NAMESPACE, finger_topic,
                                            FINGERS, NamespaceError)
 from tcp_muscle_control.offline.simulation import PAPER_STEPS_N, step_metrics
@@ -54,14 +54,20 @@ HAND = 'tcp_muscle_control.nodes.hand'
 RECORD = 'tcp_muscle_control.tools.record'
 # Band of the settling time in the table, N (the paper's +-2 mN).
 BAND_N = 0.002
-# The grasp, in seconds of the (unscaled) schedule.
-STEP_START_S = {f: 1.0 + 1.5 * i for i, f in enumerate(FINGERS)}
+# The grasp, in seconds of the (unscaled) schedule. The staggered steps are at fixed times;
+# the ramp starts once every finger has settled on its step (HandClient.wait_settled), and
+# the release once every finger has settled on the ramp's end, each after a hold of HOLD_S:
+# the demo waits for what it shows, not for a time. RAMP_START_S and RELEASE_S are the
+# latest times, for a finger that never reports settled.
+STEP_START_S = {f: 0.5 + 0.75 * i for i, f in enumerate(FINGERS)}
 STEP_N = dict(zip(FINGERS, PAPER_STEPS_N))
 RAMP_START_S = 22.0
-RAMP_END_S = 28.0
+RAMP_S = 4.0
 RAMP_TO_N = dict(zip(FINGERS, (0.070, 0.085, 0.100, 0.055, 0.040)))
-RELEASE_S = 36.0
-END_S = 38.0
+RELEASE_AFTER_RAMP_S = 4.0
+# How long the hand holds each settled grasp, and shows the release, before the next phase.
+HOLD_S = 0.5
+RELEASE_SHOWN_S = 1.5
 # The ramp's profile is sent this long before it starts, stamped with its start time.
 RAMP_LEAD_S = 1.0
 
@@ -80,16 +86,27 @@ class Schedule:
     """
     The grasp as setpoints over time, scaled by ``scale``.
 
+    The ramp and the release are at their latest times until :meth:`start_ramp` and
+    :meth:`release_at` bring them forward (the demo calls them when the fingers settle).
+
     :param scale: multiplies every time of the schedule (0.5 runs it twice as fast).
     """
 
     def __init__(self, scale=1.0):
         self.scale = float(scale)
         self.step_start_s = {f: t * scale for f, t in STEP_START_S.items()}
-        self.ramp_start_s = RAMP_START_S * scale
-        self.ramp_end_s = RAMP_END_S * scale
-        self.release_s = RELEASE_S * scale
-        self.end_s = END_S * scale
+        self.start_ramp(RAMP_START_S * scale)
+
+    def start_ramp(self, t_s):
+        """Start the ramp at ``t_s``; the latest release follows from it."""
+        self.ramp_start_s = float(t_s)
+        self.ramp_end_s = self.ramp_start_s + RAMP_S * self.scale
+        self.release_at(self.ramp_end_s + RELEASE_AFTER_RAMP_S * self.scale)
+
+    def release_at(self, t_s):
+        """Release every finger at ``t_s``; the run ends a little later."""
+        self.release_s = float(t_s)
+        self.end_s = self.release_s + RELEASE_SHOWN_S * self.scale
 
     def setpoint(self, finger, t_s):
         """Return the setpoint of ``finger`` at ``t_s``, N (None before its step)."""
@@ -161,6 +178,17 @@ class Planner:
             self.spin_for(0.1)
         return False
 
+    def wait_recorder(self, recorder, timeout_s):
+        """Wait until the recorder (a child process) subscribes to the forces; return True."""
+        topic = finger_topic(self.client.namespace, FINGERS[-1], 'force')
+        deadline = time.monotonic() + timeout_s
+        # The planner's own subscription is one of the count.
+        while self.node.count_subscribers(topic) < 2:
+            if recorder.poll() is not None or time.monotonic() > deadline:
+                return False
+            self.spin_for(0.05)
+        return True
+
     def send_step(self, finger, force_n):
         self.client.set_forces({finger: float(force_n)})
         self.sent[finger].append((self.now_s(), float(force_n)))
@@ -206,22 +234,28 @@ def progress_line(planner, t_s, setpoints):
     return ' |'.join(parts)
 
 
-def settled_line(results):
-    """One line: how long after the last step each finger reported settled."""
+def settled_line(results, what='grasp', since='the last step'):
+    """One line: how long after ``since`` each finger reported settled."""
     parts = [f'{f} {r.time_s:.2f} s' if r.settled else f'{f} NOT ({r.mode})'
              for f, r in results.items()]
-    return ('demo: grasp holds (HandClient.wait_settled, time since the last step): '
+    return (f'demo: {what} holds (HandClient.wait_settled, time since {since}): '
             + ', '.join(parts))
 
 
 def run_grasp(planner, schedule, out=print):
-    """Send the grasp in real time and print progress each second; return the start time."""
+    """
+    Send the grasp in real time and print progress each second; return the start time.
+
+    The ramp is sent once every finger has settled on its step, and the release once every
+    finger has settled on the ramp's end (or at the schedule's latest times).
+    """
     t_start = planner.now_s()
     planner.t0 = t_start
     last_print = -1.0
     stepped = set()
-    ramp_sent = released = False
+    ramp_sent = ramp_waited = released = False
     settling = None
+    hold_s = HOLD_S * schedule.scale
     while True:
         t = planner.now_s() - t_start
         if t >= schedule.end_s:
@@ -235,13 +269,25 @@ def run_grasp(planner, schedule, out=print):
                     # Non-blocking: the future completes in this executor's callbacks.
                     settling = planner.client.wait_settled_async(
                         FINGERS, timeout_s=schedule.ramp_start_s - t)
-        if settling is not None and settling.done():
+        if settling is not None and not ramp_waited and settling.done():
             out(settled_line(settling.result()))
+            if not ramp_sent:
+                schedule.start_ramp(min(schedule.ramp_start_s,
+                                        t + max(hold_s, RAMP_LEAD_S * schedule.scale)))
             settling = None
         if not ramp_sent and t >= schedule.ramp_start_s - RAMP_LEAD_S * schedule.scale:
             planner.send_ramp(t_start + schedule.ramp_start_s,
                               schedule.ramp_end_s - schedule.ramp_start_s, STEP_N, RAMP_TO_N)
             ramp_sent = True
+        if ramp_sent and not ramp_waited and t >= schedule.ramp_end_s:
+            settling = planner.client.wait_settled_async(
+                FINGERS, timeout_s=max(schedule.release_s - t, 0.0))
+            ramp_waited = True
+        if settling is not None and ramp_waited and settling.done():
+            out(settled_line(settling.result(), 'ramp', "the ramp's end"))
+            if not released:
+                schedule.release_at(min(schedule.release_s, t + hold_s))
+            settling = None
         if not released and t >= schedule.release_s:
             planner.release()
             released = True
@@ -265,7 +311,8 @@ def finger_metrics(planner, schedule, finger, t_start):
                     steady_state_error_n=math.nan)
     t = np.array([s for s, _ in samples]) - start
     y = np.array([f for _, f in samples])
-    tail_s = min(3.0, 0.3 * (stop - start))
+    # The steady state: the hold once every finger settled, before the ramp.
+    tail_s = min(max(HOLD_S, RAMP_LEAD_S) * schedule.scale, 0.3 * (stop - start))
     m = step_metrics(t, y, STEP_N[finger], band_n=BAND_N, tail_s=tail_s)
     out.update({k: m[k] for k in ('rise_time_s', 'settling_time_s', 'overshoot_n',
                                   'steady_state_error_n')})
@@ -329,9 +376,18 @@ def start_recorder(path, env, out_dir, namespace=DEFAULT_NAMESPACE):
                              namespace], env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
-def stop(proc, timeout_s=15.0):
-    """SIGINT, wait, then kill; return the exit code."""
-    return stop_process(proc, timeout_s=timeout_s)
+def stop_processes(recorder, hand, bag):
+    """
+    Stop the recorder and the hand at once (SIGINT); return their exit statuses.
+
+    The recorder then also records the hand's last messages (its zeroed outputs).
+    """
+    codes = stop_all([recorder, hand] if recorder is not None else [hand])
+    if recorder is None:
+        return None, codes[0]
+    if codes[0] == 0:
+        print(f'recorded {bag}; check it with: regress {bag}')
+    return codes[0], codes[1]
 
 
 def parse_args(argv):
@@ -340,7 +396,7 @@ def parse_args(argv):
                         help='directory for the plots and logs (default: demo_out)')
     parser.add_argument('--params-file', type=Path, default=REPO / 'config' / 'hbs2_hand.yaml')
     parser.add_argument('--time-scale', type=float, default=1.0,
-                        help='scale of the grasp schedule (default 1: about 40 s)')
+                        help='scale of the grasp schedule (default 1: about 20 s)')
     parser.add_argument('--record', type=Path, default=None, metavar='BAG',
                         help='bag directory the run is recorded to (default: OUT/bag; an '
                              'existing bag there is replaced)')
@@ -397,23 +453,28 @@ def main(args=None):
     if ros_args:
         cmd += ['--ros-args'] + ros_args
     hand = subprocess.Popen(cmd, env=env, stdout=hand_log, stderr=subprocess.STDOUT)
+    # The recorder starts beside the hand (both import rclpy meanwhile) and records from it.
+    recorder = None if bag is None else start_recorder(bag, env, out_dir, namespace)
     import rclpy
     from rclpy.context import Context
     context = Context()
     rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
     planner = Planner(context, namespace)
-    recorder = None
     code = 0
+    codes = None
     try:
         if not planner.wait_ready(hand, opts.startup_timeout_s):
             print(f'demo: the hand did not come up; see {out_dir / "hand.log"}',
                   file=sys.stderr)
             return 1
-        if bag is not None:
-            recorder = start_recorder(bag, env, out_dir, namespace)
-            planner.spin_for(1.0)
+        if recorder is not None and not planner.wait_recorder(recorder,
+                                                              opts.startup_timeout_s):
+            print(f'demo: the recorder did not subscribe; see {out_dir / "record.log"}',
+                  file=sys.stderr)
         print('demo: hand up; grasping (force measured / setpoint, muscle voltage)')
         t_start = run_grasp(planner, schedule)
+        # The processes stop before the plots are drawn, which then have the CPU.
+        codes = stop_processes(recorder, hand, bag)
         metrics = {f: finger_metrics(planner, schedule, f, t_start) for f in FINGERS}
         print()
         print(f'Step responses (settling band +-{BAND_N * 1e3:g} mN; peak voltage over the '
@@ -424,9 +485,7 @@ def main(args=None):
     except KeyboardInterrupt:
         code = 130
     finally:
-        if recorder is not None and stop(recorder) == 0:
-            print(f'recorded {bag}; check it with: regress {bag}')
-        hand_code = stop(hand)
+        hand_code = codes[1] if codes else stop_processes(recorder, hand, bag)[1]
         planner.close()
         rclpy.try_shutdown(context=context)
         hand_log.close()
