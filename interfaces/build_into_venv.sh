@@ -34,7 +34,7 @@ ms() { echo $(( $(date +%s%N) / 1000000 )); }
 report() {
   local secs
   secs=$(awk "BEGIN { printf \"%.1f\", ($(ms) - $2) / 1000 }")
-  printf 'install: %-10s %6s s  %s\n' "$1" "$secs" "$3"
+  printf 'install: %-13s %6s s  %s\n' "$1" "$secs" "$3"
   [ -z "${PHASES:-}" ] || printf '%s\t%s\t%s\n' "$1" "$secs" "$3" >> "$PHASES"
 }
 for pkg in control_msgs; do

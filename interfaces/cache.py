@@ -166,7 +166,7 @@ def read_entry(entry, entry_key):
     tree = entry / 'tree'
     found = {str(p.relative_to(tree)) for p in _files(tree)} if tree.is_dir() else set()
     if found != set(files) | set(links):
-        missing = sorted(set(files) | set(links) - found)
+        missing = sorted((set(files) | set(links)) - found)
         extra = sorted(found - set(files) - set(links))
         raise CorruptEntry(f'files missing {missing[:3]} or not in the manifest {extra[:3]}')
     contents = {}

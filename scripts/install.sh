@@ -20,7 +20,7 @@ now() { echo $(( $(date +%s%N) / 1000000 )); }
 phase() {
   local secs
   secs=$(awk "BEGIN { printf \"%.1f\", ($(now) - $2) / 1000 }")
-  printf 'install: %-10s %6s s  %s\n' "$1" "$secs" "$3"
+  printf 'install: %-13s %6s s  %s\n' "$1" "$secs" "$3"
   printf '%s\t%s\t%s\n' "$1" "$secs" "$3" >> "$phases"
 }
 
