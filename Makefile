@@ -47,7 +47,7 @@ TEST_JOBS ?= $(shell nproc)
 XDIST = $(if $(filter-out 0 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile,)
 test: $(STAMP)
 	$(PY) -m compileall -q tcp_muscle_control
-	$(PY) -m pytest $(XDIST) $(PYTEST_ARGS)
+	$(PY) -m pytest $(XDIST) --durations=30 $(PYTEST_ARGS)
 
 # The same suite in a random order of files and of tests within each file (the seed is
 # printed; RANDOM_ORDER_ARGS=--random-order-seed=N repeats one).

@@ -31,10 +31,13 @@ if [ "${NO_UV:-0}" != 1 ]; then
 fi
 if [ -n "$uv" ]; then
   how="uv $("$uv" --version | cut -d' ' -f2)"
+  phase uv "$t" "$how ($uv)"
 else
   how=pip
   echo "install: uv is not available; installing with pip from the same lock (requirements.lock)"
+  phase uv "$t" "not available: pip"
 fi
+t=$(now)
 if [ -x "$venv/bin/python" ]; then
   note="$how; the venv was there"
 elif [ -n "$uv" ]; then

@@ -15,11 +15,14 @@ if [ -n "${UV:-}" ]; then
   "$UV" --version > /dev/null && { echo "$UV"; exit 0; }
   exit 1
 fi
-home="${XDG_CACHE_HOME:-$HOME/.cache}/tcp_muscle_control/uv-$UV_VERSION"
+cache=${XDG_CACHE_HOME:-$("$python" -c 'import os; print(os.path.expanduser("~/.cache"))')}
+home="$cache/tcp_muscle_control/uv-$UV_VERSION"
 if [ -x "$home/bin/uv" ] && "$home/bin/uv" --version > /dev/null 2>&1; then
   echo "$home/bin/uv"
   exit 0
 fi
+# A folder there that does not run (a broken copy) is replaced.
+rm -rf "$home"
 mkdir -p "$(dirname "$home")"
 tmp=$(mktemp -d "$home.tmp.XXXXXX")
 trap 'rm -rf "$tmp"' EXIT
@@ -28,6 +31,6 @@ trap 'rm -rf "$tmp"' EXIT
   || { cat "$tmp.log" >&2; rm -f "$tmp.log"; exit 1; }
 rm -f "$tmp.log"
 "$tmp/bin/uv" --version > /dev/null || exit 1
-rm -rf "$home"
-mv "$tmp" "$home"
+# Another install may have put one there meanwhile: then that one is used.
+mv -T "$tmp" "$home" 2> /dev/null || [ -x "$home/bin/uv" ] || exit 1
 echo "$home/bin/uv"
