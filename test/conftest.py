@@ -223,6 +223,7 @@ def _heaviest_files_first(items):
 _SUITE_START_S = time.monotonic()
 
 
+@pytest.hookimpl(trylast=True)
 def pytest_terminal_summary(terminalreporter, config):
     """``make test``: the install's phases and the suite's own time (TCP_PHASES, the Makefile)."""
     path = os.environ.get('TCP_PHASES')
