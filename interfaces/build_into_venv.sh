@@ -37,16 +37,16 @@ report() {
   printf 'install: %-13s %6s s  %s\n' "$1" "$secs" "$3"
   [ -z "${PHASES:-}" ] || printf '%s\t%s\t%s\n' "$1" "$secs" "$3" >> "$PHASES"
 }
+python_inc=$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
+numpy_inc=$("$py" -c 'import numpy; print(numpy.get_include())')
 for pkg in control_msgs; do
+  build="$venv/build/$pkg"
   start=$(ms)
   key=$(cache key "$here/$pkg")
   if [ "${TCP_INTERFACES_CACHE:-1}" != 0 ] && cache install "$pkg" "$key" "$venv"; then
     report "$pkg" "$start" "from the cache (${key:0:12})"
     continue
   fi
-  python_inc=$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
-  numpy_inc=$("$py" -c 'import numpy; print(numpy.get_include())')
-  build="$venv/build/$pkg"
   stage="$venv/build/$pkg-stage"
   rm -rf "$stage"
   mkdir -p "$build"
