@@ -9,9 +9,13 @@ public topics only:
 * staggered steps, one finger after the other, to the paper's 40, 55, 70, 85 and 100 mN
   (``set_forces``, on ``<ns>/force_setpoints``); ``wait_settled_async`` then reports when
   every finger holds its force;
-* then a ramp of every finger at once to a second grasp force: one timed profile
-  (``follow``, on ``<ns>/force_trajectory``), sent ahead and stamped with its start;
-* then a release to 0 (``release``).
+* once every finger holds, a ramp of every finger at once to a second grasp force: one
+  timed profile (``follow``, on ``<ns>/force_trajectory``), sent ahead and stamped with its
+  start;
+* once every finger holds the ramp's end, a release to 0 (``release``).
+
+Each phase follows the settling of the one before (a short hold, and a latest time for a
+finger that never settles), so the run lasts as long as the hand needs: about 20 s.
 
 It prints a one-line progress view every second, then a table per finger (rise time,
 settling time, overshoot and steady-state error of the step, peak voltage of the run), and
