@@ -14,6 +14,7 @@ summary. An install older than the make run (nothing to install this time) is sh
 
 import argparse
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -77,8 +78,12 @@ def main(argv=None):
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     status = child.wait()
     seconds = time.monotonic() - start
+    # The command and the processes it waited for (the demo's hand and recorder): its CPU
+    # against its wall time shows how much of the wall time the machine's load took.
+    used = resource.getrusage(resource.RUSAGE_CHILDREN)
     print('\n'.join(report(args.phases, args.since, args.name, seconds,
-                           'exit status %d' % status)))
+                           f'exit status {status}; CPU {used.ru_utime + used.ru_stime:.1f} s '
+                           f'(load average {os.getloadavg()[0]:.1f})')))
     return status
 
 
