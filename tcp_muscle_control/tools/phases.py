@@ -75,8 +75,11 @@ def main(argv=None):
     child = subprocess.Popen(args.command)
     # Ctrl-C reaches the command (same process group), which stops itself as it does alone;
     # this process only waits for it (the child started with the default handler).
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    status = child.wait()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        status = child.wait()
+    finally:
+        signal.signal(signal.SIGINT, previous)
     seconds = time.monotonic() - start
     # The command and the processes it waited for (the demo's hand and recorder): its CPU
     # against its wall time shows how much of the wall time the machine's load took.
