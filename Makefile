@@ -14,16 +14,17 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo lock test test-random test-loaded test-unit test-dds test-system test-gripper-processes test-two-hosts bench bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
+.PHONY: demo lock test test-random test-loaded test-unit test-dds test-system test-gripper-processes test-two-hosts bench bench-drift bench-actions bench-guardian bench-startup lint colcon-check tune-live thermal-workflow stress-sigint clean
 
 # The install (scripts/install.sh): uv (scripts/uv.sh brings it to the user's cache; pip
 # when it cannot) installs requirements.lock, hashes checked; interfaces/ builds the
 # interface packages (control_msgs' actions, not on PyPI) into the venv, or copies them from
 # the cache of built interfaces; then this package, editable. Each phase is timed, and
 # `make demo` and `make test` print the times after their run.
-INTERFACES := $(wildcard interfaces/*.sh interfaces/*.py interfaces/cmake/*/* interfaces/*/CMakeLists.txt interfaces/*/package.xml interfaces/*/msg/* interfaces/*/action/* interfaces/*/srv/*)
+INTERFACES := $(wildcard interfaces/*.sh interfaces/*.py interfaces/*.cmake interfaces/cmake/*/* interfaces/*/CMakeLists.txt interfaces/*/package.xml interfaces/*/msg/* interfaces/*/action/* interfaces/*/srv/*)
 $(STAMP): requirements.lock setup.py setup.cfg package.xml scripts/install.sh scripts/uv.sh $(INTERFACES)
 	bash scripts/install.sh $(VENV) $(PYTHON)
+	$(PY) -m compileall -q tcp_muscle_control
 	touch $(STAMP)
 
 # When this make run started: an install older than it is reported as not part of the run.
@@ -79,6 +80,10 @@ test-system: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m tcp_muscle_control.tools.bench $(BENCH_ARGS)
 
+# The fixed and the adaptive MPC (mpc.adapt) on drifting muscles, in simulated time (minutes).
+bench-drift: $(STAMP)
+	$(PY) -m tcp_muscle_control.tools.bench drift --no-plots $(BENCH_ARGS)
+
 # Live CMA-ES fine-tuning against the sim hand with a perturbed muscle (about 12 minutes).
 tune-live: $(STAMP)
 	$(PY) -m pytest test/test_tune_live.py -m slow -s $(PYTEST_ARGS)
@@ -102,8 +107,12 @@ bench-guardian: $(STAMP)
 	$(PY) -m tcp_muscle_control.bench.guardian --repeats $(REPEATS) $(BENCH_ARGS)
 
 # Start-up and late-joiner discovery times of the hand against a plain rclpy pair (20 tries).
+# Then the hand and a respawned DAC driver at a quarter of a core against a full one (the
+# quarter core needs root: skipped, saying why, without it). Compiled first, as installed.
 bench-startup: $(STAMP)
+	$(PY) -m compileall -q tcp_muscle_control
 	$(PY) -m tcp_muscle_control.bench.startup --tries $(REPEATS) $(BENCH_ARGS)
+	$(PY) -m tcp_muscle_control.bench.startup_quota $(QUOTA_ARGS)
 
 # The hand and a planner in two network namespaces, through a 5 s and a 30 s link cut (root).
 test-two-hosts: $(STAMP)

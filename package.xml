@@ -33,6 +33,12 @@
   <exec_depend>python3-smbus2-pip</exec_depend>
   <exec_depend>python3-gpiod-pip</exec_depend>
   <exec_depend>python3-sdnotify</exec_depend>
+  <!-- The description (urdf/): expanded by xacro, read by urdf_parser_py, published as TF by
+       robot_state_publisher under the launch file's description:=true (doc/description.md). -->
+  <exec_depend>xacro</exec_depend>
+  <exec_depend>urdfdom_py</exec_depend>
+  <exec_depend>robot_state_publisher</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
@@ -47,6 +53,11 @@
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
+  <!-- test/test_joint_states.py drives the hand with pymoveit2's GripperCommand (which
+       imports moveit_msgs); the pip path pins pymoveit2 and builds the one moveit_msgs
+       message it needs from interfaces/ (doc/development.md). -->
+  <test_depend>pymoveit2</test_depend>
+  <test_depend>moveit_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

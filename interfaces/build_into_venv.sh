@@ -39,7 +39,7 @@ report() {
 }
 python_inc=$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
 numpy_inc=$("$py" -c 'import numpy; print(numpy.get_include())')
-for pkg in control_msgs; do
+for pkg in control_msgs tf2_msgs moveit_msgs; do
   build="$venv/build/$pkg"
   start=$(ms)
   key=$(cache key "$here/$pkg")

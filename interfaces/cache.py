@@ -5,8 +5,9 @@ An entry is one package's install tree, as ``cmake --install`` wrote it under th
 in ``$XDG_CACHE_HOME/tcp_muscle_control/interfaces/<package>-<key>/`` (``~/.cache`` without
 XDG_CACHE_HOME): ``tree/`` holds the files by their path under the venv, and ``MANIFEST``
 the size, SHA-256 and mode of each one. The key is a content hash of everything the build
-reads: the package's folder (definitions, CMakeLists.txt, package.xml), the build script,
-the generator shim and this file, the installed ROS distributions of the venv (the pinned
+reads: the package's folder (definitions, CMakeLists.txt, package.xml), the files of
+interfaces/ every build reads (the build script, the generator stand-in, the CMake helpers
+and this file), the installed ROS distributions of the venv (the pinned
 generators and the message packages the interfaces depend on, name and version), the
 Python version and platform, and the versions of cmake and the C compiler. A second clone
 with the same inputs then installs the entry and builds nothing.
@@ -75,6 +76,20 @@ def ros_distributions():
     return sorted(names)
 
 
+def shared_inputs(here=HERE):
+    """
+    Return the files of interfaces/ that every package's build reads, sorted.
+
+    All files there outside the package folders (those with a package.xml): the build
+    script, this file, the generator stand-in under cmake/, the CMake helpers the packages
+    include; not the prose (``*.md``).
+    """
+    packages = [p.parent for p in here.glob('*/package.xml')]
+    return sorted(p for p in here.rglob('*')
+                  if p.is_file() and p.suffix != '.md' and '__pycache__' not in p.parts
+                  and not any(pkg in p.parents for pkg in packages))
+
+
 def key(package_dir, extra=()):
     """
     Return the content hash of a package's build inputs (hex).
@@ -86,9 +101,7 @@ def key(package_dir, extra=()):
     package_dir = Path(package_dir)
     inputs = [(f'package/{p.relative_to(package_dir)}', p)
               for p in sorted(package_dir.rglob('*')) if p.is_file()]
-    inputs += [(f'interfaces/{p.relative_to(HERE)}', p)
-               for p in [HERE / 'build_into_venv.sh', Path(__file__).resolve(),
-                         *sorted((HERE / 'cmake').rglob('*'))] if p.is_file()]
+    inputs += [(f'interfaces/{p.relative_to(HERE)}', p) for p in shared_inputs()]
     for name, path in inputs:
         data = path.read_bytes()
         digest.update(f'{name}\0{len(data)}\0'.encode())

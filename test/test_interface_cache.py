@@ -141,3 +141,16 @@ def test_the_cache_lives_in_the_users_cache_directory(tmp_path):
     home = os.path.expanduser('~')
     assert cache.cache_root({}) == (
         cache.Path(home) / '.cache' / 'tcp_muscle_control' / 'interfaces')
+
+
+def test_every_shared_file_of_interfaces_is_an_input_of_each_key(tmp_path):
+    here = tmp_path / 'interfaces'
+    (here / 'cmake' / 'stand_in').mkdir(parents=True)
+    (here / 'a_msgs' / 'msg').mkdir(parents=True)
+    for rel in ('build_into_venv.sh', 'helpers.cmake', 'cmake/stand_in/Config.cmake',
+                'README.md', 'a_msgs/package.xml', 'a_msgs/msg/A.msg'):
+        (here / rel).write_text(rel)
+    assert [p.relative_to(here).as_posix() for p in cache.shared_inputs(here)] == [
+        'build_into_venv.sh', 'cmake/stand_in/Config.cmake', 'helpers.cmake']
+    # The repository's own: the CMake helper the packages include is one of them.
+    assert cache.HERE / 'python_includes.cmake' in cache.shared_inputs()
