@@ -14,7 +14,7 @@ cd "$(dirname "$0")/.."
 venv=${1:?usage: install.sh VENV [PYTHON]}
 python=${2:-python3.11}
 phases=$(mktemp)
-: > "$phases"
+trap 'rm -f "$phases"' EXIT
 now() { echo $(( $(date +%s%N) / 1000000 )); }
 # phase NAME START NOTE: prints NAME's wall time since START (ms) and appends it to the file.
 phase() {
@@ -61,7 +61,6 @@ else
 fi
 phase packages "$t" "$count pinned packages of requirements.lock ($how)"
 
-t=$(now)
 PHASES="$phases" bash interfaces/build_into_venv.sh "$venv"
 
 t=$(now)
