@@ -37,6 +37,10 @@ report() {
   printf 'install: %-13s %6s s  %s\n' "$1" "$secs" "$3"
   [ -z "${PHASES:-}" ] || printf '%s\t%s\t%s\n' "$1" "$secs" "$3" >> "$PHASES"
 }
+site=$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+# cmake's install compiles the Python package at the prefix, not under DESTDIR, so an entry
+# has no bytecode: it is compiled once installed (the Makefile's processes write none).
+compile_py() { "$py" -m compileall -q "$site/$1" > /dev/null; }
 python_inc=$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
 numpy_inc=$("$py" -c 'import numpy; print(numpy.get_include())')
 for pkg in control_msgs tf2_msgs moveit_msgs; do
@@ -44,6 +48,7 @@ for pkg in control_msgs tf2_msgs moveit_msgs; do
   start=$(ms)
   key=$(cache key "$here/$pkg")
   if [ "${TCP_INTERFACES_CACHE:-1}" != 0 ] && cache install "$pkg" "$key" "$venv"; then
+    compile_py "$pkg"
     report "$pkg" "$start" "from the cache (${key:0:12})"
     continue
   fi
@@ -62,9 +67,11 @@ for pkg in control_msgs tf2_msgs moveit_msgs; do
   if [ "${TCP_INTERFACES_CACHE:-1}" != 0 ] \
       && cache store "$pkg" "$key" "$venv" "$stage$venv" > /dev/null \
       && cache install "$pkg" "$key" "$venv"; then
+    compile_py "$pkg"
     report "$pkg" "$start" "built, cached (${key:0:12})"
   else
     cp -a "$stage$venv/." "$venv/"
+    compile_py "$pkg"
     report "$pkg" "$start" "built (not cached)"
   fi
   rm -rf "$stage"

@@ -52,10 +52,13 @@ py="$venv/bin/python"
 
 # The lock only: the index's newest releases and this machine's own pip settings play no part
 # (uv reads no pip configuration; pip's hash checking refuses anything the lock does not pin).
+# Bytecode is compiled at install, as pip does: the Makefile's processes write none
+# (PYTHONDONTWRITEBYTECODE), so a module without it would be compiled at every start.
 t=$(now)
 count=$(grep -c '^[A-Za-z0-9]' requirements.lock)
 if [ -n "$uv" ]; then
-  "$uv" pip install --quiet --python "$py" --require-hashes -r requirements.lock
+  "$uv" pip install --quiet --python "$py" --compile-bytecode --require-hashes \
+    -r requirements.lock
 else
   "$py" -m pip install --quiet --disable-pip-version-check --require-hashes -r requirements.lock
 fi
@@ -65,7 +68,8 @@ PHASES="$phases" bash interfaces/build_into_venv.sh "$venv"
 
 t=$(now)
 if [ -n "$uv" ]; then
-  "$uv" pip install --quiet --python "$py" --no-deps --no-build-isolation -e .
+  "$uv" pip install --quiet --python "$py" --compile-bytecode --no-deps --no-build-isolation \
+    -e .
 else
   "$py" -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 fi
