@@ -216,7 +216,7 @@ ENDPOINTS = (
              meaning='the grip and finger joints, with each joint_states message'),
     # ---- the MuJoCo plant's grasp (muscle_sim plant: mujoco, doc/mujoco.md)
     Endpoint('simulated_joint_states', 'hand', 'topic', 'sensor_msgs/msg/JointState',
-             ('muscle_sim',), writer=COMMAND, when='mujoco',
+             ('muscle_sim', 'hand_state'), writer=COMMAND, readers=(COMMAND,), when='mujoco',
              meaning="the simulated finger joints under the URDF's names, and `hand_grip` "
                      'derived from them, rad; hand_state publishes them on joint_states'),
     Endpoint('object_pose', 'hand', 'topic', 'geometry_msgs/msg/PoseStamped', ('muscle_sim',),

@@ -87,7 +87,7 @@ class Hand:
             proc.log, proc.name = log, 'hand'
             self.group.procs.append(proc)
         else:
-            for module in ('dac_driver', 'muscle_sim', 'load_cell_driver'):
+            for module in ('dac_driver', 'muscle_sim', 'load_cell_driver', 'hand_state'):
                 self.group.start(f'{NODES}.{module}', *self.files, name=module)
             for finger in CONTROLLED:
                 self.start_controller(finger)
@@ -392,6 +392,11 @@ def _standard(name, kind):
         name.rsplit('/', 1)[-1] in STANDARD_SERVICES
 
 
+#: Options this test's hands run without (``hand --description``, the MuJoCo plant): their
+#: endpoints are in the graph only where a node that always runs reads them.
+OPTIONS_NOT_RUN = ('description', 'mujoco')
+
+
 def expected_names(kind, mode='separate'):
     """
     The contract's names of this test's hand (controllers of CONTROLLED only).
@@ -402,6 +407,8 @@ def expected_names(kind, mode='separate'):
     """
     out = {}
     for name, ep in contract.full_names(NS, kind).items():
+        if ep.when in OPTIONS_NOT_RUN and not ep.readers:
+            continue
         finger = name.split('/')[2] if ep.level == 'finger' else None
         if ep.nodes == ('force_controller',) and finger not in (None, *CONTROLLED):
             continue

@@ -37,7 +37,7 @@ from tcp_muscle_control.contract_ros import profile
 from tcp_muscle_control.control.grip import GripRule, HOLD_BAND_N
 from tcp_muscle_control.description.files import expand
 from tcp_muscle_control.description.model import HandModel
-from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.hand_names import DEFAULT_NAMESPACE, FINGERS
 from tcp_muscle_control.nodes.common import run
 
 NODE_NAME = 'hand_state'
@@ -67,6 +67,8 @@ class HandStateNode(Node):
     """``<ns>/hand_state``: joint states from forces and targets; optionally TF."""
 
     def __init__(self, **kwargs):
+        # The hand's namespace unless given, as the drivers' (``-r __ns:=`` moves it).
+        kwargs.setdefault('namespace', DEFAULT_NAMESPACE)
         super().__init__(NODE_NAME, **kwargs)
 
         def number(name, default, text, low, high):
