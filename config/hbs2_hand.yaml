@@ -14,13 +14,16 @@
     # Nominal sample period T, s (paper: T = 0.2 s). The ADC driver samples at this rate.
     sample_period_s: 0.2
 
-# Shared by the five force controllers: section 5's classical gains (Fig. 7 and 8).
+# Shared by the five force controllers: section 5's classical gains (Fig. 7 and 8). The law is
+# the MPC: it lowers a grip at the cooling bound without sagging (doc/force_controller.md).
+# The paper's controllers (Table 6 TSK, no anti-windup) are config/paper_table6.yaml, a
+# second --params-file over this one.
 /**/force_controller:
   ros__parameters:
-    controller: tsk            # open_loop | p | fp | pi | tsk | mpc
+    controller: mpc            # open_loop | p | fp | pi | tsk | mpc
     max_force_n: 0.2           # largest setpoint accepted, N
     output_limit_v: 12.0       # ceiling of the open_loop, p, fp and pi laws, V
-    anti_windup: none          # none (paper) | conditional | back_calculation
+    anti_windup: conditional   # none (paper) | conditional | back_calculation (pi, tsk)
     tracking_time_s: 1.0       # back-calculation tracking time, s
     open_loop:
       gain_v2_per_n: 42.592    # 1 / DC gain of Table 2

@@ -38,7 +38,8 @@ def composed_hand(env, directory, bus_prefix, ros_args=()):
     """
     Run ``hand`` (sim backend, a sim bus of its own) until the block ends; yield its Popen.
 
-    Its output goes to ``directory/hand.log`` (``proc.log_path``); it is stopped with SIGINT.
+    Its output goes to ``directory/hand.log`` (``proc.log_path``), its sim bus is named
+    ``proc.bus``; it is stopped with SIGINT.
     """
     bus = f'{bus_prefix}_{uuid.uuid4().hex[:8]}'
     log_path = directory / 'hand.log'
@@ -48,6 +49,7 @@ def composed_hand(env, directory, bus_prefix, ros_args=()):
                                  '--params-file', str(CONFIG), *extra], env=env, stdout=log,
                                 stderr=subprocess.STDOUT, cwd=str(REPO))
         proc.log_path = log_path
+        proc.bus = bus
         try:
             yield proc
         finally:
