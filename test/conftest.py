@@ -20,6 +20,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'hbs2_hand.yaml'
+#: The paper's controllers: config/paper_table6.yaml as a second params file over CONFIG.
+PAPER = [str(CONFIG), str(REPO / 'config' / 'paper_table6.yaml')]
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_LOCALHOST_ONLY'] = '1'

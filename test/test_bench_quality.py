@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import CONFIG
+from conftest import CONFIG, PAPER
 from tcp_muscle_control.bench.control_quality import (MIN_REPETITIONS, paper_controllers,
                                                       QualitySettings, run_quality,
                                                       smooth_trajectory, time_constant_perturbed)
@@ -26,7 +26,7 @@ SMOKE = QualitySettings(repetitions=3, step_duration_s=20.0, sensitivity_duratio
 
 @pytest.fixture(scope='module')
 def result():
-    return run_quality(CONFIG, SMOKE)
+    return run_quality(PAPER, SMOKE)
 
 
 @pytest.mark.unit
@@ -37,17 +37,17 @@ def test_repetitions_below_minimum_are_refused():
 
 @pytest.mark.unit
 def test_controllers_come_from_the_config():
-    cases = paper_controllers(CONFIG)
+    cases = paper_controllers(PAPER)
     kinds = [c.kind for c in cases]
     assert kinds[:4] == ['open_loop', 'p', 'fp', 'pi']
     tsk = [c.gains['tsk'] for c in cases if c.kind == 'tsk']
-    # The hand config carries Table 6's five sets, one per finger.
+    # The paper's file carries Table 6's five sets, one per finger.
     assert sorted(tsk, key=lambda p: p.v_max_v) == sorted(TABLE6, key=lambda p: p.v_max_v)
 
 
 @pytest.mark.system
 def test_every_case_is_present(result):
-    cases = paper_controllers(CONFIG)
+    cases = paper_controllers(PAPER)
     pairs = {(r['controller'], r['step_n']) for r in result.fig7_steps}
     assert pairs == {(c.label, s) for c in cases for s in SMOKE.steps_n}
     sweeps = {r['sweep'] for r in result.fig7_sweeps}
@@ -104,8 +104,8 @@ def test_claims_are_decided_with_evidence(result):
 
 @pytest.mark.system
 def test_runs_are_repeatable():
-    a = run_quality(CONFIG, SMOKE)
-    b = run_quality(CONFIG, SMOKE)
+    a = run_quality(PAPER, SMOKE)
+    b = run_quality(PAPER, SMOKE)
     assert json.dumps(a.as_json(), default=str) == json.dumps(b.as_json(), default=str)
 
 

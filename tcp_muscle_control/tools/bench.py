@@ -4,14 +4,17 @@
     python -m tcp_muscle_control.tools.bench                 # every benchmark
     python -m tcp_muscle_control.tools.bench quality         # control quality only
     python -m tcp_muscle_control.tools.bench thermal         # every controller, thermal plant
+    python -m tcp_muscle_control.tools.bench step_down       # lowering a grip, every law
     python -m tcp_muscle_control.tools.bench pipeline        # ROS pipeline only
     python -m tcp_muscle_control.tools.bench hosts           # command latency across a link
     python -m tcp_muscle_control.tools.bench --smoke         # seconds-long version
 
 Outputs go to ``--out`` (default ``bench_out/``): ``control_quality.json``,
-``control_quality.md``, ``thermal_plant.json``, ``thermal_plant.md``, ``pipeline.json``,
+``control_quality.md``, ``thermal_plant.json``, ``thermal_plant.md``, ``step_down.json``,
+``step_down.md``, ``pipeline.json``,
 ``pipeline.md``, ``hosts.json``, ``hosts.md`` and the plots. The machine the
-run happened on is written into every JSON and Markdown file.
+run happened on is written into every JSON and Markdown file. The paper's tables (quality) and
+the thermal plant's run the paper's controllers: ``--paper-config`` over ``--config``.
 """
 
 import argparse
@@ -37,6 +40,16 @@ def default_config():
         return Path('config/hbs2_hand.yaml')
 
 
+def default_paper_config(config):
+    """Return the paper's params file beside ``config`` (``paper_table6.yaml``)."""
+    return Path(config).parent / 'paper_table6.yaml'
+
+
+def paper_files(args):
+    """Return the params files of the paper's controllers: the paper's over the hand's."""
+    return [str(args.config), str(args.paper_config or default_paper_config(args.config))]
+
+
 def run_quality_bench(args, out_dir, command):
     """Run the control-quality benchmark and write its outputs; return the result."""
     from tcp_muscle_control.bench import plots
@@ -51,11 +64,11 @@ def run_quality_bench(args, out_dir, command):
     settings = QualitySettings(**kwargs)
     start = time.perf_counter()
     tuned = Path(args.config).parent / 'tuned'
-    result = run_quality(args.config, settings, tuned_dir=tuned)
+    result = run_quality(paper_files(args), settings, tuned_dir=tuned)
     mpc_settings = MpcBenchSettings(seed=args.seed, smoke=args.smoke,
                                     **({'trajectories': 4, 'duration_s': 20.0,
                                         'timing_steps': 200} if args.smoke else {}))
-    mpc_result, mpc_traces = run_mpc_targets(args.config, tuned, mpc_settings)
+    mpc_result, mpc_traces = run_mpc_targets(paper_files(args), tuned, mpc_settings)
     elapsed = time.perf_counter() - start
     info = machine_info()
     data = result.as_json()
@@ -80,6 +93,26 @@ def run_quality_bench(args, out_dir, command):
     return result
 
 
+def write_outputs(args, out_dir, command, stem, key, start, result, report):
+    """
+    Write ``<stem>.json`` and ``<stem>.md`` of a pure benchmark, and its ``--doc`` block.
+
+    :param start: ``time.perf_counter()`` when the run began.
+    :param result: the run's JSON-ready dict; the machine, command and time are added.
+    :return: the Markdown text (also written to the block ``key`` of ``--doc``).
+    """
+    elapsed = time.perf_counter() - start
+    info = machine_info()
+    write_json(out_dir / f'{stem}.json', {'machine': info, 'command': command,
+                                          'elapsed_s': elapsed, **result})
+    text = f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n' + report
+    (out_dir / f'{stem}.md').write_text(text, encoding='utf-8')
+    if args.doc:
+        update_doc(args.doc, key, text)
+    print(f'{stem}: {elapsed:.1f} s, outputs in {out_dir}/')
+    return text
+
+
 def run_thermal_plant_bench(args, out_dir, command):
     """Run the thermal-plant benchmark and write its outputs; return the result."""
     from tcp_muscle_control.bench.thermal import (plot_thermal, run_thermal_bench,
@@ -87,22 +120,25 @@ def run_thermal_plant_bench(args, out_dir, command):
 
     settings = ThermalBenchSettings(seed=args.seed, smoke=args.smoke)
     start = time.perf_counter()
-    result, traces = run_thermal_bench(args.config, Path(args.config).parent / 'tuned',
+    result, traces = run_thermal_bench(paper_files(args), Path(args.config).parent / 'tuned',
                                        settings)
-    elapsed = time.perf_counter() - start
-    info = machine_info()
-    write_json(out_dir / 'thermal_plant.json', {'machine': info, 'command': command,
-                                                'elapsed_s': elapsed, **result})
-    text = (f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n'
-            + thermal_report(result))
-    (out_dir / 'thermal_plant.md').write_text(text, encoding='utf-8')
+    text = write_outputs(args, out_dir, command, 'thermal_plant', 'thermal', start, result,
+                         thermal_report(result))
     if not args.no_plots:
         plot_dir = Path(args.plots_dir) if args.plots_dir else out_dir
         plot_thermal(traces, plot_dir / 'thermal_plant.png')
-    if args.doc:
-        update_doc(args.doc, 'thermal', text)
     print(text)
-    print(f'thermal plant: {elapsed:.1f} s, outputs in {out_dir}/')
+    return result
+
+
+def run_step_down_bench(args, out_dir, command):
+    """Run the step-down benchmark (defaults and the paper's set) and write its outputs."""
+    from tcp_muscle_control.bench.step_down import run_step_down, step_down_report
+
+    start = time.perf_counter()
+    result = run_step_down(args.config, paper_files(args)[1])
+    print(write_outputs(args, out_dir, command, 'step_down', 'step_down', start, result,
+                        step_down_report(result)))
     return result
 
 
@@ -167,11 +203,14 @@ def build_parser():
         prog='bench', description='Control-quality, thermal-plant, ROS-pipeline and '
         'across-hosts benchmarks.')
     parser.add_argument('which', nargs='*',
-                        choices=('quality', 'thermal', 'pipeline', 'hosts', []),
-                        help='benchmarks to run (default: all four)')
+                        choices=('quality', 'thermal', 'step_down', 'pipeline', 'hosts', []),
+                        help='benchmarks to run (default: all five)')
     parser.add_argument('--out', default='bench_out', help='output directory')
     parser.add_argument('--config', default=str(default_config()),
                         help='hand params file (rcl --params-file form)')
+    parser.add_argument('--paper-config', default=None,
+                        help="the paper's controllers, applied over --config for the paper's "
+                        'tables (default: paper_table6.yaml beside --config)')
     parser.add_argument('--repetitions', type=int, default=50,
                         help='Monte-Carlo trajectories per case (>= 20)')
     parser.add_argument('--seed', type=int, default=20240607, help='base random seed')
@@ -203,7 +242,7 @@ def main(argv=None):
     except NamespaceError as exc:
         print(f'bench: {exc}', file=sys.stderr)
         return 2
-    which = args.which or ['quality', 'thermal', 'pipeline', 'hosts']
+    which = args.which or ['quality', 'thermal', 'step_down', 'pipeline', 'hosts']
     # Plots need matplotlib, the pipeline's CPU figures psutil (both optional packages).
     needed = [] if args.no_plots else ['matplotlib']
     if 'pipeline' in which:
@@ -220,6 +259,8 @@ def main(argv=None):
             run_quality_bench(args, out_dir, command.strip())
         if 'thermal' in which:
             run_thermal_plant_bench(args, out_dir, command.strip())
+        if 'step_down' in which:
+            run_step_down_bench(args, out_dir, command.strip())
         if 'pipeline' in which:
             run_pipeline_bench(args, out_dir, command.strip())
         if 'hosts' in which:
