@@ -2,8 +2,9 @@
 
 import pytest
 
-from conftest import CONFIG
+from conftest import CONFIG, PAPER
 from tcp_muscle_control.control.laws import TABLE6, TskController
+from tcp_muscle_control.control.mpc import MpcController
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.params.controller import (CONTROLLER_PARAMS, load_finger_config,
                                                   load_hand_config)
@@ -14,13 +15,19 @@ from tcp_muscle_control.params.spec import ParameterError, spec_table
 
 @pytest.mark.unit
 def test_fingers_carry_table6_in_order():
-    hand = load_hand_config(CONFIG)
+    # The paper's file: Table 6's TSK without anti-windup. The shipped file keeps the same
+    # sets for `controller: tsk`, with conditional integration, and runs the MPC.
+    hand = load_hand_config(ParamFile(PAPER))
+    shipped = load_hand_config(CONFIG)
     assert tuple(hand) == FINGERS
     for finger, params in zip(FINGERS, TABLE6):
         cfg = hand[finger]
-        assert cfg.tsk == params
-        assert cfg.kind == 'tsk'
+        assert cfg.tsk == params == shipped[finger].tsk
+        assert (cfg.kind, cfg.values['anti_windup']) == ('tsk', 'none')
         assert isinstance(cfg.make_controller(), TskController)
+        assert (shipped[finger].kind, shipped[finger].values['anti_windup']) == (
+            'mpc', 'conditional')
+        assert isinstance(shipped[finger].make_controller(), MpcController)
 
 
 @pytest.mark.unit
@@ -142,8 +149,8 @@ def test_a_second_file_overrides_one_finger_of_one_hand(domain_id, tmp_path):
                       '    tsk: {kp: 999.0}\n    controller: pi\n')
     files = [CONFIG, second]
     for node_ns, kp, kind in (('/left_hand/thumb', 999.0, 'pi'), ('/right_hand/thumb', 350.0,
-                                                                  'tsk'),
-                              ('/left_hand/index', 360.0, 'tsk')):
+                                                                  'mpc'),
+                              ('/left_hand/index', 360.0, 'mpc')):
         ours = ParamFile(files).node_params(f'{node_ns}/force_controller')
         assert ours == _rclpy_overrides(files, node_ns, 'force_controller')
         assert (ours['tsk.kp'], ours['controller']) == (kp, kind), node_ns

@@ -12,12 +12,16 @@ from tcp_muscle_control.control.model import MuscleModel, MuscleSimulator
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.offline.simulation import ramped_step, simulate
 from tcp_muscle_control.params.controller import load_finger_config, make_finger_loop
+from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.params.spec import ParameterError
 
 
 pytestmark = pytest.mark.unit
 
-CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'hbs2_hand.yaml'
+SHIPPED = Path(__file__).resolve().parents[1] / 'config' / 'hbs2_hand.yaml'
+#: The paper's controllers (Table 6 TSK, no anti-windup) over the shipped file: most tests
+#: here pin how the loop treats an integrating law.
+CONFIG = ParamFile([SHIPPED, SHIPPED.parent / 'paper_table6.yaml'])
 
 
 @pytest.fixture
@@ -131,6 +135,19 @@ def test_a_step_down_with_conditional_integration_does_not_undershoot(finger):
     lowest, settle_s = figures['conditional']
     assert lowest >= 0.03 - 0.002
     assert settle_s < figures['none'][1]
+
+
+@pytest.mark.parametrize('finger', FINGERS)
+def test_the_shipped_law_lowers_a_grip_without_sagging(finger):
+    # The shipped defaults (the MPC), held at 90 mN and lowered to 30 mN, on Table 2 and on
+    # muscles 25 % weaker and stronger: never more than 1 mN below the target.
+    config = load_finger_config(SHIPPED, finger)
+    for gain in (0.75, 1.0, 1.25):
+        model = MuscleModel.table2(config.period_s).perturbed(dc_gain_factor=gain)
+        forces, _ = run(FingerLoop(config), model, [0.09] * 300 + [0.03] * 300)
+        assert abs(forces[299] - 0.09) < 0.002, (gain, forces[299])
+        assert forces[300:].min() >= 0.029, (gain, forces[300:].min())
+        assert abs(forces[-1] - 0.03) < 0.002, (gain, forces[-1])
 
 
 def test_estop_latches_and_needs_new_setpoint(cfg):

@@ -39,6 +39,8 @@ from tcp_muscle_control.tools.tune_live import live_fragment
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'hbs2_hand.yaml'
+#: The law the shipped file gives every finger (a misspelt name leaves it so).
+SHIPPED_LAW = load_finger_config(CONFIG, 'index').kind
 TUNED = sorted((REPO / 'config' / 'tuned').glob('*.yaml'))
 INDEX = '/hand/index/force_controller'
 TYPOS = {'/**/index/force_controller': {
@@ -117,7 +119,8 @@ def test_a_tool_reading_the_file_warns_and_strict_refuses(tmp_path, caplog):
     pfile = ParamFile([CONFIG, typos])
     with caplog.at_level(logging.WARNING, logger='tcp_muscle_control.params.declared'):
         cfg = load_finger_config(pfile, 'index')
-    assert cfg.kind == 'tsk'
+    # The misspelt 'controler: pi' has no effect: the law stays the shipped one.
+    assert cfg.kind == SHIPPED_LAW != 'pi'
     warned = [r.getMessage() for r in caplog.records]
     assert len(warned) == 2 and all(typos in w for w in warned)
     assert any("'controler'" in w and 'nearest declared: controller' in w for w in warned)
@@ -199,7 +202,7 @@ def test_a_controller_reports_the_files_typos_and_runs_the_files_gains(context_w
     middle = _controller(context, 'middle', hand=hand)
     try:
         assert names_of(index.parameters.undeclared) == ['controler', 'tsk.kii', 'tsk.kpp']
-        assert index.loop.config.kind == 'tsk' and index.loop.config.tsk.kp == 360.0
+        assert index.loop.config.kind == SHIPPED_LAW and index.loop.config.tsk.kp == 360.0
         # -p applies to every node; the /** names of other nodes are quiet everywhere.
         assert names_of(middle.parameters.undeclared) == ['tsk.kii']
         assert index.get_parameter(STRICT_PARAM.name).value is False
@@ -266,7 +269,7 @@ def test_an_empty_list_cannot_be_listed_a_warning_or_in_strict_mode_a_refusal(
     context = context_with_args('--params-file', CONFIG, '--params-file', empty)
     node = _controller(context)
     try:
-        assert node.parameters.undeclared == [] and node.loop.config.kind == 'tsk'
+        assert node.parameters.undeclared == [] and node.loop.config.kind == SHIPPED_LAW
     finally:
         node.destroy_node()
     strict = context_with_args('--params-file', CONFIG, '--params-file', empty, '-p',
