@@ -373,3 +373,29 @@ def test_preset_survives_a_pending_reconfiguration():
     assert loop.on_sample(0.045, 1.0) == pytest.approx(6.0)
     loop.reconfigure({'controller': 'p'})
     assert not loop.preset(6.0, 0.05, 0.045)
+
+
+@pytest.mark.parametrize('kind', ['mpc', 'tsk', 'pi'])
+def test_a_paused_loop_comes_back_from_the_force_it_measures(kind):
+    # Held at 60 mN, paused (a lifecycle deactivate: the muscle cools at 0 V and the loop is
+    # not stepped) for 0.6 s and 2 s, on muscles 25 % weaker and stronger than the model.
+    # Stepped on from where it stopped, the MPC came back 5.7-7.2 mN over; re-acquired from
+    # the fresh force, every law comes back within 1 mN of the target either way.
+    config = load_finger_config(SHIPPED, 'index').revised({'controller': kind}, kind)
+    for off in (3, 10):
+        for gain in (0.75, 1.0, 1.25):
+            model = MuscleModel.table2(config.period_s).perturbed(dc_gain_factor=gain)
+            sim = MuscleSimulator(model)
+            loop = FingerLoop(config)
+            run(loop, model, [0.06] * 200, sim=sim)
+            assert loop.pause() == 0.0
+            for _ in range(off):
+                sim.step(0.0)
+            assert sim.output()[0] < 0.06 - 0.002 * (off > 3)
+            after, _ = run(loop, model, [0.06] * 150, t0=(200 + off) * config.period_s,
+                           sim=sim)
+            reached = np.flatnonzero(after >= 0.06 - 0.0005)
+            assert reached.size, (off, gain)
+            assert after.max() <= 0.061, (off, gain, after.max())
+            assert after[reached[0]:].min() >= 0.059, (off, gain, after[reached[0]:].min())
+            assert loop.counts['missed_samples'] == 0

@@ -308,7 +308,8 @@ def test_parameter_changes(processes, harness):
                                        atomic=True)
     assert not result.successful and 'max_force_n' in result.reason
     u = harness.sample('index', 0.0, 100.0)
-    assert harness.wait_status('index', lambda st: status_value(st, 'controller') == 'tsk')
+    shipped = load_finger_config(CONFIG, 'index').kind
+    assert harness.wait_status('index', lambda st: status_value(st, 'controller') == shipped)
     # Accepted (an integer for a float gain too), applied at the next sample.
     results = harness.set_parameters('index', {'controller': 'p', 'p.kp': 200})
     assert all(r.successful for r in results)

@@ -224,6 +224,8 @@ class FingerLoop:
         self._reacquire_error: Optional[float] = None
         # Stale with a reporting actuator: the law kept its state through the outage.
         self._stale_hold = False
+        # Paused (lifecycle inactive): the next sample re-acquires control (see pause).
+        self._paused = False
         # When the first report after the last step's command arrived (received clock).
         self._applied_at_s: Optional[float] = None
 
@@ -399,6 +401,29 @@ class FingerLoop:
         self._zero()
         return 0.0
 
+    def pause(self):
+        """
+        Stop driving until the next sample (the node's lifecycle deactivate): 0 V**2.
+
+        The law keeps its state, and the next sample re-acquires control from the fresh
+        force, as after a stale outage with a reporting actuator: the MPC's estimate
+        restarts at the measured force (its gain and disturbance estimates kept), and the
+        integral of pi and tsk stays held until the error is within the re-acquisition band
+        (see :meth:`_check_actuator`). Stepped on from where it stopped, a law would first
+        answer the force it last saw, not the one the cooled muscle has now.
+
+        :return: 0.0, the command to publish at once.
+        """
+        resume = self._active
+        self.last_u_v2 = self._previous_u_v2 = 0.0
+        self._active = None
+        self.settle.reset()
+        if resume is not None:
+            self._stale_hold = True
+            self._resume = resume
+        self._paused = True
+        return 0.0
+
     def reset_integral(self):
         """Clear the controller's integral (and any other state of the law)."""
         self.controller.reset()
@@ -551,7 +576,7 @@ class FingerLoop:
         delay = self._actuation_delay(period)
         if self.last_stamp_s is not None:
             gap = interval = stamp - self.last_stamp_s
-            if gap > GAP_PERIODS * period:
+            if gap > GAP_PERIODS * period and not self._paused:
                 missed = max(int(round(gap / period)) - 1, 1)
                 self.counts['missed_samples'] += missed
                 self._last_gap_s = received
@@ -561,9 +586,11 @@ class FingerLoop:
         self._received.append(received)
         self.counts['samples'] += 1
         resume = None
-        if self.stale:
-            self.stale = False
-            self.counts['stale_recoveries'] += 1
+        if self.stale or self._paused:
+            if self.stale:
+                self.stale = False
+                self.counts['stale_recoveries'] += 1
+            self._paused = False
             resume, self._resume = self._resume, None
         self._apply_pending()
         if self.track is not None:

@@ -180,13 +180,20 @@ class ForceControllerNode(Managed, QuietEvents, LifecycleNode):
             f'{self.loop.config.period_s:g} s, max setpoint {self.loop.config.max_force_n:g} N')
 
     def activate_node(self):
-        """Control runs again from the setpoint it kept (the integral was held meanwhile)."""
+        """Control runs again from the setpoint it kept, re-acquired from the fresh force."""
         with self._lock:
             self._publish_status(self._now_s())
 
     def deactivate_node(self):
-        """Command 0 V**2 once; samples, setpoints and trajectories are ignored until active."""
+        """
+        Command 0 V**2 once; samples, setpoints and trajectories are ignored until active.
+
+        The loop is paused (``FingerLoop.pause``): activated again, it re-acquires control
+        from the force it then measures.
+        """
         with self._lock:
+            if self.loop is not None:
+                self.loop.pause()
             if self._command_pub is not None:
                 self._publish(0.0)
             self._publish_status(self._now_s())
