@@ -34,14 +34,14 @@ def hand_environment():
 
 
 @contextmanager
-def composed_hand(env, directory, bus_prefix, ros_args=()):
+def composed_hand(env, directory, bus_prefix, ros_args=(), bus=None):
     """
     Run ``hand`` (sim backend, a sim bus of its own) until the block ends; yield its Popen.
 
-    Its output goes to ``directory/hand.log`` (``proc.log_path``), its sim bus is named
-    ``proc.bus``; it is stopped with SIGINT.
+    Its output goes to ``directory/hand.log`` (``proc.log_path``), its sim bus is ``bus``
+    (default: ``bus_prefix`` and a random tail), named ``proc.bus``; it is stopped with SIGINT.
     """
-    bus = f'{bus_prefix}_{uuid.uuid4().hex[:8]}'
+    bus = bus or f'{bus_prefix}_{uuid.uuid4().hex[:8]}'
     log_path = directory / 'hand.log'
     extra = ['--ros-args', *ros_args] if ros_args else []
     with open(log_path, 'w+b') as log:

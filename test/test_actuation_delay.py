@@ -121,7 +121,9 @@ def test_an_unconfirmed_command_is_not_read_as_a_muscle_without_gain():
     moves = run(loop, muscle, 2, t0=22.0, applied=False)
     assert moves[0] > 0.0
     # Taken as applied, the unheard move read as a far weaker muscle (live: 0.25, the floor).
-    assert loop.controller.gain_factor == pytest.approx(gain, rel=0.02)
+    # The actuator is back with the report: the MPC started afresh (the model's gain, its
+    # prior), and the unheard move did not lower it.
+    assert loop.controller.gain_factor >= 0.98 * min(gain, 1.0)
     muscle.peak = 0.0
     run(loop, muscle, int(10.0 / period), t0=22.4)
     assert muscle.peak - SETPOINT_N <= 0.001

@@ -20,6 +20,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from module_hand import composed_hand, domain_context, hand_environment
 import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
@@ -28,11 +30,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from conftest import CONFIG, REPO, spin_until
+from conftest import call_service, CONFIG, REPO, spin_until
 from tcp_muscle_control.client import FingerStatus, HandClient
 from tcp_muscle_control.control.trajectory import parse_profile
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import COMMAND_QOS, LATCHED_QOS, STATUS_QOS, STATUS_SUB_QOS
+from tcp_muscle_control.params.controller import load_finger_config
 
 
 pytestmark = pytest.mark.system
@@ -369,8 +372,23 @@ def test_grasp_exit_codes(hand, hand_env):
     assert 'ring' in ok.stdout.splitlines()[-2] and 'yes' in ok.stdout
 
 
+def set_law(planner, finger, kind):
+    """Switch ``finger``'s controller to ``kind`` over its set_parameters service."""
+    value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=kind)
+    answer = call_service(planner.node, planner.spin_until, SetParameters,
+                          f'/hand/{finger}/force_controller/set_parameters',
+                          SetParameters.Request(parameters=[Parameter(name='controller',
+                                                                      value=value)]))
+    assert answer.results[0].successful, answer.results[0].reason
+
+
 def test_trajectory_is_recorded_and_regressed(planner, tmp_path):
-    """record's topic table has the trajectory, and the offline regress replays it exactly."""
+    """
+    record's topic table has the trajectory, and the offline regress replays it exactly.
+
+    ring runs TSK for it: the MPC's moves also depend on when the driver's reports arrived
+    (the actuation delay), which a bag does not carry to the sample (doc/bags.md).
+    """
     from tcp_muscle_control.bag.recorder import Recorder
     from tcp_muscle_control.bag.regression import regress_bag
     from tcp_muscle_control.bag.storage import BagReader
@@ -382,6 +400,7 @@ def test_trajectory_is_recorded_and_regressed(planner, tmp_path):
     # setpoints name thumb only (another test of this module may have set ring last).
     planner.wait_target('thumb', client.follow([(0.0, {'thumb': 0.0})]))
     planner.wait_target('thumb', client.set_forces({'thumb': 0.0}))
+    set_law(planner, 'ring', 'tsk')
     client.estop(True)
     assert planner.spin_until(lambda: planner.latest('ring').mode == 'estop')
     client.estop(False)
@@ -401,6 +420,7 @@ def test_trajectory_is_recorded_and_regressed(planner, tmp_path):
         recorder.destroy_node()
     with BagReader(tmp_path / 'bag') as bag:
         assert TRAJECTORY_TOPIC in bag.topics
+    set_law(planner, 'ring', load_finger_config(CONFIG, 'ring').kind)
     report = regress_bag(tmp_path / 'bag', fingers=['ring'])
     assert report.ok, report.text()
     assert len(report.results[0].pairs) >= 10, report.text()

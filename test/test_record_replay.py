@@ -36,6 +36,7 @@ pytestmark = pytest.mark.system
 DATA = Path(__file__).resolve().parent / 'data'
 REPO = DATA.parents[1]
 CONFIG = REPO / 'config' / 'hbs2_hand.yaml'
+PAPER_CONFIG = REPO / 'config' / 'paper_table6.yaml'
 SOURCE = DATA / 'pi'
 FORCE = '/hand/index/force'
 SETPOINT = '/hand/index/force_setpoint'
@@ -223,8 +224,10 @@ def _in_order_within(got, sequence):
 def test_record_the_running_hand_then_regress_it(processes, rclpy_context, tmp_path):
     """The whole chain: the simulated hand, record (CLI), offline regress (CLI) on its bag."""
     bus = f'bagtest_{processes.env["ROS_DOMAIN_ID"]}_{tmp_path.name}'
+    # The paper's controllers: the MPC's moves also depend on when the driver's reports
+    # arrived (the actuation delay), which a bag does not carry to the sample (doc/bags.md).
     hand = _spawn(processes, 'tcp_muscle_control.nodes.hand', '--params-file', CONFIG,
-                  '--sim-bus', bus, name='hand')
+                  '--sim-bus', bus, '--ros-args', '--params-file', PAPER_CONFIG, name='hand')
     node = rclpy.create_node('hand_driver', context=rclpy_context)
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)

@@ -405,12 +405,12 @@ class FingerLoop:
         """
         Stop driving until the next sample (the node's lifecycle deactivate): 0 V**2.
 
-        The law keeps its state, and the next sample re-acquires control from the fresh
-        force, as after a stale outage with a reporting actuator: the MPC's estimate
-        restarts at the measured force (its gain and disturbance estimates kept), and the
-        integral of pi and tsk stays held until the error is within the re-acquisition band
-        (see :meth:`_check_actuator`). Stepped on from where it stopped, a law would first
-        answer the force it last saw, not the one the cooled muscle has now.
+        The next sample re-acquires control from the fresh force: the integral of pi and tsk
+        (the command that held the target) stays held until the error is within the
+        re-acquisition band (see :meth:`_check_actuator`), and the MPC starts afresh at the
+        measured force (:meth:`_restart_model`). Stepped on from where it stopped, a law
+        first answered the force it last saw, not the one the cooled muscle has now (the
+        MPC came back 6-7 mN over, pi and tsk 1-2 mN).
 
         :return: 0.0, the command to publish at once.
         """
@@ -418,11 +418,28 @@ class FingerLoop:
         self.last_u_v2 = self._previous_u_v2 = 0.0
         self._active = None
         self.settle.reset()
-        if resume is not None:
+        if not self._restart_model() and resume is not None:
             self._stale_hold = True
             self._resume = resume
         self._paused = True
         return 0.0
+
+    def _restart_model(self):
+        """
+        Start a model-based law (the MPC) afresh, from the next sample's force; return True.
+
+        After a pause or an actuator outage its estimate is stale, and so is what it learnt
+        of the muscle while holding: at a constant command the gain and the disturbance
+        trade off unobserved, and the return move, sized with the pair it drifted to, came
+        back 1.2-2.4 mN over on the composed hand, where a fresh start (at rest at the
+        measured force, the gain's prior, a cautious first move) stays within 0.5 mN. A law
+        whose state is an integral keeps it: the command that held the target. Return False
+        for those.
+        """
+        if self.controller.kind != 'mpc':
+            return False
+        self.controller.reset()
+        return True
 
     def reset_integral(self):
         """Clear the controller's integral (and any other state of the law)."""
@@ -522,6 +539,9 @@ class FingerLoop:
             self.counts['actuator_losses'] += 1
             self._fault('actuator lost: no applied_voltage_squared report for '
                         f'{self._lost_steps} steps: integral held', stamp_s)
+        if self.actuator_lost and not lost:
+            # Back: the loop commanded 0 meanwhile, the MPC starts afresh from this sample.
+            self._restart_model()
         self.actuator_lost = lost
         if lost:
             self._reacquire_s = stamp_s
