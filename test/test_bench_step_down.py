@@ -14,14 +14,12 @@ from tcp_muscle_control.params.muscle_sim import load_model
 from tcp_muscle_control.sim.thermal_plant import ThermalMuscle, ThermalMuscleParams
 from tcp_muscle_control.tools import bench
 
-pytestmark = pytest.mark.unit
-
-
 @pytest.fixture(scope='module')
 def result():
     return run_step_down(CONFIG, PAPER[1])
 
 
+@pytest.mark.system
 def test_every_case_runs_for_every_kind_on_both_plants(result):
     _, cases = _cases(0.2)
     assert result['cases'] == [c.name for c in cases]
@@ -35,6 +33,7 @@ def test_every_case_runs_for_every_kind_on_both_plants(result):
         assert all(0.0 < b < math.inf for b in bounds.values())
 
 
+@pytest.mark.system
 def test_the_shipped_law_lowers_every_case_at_the_bound_without_sagging(result):
     mpc = result['summary']['mpc']
     assert mpc['within_targets'] == mpc['cases'] == 80
@@ -44,6 +43,7 @@ def test_the_shipped_law_lowers_every_case_at_the_bound_without_sagging(result):
     assert result['summary']['tsk paper']['worst_undershoot_n'] > 0.010
 
 
+@pytest.mark.unit
 def test_the_cooling_bound_is_what_zero_volts_does_on_each_plant():
     model = load_model(CONFIG)
     k = linear_cooling(model, 0.090, 0.030)
@@ -63,6 +63,7 @@ def test_the_cooling_bound_is_what_zero_volts_does_on_each_plant():
     assert trace[k] <= 0.032 < trace[k - 1]
 
 
+@pytest.mark.system
 def test_command_writes_outputs(tmp_path):
     code = bench.main(['step_down', '--no-plots', '--out', str(tmp_path), '--config',
                        str(CONFIG)])
