@@ -72,14 +72,14 @@ class Planner:
 
 
 @contextmanager
-def planned_hand(directory):
+def planned_hand(directory, ros_args=()):
     """Yield a :class:`Planner` on a composed hand (logs in ``directory``), watched."""
     name = f'test_step_down_{uuid.uuid4().hex[:8]}'
     # Before the hand: the emulators stamp their conversions and updates from their start.
     watch = PipelineWatch(name, FINGERS, load_finger_config(CONFIG, 'index').period_s)
     try:
         with hand_environment() as env, \
-                composed_hand(env, directory, '', bus=name) as proc, \
+                composed_hand(env, directory, '', ros_args, bus=name) as proc, \
                 domain_context(env) as context:
             bus = SimBus(proc.bus)
             assert spin_until(SingleThreadedExecutor(context=context),
