@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG, PAPER
-from tcp_muscle_control.bench.step_down import (_cases, linear_cooling, run_step_down,
-                                                SETTLING_TARGET, thermal_cooling,
-                                                UNDERSHOOT_TARGET_N)
+from tcp_muscle_control.bench.step_down import (_cases, linear_cooling, MISSED_SAMPLES,
+                                                run_step_down, SETTLING_TARGET,
+                                                thermal_cooling, UNDERSHOOT_TARGET_N)
 from tcp_muscle_control.params.muscle_sim import load_model
 from tcp_muscle_control.sim.thermal_plant import ThermalMuscle, ThermalMuscleParams
 from tcp_muscle_control.tools import bench
@@ -31,6 +31,10 @@ def test_every_case_runs_for_every_kind_on_both_plants(result):
         assert set(row['cases']) == set(result['cases'])
     for bounds in result['bounds'].values():
         assert all(0.0 < b < math.inf for b in bounds.values())
+    # The rise with one sample missed, for every controller of the rows.
+    assert len(result['rises']) == len(result['rows']) // 2
+    for rise in result['rises']:
+        assert len(rise['missed_overshoot_n']) == MISSED_SAMPLES
 
 
 @pytest.mark.system
@@ -41,6 +45,8 @@ def test_the_shipped_law_lowers_every_case_at_the_bound_without_sagging(result):
     assert mpc['worst_ratio'] <= SETTLING_TARGET
     # The paper's TSK keeps integrating at 0 V: it passes below the target on the way down.
     assert result['summary']['tsk paper']['worst_undershoot_n'] > 0.010
+    # Every sample read, it rises without overshoot too.
+    assert all(r['overshoot_n'] <= 0.001 for r in result['rises'] if r['controller'] == 'mpc')
 
 
 @pytest.mark.unit

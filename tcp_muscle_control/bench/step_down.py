@@ -20,6 +20,11 @@ force fell below the reference.
 Controllers: ``open_loop``, ``p``, ``fp``, ``pi``, ``tsk`` (every finger) and ``mpc`` (every
 finger) of the shipped defaults, and ``pi`` and ``tsk`` of the paper's set (the paper file
 over the defaults), whose anti-windup differs.
+
+Beside them, the price of a law that lands in one move: the rise 30 -> 90 mN on the linear
+model with every sample read, and with one sample missed (the command before it held two
+periods, as when a loaded machine stalls the pipeline), the worst of the first
+``MISSED_SAMPLES`` samples of the rise.
 """
 
 from dataclasses import dataclass
@@ -43,6 +48,10 @@ STAIRS_N = (0.090, 0.070, 0.050, 0.030)
 STAIR_S = 10.0
 HOLD_S = 30.0
 CASE_S = 30.0
+RISE_N = (0.030, 0.090)
+MISSED_SAMPLES = 6
+RISE_HOLD_S = 10.0
+RISE_S = 10.0
 SETTLING_TARGET = 1.5
 UNDERSHOOT_TARGET_N = 0.001
 MN = 1000.0
@@ -129,6 +138,29 @@ def judge(case, force_n, reference_n, period_s, band_n=SETTLING_BAND_N):
     return settling, float(max(np.max(r - y), 0.0))
 
 
+def rise_overshoot_n(model, controller, missed=None, hold_s=RISE_HOLD_S, rise_s=RISE_S):
+    """
+    Return the overshoot of the rise ``RISE_N`` on the linear model, N.
+
+    :param missed: the sample of the rise (0: the step) that is not read: the controller is
+        not stepped and its last command is held two periods; None for none.
+    """
+    low, high = RISE_N
+    n_hold = int(round(hold_s / model.period_s))
+    n = n_hold + int(round(rise_s / model.period_s))
+    x = np.zeros(model.order)
+    u, peak = 0.0, 0.0
+    controller.reset()
+    for k in range(n):
+        y = float(model.c[0] @ x)
+        if k >= n_hold:
+            peak = max(peak, y)
+        if missed is None or k != n_hold + missed:
+            u = float(controller.step(low if k < n_hold else high, y))
+        x = model.a @ x + model.b[:, 0] * u
+    return max(peak - high, 0.0)
+
+
 def controllers(config, paper):
     """
     Return ``[(label, finger, FingerConfig)]`` of every kind, defaults and paper.
@@ -175,7 +207,12 @@ def run_step_down(config, paper=None):
         'thermal': (lambda c: simulate_thermal(thermal, c, refs, refs.shape[0], period_s=period),
                     lambda case: thermal_cooling(thermal, case.start_n, case.final_n, period)),
     }
-    bounds, rows = {}, []
+    bounds, rows, rises = {}, [], []
+    for label, finger, cfg in controllers(config, paper):
+        over = [rise_overshoot_n(model, cfg.make_controller(), k) for k in range(MISSED_SAMPLES)]
+        rises.append({'controller': label, 'finger': finger,
+                      'overshoot_n': rise_overshoot_n(model, cfg.make_controller()),
+                      'missed_overshoot_n': over})
     for plant, (run, cooling) in plants.items():
         bounds[plant] = {c.name: case_bound_s(c, cooling(c), period) for c in cases}
         for label, finger, cfg in controllers(config, paper):
@@ -189,7 +226,7 @@ def run_step_down(config, paper=None):
             rows.append({'plant': plant, 'controller': label, 'finger': finger,
                          'kind': cfg.kind, 'anti_windup': cfg.values['anti_windup'],
                          'cases': out})
-    return {'cases': [c.name for c in cases], 'bounds': bounds, 'rows': rows,
+    return {'cases': [c.name for c in cases], 'bounds': bounds, 'rows': rows, 'rises': rises,
             'targets': {'settling_ratio': SETTLING_TARGET,
                         'undershoot_n': UNDERSHOOT_TARGET_N},
             'summary': summary(rows)}
@@ -220,6 +257,13 @@ def step_down_report(result):
                         + [f'{fmt(r["cases"][n]["ratio"], 1, 2)} '
                            f'({MN * r["cases"][n]["undershoot_n"]:.1f})' for n in names])
         lines += [f'#### {plant} plant', table(['controller', 'finger'] + names, body)]
+    lines += [f'#### The rise {MN * RISE_N[0]:g} -> {MN * RISE_N[1]:g} mN with one sample '
+              'missed (linear plant): overshoot mN',
+              table(['controller', 'finger', 'every sample read']
+                    + [f'sample {k} missed' for k in range(MISSED_SAMPLES)],
+                    [[r['controller'], r['finger'], f'{MN * r["overshoot_n"]:.1f}']
+                     + [f'{MN * v:.1f}' for v in r['missed_overshoot_n']]
+                     for r in result['rises']])]
     for label, s in result['summary'].items():
         lines.append(f'{label}: {s["within_targets"]}/{s["cases"]} cases within '
                      f'{SETTLING_TARGET}x the cooling bound with undershoot <= '
