@@ -14,6 +14,7 @@ from tcp_muscle_control.params.muscle_sim import load_model
 from tcp_muscle_control.sim.thermal_plant import ThermalMuscle, ThermalMuscleParams
 from tcp_muscle_control.tools import bench
 
+
 @pytest.fixture(scope='module')
 def result():
     return run_step_down(CONFIG, PAPER[1])
