@@ -42,12 +42,29 @@ def test_colcon_build_installs_a_ros_package(tmp_path):
             'tcp_muscle_control').is_file()
     assert (share / 'package.xml').is_file()
     assert sorted(p.name for p in (share / 'config').iterdir()) == sorted(
-        p.name for p in [*(REPO / 'config').glob('*.yaml'), *(REPO / 'config').glob('*.xml')])
+        p.name for p in [*(REPO / 'config').glob('*.yaml'), *(REPO / 'config').glob('*.xml'),
+                         *(REPO / 'config').glob('*.rviz'), REPO / 'config' / 'moveit'])
+    assert sorted(p.name for p in (share / 'config' / 'moveit').iterdir()) == sorted(
+        p.name for p in (REPO / 'config' / 'moveit').iterdir())
     assert sorted(p.name for p in (share / 'launch').iterdir()) == sorted(
         p.name for p in (REPO / 'launch').glob('*.launch.py'))
     scripts = prefix / 'lib' / 'tcp_muscle_control'
     for name in _console_scripts():
         assert os.access(scripts / name, os.X_OK), f'{name} not installed in lib/'
+    assert sorted(p.name for p in (share / 'urdf').iterdir()) == sorted(
+        p.name for p in (REPO / 'urdf').iterdir())
+    # A robot's description includes the macro by $(find), which the install resolves.
+    robot = tmp_path / 'robot.urdf.xacro'
+    robot.write_text('<robot name="r" xmlns:xacro="http://www.ros.org/wiki/xacro">'
+                     '<xacro:include filename="$(find tcp_muscle_control)/urdf/'
+                     'hbs2_hand_macro.urdf.xacro"/><link name="flange"/>'
+                     '<xacro:hbs2_hand prefix="r_" parent="flange"><origin xyz="0 0 0"/>'
+                     '</xacro:hbs2_hand></robot>')
+    expanded = subprocess.run(
+        [str(Path(sys.executable).with_name('xacro')), str(robot)], capture_output=True,
+        text=True, timeout=60, env=dict(os.environ, AMENT_PREFIX_PATH=str(prefix)))
+    assert expanded.returncode == 0, expanded.stderr
+    assert '<link name="r_index_load_cell">' in expanded.stdout
 
 
 @pytest.mark.unit
