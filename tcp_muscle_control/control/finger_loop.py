@@ -431,10 +431,11 @@ class FingerLoop:
         After a pause or an actuator outage its estimate is stale, and so is what it learnt
         of the muscle while holding: at a constant command the gain and the disturbance
         trade off unobserved, and the return move, sized with the pair it drifted to, came
-        back 1.2-2.4 mN over on the composed hand, where a fresh start (at rest at the
-        measured force, the gain's prior, a cautious first move) stays within 0.5 mN. A law
-        whose state is an integral keeps it: the command that held the target. Return False
-        for those.
+        back up to 2.4 mN over on the composed hand (over 1 mN in 4 of about 25 returns);
+        started afresh (at rest at the measured force, the gain's prior, a cautious first
+        move), over 1 mN in 6 of about 165, at most 2.0 mN, on a machine loaded 6 to 7 times
+        over. A law whose state is an integral keeps it: the command that held the target.
+        Return False for those.
         """
         if self.controller.kind != 'mpc':
             return False
