@@ -57,18 +57,30 @@ class Planner:
                           0.0)
 
     def settled_at(self, target_n):
-        return all(f in self.status and self.status[f].target_n is not None
-                   and abs(self.status[f].target_n - target_n) < 1e-9
-                   and self.status[f].settled for f in FINGERS)
+        return self.targets(target_n) and all(self.status[f].settled for f in FINGERS)
 
-    def command(self, target_n):
-        """Send ``target_n`` to every finger once they hear the planner; return when sent."""
+    def targets(self, target_n):
+        return all(f in self.status and self.status[f].target_n is not None
+                   and abs(self.status[f].target_n - target_n) < 1e-9 for f in FINGERS)
+
+    def command(self, target_n, timeout_s=30.0):
+        """
+        Send ``target_n`` to every finger until each reports it; return when first sent.
+
+        A volatile message reaches only the readers matched when it is sent, and the
+        controllers' readers match one by one: it is sent again each second until every
+        finger's status names the target (the same setpoint again changes nothing else).
+        """
         assert self.spin_until(lambda: self.pub.get_subscription_count() > 0, 60.0), \
             'no controller reads /hand/force_setpoints'
         msg = JointState(name=list(FINGERS), effort=[target_n] * len(FINGERS))
         msg.header.stamp = self.node.get_clock().now().to_msg()
-        self.pub.publish(msg)
-        return time.monotonic()
+        first = time.monotonic()
+        while not self.targets(target_n):
+            assert time.monotonic() - first < timeout_s, f'not every finger took {target_n}'
+            self.pub.publish(msg)
+            self.spin_until(lambda: self.targets(target_n), 1.0)
+        return first
 
 
 @contextmanager

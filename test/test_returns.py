@@ -3,7 +3,8 @@ Bumpless returns at the shipped defaults: after a lifecycle activate, an e-stop 
 actuator outage, every finger comes back to its held force without a bump.
 
 One composed sim hand (config/hbs2_hand.yaml) for the module; its five fingers hold 60 mN,
-then an outage hits all five at once and lasts until each has lost ``DROP_N`` at 0 V:
+then an outage hits all five at once and lasts until each has lost ``DROP_N`` at 0 V (about
+1.5 s: long enough that a law resumed from its stale state passes the target by 5 mN):
 
 * **activate**: every controller deactivated over its ``change_state`` service, then
   activated; the controllers keep their target and re-acquire control from the force they
@@ -41,7 +42,7 @@ from tcp_muscle_control.hand_names import FINGERS
 pytestmark = pytest.mark.system
 
 TARGET_N = 0.060
-DROP_N = 0.005
+DROP_N = 0.015
 LIMIT_N = 0.001
 OVER_LIMIT_N = 0.003
 #: Within this of the target the force counts as back (the first sample that far up).
