@@ -84,6 +84,18 @@ CONTROLLER_PARAMS = (
        0.0, 2.0),
     _f('mpc.gain_drift', 0.03, 'MPC observer: standard deviation of the per-sample change of '
        'the relative gain error, dimensionless.', 0.0, 1.0),
+    ParamSpec('mpc.adapt', False, "MPC: estimate the muscle's first-order model online "
+              '(recursive least squares on a, b, a force-dependent gain and an offset) and '
+              'predict with it; an implausible estimate falls back to mpc.model.*. Needs a '
+              'first-order mpc.model.'),
+    _f('mpc.adapt_forgetting', 0.998, 'MPC online estimator: forgetting factor lambda (the '
+       'memory is about 1 / (1 - lambda) excited samples).', 0.5, 1.0, positive=True),
+    _f('mpc.adapt_threshold', 0.03, 'MPC online estimator: relative change of the '
+       "estimate's time constant or gain that moves the prediction model.", 0.0, 1.0,
+       positive=True),
+    _f('mpc.adapt_gain_drift', 0.1, 'MPC observer with mpc.adapt: standard deviation of the '
+       'per-sample change of the relative gain error (mpc.gain_drift without it): the '
+       "estimate's gain is a fit the error follows within a rise.", 0.0, 1.0),
     ParamSpec('mpc.model.a_d', list(MPC_MODEL_DEFAULT['a_d']), 'MPC prediction model A_D, '
               'row-major n*n (n <= 5; default Table 2 at 0.2 s; identify writes an identified '
               'model here).'),
@@ -94,6 +106,9 @@ CONTROLLER_PARAMS = (
     _f('mpc.model.period_s', MPC_MODEL_DEFAULT['period_s'], 'Sample period of the MPC model, '
        's; resampled (through its continuous equivalent) when it differs from '
        'sample_period_s.', 0.0, 10.0, positive=True),
+    ParamSpec('estimate_dir', '', 'Where ~/save_estimate writes <finger>.yaml, the model the '
+              'adaptive MPC (mpc.adapt) predicts with, as a params-file fragment; relative to '
+              "the node's working directory ('': saving refused).", read_only=True),
     ParamSpec('stale_timeout_periods', 5, 'Stale-measurement watchdog k: when no force sample '
               'has arrived for k * sample_period_s, the controller outputs 0 V**2, resets '
               'its integral and reports an ERROR until samples resume.', 1, 1000),
