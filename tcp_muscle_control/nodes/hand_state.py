@@ -9,8 +9,9 @@ position of the description's synergy joint ``<prefix>hand_grip`` by the grip ru
 * ``<ns>/joint_states`` (sensor_msgs/JointState; reliable, volatile, depth 10, so
   robot_state_publisher and MoveIt, reliable, and pymoveit2, best effort, all hear it):
   ``<prefix>hand_grip`` and every finger joint of the description, stamped with the node's
-  clock at the publish; positions by the ``<mimic>`` rule from the grip until a plant
-  simulates the joints; effort = the measured force, N (the grip's: the fingers' sum).
+  clock at the publish; positions by the ``<mimic>`` rule from the grip, or, while
+  ``<ns>/simulated_joint_states`` comes (``muscle_sim``'s ``plant: mujoco``, doc/mujoco.md),
+  the simulated joints; effort = the measured force, N (the grip's: the fingers' sum).
 
 With ``description`` true (``hand --description``, the pip path, where robot_state_publisher
 does not exist) it also does what robot_state_publisher does: ``<ns>/robot_description``
@@ -21,6 +22,7 @@ doc/description.md.
 """
 
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TransformStamped
@@ -39,6 +41,8 @@ from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes.common import run
 
 NODE_NAME = 'hand_state'
+# Simulated joints older than this are no longer the hand's (the simulator stopped), s.
+SIMULATED_FRESH_S = 0.5
 
 
 def _number(text):
@@ -92,6 +96,11 @@ class HandStateNode(Node):
         self.create_subscription(
             DiagnosticArray, contract.endpoint('force_status').name, self._on_status,
             profile(contract.endpoint('force_status').readers[0]))
+        # (positions by name, monotonic time of arrival) of the MuJoCo plant's joints.
+        self._simulated = None
+        self.create_subscription(
+            JointState, contract.endpoint('simulated_joint_states').name, self._on_simulated,
+            profile(contract.endpoint('simulated_joint_states').writer))
         self._tf_pub = None
         if self.description:
             description_pub = self.create_publisher(
@@ -109,6 +118,9 @@ class HandStateNode(Node):
             self._latched = (description_pub, static_pub)
         self.timer = self.create_timer(1.0 / rate_hz, self.publish)
 
+    def _on_simulated(self, msg):
+        self._simulated = (dict(zip(msg.name, msg.position)), time.monotonic())
+
     def _on_forces(self, msg):
         self.rule.on_forces(dict(zip(msg.name, msg.effort)))
 
@@ -124,6 +136,9 @@ class HandStateNode(Node):
         """Publish one joint_states message (and /tf) stamped now."""
         stamp = self.get_clock().now().to_msg()
         positions = self.model.positions(self.rule.position())
+        simulated = self._simulated
+        if simulated is not None and time.monotonic() - simulated[1] < SIMULATED_FRESH_S:
+            positions.update((n, p) for n, p in simulated[0].items() if n in positions)
         efforts = self.model.efforts(self.rule.forces_n())
         names = list(self.model.joint_names)
         msg = JointState(name=names, position=[positions[n] for n in names],

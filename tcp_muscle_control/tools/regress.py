@@ -19,8 +19,7 @@ from pathlib import Path
 import sys
 import tempfile
 
-import yaml
-
+from tcp_muscle_control.params.yaml_text import dump, load
 from tcp_muscle_control.tools.bag_cli import plain_args
 
 # rosbags is one of the tools' optional packages: without it, say which to install.
@@ -68,7 +67,7 @@ def build_parser():
 
 
 def parse_sets(items):
-    """``['index:tsk.kp=400']`` -> ``{finger: {name: value}}`` (YAML-typed values)."""
+    """``['index:tsk.kp=400']`` -> ``{finger: {name: value}}`` (values typed as rcl types them)."""
     out = {}
     for item in items:
         target, sep, value = item.partition('=')
@@ -79,7 +78,7 @@ def parse_sets(items):
         if finger != '*' and finger not in FINGERS:
             raise ValueError(f'--set {item!r}: unknown finger {finger!r}')
         for f in fingers:
-            out.setdefault(f, {})[name] = yaml.safe_load(value)
+            out.setdefault(f, {})[name] = load(value)
     return out
 
 
@@ -108,7 +107,7 @@ def overlay_params(base_file, bag, sets, tmp_dir, namespace):
         text = recorded_parameters(bag, namespace)
     else:
         text = Path(base_file).read_text()
-    tree = yaml.safe_load(text) or {}
+    tree = load(text) or {}
     for finger, values in sets.items():
         nested = {}
         for name, value in values.items():
@@ -122,7 +121,7 @@ def overlay_params(base_file, bag, sets, tmp_dir, namespace):
         _deep_merge(node.setdefault('ros__parameters', {}), nested)
         tree[name] = node
     path = Path(tmp_dir) / 'params.yaml'
-    path.write_text(yaml.safe_dump(tree, sort_keys=False))
+    path.write_text(dump(tree))
     return str(path)
 
 
