@@ -12,12 +12,16 @@ from tcp_muscle_control.control.model import MuscleModel, MuscleSimulator
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.offline.simulation import ramped_step, simulate
 from tcp_muscle_control.params.controller import load_finger_config, make_finger_loop
+from tcp_muscle_control.params.files import ParamFile
 from tcp_muscle_control.params.spec import ParameterError
 
 
 pytestmark = pytest.mark.unit
 
-CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'hbs2_hand.yaml'
+SHIPPED = Path(__file__).resolve().parents[1] / 'config' / 'hbs2_hand.yaml'
+#: The paper's controllers (Table 6 TSK, no anti-windup) over the shipped file: most tests
+#: here pin how the loop treats an integrating law.
+CONFIG = ParamFile([SHIPPED, SHIPPED.parent / 'paper_table6.yaml'])
 
 
 @pytest.fixture
@@ -131,6 +135,19 @@ def test_a_step_down_with_conditional_integration_does_not_undershoot(finger):
     lowest, settle_s = figures['conditional']
     assert lowest >= 0.03 - 0.002
     assert settle_s < figures['none'][1]
+
+
+@pytest.mark.parametrize('finger', FINGERS)
+def test_the_shipped_law_lowers_a_grip_without_sagging(finger):
+    # The shipped defaults (the MPC), held at 90 mN and lowered to 30 mN, on Table 2 and on
+    # muscles 25 % weaker and stronger: never more than 1 mN below the target.
+    config = load_finger_config(SHIPPED, finger)
+    for gain in (0.75, 1.0, 1.25):
+        model = MuscleModel.table2(config.period_s).perturbed(dc_gain_factor=gain)
+        forces, _ = run(FingerLoop(config), model, [0.09] * 300 + [0.03] * 300)
+        assert abs(forces[299] - 0.09) < 0.002, (gain, forces[299])
+        assert forces[300:].min() >= 0.029, (gain, forces[300:].min())
+        assert abs(forces[-1] - 0.03) < 0.002, (gain, forces[-1])
 
 
 def test_estop_latches_and_needs_new_setpoint(cfg):
@@ -356,3 +373,29 @@ def test_preset_survives_a_pending_reconfiguration():
     assert loop.on_sample(0.045, 1.0) == pytest.approx(6.0)
     loop.reconfigure({'controller': 'p'})
     assert not loop.preset(6.0, 0.05, 0.045)
+
+
+@pytest.mark.parametrize('kind', ['mpc', 'tsk', 'pi'])
+def test_a_paused_loop_comes_back_from_the_force_it_measures(kind):
+    # Held at 60 mN, paused (a lifecycle deactivate: the muscle cools at 0 V and the loop is
+    # not stepped) for 0.6 s and 2 s, on muscles 25 % weaker and stronger than the model.
+    # Stepped on from where it stopped, the MPC came back 5.7-7.2 mN over; re-acquired from
+    # the fresh force, every law comes back within 1 mN of the target either way.
+    config = load_finger_config(SHIPPED, 'index').revised({'controller': kind}, kind)
+    for off in (3, 10):
+        for gain in (0.75, 1.0, 1.25):
+            model = MuscleModel.table2(config.period_s).perturbed(dc_gain_factor=gain)
+            sim = MuscleSimulator(model)
+            loop = FingerLoop(config)
+            run(loop, model, [0.06] * 200, sim=sim)
+            assert loop.pause() == 0.0
+            for _ in range(off):
+                sim.step(0.0)
+            assert sim.output()[0] < 0.06 - 0.002 * (off > 3)
+            after, _ = run(loop, model, [0.06] * 150, t0=(200 + off) * config.period_s,
+                           sim=sim)
+            reached = np.flatnonzero(after >= 0.06 - 0.0005)
+            assert reached.size, (off, gain)
+            assert after.max() <= 0.061, (off, gain, after.max())
+            assert after[reached[0]:].min() >= 0.059, (off, gain, after[reached[0]:].min())
+            assert loop.counts['missed_samples'] == 0

@@ -238,6 +238,8 @@ class FingerLoop:
         self._reacquire_error: Optional[float] = None
         # Stale with a reporting actuator: the law kept its state through the outage.
         self._stale_hold = False
+        # Paused (lifecycle inactive): the next sample re-acquires control (see pause).
+        self._paused = False
         # When the first report after the last step's command arrived (received clock).
         self._applied_at_s: Optional[float] = None
 
@@ -413,6 +415,47 @@ class FingerLoop:
         self._zero()
         return 0.0
 
+    def pause(self):
+        """
+        Stop driving until the next sample (the node's lifecycle deactivate): 0 V**2.
+
+        The next sample re-acquires control from the fresh force: the integral of pi and tsk
+        (the command that held the target) stays held until the error is within the
+        re-acquisition band (see :meth:`_check_actuator`), and the MPC starts afresh at the
+        measured force (:meth:`_restart_model`). Stepped on from where it stopped, a law
+        first answered the force it last saw, not the one the cooled muscle has now (the
+        MPC came back 6-7 mN over, pi and tsk 1-2 mN).
+
+        :return: 0.0, the command to publish at once.
+        """
+        resume = self._active
+        self.last_u_v2 = self._previous_u_v2 = 0.0
+        self._active = None
+        self.settle.reset()
+        if not self._restart_model() and resume is not None:
+            self._stale_hold = True
+            self._resume = resume
+        self._paused = True
+        return 0.0
+
+    def _restart_model(self):
+        """
+        Start a model-based law (the MPC) afresh, from the next sample's force; return True.
+
+        After a pause or an actuator outage its estimate is stale, and so is what it learnt
+        of the muscle while holding: at a constant command the gain and the disturbance
+        trade off unobserved, and the return move, sized with the pair it drifted to, came
+        back up to 2.4 mN over on the composed hand (over 1 mN in 4 of about 25 returns);
+        started afresh (at rest at the measured force, the gain's prior, a cautious first
+        move), over 1 mN in 6 of about 165, at most 2.0 mN, on a machine loaded 6 to 7 times
+        over. A law whose state is an integral keeps it: the command that held the target.
+        Return False for those.
+        """
+        if self.controller.kind != 'mpc':
+            return False
+        self.controller.reset()
+        return True
+
     def reset_integral(self):
         """Clear the controller's integral (and any other state of the law)."""
         self.controller.reset()
@@ -511,6 +554,9 @@ class FingerLoop:
             self.counts['actuator_losses'] += 1
             self._fault('actuator lost: no applied_voltage_squared report for '
                         f'{self._lost_steps} steps: integral held', stamp_s)
+        if self.actuator_lost and not lost:
+            # Back: the loop commanded 0 meanwhile, the MPC starts afresh from this sample.
+            self._restart_model()
         self.actuator_lost = lost
         if lost:
             self._reacquire_s = stamp_s
@@ -565,7 +611,7 @@ class FingerLoop:
         delay = self._actuation_delay(period)
         if self.last_stamp_s is not None:
             gap = interval = stamp - self.last_stamp_s
-            if gap > GAP_PERIODS * period:
+            if gap > GAP_PERIODS * period and not self._paused:
                 missed = max(int(round(gap / period)) - 1, 1)
                 self.counts['missed_samples'] += missed
                 self._last_gap_s = received
@@ -575,9 +621,11 @@ class FingerLoop:
         self._received.append(received)
         self.counts['samples'] += 1
         resume = None
-        if self.stale:
-            self.stale = False
-            self.counts['stale_recoveries'] += 1
+        if self.stale or self._paused:
+            if self.stale:
+                self.stale = False
+                self.counts['stale_recoveries'] += 1
+            self._paused = False
             resume, self._resume = self._resume, None
         self._apply_pending()
         if self.track is not None:
