@@ -214,6 +214,21 @@ ENDPOINTS = (
     Endpoint('/tf', 'global', 'topic', 'tf2_msgs/msg/TFMessage', ('hand_state',),
              writer=TF, when='description',
              meaning='the grip and finger joints, with each joint_states message'),
+    # ---- the MuJoCo plant's grasp (muscle_sim plant: mujoco, doc/mujoco.md)
+    Endpoint('simulated_joint_states', 'hand', 'topic', 'sensor_msgs/msg/JointState',
+             ('muscle_sim', 'hand_state'), writer=COMMAND, readers=(COMMAND,), when='mujoco',
+             meaning="the simulated finger joints under the URDF's names, and `hand_grip` "
+                     'derived from them, rad; hand_state publishes them on joint_states'),
+    Endpoint('object_pose', 'hand', 'topic', 'geometry_msgs/msg/PoseStamped', ('muscle_sim',),
+             writer=COMMAND, when='mujoco',
+             meaning='the simulated object in the palm frame'),
+    Endpoint('contact', 'finger', 'topic', 'std_msgs/msg/Bool', ('muscle_sim',),
+             writer=LATCHED, when='mujoco',
+             meaning='true while the finger touches the object; on each change'),
+    Endpoint('slip', 'finger', 'topic', 'std_msgs/msg/Bool', ('muscle_sim',),
+             writer=COMMAND, when='mujoco',
+             meaning='true when the object starts to slide along the finger (a slip event), '
+                     'false when it stops'),
     Endpoint('/diagnostics', 'global', 'topic', 'diagnostic_msgs/msg/DiagnosticArray', _ALL,
              writer=COMMAND, meaning='per finger and per driver, 1 Hz'),
     Endpoint('/parameter_events', 'global', 'topic', 'rcl_interfaces/msg/ParameterEvent',

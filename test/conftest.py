@@ -24,6 +24,8 @@ from tcp_muscle_control.tools import phases
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'hbs2_hand.yaml'
+#: The paper's controllers: config/paper_table6.yaml as a second params file over CONFIG.
+PAPER = [str(CONFIG), str(REPO / 'config' / 'paper_table6.yaml')]
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_LOCALHOST_ONLY'] = '1'
@@ -236,6 +238,22 @@ def pytest_terminal_summary(terminalreporter, config):
     terminalreporter.write_sep('-', lines[0])
     for line in lines[1:]:
         terminalreporter.write_line(line)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """
+    At the end of the run (``make test``), remove the Fast DDS files of dead processes.
+
+    Killed test processes leave their shared-memory segments in /dev/shm; a live process's
+    (another run's) are never touched (``nodes/dds_shm.py``). Once, in the run's main process
+    (xdist workers skip it); the exit status is the suite's.
+    """
+    if hasattr(session.config, 'workerinput'):
+        return
+    from tcp_muscle_control.nodes.dds_shm import remove_stale
+    removed = remove_stale()
+    if removed:
+        print(f'\nremoved {len(removed)} Fast DDS shared-memory files of dead processes')
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)

@@ -34,15 +34,16 @@ def hand_environment():
 
 
 @contextmanager
-def composed_hand(env, directory, bus_prefix, ros_args=(), hand_args=()):
+def composed_hand(env, directory, bus_prefix, ros_args=(), hand_args=(), bus=None):
     """
     Run ``hand`` (sim backend, a sim bus of its own) until the block ends; yield its Popen.
 
     ``hand_args`` are the hand's own options (``--description``), ``ros_args`` rcl's.
 
-    Its output goes to ``directory/hand.log`` (``proc.log_path``); it is stopped with SIGINT.
+    Its output goes to ``directory/hand.log`` (``proc.log_path``), its sim bus is ``bus``
+    (default: ``bus_prefix`` and a random tail), named ``proc.bus``; it is stopped with SIGINT.
     """
-    bus = f'{bus_prefix}_{uuid.uuid4().hex[:8]}'
+    bus = bus or f'{bus_prefix}_{uuid.uuid4().hex[:8]}'
     log_path = directory / 'hand.log'
     extra = ['--ros-args', *ros_args] if ros_args else []
     with open(log_path, 'w+b') as log:
@@ -51,6 +52,7 @@ def composed_hand(env, directory, bus_prefix, ros_args=(), hand_args=()):
                                 stdout=log,
                                 stderr=subprocess.STDOUT, cwd=str(REPO))
         proc.log_path = log_path
+        proc.bus = bus
         try:
             yield proc
         finally:

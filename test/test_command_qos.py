@@ -87,7 +87,7 @@ class Hand:
             proc.log, proc.name = log, 'hand'
             self.group.procs.append(proc)
         else:
-            for module in ('dac_driver', 'muscle_sim', 'load_cell_driver'):
+            for module in ('dac_driver', 'muscle_sim', 'load_cell_driver', 'hand_state'):
                 self.group.start(f'{NODES}.{module}', *self.files, name=module)
             for finger in CONTROLLED:
                 self.start_controller(finger)
@@ -380,7 +380,7 @@ STANDARD_SERVICES = ('describe_parameters', 'get_parameter_types', 'get_paramete
                      'change_state', 'get_state', 'get_available_states',
                      'get_available_transitions', 'get_transition_graph')
 #: Topics rclpy makes for a managed node and an action server: standard, as the services
-#: above (the README names them; the actions have their own table).
+#: above (doc/bringup.md names them; the README has the actions in their own table).
 STANDARD_TOPICS = ('/transition_event', '/_action/feedback', '/_action/status')
 
 
@@ -390,6 +390,11 @@ def _standard(name, kind):
         return True
     return name.endswith(STANDARD_TOPICS) if kind == 'topic' else \
         name.rsplit('/', 1)[-1] in STANDARD_SERVICES
+
+
+#: Options this test's hands run without (``hand --description``, the MuJoCo plant): their
+#: endpoints are in the graph only where a node that always runs reads them.
+OPTIONS_NOT_RUN = ('description', 'mujoco')
 
 
 def expected_names(kind, mode='separate'):
@@ -402,6 +407,8 @@ def expected_names(kind, mode='separate'):
     """
     out = {}
     for name, ep in contract.full_names(NS, kind).items():
+        if ep.when in OPTIONS_NOT_RUN and not ep.readers:
+            continue
         finger = name.split('/')[2] if ep.level == 'finger' else None
         if ep.nodes == ('force_controller',) and finger not in (None, *CONTROLLED):
             continue
