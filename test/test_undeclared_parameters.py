@@ -333,8 +333,9 @@ def test_force_controller_executable_warns_and_strict_exits_2(processes, tmp_pat
     assert strict.wait(60.0) == 2, processes.output(strict)
     refused = processes.output(strict)
     assert 'FATAL' in refused and "'tsk.kpp'" in refused and "'controler'" in refused
-    text = _wait_output(processes, proc, ['controller tsk'])
-    assert proc.poll() is None, text
+    # Its start-up line names the law it built, whichever the shipped file gives.
+    text = _wait_output(processes, proc, ['index: controller '])
+    assert 'index: controller ' in text and proc.poll() is None, text
     lines = _warnings(text)
     assert len(lines) == 2 and all('WARN' in line and INDEX in line for line in lines), text
     assert any("'tsk.kpp'" in line and 'nearest declared: tsk.kp' in line for line in lines)
