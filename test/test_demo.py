@@ -21,7 +21,10 @@ def test_demo_runs_and_reports(ros_env, tmp_path):
     text = proc.stdout
     assert proc.returncode == 0, text + proc.stderr[-3000:]
     progress = [line for line in text.splitlines() if line.startswith('t=')]
-    assert len(progress) >= 8
+    # The one-line view repeats through the run (its length follows the fingers' settling).
+    times = [float(line[2:].split('s', 1)[0]) for line in progress]
+    assert len(times) >= 3 and times[0] == 0.0, progress
+    assert all(b > a for a, b in zip(times, times[1:])), times
     assert all(f[:5] in progress[-1] for f in FINGERS)
     rows = {line.split()[0]: line.split() for line in text.splitlines()
             if line.split() and line.split()[0] in FINGERS}
