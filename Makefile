@@ -41,10 +41,11 @@ lock:
 demo: $(STAMP)
 	@$(PHASES) --name demo -- $(PY) -m tcp_muscle_control.tools.demo $(DEMO_ARGS)
 
-# As many test files at a time as the machine has cores (TEST_JOBS=1: all in one process).
+# One test file more at a time than the machine has cores (TEST_JOBS=1: all in one process):
+# the suite waits on simulated muscles in real time for about half its wall time.
 # The package's modules are compiled first: every process a test starts then reads them
 # instead of compiling them.
-TEST_JOBS ?= $(shell nproc)
+TEST_JOBS ?= $(shell echo $$(( $$(nproc) + 1 )))
 XDIST = $(if $(filter-out 0 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile,)
 test: $(STAMP)
 	$(PY) -m compileall -q tcp_muscle_control
