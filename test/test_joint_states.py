@@ -154,10 +154,11 @@ def test_a_separate_client_closes_and_opens_the_hand_from_joint_states(ros, hand
     assert steps == [
         'state: open', 'close: succeeded; closed', 'state: closed', 'open: succeeded; open',
         'state: open', 'toggle: succeeded; closed', 'toggle: succeeded; open'], out
-    # The grip went from open through the closing fingers' force fractions to exactly 1
-    # (the close held) and back to 0.
+    # The grip went from open to exactly 1 (the close held) and back to 0, never outside
+    # [0, 1]. The fractions on the way are not required here: the shipped MPC can land a
+    # finger within one sample, between two joint_states messages (test_grip has the rise).
     assert grips[0] == 0.0 and 1.0 in grips and grips[-1] == 0.0
-    assert any(0.0 < g < 1.0 for g in grips[:grips.index(1.0)]), grips
+    assert all(0.0 <= g <= 1.0 for g in grips), grips
 
 
 def test_pymoveit2_closes_reads_closed_opens_reads_open(ros, hand):
@@ -202,5 +203,6 @@ def test_pymoveit2_closes_reads_closed_opens_reads_open(ros, hand):
         exe.remove_node(client)
         client.destroy_node()
         node.destroy_subscription(probe)
-    # The grip rose through the closing fingers' force fractions on the way to 1.
-    assert any(0.0 < g < 1.0 for g in grips[:grips.index(1.0)]), grips
+    # Never outside [0, 1] (the rise through the fingers' fractions is test_grip's: the
+    # shipped MPC can land a finger between two joint_states messages).
+    assert all(0.0 <= g <= 1.0 for g in grips), grips
