@@ -95,6 +95,18 @@ def run_quality_bench(args, out_dir, command):
     return result
 
 
+def _write_outputs(args, out_dir, command, stem, key, elapsed, result, report):
+    """Write ``<stem>.json``, ``<stem>.md`` and the ``--doc`` block ``key``; return the text."""
+    info = machine_info()
+    write_json(out_dir / f'{stem}.json', {'machine': info, 'command': command,
+                                          'elapsed_s': elapsed, **result})
+    text = f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n' + report
+    (out_dir / f'{stem}.md').write_text(text, encoding='utf-8')
+    if args.doc:
+        update_doc(args.doc, key, text)
+    return text
+
+
 def write_outputs(args, out_dir, command, stem, key, start, result, report):
     """
     Write ``<stem>.json`` and ``<stem>.md`` of a pure benchmark, and its ``--doc`` block.
@@ -104,13 +116,7 @@ def write_outputs(args, out_dir, command, stem, key, start, result, report):
     :return: the Markdown text (also written to the block ``key`` of ``--doc``).
     """
     elapsed = time.perf_counter() - start
-    info = machine_info()
-    write_json(out_dir / f'{stem}.json', {'machine': info, 'command': command,
-                                          'elapsed_s': elapsed, **result})
-    text = f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n' + report
-    (out_dir / f'{stem}.md').write_text(text, encoding='utf-8')
-    if args.doc:
-        update_doc(args.doc, key, text)
+    text = _write_outputs(args, out_dir, command, stem, key, elapsed, result, report)
     print(f'{stem}: {elapsed:.1f} s, outputs in {out_dir}/')
     return text
 
@@ -198,14 +204,7 @@ def run_pipeline_bench(args, out_dir, command):
 
 def _publish(args, out_dir, key, command, elapsed, report_text, data):
     """Write ``<key>.json`` and ``<key>.md``, the doc's block ``key`` if asked; print it."""
-    info = machine_info()
-    write_json(out_dir / f'{key}.json', {'machine': info, 'command': command,
-                                         'elapsed_s': elapsed, **data})
-    text = f'Command: `{command}`\n\nMachine: {machine_line(info)}\n\n' + report_text
-    (out_dir / f'{key}.md').write_text(text, encoding='utf-8')
-    if args.doc:
-        update_doc(args.doc, key, text)
-    print(text)
+    print(_write_outputs(args, out_dir, command, key, key, elapsed, data, report_text))
     print(f'{key}: {elapsed:.1f} s, outputs in {out_dir}/')
 
 
