@@ -495,7 +495,11 @@ def test_dac_watchdog_zeroes_the_channel_after_the_controller_is_sigkilled(
     regulating(probe, hw, 'index')
     n_forces = len(probe.forces['index'])
 
-    # No shutdown handler runs: the last non-zero command is all the DAC ever got.
+    # No shutdown handler runs: the last non-zero command is all the DAC ever got. The
+    # watchdog writes (and reports) a zero only over a driven channel, and the shipped MPC
+    # commands 0 V**2 at times while it holds: kill it while the channel is driven.
+    assert probe.spin_until(lambda: probe.applied['index'][-1:] > [0.0]
+                            and hw.muscle_v('index') > 0.0, 10.0), chain.logs()
     applied = len(probe.applied['index'])
     chain.controllers['index'].kill()
     chain.controllers['index'].wait(10.0)
