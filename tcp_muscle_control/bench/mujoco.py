@@ -42,7 +42,7 @@ from sensor_msgs.msg import JointState
 
 from tcp_muscle_control.bench.mpc_targets import finger_configs
 from tcp_muscle_control.bench.procs import stop
-from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.hand_names import DEFAULT_NAMESPACE, FINGERS
 from tcp_muscle_control.hw.tlv5628 import AmplifierCalibration
 from tcp_muscle_control.offline.simulation import SETTLING_BAND_N
 from tcp_muscle_control.params.files import ParamFile
@@ -200,11 +200,12 @@ def hand_cpu(plant, config_path, out_dir):
                             stdout=log, stderr=subprocess.STDOUT)
     context = Context()
     rclpy.init(context=context)
-    node = Node('bench_mujoco_planner', context=context)
+    # A planner in the hand's namespace, its names relative as a user's would be.
+    node = Node('bench_mujoco_planner', namespace=DEFAULT_NAMESPACE, context=context)
     forces = {}
-    node.create_subscription(JointState, '/hand/force_states',
+    node.create_subscription(JointState, 'force_states',
                              lambda m: forces.update(zip(m.name, m.effort)), 10)
-    pub = node.create_publisher(JointState, '/hand/force_setpoints', 10)
+    pub = node.create_publisher(JointState, 'force_setpoints', 10)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
 
