@@ -608,7 +608,10 @@ def test_adc_faults_are_never_forces_and_zero_the_finger_until_cleared(
 @pytest.mark.timeout(120)
 def test_bad_input_on_topics_is_refused_logged_throttled_and_never_applied(
         processes, bus, probe, tmp_path):
-    chain, hw = start(processes, bus, probe, tmp_path)
+    # middle's held command comes from this test's timer, not from a real-time process: a
+    # loaded machine that holds up this process for DAC_TIMEOUT_S (a fresh-clone CI run did)
+    # lets the driver's command timeout zero the channel, which is not what this checks.
+    chain, hw = start(processes, bus, probe, tmp_path, dac_driver={'command_timeout_s': 10.0})
     cfg = finger_config_from(chain.overlay, 'index')
     probe.send_setpoint('index', SETPOINT_N)
     regulating(probe, hw, 'index')
