@@ -9,12 +9,14 @@ The composed hand's control loop thread (nodes/control_loop.py) with real nodes 
   /diagnostics, and no sample read before the stall is published after it.
 * Tare works under the default executor; a parameter change the loop cannot take is refused
   whole.
+* /diagnostics comes from a thread of its own, with no node of the hand spun, and reports a
+  loop that has died at ERROR after writing 0 to every channel.
 """
 
 from pathlib import Path
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 import pytest
 import rclpy
@@ -215,3 +217,27 @@ def test_tare_and_a_refused_change_with_the_loop_thread(rclpy_context, bus, clie
     finally:
         spinner.close()
         hand.shutdown()
+
+
+@pytest.mark.dds
+def test_diagnostics_need_no_executor_and_report_a_dead_loop(rclpy_context, bus, client):
+    hand = Hand('sim', bus.name, context=rclpy_context, fingers=('index',))
+    reports = []
+    client.create_subscription(DiagnosticArray, '/diagnostics', lambda msg: reports.extend(
+        s for s in msg.status if s.name == '/hand/control_loop'), 10)
+    try:
+        # None of the hand's nodes is spun: the statuses come from the diagnostics thread.
+        assert client.spin(lambda: len(reports) >= 2, 10.0), reports
+        assert reports[-1].level == DiagnosticStatus.OK, reports[-1].message
+        # The loop dies (not stopped by the hand) with a channel driven.
+        assert hand.loop.stop()
+        hand.dac.direct_command('index', Float64(data=1.0))
+        assert bus.dac_voltage(INDEX_CHANNEL) > 0.0
+        count = len(reports)
+        assert client.spin(lambda: len(reports) > count, 10.0)
+        assert reports[-1].level == DiagnosticStatus.ERROR
+        assert reports[-1].message == 'control loop stopped: outputs at 0'
+        assert bus.dac_voltages() == [0.0] * 8
+    finally:
+        hand.shutdown()
+    assert not hand._diagnostics.alive

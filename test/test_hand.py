@@ -311,10 +311,12 @@ def test_hand_composes_a_subset_and_wires_it_directly(rclpy_context, domain_id):
                 assert f'/hand/{finger}/force' not in topics
                 assert {f'/hand/{finger}/force_setpoint', '/hand/estop'} <= topics
             # One stale watchdog for both controllers, none of their own: a job of the
-            # control loop thread, and no timer of any node but the hand's diagnostics.
+            # control loop thread; the diagnostics in a thread of their own, and no timer
+            # on the executor at all.
             assert all(node._watchdog is None for node in hand.controllers.values())
             assert 'stale' in {job.name for job in hand.loop.jobs}
-            assert [len(list(n.timers)) for n in hand.nodes] == [1] + [0] * (len(hand.nodes) - 1)
+            assert hand._diagnostics.alive
+            assert [len(list(n.timers)) for n in hand.nodes] == [0] * len(hand.nodes)
         finally:
             hand.shutdown()
         topics_hand = Hand('sim', bus.name, context=rclpy_context, wiring='topics')

@@ -30,19 +30,12 @@ import uuid
 import numpy as np
 
 from tcp_muscle_control.bench.pipeline import channel_map
-from tcp_muscle_control.bench.procs import stop
+from tcp_muscle_control.bench.procs import cpu_rates, stop, thread_times
 from tcp_muscle_control.hand_names import DEFAULT_NAMESPACE
 
 FINGER = 'index'
 FORCE_N = 0.05
 POLL_S = 0.0005
-
-
-def _cpu_s(pid):
-    """User + system CPU of a process, s (from /proc)."""
-    with open(f'/proc/{pid}/stat') as f:
-        fields = f.read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def start_hand(config, bus, env, extra=()):
@@ -144,21 +137,38 @@ def measure_idle_cpu(config, env, domain_id, window_s, repeats, variants=None):
     :param variants: ``{name: extra hand arguments}`` in round order (default: the action
         servers, ``servers``, against ``--no-action-servers``, ``none``).
     """
-    from tcp_muscle_control.sim.sim_bus import SimBus
     variants = variants or {'servers': (), 'none': ('--no-action-servers',)}
+    rounds = idle_rounds(config, env, domain_id, window_s, repeats, variants)
+    return {kind: [r['cpu'] for r in values] for kind, values in rounds.items()}
+
+
+def idle_rounds(config, env, domain_id, window_s, repeats, variants):
+    """
+    Run the idle hand ``repeats`` times per variant; return ``{variant: [cpu_rates dict]}``.
+
+    Each round starts one hand per variant in turn, in the given order in even rounds and in
+    the reverse order in odd ones (so a load that rises or falls through the run falls on
+    both alike), waits until it is ready, then reads its threads' CPU over ``window_s``
+    (:func:`~tcp_muscle_control.bench.procs.cpu_rates`: the process, its main thread, the
+    main thread's blocking waits).
+
+    :param variants: ``{name: extra hand arguments}``.
+    """
+    from tcp_muscle_control.sim.sim_bus import SimBus
     out = {kind: [] for kind in variants}
-    for _ in range(repeats):
-        for kind, extra in variants.items():
+    for i in range(repeats):
+        for kind in (list(variants) if i % 2 == 0 else list(variants)[::-1]):
             bus = f'bench_act_{uuid.uuid4().hex[:8]}'
-            proc = start_hand(config, bus, env, extra)
+            proc = start_hand(config, bus, env, variants[kind])
             client = _Client(domain_id)
             try:
                 assert client.hand.wait_ready(timeout_s=60.0), client.hand.not_ready()
                 client.hand.destroy()
                 client.node.destroy_node()
-                before, t0 = _cpu_s(proc.pid), time.monotonic()
+                before, t0 = thread_times(proc.pid), time.monotonic()
                 time.sleep(window_s)
-                out[kind].append((_cpu_s(proc.pid) - before) / (time.monotonic() - t0))
+                after, t1 = thread_times(proc.pid), time.monotonic()
+                out[kind].append(cpu_rates(before, after, proc.pid, t1 - t0))
             finally:
                 client.rclpy.try_shutdown(context=client.context)
                 stop(proc)

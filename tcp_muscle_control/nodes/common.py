@@ -170,17 +170,19 @@ class StopSignals:
 POLL_SPIN_ONCE_S = 0.1
 
 
-def spin_until_stopped(executor, stop, context=None):
+def spin_until_stopped(executor, stop, context=None, bound_s=SPIN_ONCE_S):
     """
     Spin ``executor`` until ``stop`` has a signal or the context ends.
 
     A signal ends the current wait at once: a guard condition on the executor's first node
     is triggered from :class:`StopSignals`'s relay thread. An executor that supports no
     guard conditions (the EventsExecutor) waits at most :data:`POLL_SPIN_ONCE_S` at a time.
+
+    :param bound_s: the longest wait of one ``spin_once`` otherwise, s.
     """
     nodes = executor.get_nodes() if isinstance(executor, Executor) else []
     guard = nodes[0].create_guard_condition(lambda: None) if nodes else None
-    timeout_s = SPIN_ONCE_S if guard is not None else POLL_SPIN_ONCE_S
+    timeout_s = bound_s if guard is not None else POLL_SPIN_ONCE_S
     if guard is not None:
         stop.wake_on_signal(guard.trigger)
     try:

@@ -30,6 +30,7 @@ sample is ever published as fresher than it is.
 This module never touches rclpy itself; it calls the nodes' methods.
 """
 
+import math
 import threading
 import time
 
@@ -57,7 +58,87 @@ class Job:
         self.due_s = None
 
 
-class ControlLoop:
+class JobThread:
+    """
+    A daemon thread that runs jobs, never ended by one of them: the base of the hand's loops.
+
+    An exception of a job is counted (``errors``, ``last_error``) and logged at most every
+    :data:`ERROR_LOG_S`; the thread goes on. Subclasses give ``_run``, which ends when
+    ``self._stop`` is set.
+
+    :param name: the thread's name, and the prefix of its log lines.
+    :param logger: an rclpy logger for the exceptions of a job (or None).
+    :param clock: monotonic time source, s.
+    """
+
+    def __init__(self, name, logger=None, clock=time.monotonic):
+        self.name = name
+        self.logger = logger
+        self.clock = clock
+        self.errors = 0
+        self.last_error = None
+        self._last_log_s = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self):
+        """Start the thread (once)."""
+        self._thread.start()
+
+    def stop(self, timeout_s=JOIN_S):
+        """Stop the thread and wait for it; return True when it has ended."""
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+    @property
+    def alive(self):
+        """True while the thread runs."""
+        return self._thread.is_alive()
+
+    def _run(self):
+        raise NotImplementedError
+
+    def _guarded(self, name, run):
+        try:
+            return run()
+        except Exception as exc:  # a failing job must not end the thread
+            self.errors += 1
+            self.last_error = f'{name}: {type(exc).__name__}: {exc}'
+            now = self.clock()
+            if self.logger is not None and (self._last_log_s is None
+                                            or now - self._last_log_s >= ERROR_LOG_S):
+                self._last_log_s = now
+                self.logger.error(f'{self.name.replace("_", " ")}: {self.last_error}')
+            return None
+
+
+class Periodic(JobThread):
+    """
+    Run ``run()`` every ``period_s`` in a thread of its own (the hand's diagnostics).
+
+    The first run is one period after :meth:`start`; due times advance by whole periods, as
+    an rclpy timer's do: the runs a stall missed are not made up, and the next keeps the
+    phase.
+    """
+
+    def __init__(self, name, period_s, run, logger=None, clock=time.monotonic):
+        super().__init__(name, logger, clock)
+        self.period_s = period_s
+        self.run = run
+
+    def _run(self):
+        due = self.clock() + self.period_s
+        while not self._stop.wait(max(due - self.clock(), 0.0)):
+            self._guarded('run', self.run)
+            due += self.period_s
+            late = self.clock() - due
+            if late >= 0.0:
+                due += (math.floor(late / self.period_s) + 1) * self.period_s
+
+
+class ControlLoop(JobThread):
     """
     Run the hand's sampling rounds and periodic jobs in one thread.
 
@@ -75,38 +156,14 @@ class ControlLoop:
         self.load_cell = load_cell
         self.before_read = before_read
         self.jobs = list(jobs)
-        self.logger = logger
-        self.clock = clock
         self.rounds = 0
         self.overruns = 0
         self.missed_rounds = 0
         self.late_max_s = 0.0
         self.last_late_s = 0.0
         self.work_max_s = 0.0
-        self.errors = 0
-        self.last_error = None
         self.last_run_s = None
-        self._last_log_s = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name='control_loop', daemon=True)
-
-    # -- life cycle ---------------------------------------------------------------------
-
-    def start(self):
-        """Start the thread (once)."""
-        self._thread.start()
-
-    def stop(self, timeout_s=JOIN_S):
-        """Stop the thread and wait for it; return True when it has ended."""
-        self._stop.set()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout_s)
-        return not self._thread.is_alive()
-
-    @property
-    def alive(self):
-        """True while the thread runs."""
-        return self._thread.is_alive()
+        super().__init__('control_loop', logger, clock)
 
     # -- the loop -----------------------------------------------------------------------
 
@@ -175,19 +232,6 @@ class ControlLoop:
         if self.before_read is not None:
             self.before_read()
         return self.load_cell.poll_round()
-
-    def _guarded(self, name, run):
-        try:
-            return run()
-        except Exception as exc:  # a failing job must not end the control path
-            self.errors += 1
-            self.last_error = f'{name}: {type(exc).__name__}: {exc}'
-            now = self.clock()
-            if self.logger is not None and (self._last_log_s is None
-                                            or now - self._last_log_s >= ERROR_LOG_S):
-                self._last_log_s = now
-                self.logger.error(f'control loop: {self.last_error}')
-            return None
 
     # -- diagnostics --------------------------------------------------------------------
 

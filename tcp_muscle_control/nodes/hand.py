@@ -88,7 +88,8 @@ from tcp_muscle_control.backends.guardian import GuardianError, prestart
 from tcp_muscle_control.contract_ros import use_message_info
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.nodes import dds_profile, dds_shm
-from tcp_muscle_control.nodes.common import publish_statuses, spin_until_stopped, StopSignals
+from tcp_muscle_control.nodes.common import (publish_statuses, SPIN_ONCE_S, spin_until_stopped,
+                                             StopSignals)
 from tcp_muscle_control.nodes.parameters import check_sections, params_files
 from tcp_muscle_control.nodes.systemd_notify import ServiceNotifier
 from tcp_muscle_control.params.spec import ParameterError
@@ -100,6 +101,10 @@ WIRINGS = ('direct', 'topics')
 CONTROL_LOOPS = ('thread', 'executor')
 #: The hand zeroes every output when its control loop has not run for this long, s.
 LOOP_DEAD_S = 1.0
+#: The longest wait of the executor of a hand whose periodic work runs in threads, s: every
+#: wake-up rebuilds its wait set (every entity of every node, the lifecycle services among
+#: them), and a signal, a shutdown or any message ends a wait at once anyway.
+IDLE_SPIN_S = 10.0
 CONFIG_NAME = 'hbs2_hand.yaml'
 # How long the executor's threads get to finish their callbacks at shutdown, s.
 EXECUTOR_JOIN_S = 5.0
@@ -300,6 +305,7 @@ class Hand:
         self.loop = None
         self.actions = None
         self.state = None
+        self._diagnostics = None
         self.threaded = control_loop == 'thread'
         backend_params = [Parameter('backend', value=backend)]
         driver_backend = 'i2c' if muscle_driver == 'pwm' and backend == 'spidev' else backend
@@ -362,6 +368,8 @@ class Hand:
             self._listen_for_others()
             if self.threaded:
                 self._start_loop(advance)
+                # Watches the loop, so started after it.
+                self._diagnostics.start()
             if self.wiring == 'direct' or self.threaded:
                 # Wired into this process at start: a cleanup here is final.
                 for node in [self.dac, self.load_cell] + list(self.controllers.values()):
@@ -380,7 +388,15 @@ class Hand:
         self._diagnosed = timed
         host = self.nodes[0]
         self._diag_pub = host.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._diag_timer = host.create_timer(period_ns * 1e-9, self._publish_diagnostics)
+        if self.threaded:
+            # In a thread of its own, as the control loop it watches: an idle hand's
+            # executor then waits for outside work alone and never rebuilds its wait set
+            # for a timer (doc/performance.md, the lifecycle services).
+            from tcp_muscle_control.nodes.control_loop import Periodic
+            self._diagnostics = Periodic('diagnostics', period_ns * 1e-9,
+                                         self._publish_diagnostics, logger=host.get_logger())
+        else:
+            self._diag_timer = host.create_timer(period_ns * 1e-9, self._publish_diagnostics)
 
     def _start_loop(self, advance):
         """Hand the periodic work of the control path to a thread of its own, and start it."""
@@ -468,6 +484,9 @@ class Hand:
 
     def stop_loop(self):
         """Stop the control loop thread (no sample is read or answered after it returns)."""
+        # The diagnostics first: a loop stopped on purpose is not reported as dead.
+        if self._diagnostics is not None and not self._diagnostics.stop():
+            self.load_cell.get_logger().error('diagnostics thread did not stop')
         if self.loop is not None and not self.loop.stop():
             self.load_cell.get_logger().error('control loop thread did not stop')
 
@@ -550,8 +569,10 @@ def main(args=None):
         logger.info(text)
         notifier.ready(text)
         # Bounded waits for every executor: the events executor's spin() in this rclpy
-        # build busy-loops and never returns.
-        spin_until_stopped(executor, stop)
+        # build busy-loops and never returns. With the loop and the diagnostics in threads,
+        # an idle executor has no timer: it waits up to IDLE_SPIN_S for outside work.
+        spin_until_stopped(executor, stop,
+                           bound_s=IDLE_SPIN_S if hand.threaded else SPIN_ONCE_S)
     except ParameterError as exc:
         logger.fatal(f'refusing to start: {exc}')
         code = 2
