@@ -6,7 +6,6 @@ ROS_LOCALHOST_ONLY=1) and gets a ROS_DOMAIN_ID of its own test, so parallel runs
 consecutive tests never see each other's nodes.
 """
 
-import fcntl
 import importlib
 import json
 import os
@@ -15,11 +14,11 @@ import random
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 
 import pytest
 
+from tcp_muscle_control.bench.procs import reserve_domain_id
 from tcp_muscle_control.tools import phases
 
 REPO = Path(__file__).resolve().parents[1]
@@ -35,24 +34,8 @@ _DOMAINS = range(1, 102)
 
 
 def _reserve_domain_id():
-    """
-    Reserve a ROS_DOMAIN_ID no other test run on this host holds, and return (id, lock).
-
-    The reservation is an exclusive lock on a file per id in the temp directory, held until
-    the lock's file object is closed, so concurrent pytest runs never share a domain.
-    """
-    ids = list(_DOMAINS)
-    _rng.shuffle(ids)
-    for value in ids:
-        path = Path(tempfile.gettempdir()) / f'tcp_muscle_control-ros-domain-{value}.lock'
-        lock = open(path, 'a')
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            lock.close()
-            continue
-        return value, lock
-    raise RuntimeError('every ROS_DOMAIN_ID is held by another test run')
+    """Reserve a ROS_DOMAIN_ID no other test run or bench on this host holds: (id, lock)."""
+    return reserve_domain_id(_DOMAINS, _rng)
 
 
 # A domain for anything in this process that does not take a per-test one.

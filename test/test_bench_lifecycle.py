@@ -41,7 +41,7 @@ def test_thread_times_in_ns_and_the_rates_between_two_reads():
         stop(busy, signal.SIGKILL)
     rates = cpu_rates(before, after, busy.pid, t1 - t0)
     assert 0.0 < rates['main_cpu'] <= rates['cpu']
-    assert rates['main_sleeps'] * (t1 - t0) >= 100
+    assert round(rates['main_sleeps'] * (t1 - t0)) >= 100
     # Finer than /proc/<pid>/stat's ticks: the main thread's time is not a multiple of 10 ms.
     assert any(round(cpu * 1e9) % 10_000_000 for cpu, _ in after.values())
     # The variant the bench starts is an option the hand takes.

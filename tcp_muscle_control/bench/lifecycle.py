@@ -1,17 +1,18 @@
 """
 What the lifecycle services cost the idle composed hand: CPU with them and without.
 
-    python -m tcp_muscle_control.bench.lifecycle [--rounds 8] [--window-s 10]
+    python -m tcp_muscle_control.bench.lifecycle [--rounds 6] [--window-s 10]
 
 The ``hand`` executable at its defaults (sim backend, a sim bus of its own, the action
 servers) is run alternately as it ships and with ``--no-lifecycle-services`` (the same nodes
 without their ``change_state``, ``get_state``, ``get_available_states``,
 ``get_available_transitions``, ``get_transition_graph`` services and ``transition_event``
 publishers), round by round in one run, the order reversed every other round, so the
-machine's load falls on both. Each round measures the process's CPU over ``window_s`` once
-the hand is ready and the client that waited for it is gone, summed over its threads in ns
-(``/proc/<pid>/task/*/schedstat``), and the executor's thread apart (the main thread: its
-CPU and its blocking waits, at most one per executor wake-up). Reported as the ratio of the
+machine's load falls on both, on a ROS_DOMAIN_ID no test run holds. Each round measures the
+process's CPU over ``window_s`` once the hand is ready and the client that waited for it is
+gone, summed over its threads in ns (``/proc/<pid>/task/*/schedstat``), and the executor's
+thread apart (the main thread: its CPU and its blocking waits, at most one per executor
+wake-up). Reported as the ratio of the
 medians and of the means, never asserted (doc/performance.md, "The lifecycle services"),
 with the number of entities the executor walks at every wake-up in each tree.
 """
@@ -23,6 +24,7 @@ import sys
 import uuid
 
 from tcp_muscle_control.bench.actions import idle_rounds
+from tcp_muscle_control.bench.procs import reserve_domain_id
 
 VARIANTS = {'services': (), 'none': ('--no-lifecycle-services',)}
 #: Of a node, what a single-threaded executor enters into its wait set at every wake-up.
@@ -65,7 +67,7 @@ def _ratios(values):
             'mean_ratio': statistics.fmean(with_) / statistics.fmean(without)}
 
 
-def run(config, rounds=8, window_s=10.0, domain_id=None):
+def run(config, rounds=6, window_s=10.0, domain_id=None):
     """
     Run the alternating rounds.
 
@@ -73,17 +75,24 @@ def run(config, rounds=8, window_s=10.0, domain_id=None):
         {'cpu': {...}, 'sleeps': {...}, 'median_ratio', 'mean_ratio'}, 'entities':
         {variant: count}, 'rounds', 'window_s'}``.
     """
-    domain_id = domain_id if domain_id is not None else int(os.environ.get('ROS_DOMAIN_ID',
-                                                                           '42'))
+    lock = None
+    if domain_id is None:
+        # A domain no test run holds: a test's nodes on it would wake the idle hands.
+        domain_id, lock = reserve_domain_id()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_LOCALHOST_ONLY='1',
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    measured = idle_rounds(config, env, domain_id, window_s, rounds, VARIANTS)
+    try:
+        measured = idle_rounds(config, env, domain_id, window_s, rounds, VARIANTS)
+        entities = wait_set_sizes(config, domain_id)
+    finally:
+        if lock is not None:
+            lock.close()
     cpu = {kind: [r['cpu'] for r in values] for kind, values in measured.items()}
     executor = {kind: [r['main_cpu'] for r in values] for kind, values in measured.items()}
     sleeps = {kind: [r['main_sleeps'] for r in values] for kind, values in measured.items()}
     return {'rounds': rounds, 'window_s': window_s, 'cpu': cpu, **_ratios(cpu),
             'executor': {'cpu': executor, 'sleeps': sleeps, **_ratios(executor)},
-            'entities': wait_set_sizes(config, domain_id)}
+            'domain_id': domain_id, 'entities': entities}
 
 
 def report(result):
@@ -121,7 +130,7 @@ def main(args=None):
     parser = argparse.ArgumentParser(prog='bench.lifecycle',
                                      description=__doc__.split('\n')[1])
     parser.add_argument('--config', default=str(package_file('hbs2_hand.yaml')))
-    parser.add_argument('--rounds', type=int, default=8)
+    parser.add_argument('--rounds', type=int, default=6)
     parser.add_argument('--window-s', type=float, default=10.0)
     opts = parser.parse_args(args)
     print(report(run(opts.config, opts.rounds, opts.window_s)))

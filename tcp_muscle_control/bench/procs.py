@@ -1,8 +1,16 @@
-"""Child processes of the benchmarks and tests: the one way to stop one. Pure: no rclpy."""
+"""
+Child processes of the benchmarks and tests: the one way to stop one, their CPU, their domain.
 
+Pure: no rclpy.
+"""
+
+import fcntl
 import os
+from pathlib import Path
+import random
 import signal
 import subprocess
+import tempfile
 import time
 
 
@@ -72,3 +80,25 @@ def cpu_rates(before, after, pid, elapsed_s):
     main0, main1 = before.get(pid, (0.0, 0)), after.get(pid, (0.0, 0))
     return {'cpu': cpu / elapsed_s, 'main_cpu': (main1[0] - main0[0]) / elapsed_s,
             'main_sleeps': (main1[1] - main0[1]) / elapsed_s}
+
+
+def reserve_domain_id(ids=range(1, 102), rng=random):
+    """
+    Reserve a ROS_DOMAIN_ID no other test run or bench on this host holds: ``(id, lock)``.
+
+    The reservation is an exclusive lock on a file per id in the temp directory, held until
+    the lock's file object is closed, so concurrent pytest runs and benchmarks never share a
+    domain (0 is the default everyone else uses; valid ids on Linux are 0-101).
+    """
+    ids = list(ids)
+    rng.shuffle(ids)
+    for value in ids:
+        path = Path(tempfile.gettempdir()) / f'tcp_muscle_control-ros-domain-{value}.lock'
+        lock = open(path, 'a')
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        return value, lock
+    raise RuntimeError('every ROS_DOMAIN_ID is held by another test run')

@@ -15,7 +15,8 @@ in one plain thread that sleeps until the next job is due:
   when it is read or written, see :meth:`MuscleSim.advance`).
 
 The executor then wakes only for what comes from outside (setpoints, the e-stop, commands of
-other publishers, services, parameters) and the hand's one diagnostics timer. Every callback
+other publishers, services, parameters); the hand's diagnostics run in a :class:`Periodic`
+thread of their own, which watches this one. Every callback
 that changes what a step uses takes the same node lock the step holds, so a parameter change,
 an e-stop or a setpoint is applied between two steps, never during one.
 

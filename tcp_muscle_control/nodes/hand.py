@@ -35,10 +35,12 @@ doc/planner_interface.md) run on an executor and a thread of their own;
 step and DAC word, the DAC watchdog, the controllers' stale watchdog and the simulator's
 ``true_force`` publishes; the in-process simulator has no step timer and advances its plant
 exactly when the load cells are read and before each DAC word. The executor wakes only for
-setpoints, the e-stop, commands of other publishers, services, parameters and the hand's one
-diagnostics timer, which publishes every node's statuses in one ``/diagnostics`` message,
-the loop's among them (``<ns>/control_loop``: rounds, overruns, lateness), and zeroes every
-output when the loop thread has stopped. ``--control-loop executor`` keeps the nodes' own
+setpoints, the e-stop, commands of other publishers, services and parameters (and at most
+every :data:`IDLE_SPIN_S` when idle): the hand's one diagnostics job runs in a thread of its
+own too (:class:`~tcp_muscle_control.nodes.control_loop.Periodic`); it publishes every
+node's statuses in one ``/diagnostics`` message, the loop's among them
+(``<ns>/control_loop``: rounds, overruns, lateness), and zeroes every output when the loop
+thread has stopped. ``--control-loop executor`` keeps the nodes' own
 timers, as separate processes run them. ``--external-sim`` (sim backend) leaves the muscle
 simulator out: run ``muscle_sim`` as a process of its own on the same sim bus (the control
 path alone, as on a robot).

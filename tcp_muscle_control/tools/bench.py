@@ -226,7 +226,7 @@ def run_lifecycle_bench(args, out_dir, command):
     """Run the lifecycle services' idle-CPU comparison and write its outputs."""
     from tcp_muscle_control.bench.lifecycle import report, run
 
-    rounds, window_s = (1, 5.0) if args.smoke else (4, 15.0)
+    rounds, window_s = (1, 5.0) if args.smoke else (6, 10.0)
     start = time.perf_counter()
     result = run(str(args.config), rounds, window_s)
     elapsed = time.perf_counter() - start
