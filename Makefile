@@ -99,12 +99,7 @@ thermal-workflow: $(STAMP)
 
 # The MuJoCo plant (doc/mujoco.md): its tests and demo --plant mujoco with its pictures (a
 # minute or two), and its bench (steps with the object held, real-time factor, CPU).
-.PHONY: test-mujoco bench-mujoco test-returns
-# The bumpless returns (lifecycle activate, e-stop release, actuator outage) over DDS, each
-# judged on the noise-free forces (about 20 s; doc/development.md says why it is apart).
-test-returns: $(STAMP)
-	$(PY) -m pytest test/test_returns.py -m slow -s $(PYTEST_ARGS)
-
+.PHONY: test-mujoco bench-mujoco
 test-mujoco: $(STAMP)
 	$(PY) -m pytest test/test_mujoco_model.py test/test_mujoco_grasp.py test/test_mujoco_hand.py \
 		test/test_demo.py::test_demo_on_the_mujoco_plant_draws_the_grasp -m 'slow or not slow' \

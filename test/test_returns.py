@@ -36,10 +36,7 @@ from step_planner import planned_hand
 from conftest import call_service
 from tcp_muscle_control.hand_names import FINGERS
 
-# Slow-marked (``make test-returns``): one run of ``make test`` read one sample of a finger's
-# noise-free force as exactly 0 N in the middle of a held 60 mN after the actuator outage,
-# which no muscle can do; until that read is explained the test runs on its own target.
-pytestmark = [pytest.mark.system, pytest.mark.slow]
+pytestmark = pytest.mark.system
 
 TARGET_N = 0.060
 DROP_N = 0.005

@@ -3,10 +3,12 @@
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
 from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.sim import sim_bus
 from tcp_muscle_control.sim.sim_bus import ADC_FAULTS, bus_path, N_CHANNELS, SimBus, SimBusError
 
 CHILD = '''
@@ -74,8 +76,77 @@ def test_fields_are_independent():
         assert bus.dac_voltages() == pytest.approx([ch / 10.0 for ch in range(N_CHANNELS)])
 
 
+class Probe:
+    """A value that reads its field while the store converts it, then converts to ``value``."""
+
+    def __init__(self, value, read):
+        self.value, self.read, self.seen = value, read, []
+
+    def __float__(self):
+        self.seen.append(self.read())
+        return float(self.value)
+
+    def __index__(self):
+        self.seen.append(self.read())
+        return int(self.value)
+
+
 @pytest.mark.unit
-def test_bad_names_modes_and_indices_are_refused():
+@pytest.mark.parametrize('kind, offset, read', [
+    ('d', SimBus._finger_offset('index', sim_bus._F_TRUE), lambda bus: bus.true_force('index')),
+    ('Q', sim_bus._SEQ, lambda bus: bus.sim_seq),
+    ('I', SimBus._channel_offset(3, sim_bus._C_FAULT), lambda bus: bus.dac_fault(3))])
+def test_a_field_holds_its_old_value_until_its_store(kind, offset, read):
+    # A reader in another process can look at any moment of a write. The store converts
+    # the value first and writes it in one access: in between, the field is the old value
+    # (struct.pack_into zero-filled it first: a held 60 mN read as 0 N over DDS).
+    with SimBus.for_test('store') as bus:
+        bus._put(kind, offset, 7)
+        probe = Probe(9, lambda: read(bus))
+        bus._put(kind, offset, probe)
+        assert probe.seen == [7] and read(bus) == 9
+
+
+WRITER = '''
+import sys
+from tcp_muscle_control.sim.sim_bus import SimBus
+bus = SimBus(sys.argv[1])
+forces = (0.060, 0.061)
+bus.set_force('index', forces[0])
+bus.set_dac_voltage(0, 1.0)
+i = 0
+while bus.sim_seq == 0:
+    i += 1
+    bus.set_force('index', forces[i % 2])
+bus.close()
+'''
+
+
+@pytest.mark.system
+def test_a_reader_sees_only_forces_written_while_another_process_writes():
+    # Until the reader has seen the force change CHANGES times under its eyes: the old
+    # stores made about one read in forty of a field being written read 0.
+    changes = 2000
+    with SimBus.for_test('race') as bus:
+        writer = subprocess.Popen([sys.executable, '-c', WRITER, bus.name])
+        try:
+            seen, last, changed = set(), None, 0
+            deadline = time.monotonic() + 120.0
+            while changed < changes and time.monotonic() < deadline:
+                if bus.dac_writes(0) == 0:
+                    assert writer.poll() is None, 'the writer ended before it wrote'
+                    continue
+                for _ in range(1000):
+                    force = bus.true_force('index')
+                    seen.add(force)
+                    changed += force != last
+                    last = force
+            assert changed >= changes, f'the force changed only {changed} times'
+            assert seen == {0.060, 0.061}, f'read values never written: {seen - {0.060, 0.061}}'
+        finally:
+            bus.beat()
+            writer.wait(timeout=60)
+
     with pytest.raises(SimBusError):
         SimBus('../etc')
     with SimBus.for_test('bad') as bus:

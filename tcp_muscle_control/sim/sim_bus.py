@@ -45,13 +45,17 @@ Layout, little-endian, version :data:`VERSION` (see ``doc/simulation.md``)::
 
 Every 8-byte field sits at an 8-byte aligned offset, and each has one writer. Single fields
 are read and written in the host's native format (little-endian on the x86-64 and aarch64
-hosts this runs on), which CPython copies with one fixed-size ``memcpy``: a single aligned
-8-byte access, so a reader never sees a torn value and no lock is needed. ``sim_seq`` is the
-simulator's heartbeat: it counts simulator updates, and ``sim_time_s`` is ``time.monotonic()``
-(system-wide CLOCK_MONOTONIC on Linux) at the last step, so any process can tell a live
-simulator from a dead one (:meth:`SimBus.sim_alive`). An output's ``written_s`` is written
-after its value, so a reader that reads the time first and sees a new time also sees the new
-value; the simulator applies each update from that time on (:meth:`SimBus.dac_write_times`).
+hosts this runs on) through memoryviews cast to the field's type, which CPython copies
+with one fixed-size ``memcpy`` after the value is converted: a single aligned access, so a
+reader never sees a torn value, nor a value never written, and no lock is needed
+(:mod:`~tcp_muscle_control.sim.segment`; not ``struct.pack_into``, which zero-fills the
+field before it stores the value, so a reader in between saw a held force as 0 N).
+``sim_seq`` is the simulator's heartbeat: it counts simulator updates, and ``sim_time_s`` is
+``time.monotonic()`` (system-wide CLOCK_MONOTONIC on Linux) at the last step, so any process
+can tell a live simulator from a dead one (:meth:`SimBus.sim_alive`). An output's
+``written_s`` is written after its value, so a reader that reads the time first and sees a
+new time also sees the new value; the simulator applies each update from that time on
+(:meth:`SimBus.dac_write_times`).
 
 This module never imports rclpy.
 """
@@ -227,14 +231,6 @@ class SimBus(Segment):
             self._unlink_on_close = False
             SimBus.unlink(self.name)
 
-    # -- raw field access ---------------------------------------------------------------
-
-    def _get(self, fmt, offset):
-        return struct.unpack_from(fmt, self._buf, offset)[0]
-
-    def _put(self, fmt, offset, value):
-        struct.pack_into(fmt, self._buf, offset, value)
-
     @staticmethod
     def _finger_offset(finger, field):
         index = FINGERS.index(finger) if isinstance(finger, str) else int(finger)
@@ -268,16 +264,16 @@ class SimBus(Segment):
         now = time.monotonic() if now_s is None else float(now_s)
         # The slope's window first: a read racing this write extrapolates the old force
         # by at most one step's change.
-        self._put('@d', self._finger_offset(finger, _F_SLOPE), float(slope_n_per_s))
-        self._put('@d', self._finger_offset(finger, _F_TIME), now)
-        self._put('@d', self._finger_offset(finger, _F_UNTIL), now + max(float(span_s), 0.0))
-        self._put('@d', self._finger_offset(finger, _F_FORCE), float(force_n))
-        self._put('@d', self._finger_offset(finger, _F_TRUE),
+        self._put('d', self._finger_offset(finger, _F_SLOPE), float(slope_n_per_s))
+        self._put('d', self._finger_offset(finger, _F_TIME), now)
+        self._put('d', self._finger_offset(finger, _F_UNTIL), now + max(float(span_s), 0.0))
+        self._put('d', self._finger_offset(finger, _F_FORCE), float(force_n))
+        self._put('d', self._finger_offset(finger, _F_TRUE),
                   float(force_n if true_force_n is None else true_force_n))
 
     def force(self, finger):
         """Force at the load cell of ``finger`` as written, N."""
-        return self._get('@d', self._finger_offset(finger, _F_FORCE))
+        return self._get('d', self._finger_offset(finger, _F_FORCE))
 
     def force_at(self, finger, now_s=None):
         """
@@ -287,15 +283,15 @@ class SimBus(Segment):
         simulator stepping every 10 ms writes where the force will be, not where it was.
         """
         now = time.monotonic() if now_s is None else float(now_s)
-        since = self._get('@d', self._finger_offset(finger, _F_TIME))
-        until = self._get('@d', self._finger_offset(finger, _F_UNTIL))
-        force = self._get('@d', self._finger_offset(finger, _F_FORCE))
-        slope = self._get('@d', self._finger_offset(finger, _F_SLOPE))
+        since = self._get('d', self._finger_offset(finger, _F_TIME))
+        until = self._get('d', self._finger_offset(finger, _F_UNTIL))
+        force = self._get('d', self._finger_offset(finger, _F_FORCE))
+        slope = self._get('d', self._finger_offset(finger, _F_SLOPE))
         return force + slope * (min(max(now, since), until) - since)
 
     def true_force(self, finger):
         """Noise-free force of ``finger``, N."""
-        return self._get('@d', self._finger_offset(finger, _F_TRUE))
+        return self._get('d', self._finger_offset(finger, _F_TRUE))
 
     # -- ADC fault injection -------------------------------------------------------------
 
@@ -311,38 +307,38 @@ class SimBus(Segment):
         code = _fault_code(mode)
         if int(every) < 1:
             raise ValueError(f'every must be >= 1, got {every!r}')
-        self._put('@I', self._finger_offset(finger, _F_EVERY), int(every))
-        self._put('@d', self._finger_offset(finger, _F_VALUE), float(value_n))
+        self._put('I', self._finger_offset(finger, _F_EVERY), int(every))
+        self._put('d', self._finger_offset(finger, _F_VALUE), float(value_n))
         # Mode last: a reader that sees the new mode sees its arguments too.
-        self._put('@I', self._finger_offset(finger, _F_FAULT), code)
+        self._put('I', self._finger_offset(finger, _F_FAULT), code)
 
     def adc_fault(self, finger):
         """Return ``(mode_name, every, value_n)`` of ``finger``'s injected ADC fault."""
-        code = self._get('@I', self._finger_offset(finger, _F_FAULT))
+        code = self._get('I', self._finger_offset(finger, _F_FAULT))
         mode = ADC_FAULTS[code] if code < len(ADC_FAULTS) else 'protocol_break'
-        return (mode, self._get('@I', self._finger_offset(finger, _F_EVERY)),
-                self._get('@d', self._finger_offset(finger, _F_VALUE)))
+        return (mode, self._get('I', self._finger_offset(finger, _F_EVERY)),
+                self._get('d', self._finger_offset(finger, _F_VALUE)))
 
     def count_conversion(self, finger):
         """Count one conversion produced by ``finger``'s HX711 emulator; return the count."""
         offset = self._finger_offset(finger, _F_CONV)
-        count = self._get('@Q', offset) + 1
-        self._put('@Q', offset, count)
+        count = self._get('Q', offset) + 1
+        self._put('Q', offset, count)
         return count
 
     def conversions(self, finger):
         """Conversions ``finger``'s HX711 emulator has produced so far."""
-        return self._get('@Q', self._finger_offset(finger, _F_CONV))
+        return self._get('Q', self._finger_offset(finger, _F_CONV))
 
     # -- DAC channels (TLV5628 emulator -> simulator) -------------------------------------
 
     def _set_output(self, offset_of, channel, value, now_s=None):
         # The value before its time: see the module docstring.
-        self._put('@d', offset_of(channel, _C_VOLT), float(value))
-        self._put('@d', offset_of(channel, _C_TIME),
+        self._put('d', offset_of(channel, _C_VOLT), float(value))
+        self._put('d', offset_of(channel, _C_TIME),
                   time.monotonic() if now_s is None else float(now_s))
         offset = offset_of(channel, _C_WRITES)
-        self._put('@Q', offset, self._get('@Q', offset) + 1)
+        self._put('Q', offset, self._get('Q', offset) + 1)
 
     def set_dac_voltage(self, channel, voltage_v, now_s=None):
         """
@@ -354,7 +350,7 @@ class SimBus(Segment):
 
     def dac_voltage(self, channel):
         """DAC ``channel``'s output voltage, V."""
-        return self._get('@d', self._channel_offset(channel, _C_VOLT))
+        return self._get('d', self._channel_offset(channel, _C_VOLT))
 
     def dac_voltages(self):
         """All eight DAC output voltages, V, as a list."""
@@ -362,19 +358,19 @@ class SimBus(Segment):
 
     def dac_writes(self, channel):
         """Return how many updates DAC ``channel`` has received."""
-        return self._get('@Q', self._channel_offset(channel, _C_WRITES))
+        return self._get('Q', self._channel_offset(channel, _C_WRITES))
 
     def dac_write_times(self):
         """``time.monotonic()`` of each DAC channel's last update, s (0 before the first)."""
-        return [self._get('@d', self._channel_offset(c, _C_TIME)) for c in range(N_CHANNELS)]
+        return [self._get('d', self._channel_offset(c, _C_TIME)) for c in range(N_CHANNELS)]
 
     def set_dac_fault(self, channel, code):
         """Set DAC ``channel``'s fault code (0 = none; meaning defined by the emulator)."""
-        self._put('@I', self._channel_offset(channel, _C_FAULT), int(code))
+        self._put('I', self._channel_offset(channel, _C_FAULT), int(code))
 
     def dac_fault(self, channel):
         """DAC ``channel``'s fault code."""
-        return self._get('@I', self._channel_offset(channel, _C_FAULT))
+        return self._get('I', self._channel_offset(channel, _C_FAULT))
 
     # -- PWM outputs (PCA9685 emulator -> simulator) --------------------------------------
 
@@ -384,7 +380,7 @@ class SimBus(Segment):
 
     def pwm_duty(self, channel):
         """PWM output ``channel``'s duty, 0..1."""
-        return self._get('@d', self._pwm_offset(channel, _C_VOLT))
+        return self._get('d', self._pwm_offset(channel, _C_VOLT))
 
     def pwm_duties(self):
         """All sixteen PWM duties as a list."""
@@ -392,47 +388,47 @@ class SimBus(Segment):
 
     def pwm_writes(self, channel):
         """Return how many updates PWM output ``channel`` has received."""
-        return self._get('@Q', self._pwm_offset(channel, _C_WRITES))
+        return self._get('Q', self._pwm_offset(channel, _C_WRITES))
 
     def pwm_write_times(self):
         """``time.monotonic()`` of each PWM output's last update, s (0 before the first)."""
-        return [self._get('@d', self._pwm_offset(c, _C_TIME)) for c in range(N_PWM_CHANNELS)]
+        return [self._get('d', self._pwm_offset(c, _C_TIME)) for c in range(N_PWM_CHANNELS)]
 
     def set_pwm_fault(self, channel, code):
         """Set PWM output ``channel``'s fault code (0 = none; defined by the emulator)."""
-        self._put('@I', self._pwm_offset(channel, _C_FAULT), int(code))
+        self._put('I', self._pwm_offset(channel, _C_FAULT), int(code))
 
     def pwm_fault(self, channel):
         """PWM output ``channel``'s fault code."""
-        return self._get('@I', self._pwm_offset(channel, _C_FAULT))
+        return self._get('I', self._pwm_offset(channel, _C_FAULT))
 
     def count_i2c_write(self):
         """Count one I2C write transaction seen by the PCA9685 emulator; return the count."""
-        count = self._get('@Q', _I2C_WRITES) + 1
-        self._put('@Q', _I2C_WRITES, count)
+        count = self._get('Q', _I2C_WRITES) + 1
+        self._put('Q', _I2C_WRITES, count)
         return count
 
     @property
     def i2c_writes(self):
         """I2C write transactions the PCA9685 emulator has seen on this bus."""
-        return self._get('@Q', _I2C_WRITES)
+        return self._get('Q', _I2C_WRITES)
 
     # -- simulator heartbeat -------------------------------------------------------------
 
     def beat(self, now_s=None):
         """Record one simulator update: bump the sequence and stamp ``time.monotonic()``."""
-        self._put('@d', _SIM_TIME, time.monotonic() if now_s is None else float(now_s))
-        self._put('@Q', _SEQ, self._get('@Q', _SEQ) + 1)
+        self._put('d', _SIM_TIME, time.monotonic() if now_s is None else float(now_s))
+        self._put('Q', _SEQ, self._get('Q', _SEQ) + 1)
 
     @property
     def sim_seq(self):
         """Simulator updates so far (0: no simulator has run on this bus)."""
-        return self._get('@Q', _SEQ)
+        return self._get('Q', _SEQ)
 
     @property
     def sim_time_s(self):
         """``time.monotonic()`` of the last simulator step, s."""
-        return self._get('@d', _SIM_TIME)
+        return self._get('d', _SIM_TIME)
 
     def sim_alive(self, max_age_s=1.0, now_s=None):
         """Return True when a simulator has stepped within the last ``max_age_s`` seconds."""

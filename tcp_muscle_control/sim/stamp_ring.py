@@ -19,9 +19,11 @@ depth, u32 padding), then per stream a u64 ``count`` (the sequence of the newest
 fingers' conversions (sequence = the bus's conversion count, tag 0); streams 5..12 are the
 DAC channels' updates (sequence = the channel's update count, tag = the conversion count of
 the finger the channel drives at the moment of the update, i.e. the newest sample read
-before the word). Each stream has one writer, which writes the entry first and the count
-last; a reader checks each entry's sequence, so an entry overwritten while it was read is
-seen as lost, never as a wrong stamp.
+before the word). Each stream has one writer, which writes the entry first (its sequence,
+then its time and tag) and the count last, each field in one store
+(:mod:`~tcp_muscle_control.sim.segment`); a reader reads an entry's sequence before and
+after its time and tag, so an entry overwritten while it was read is seen as lost, never as
+a wrong stamp.
 
 This module never imports rclpy.
 """
@@ -104,13 +106,15 @@ class StampRing(Segment):
     def record(self, stream, sequence, ns, tag=0):
         """Record entry ``sequence`` (>= 1) of ``stream``: the entry first, the count last."""
         base = self._base(stream)
-        _ENTRY.pack_into(self._buf, base + 8 + (sequence % DEPTH) * _ENTRY.size,
-                         sequence, ns, tag)
-        struct.pack_into('@Q', self._buf, base, sequence)
+        entry = base + 8 + (sequence % DEPTH) * _ENTRY.size
+        self._put('Q', entry, sequence)
+        self._put('Q', entry + 8, ns)
+        self._put('Q', entry + 16, tag)
+        self._put('Q', base, sequence)
 
     def count(self, stream):
         """Return the sequence of ``stream``'s newest entry (0: none)."""
-        return struct.unpack_from('@Q', self._buf, self._base(stream))[0]
+        return self._get('Q', self._base(stream))
 
     def read_since(self, stream, after):
         """
@@ -124,9 +128,11 @@ class StampRing(Segment):
         first = max(after + 1, newest - DEPTH + 1, 1)
         out, lost = [], first - (after + 1)
         for seq in range(first, newest + 1):
-            entry = _ENTRY.unpack_from(self._buf, base + 8 + (seq % DEPTH) * _ENTRY.size)
-            if entry[0] == seq:
-                out.append(entry)
-            else:
-                lost += 1
+            entry = base + 8 + (seq % DEPTH) * _ENTRY.size
+            if self._get('Q', entry) == seq:
+                ns, tag = self._get('Q', entry + 8), self._get('Q', entry + 16)
+                if self._get('Q', entry) == seq:
+                    out.append((seq, ns, tag))
+                    continue
+            lost += 1
         return out, lost
