@@ -43,7 +43,7 @@ setup(
         'console_scripts': [
             # nodes
             'load_cell_driver = tcp_muscle_control.nodes.load_cell_driver:main',
-            'dac_driver = tcp_muscle_control.nodes.dac_driver:main',
+            'dac_driver = tcp_muscle_control.nodes.dac_driver_entry:main',
             'pwm_driver = tcp_muscle_control.nodes.pwm_driver:main',
             'muscle_sim = tcp_muscle_control.nodes.muscle_sim:main',
             'force_controller = tcp_muscle_control.nodes.force_controller:main',

@@ -22,13 +22,15 @@ from std_srvs.srv import SetBool
 
 from conftest import CONFIG, REPO, spin_until, wait_until
 from tcp_muscle_control.hw.tlv5628 import CHANNELS
+from tcp_muscle_control.nodes.dac_driver_entry import ZEROED_TEXT
 from tcp_muscle_control.params.dac import load_dac_config
 from tcp_muscle_control.sim.sim_bus import SimBus
 
 
 pytestmark = pytest.mark.system
 
-MODULE = 'tcp_muscle_control.nodes.dac_driver'
+# The dac_driver executable: its chip at 0 V before rclpy, then the node.
+MODULE = 'tcp_muscle_control.nodes.dac_driver_entry'
 COMMAND_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -76,7 +78,7 @@ def config():
     return load_dac_config(CONFIG)
 
 
-def start_driver(processes, bus, *params):
+def start_driver(processes, bus, *params, env=None):
     """Start the driver with the hand's params file plus a second one with ``params``."""
     # A node's own section beats `-p`, so test settings go in a later file of their own.
     lines = ['/hand/dac_driver:', '  ros__parameters:', f'    sim_bus: {bus.name}']
@@ -88,7 +90,7 @@ def start_driver(processes, bus, *params):
     extra = processes.log_dir / 'dac_test_params.yaml'
     extra.write_text('\n'.join(lines) + '\n')
     return processes.start(MODULE, '--params-file', str(CONFIG), '--params-file', str(extra),
-                           name='dac_driver')
+                           name='dac_driver', env=env)
 
 
 def muscle_v(config, bus, finger):
@@ -172,6 +174,38 @@ def start_and_connect(processes, bus, ros, fingers=('index',), *params):
     if foreign:
         pytest.skip(f'ROS domain shared with another run: {", ".join(foreign)}')
     return proc, probe
+
+
+def test_first_word_before_rclpy_is_imported_then_the_node_runs(
+        processes, bus, ros, config, ros_env):
+    node, executor = ros
+    # -X importtime: each import's line goes to stderr as it completes, in one stream with
+    # the first stage's line, which it prints once the zeros are on the bus.
+    env = dict(ros_env, PYTHONPROFILEIMPORTTIME='1')
+    before = [bus.dac_writes(c) for c in range(CHANNELS)]
+    proc = start_driver(processes, bus, env=env)
+    probe = Probe(node)
+    assert wait_for(probe.connected, executor=executor), processes.output(proc)
+    lines = processes.output(proc).splitlines()
+    zeroed = [i for i, line in enumerate(lines) if ZEROED_TEXT in line]
+    rclpy_done = [i for i, line in enumerate(lines)
+                  if line.startswith('import time:') and line.split('|')[-1].strip() == 'rclpy']
+    assert zeroed and rclpy_done, '\n'.join(lines[-40:])
+    assert zeroed[0] < rclpy_done[0]
+    # The first stage's module did not pull rclpy in: no ROS import before its line.
+    assert not any(line.split('|')[-1].strip().split('.')[0] in ('rclpy', 'rcl_interfaces')
+                   for line in lines[:zeroed[0]] if line.startswith('import time:'))
+    assert all(bus.dac_writes(c) > before[c] for c in range(CHANNELS))
+    assert all_zero(bus)
+    # The node then runs on the chip the first stage opened: commands reach it.
+    out = config.fingers['index'].output
+    expected = out.quantise(9.0, config.fingers['index'].ceiling_v)
+    assert command_until_applied(probe, executor, 'index', 9.0, expected.voltage_squared)
+    assert muscle_v(config, bus, 'index') == pytest.approx(expected.volts)
+    text = processes.output(proc)
+    assert 'output guardian armed' in text and 'other parameter values' not in text
+    assert processes.stop(proc) == 0
+    assert all_zero(bus)
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])

@@ -6,7 +6,13 @@ Opening the TLV5628 the DAC driver's parameters describe: the real chip or its e
 gives the same class over the byte-level emulator behind the sim bus, so the real driver
 code always runs. Nothing here imports ROS: the driver node, ``zero_outputs`` and the tests
 open the chip the same way.
+
+The ``dac_driver`` executable opens and zeroes the chip before it imports rclpy
+(:mod:`~tcp_muscle_control.nodes.dac_driver_entry`) and :func:`hold` s it; the node then
+:func:`take_backend` s that same open chip, so it is opened once and never left undriven.
 """
+
+import logging
 
 from tcp_muscle_control.hand_names import FINGERS
 from tcp_muscle_control.hw.spi import open_spidev
@@ -15,6 +21,11 @@ from tcp_muscle_control.params import dac as dac_params
 from tcp_muscle_control.sim.sim_bus import SimBus
 from tcp_muscle_control.sim.stamp_ring import StampRing
 from tcp_muscle_control.sim.tlv5628_emulator import Tlv5628Emulator
+
+#: The chip opened before the node was built: ``[(values, (device, emulator, bus))]``.
+_HELD = []
+
+_log = logging.getLogger(__name__)
 
 
 def open_backend(values, stamps=True):
@@ -63,3 +74,43 @@ def open_backend(values, stamps=True):
                 line.close()
         port.close()
         raise
+
+
+def close_backend(opened):
+    """Close what :func:`open_backend` returned (the device, then the bus)."""
+    for item in (opened[0], opened[2]):
+        if item is not None:
+            try:
+                item.close()
+            except (OSError, BufferError, ValueError):
+                pass
+
+
+def hold(values, opened):
+    """
+    Keep ``opened`` (what :func:`open_backend` returned for ``values``) for the node.
+
+    The ``dac_driver`` executable's first stage calls it once it has zeroed the chip.
+    """
+    while _HELD:
+        close_backend(_HELD.pop()[1])
+    _HELD.append((dict(values), opened))
+
+
+def take_backend(values):
+    """
+    Return the chip :func:`hold` kept for these ``values``, else open it (:func:`open_backend`).
+
+    A chip held for other values (the first stage read the command line otherwise than rcl)
+    is closed, with a warning, and the chip the node's values describe is opened.
+    """
+    if _HELD:
+        held, opened = _HELD.pop()
+        if held == values:
+            return opened
+        changed = sorted(k for k in set(held) | set(values) if held.get(k) != values.get(k))
+        _log.warning('the chip zeroed before rclpy was opened with other parameter values '
+                     'than the node has (%s); opening the one the node names',
+                     ', '.join(changed))
+        close_backend(opened)
+    return open_backend(values)

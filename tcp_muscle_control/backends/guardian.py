@@ -166,6 +166,8 @@ class Guardian:
         self.label = chip
         self.released = False
         self.ready = False
+        #: The values it was armed with (None: not yet).
+        self.values = None
         self._watcher = None
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         self._sock = ours
@@ -192,6 +194,7 @@ class Guardian:
 
     def arm(self, values):
         """Hand the guardian the driver's parameter values: it opens and zeroes the chip."""
+        self.values = dict(values)
         try:
             self._sock.sendall(_VALUES + json.dumps(values, sort_keys=True).encode() + b'\n')
         except OSError as exc:
@@ -488,24 +491,38 @@ _SPARE = {}
 TERMINAL_STOPS = (signal.SIGTSTP, signal.SIGTTIN, signal.SIGTTOU)
 
 
-def prestart(chip):
+def prestart(chip, values=None):
     """
     Start a guardian for a ``chip`` driver that this process is about to build.
 
     Called from the main thread before ``rclpy.init`` by ``run()`` and the hand, so that the
     guardian's Python start overlaps the driver's; the driver then :func:`take` s it. The
     process ignores :data:`TERMINAL_STOPS` from then on: no terminal stops a muscle driver.
+
+    :param values: the driver's parameter values, when known already (the ``dac_driver``
+        executable's first stage): the guardian is armed with them at once.
     """
     for sig in TERMINAL_STOPS:
         signal.signal(sig, signal.SIG_IGN)
     if chip in CHIPS and chip not in _SPARE:
         _SPARE[chip] = Guardian(chip)
+    if values is not None and chip in _SPARE and _SPARE[chip].values is None:
+        _SPARE[chip].arm(values)
 
 
 def take(chip, values):
-    """Return an armed-to-be guardian for ``chip`` (the prestarted one, else a new one)."""
+    """
+    Return an armed-to-be guardian for ``chip`` (the prestarted one, else a new one).
+
+    A prestarted guardian armed already with other values is let go (it zeroes the chip it
+    holds on its way out) and a new one is started for ``values``.
+    """
     guardian = _SPARE.pop(chip, None)
     if guardian is None or not guardian.alive:
         return Guardian(chip, values)
-    guardian.arm(values)
+    if guardian.values is None:
+        guardian.arm(values)
+    elif guardian.values != dict(values):
+        guardian.release(zeroed=False)
+        return Guardian(chip, values)
     return guardian

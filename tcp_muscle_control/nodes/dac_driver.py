@@ -18,6 +18,8 @@ Topics and services (``<finger>`` in thumb, index, middle, ring, little):
 * subscribes, publishes and serves ``<ns>/estop``; publishes ``/diagnostics``
   (see :mod:`~tcp_muscle_control.nodes.muscle_driver`).
 
+The ``dac_driver`` executable (:mod:`~tcp_muscle_control.nodes.dac_driver_entry`) opens the
+chip and writes those zeros before it imports rclpy; the node then takes that open chip.
 Run it::
 
     dac_driver --ros-args --params-file config/hbs2_hand.yaml
@@ -26,7 +28,7 @@ Run it::
 The sim backend's bus defaults to the namespace's own (``hand_names.default_sim_bus``).
 """
 
-from tcp_muscle_control.backends.dac import open_backend
+from tcp_muscle_control.backends.dac import take_backend
 from tcp_muscle_control.hw.tlv5628 import CHANNEL_NAMES, CHANNELS
 from tcp_muscle_control.nodes.common import run
 from tcp_muscle_control.nodes.muscle_driver import Chip, MuscleDriverNode
@@ -44,7 +46,7 @@ class DacDriverNode(MuscleDriverNode):
     """
 
     CHIP = Chip('dac_driver', 'tlv5628', f'all {CHANNELS} channels at code 0', dac_params,
-                open_backend, guardian='tlv5628')
+                take_backend, guardian='tlv5628')
 
     def write_codes(self, codes):
         self.device.write(codes, self.config.rng)
