@@ -19,8 +19,9 @@ from tcp_muscle_control.bench import cpu_quota
 from tcp_muscle_control.bench.cpu_quota import (core_share, CpuGroup, parse_cpu_stat,
                                                 QUARTER_CORE, quota_text)
 from tcp_muscle_control.bench.procs import stop
-from tcp_muscle_control.bench.startup_quota import (_Lines, HAND_PHASES, median_imports,
-                                                    parse_importtime)
+from tcp_muscle_control.bench.startup_quota import (_Lines, CASES, DRIVER_ENTRIES,
+                                                    format_report, HAND_PHASES,
+                                                    median_imports, parse_importtime)
 
 IMPORTTIME = '''import time: self [us] | cumulative | imported package
 import time:       120 |        120 |   _io
@@ -49,6 +50,23 @@ def test_median_imports_ranks_by_the_median_of_the_runs_that_imported_a_module()
                    ('tcp_muscle_control.nodes.hand', 4.0, 9.0)]
     only_once = 'import time:     30000 |      30000 | late_module\n'
     assert median_imports([IMPORTTIME, only_once], top=1) == [('late_module', 30.0, 30.0)]
+
+
+@pytest.mark.unit
+def test_the_report_has_a_respawn_row_per_driver_entry_and_case():
+    def entry(wall_s):
+        row = {'wall_s': wall_s, 'group_cpu_s': wall_s / 4, 'commanded_s': 3.0,
+               'commanded_cpu_s': 0.5, 'held_max_v': 0.0}
+        return dict(row, tries=[row], failed=0)
+    respawn = {name: {label: entry(0.5 + i + j) for j, (label, _) in enumerate(CASES)}
+               for i, (name, _) in enumerate(DRIVER_ENTRIES)}
+    text = format_report({'reference_s': 0.3, 'load_average_1min': 1.0,
+                          'load_average_1min_end': 1.0, 'respawn': respawn})
+    for i, (name, _) in enumerate(DRIVER_ENTRIES):
+        line = next(t for t in text.splitlines() if name in t and 'first word' in t)
+        assert [c.strip() for c in line.split('|')[2:4]] == [f'{0.5 + i:.2f}',
+                                                             f'{1.5 + i:.2f}']
+    assert 'hand: exec' not in text
 
 
 @pytest.mark.unit

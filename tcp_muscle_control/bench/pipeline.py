@@ -267,7 +267,8 @@ def process_commands(case, settings, bus_name, profile_path=None):
     # The driver always samples all five load cells (one timer, one deadline).
     out.append(('load_cell_driver', py + ['-m', 'tcp_muscle_control.nodes.load_cell_driver',
                                           '--ros-args', *common, *in_hand]))
-    out.append(('dac_driver', py + ['-m', 'tcp_muscle_control.nodes.dac_driver',
+    # The executable's entry, as the launch file runs it: the chip at 0 V before rclpy.
+    out.append(('dac_driver', py + ['-m', 'tcp_muscle_control.nodes.dac_driver_entry',
                                     '--ros-args', *common, *in_hand]))
     for finger in case.fingers:
         out.append((f'force_controller_{finger}', py + [

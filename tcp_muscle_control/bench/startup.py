@@ -93,6 +93,9 @@ LAUNCH_PROCESSES = (
     ('force_controller', 5, 'controller '),
 )
 
+#: The module of an executable whose entry is not its node's module (setup.py).
+ENTRY_MODULES = {'dac_driver': 'dac_driver_entry'}
+
 #: The least a Python ROS process of the hand does: rclpy, the force message, one node.
 _FLOOR_PROCESS = '''
 import rclpy
@@ -277,7 +280,8 @@ class StartupBench:
         else:
             marker = next(m for name, _, m in LAUNCH_PROCESSES if name == executable)
             node_ns = f'{namespace}/index' if executable == 'force_controller' else namespace
-            command = [sys.executable, '-m', f'tcp_muscle_control.nodes.{executable}',
+            module = ENTRY_MODULES.get(executable, executable)
+            command = [sys.executable, '-m', f'tcp_muscle_control.nodes.{module}',
                        '--ros-args', '--params-file', self.config, '-r', f'__ns:={node_ns}']
             if executable != 'force_controller':
                 command += ['-p', f'sim_bus:={bus}']

@@ -15,12 +15,14 @@ process, outside the groups, as a planner's process would be.
   wall time at each of its start-up log lines (:data:`HAND_PHASES`).
 * **respawn**: a ``dac_driver`` that was driving ``index`` at 1 V**2 is SIGKILLed (its
   guardian writes 0 V), and a new one is started in the group, as launch's ``respawn``
-  does: the wall time and the group's CPU from its exec to its first word to the chip (its
-  start-up zero, after the new guardian's own proving write), read from the sim bus, and
+  does: the wall time and the group's CPU from its exec to its first word to the chip (the
+  first write of the new driver or its guardian), read from the sim bus, and
   the largest output voltage the bus showed from the death to that word (0 V: the guardians
   held the outputs); and the wall time to its first word that applies index's command, which
   is published every 0.2 s throughout by a process on the package's DDS profile, as its
-  controller's would be (discovery included).
+  controller's would be (discovery included). Both entries of :data:`DRIVER_ENTRIES`,
+  alternating: the executable, which zeroes its chip before it imports rclpy, and the node
+  module alone, whose first word waits for rclpy.
 * **steady**: the composed hand at its shipped 0.2 s control period with index at 80 mN,
   through :func:`~tcp_muscle_control.bench.pipeline.run_case`: samples/s, the p99 deviation
   of the sample intervals from the period, and the latency from each ADC sample to its DAC
@@ -74,8 +76,12 @@ HAND_PHASES = (
 )
 #: The cases: (label, quota).
 CASES = (('full core', None), ('quarter core', QUARTER_CORE))
-#: The DAC driver's start-up zero: the guardian's proving write, then the driver's own.
-WRITES_TO_FIRST_WORD = 2
+#: How a respawned DAC driver is started: (label, module). The executable (launch's and
+#: systemd's) writes its chip's zeros before it imports rclpy; the node module alone, as
+#: before, after rclpy, the participant and the node (its guardian's proving write first).
+DRIVER_ENTRIES = (('dac_driver executable (0 V before rclpy)',
+                   'tcp_muscle_control.nodes.dac_driver_entry'),
+                  ('node module alone (rclpy first)', 'tcp_muscle_control.nodes.dac_driver'))
 #: How often the respawn case reads the sim bus, s.
 POLL_S = 0.001
 #: How often the respawn case publishes index's command, s (its controller's period).
@@ -245,14 +251,14 @@ class QuotaBench:
                 out[label][key] = _median([t[key] for t in out[label]['tries']])
         return out
 
-    def _driver_command(self, namespace, bus):
-        return [sys.executable, '-m', 'tcp_muscle_control.nodes.dac_driver', '--ros-args',
+    def _driver_command(self, namespace, bus, module=DRIVER_ENTRIES[0][1]):
+        return [sys.executable, '-m', module, '--ros-args',
                 '--params-file', self.bench.config, '-r', f'__ns:={namespace}',
                 '-p', f'sim_bus:={bus}']
 
-    def respawn_once(self, quota):
+    def respawn_once(self, quota, module=DRIVER_ENTRIES[0][1]):
         """
-        Kill a DAC driver that drives index, start a new one in a group of ``quota``.
+        Kill a DAC driver that drives index, start a new one (``module``) in a group of ``quota``.
 
         Index's command is published every :data:`COMMAND_PERIOD_S` throughout by a process
         on the package's DDS profile, as its controller's would be.
@@ -292,7 +298,8 @@ class QuotaBench:
             writes0 = bus.dac_writes(channel)
             group = self._group('respawn', quota)
             t0 = time.monotonic()
-            new = subprocess.Popen(self._driver_command(namespace, bus_name), env=bench.env,
+            new = subprocess.Popen(self._driver_command(namespace, bus_name, module),
+                                   env=bench.env,
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                    preexec_fn=group.preexec)
             row = {'held_max_v': 0.0, 'killed_at_v': killed_at_v}
@@ -302,7 +309,7 @@ class QuotaBench:
                 if 'wall_s' not in row:
                     row['held_max_v'] = max(row['held_max_v'],
                                             max(abs(v) for v in bus.dac_voltages()))
-                    if bus.dac_writes(channel) >= writes0 + WRITES_TO_FIRST_WORD:
+                    if bus.dac_writes(channel) > writes0:
                         row['group_cpu_s'] = group.cpu_s()
                         row['wall_s'] = bus.dac_write_times()[channel] - t0
                 elif bus.dac_voltage(channel) > 0.0:
@@ -322,13 +329,18 @@ class QuotaBench:
             if group is not None:
                 group.close()
 
-    def respawn(self, tries):
-        """Return ``{case: {'tries', 'wall_s', 'group_cpu_s', 'commanded_s', 'held_max_v'}}``."""
-        out = {label: {'tries': []} for label, _ in CASES}
+    def respawn(self, tries, entries=DRIVER_ENTRIES):
+        """
+        Return ``{entry: {case: {'tries', 'wall_s', 'group_cpu_s', 'commanded_s', ...}}}``.
+
+        Every entry and case in turn, ``tries`` rounds.
+        """
+        out = {name: {label: {'tries': []} for label, _ in CASES} for name, _ in entries}
         for _ in range(tries):
-            for label, quota in CASES:
-                out[label]['tries'].append(self.respawn_once(quota))
-        for label, entry in out.items():
+            for name, module in entries:
+                for label, quota in CASES:
+                    out[name][label]['tries'].append(self.respawn_once(quota, module))
+        for entry in (e for cases in out.values() for e in cases.values()):
             ok = [t for t in entry['tries'] if 'error' not in t]
             entry['failed'] = len(entry['tries']) - len(ok)
             for key in ('wall_s', 'group_cpu_s', 'commanded_s', 'commanded_cpu_s'):
@@ -414,22 +426,30 @@ def driver_phases(bench, tries=3):
     return out
 
 
-def run(bench, tries=5, respawn_tries=5, steady_s=20.0):
+#: What :func:`run` measures unless told otherwise.
+PARTS = ('imports', 'hand', 'respawn', 'steady')
+
+
+def run(bench, tries=5, respawn_tries=5, steady_s=20.0, parts=PARTS):
     """
     Run every quota case; return the result, or ``{'skipped': reason}`` without a group.
 
     :param bench: a :class:`~tcp_muscle_control.bench.startup.StartupBench`.
+    :param parts: which of :data:`PARTS` to measure.
     """
-    result = {'reference_s': cpu_reference_s(), 'load_average_1min': os.getloadavg()[0],
-              'imports': imports(bench), 'drivers': driver_phases(bench)}
+    result = {'reference_s': cpu_reference_s(), 'load_average_1min': os.getloadavg()[0]}
+    if 'imports' in parts:
+        result.update(imports=imports(bench), drivers=driver_phases(bench))
     reason = unavailable()
     if reason is not None:
         result['skipped'] = reason
         return result
     quota = QuotaBench(bench)
-    result['hand'] = quota.hand(tries)
-    result['respawn'] = quota.respawn(respawn_tries)
-    if steady_s:
+    if 'hand' in parts:
+        result['hand'] = quota.hand(tries)
+    if 'respawn' in parts:
+        result['respawn'] = quota.respawn(respawn_tries)
+    if steady_s and 'steady' in parts:
         result['steady'] = quota.steady(steady_s)
     result['load_average_1min_end'] = os.getloadavg()[0]
     return result
@@ -443,14 +463,15 @@ def format_report(result):
     """Return the quota cases as Markdown tables."""
     out = [f'CPU reference (timeit line): {result["reference_s"]:.3f} s; load average '
            f'{result["load_average_1min"]:.1f} at the start.']
-    imp = result['imports']
-    out += ['', f"Imports of the hand's node modules alone: {_s(imp['imports_cpu_s'])} CPU s; "
-            'the floor process (rclpy, WrenchStamped, one node): '
-            f'{_s(imp["floor_cpu_s"])} CPU s.',
-            '', "Top ten imports of the hand's start (`-X importtime`, full core, wall ms, "
-            'medians of 3 starts):', '',
-            table(['module', 'self, ms', 'cumulative, ms'],
-                  [[m, f'{s:.1f}', f'{c:.1f}'] for m, s, c in imp['top']])]
+    imp = result.get('imports')
+    if imp:
+        out += ['', "Imports of the hand's node modules alone: "
+                f"{_s(imp['imports_cpu_s'])} CPU s; the floor process (rclpy, WrenchStamped, "
+                f'one node): {_s(imp["floor_cpu_s"])} CPU s.',
+                '', "Top ten imports of the hand's start (`-X importtime`, full core, wall ms, "
+                'medians of 3 starts):', '',
+                table(['module', 'self, ms', 'cumulative, ms'],
+                      [[m, f'{s:.1f}', f'{c:.1f}'] for m, s, c in imp['top']])]
     drivers = result.get('drivers', {})
     if drivers:
         out += ['', 'Each process of the launch file alone, full core (CPU s, medians):', '',
@@ -463,23 +484,26 @@ def format_report(result):
     if 'skipped' in result:
         out += ['', f'Quarter-core cases skipped: {result["skipped"]}.']
         return '\n'.join(out)
-    hand, respawn = result['hand'], result['respawn']
+    hand, respawn = result.get('hand', {}), result.get('respawn', {})
     labels = [label for label, _ in CASES]
-    rows = [['hand: exec to first force sample, wall s'] + [
-                _s(hand[c]['wall_s']) for c in labels],
-            ['hand: CPU s then (hand and guardian)'] + [
-                _s(hand[c]['group_cpu_s']) for c in labels],
-            ['hand: CPU s then (hand process)'] + [_s(hand[c]['hand_cpu_s']) for c in labels],
-            ['respawned DAC driver: exec to first word, wall s'] + [
-                _s(respawn[c]['wall_s']) for c in labels],
-            ['respawned DAC driver: CPU s then (driver and guardian)'] + [
-                _s(respawn[c]['group_cpu_s']) for c in labels],
-            ['respawned DAC driver: exec to the first commanded word, wall s'] + [
-                _s(respawn[c]['commanded_s']) for c in labels],
-            ['respawned DAC driver: CPU s then'] + [
-                _s(respawn[c]['commanded_cpu_s']) for c in labels],
-            ['respawn: largest output from the death to the first word, V'] + [
-                fmt(respawn[c]['held_max_v'], digits=3) for c in labels]]
+    rows = []
+    if hand:
+        rows += [['hand: exec to first force sample, wall s'] + [
+                     _s(hand[c]['wall_s']) for c in labels],
+                 ['hand: CPU s then (hand and guardian)'] + [
+                     _s(hand[c]['group_cpu_s']) for c in labels],
+                 ['hand: CPU s then (hand process)'] + [
+                     _s(hand[c]['hand_cpu_s']) for c in labels]]
+    for name, cases in respawn.items():
+        rows += [[f'respawned DAC driver, {name}: exec to first word, wall s'] + [
+                     _s(cases[c]['wall_s']) for c in labels],
+                 ['  CPU s then (driver and guardian)'] + [
+                     _s(cases[c]['group_cpu_s']) for c in labels],
+                 ['  exec to the first commanded word, wall s'] + [
+                     _s(cases[c]['commanded_s']) for c in labels],
+                 ['  CPU s then'] + [_s(cases[c]['commanded_cpu_s']) for c in labels],
+                 ['  largest output from the death to the first word, V'] + [
+                     fmt(cases[c]['held_max_v'], digits=3) for c in labels]]
     steady = result.get('steady', {})
     if steady:
         def cell(c, get):
@@ -500,23 +524,25 @@ def format_report(result):
                      cell(c, lambda r: f'{r["latency"]["p99_ms"]:.2f}') for c in labels],
                  ['steady: CPU, % of one core'] + [
                      cell(c, lambda r: f'{r["cpu"]["total_percent"]:.1f}') for c in labels]]
-    tries = len(hand[labels[0]]['tries'])
-    out += ['', f'Medians of {tries} hand starts and {len(respawn[labels[0]]["tries"])} '
-            'respawns per case, alternating:', '',
+    counts = ([f"{len(hand[labels[0]]['tries'])} hand starts"] if hand else []) + [
+        f"{len(cases[labels[0]]['tries'])} respawns ({name})" for name, cases in respawn.items()]
+    out += ['', f'Medians of {" and ".join(counts)} per case, alternating:', '',
             table(['figure'] + labels, rows)]
-    phase_rows = []
-    for i, (name, _, _) in enumerate(HAND_PHASES):
-        cells = [name]
+    if hand:
+        phase_rows = []
+        for i, (name, _, _) in enumerate(HAND_PHASES):
+            cells = [name]
+            for c in labels:
+                _, wall, cpu = hand[c]['phases'][i]
+                cells += [_s(cpu), _s(wall)]
+            phase_rows.append(cells)
+        heads = ['hand phase (ends at its log line)']
         for c in labels:
-            _, wall, cpu = hand[c]['phases'][i]
-            cells += [_s(cpu), _s(wall)]
-        phase_rows.append(cells)
-    heads = ['hand phase (ends at its log line)']
-    for c in labels:
-        heads += [f'{c}: CPU s', f'{c}: wall s']
-    out += ['', "The hand's own CPU and the wall time at each start-up log line (medians):",
-            '', table(heads, phase_rows)]
-    failed = {c: respawn[c]['failed'] for c in labels if respawn[c]['failed']}
+            heads += [f'{c}: CPU s', f'{c}: wall s']
+        out += ['', "The hand's own CPU and the wall time at each start-up log line (medians):",
+                '', table(heads, phase_rows)]
+    failed = {(name, c): cases[c]['failed'] for name, cases in respawn.items() for c in labels
+              if cases[c]['failed']}
     if failed:
         out += ['', f'Respawns without a first word: {failed}.']
     out += ['', f'Load average at the end: {result["load_average_1min_end"]:.1f}.']
@@ -535,10 +561,12 @@ def main(argv=None):
     parser.add_argument('--config', default=str(
         Path(__file__).resolve().parents[2] / 'config' / 'hbs2_hand.yaml'))
     parser.add_argument('--json', help='also write the figures here')
+    parser.add_argument('--parts', nargs='+', choices=PARTS, default=list(PARTS),
+                        help='what to measure (default: all)')
     opts = parser.parse_args(argv)
     bench = StartupBench(opts.config)
     try:
-        result = run(bench, opts.tries, opts.respawn_tries, opts.steady_s)
+        result = run(bench, opts.tries, opts.respawn_tries, opts.steady_s, opts.parts)
     finally:
         bench.close()
     print(format_report(result))
