@@ -107,3 +107,16 @@ def test_input_is_voltage_squared_and_never_negative():
     sim = MuscleSimulator(model, initial_force_n=0.05)
     sim.step(-100.0)
     assert sim.force_n == pytest.approx(0.05 * model.a[0, 0])
+
+
+def test_a_first_order_continuous_equivalent_is_scipys_logm():
+    from scipy.linalg import logm
+    for period_s in (0.05, 0.2, 1.0):
+        model = MuscleModel.table2(period_s)
+        a_c, b_c = model.continuous()
+        expected = np.real(logm(model.a)) / period_s
+        assert a_c == pytest.approx(expected, rel=1e-12)
+        assert a_c[0, 0] == pytest.approx(TABLE2_A_C, rel=1e-12)
+        assert b_c[0, 0] == pytest.approx(TABLE2_B_C, rel=1e-12)
+    with pytest.raises(ValueError, match='no real matrix logarithm'):
+        MuscleModel(-0.5, 1.0, 1.0, 0.0, 0.2).continuous()

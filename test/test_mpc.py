@@ -4,12 +4,13 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from tcp_muscle_control.control import mpc as mpc_module
 from tcp_muscle_control.control.factory import make_controller
 from tcp_muscle_control.control.finger_loop import FingerLoop
 from tcp_muscle_control.control.model import (MuscleModel, PAPER_DISTURBANCE_N, PAPER_NOISE_N,
                                               zoh_discretize)
 from tcp_muscle_control.control.mpc import (HeldInput, MpcController, MpcParams,
-                                            prediction_matrices)
+                                            prediction_matrices, solve_dare)
 from tcp_muscle_control.offline.robust_pi import family
 from tcp_muscle_control.offline.simulation import minimum_settling_time_s, PAPER_STEPS_N, simulate
 from tcp_muscle_control.offline.tuning import settling_times
@@ -338,3 +339,24 @@ def test_a_late_command_is_predicted_as_held_in_two_parts():
         _, b_early = zoh_discretize(a_c, b_c, 0.04)
         np.testing.assert_allclose(b, model.b[:, 0], rtol=1e-12)
         np.testing.assert_allclose(b_late, a_rest @ b_early[:, 0], rtol=1e-9, atol=1e-18)
+
+
+def test_the_doubling_dare_is_scipys_solution(monkeypatch):
+    from scipy.linalg import solve_discrete_are
+    rng = np.random.default_rng(7)
+    cases = []
+    # The filter's own equations, as the MPCs of the shipped file build them.
+    monkeypatch.setattr(mpc_module, 'solve_dare',
+                        lambda *args: cases.append(args) or solve_dare(*args))
+    for finger in ('thumb', 'index', 'little'):
+        load_finger_config(CONFIG, finger).make_controller()
+    monkeypatch.undo()
+    for n in (1, 2, 3, 5):
+        a = rng.normal(size=(n, n))
+        a *= 0.95 / max(abs(np.linalg.eigvals(a)))
+        cases.append((a, rng.normal(size=(n, 1)), np.eye(n) * 1e-6, np.array([[1e-4]])))
+    assert len(cases) >= 7
+    for a, b, q, r in cases:
+        expected = solve_discrete_are(a, b, q, r)
+        got = solve_dare(a, b, q, r)
+        assert np.max(np.abs(got - expected)) <= 1e-9 * np.max(np.abs(expected))

@@ -144,11 +144,19 @@ class MuscleModel:
 
         :raises ValueError: when A_D has no real matrix logarithm (e.g. a negative pole).
         """
-        from scipy.linalg import logm
-        a_c = logm(self.a)
-        if np.max(np.abs(np.imag(a_c))) > 1e-9 * max(1.0, float(np.max(np.abs(a_c)))):
-            raise ValueError('A_D has no real matrix logarithm: no continuous equivalent')
-        a_c = np.real(a_c) / self.period_s
+        if self.order == 1:
+            # First order in closed form, without scipy (as zoh_discretize): the MPC of every
+            # controller asks for it at start-up.
+            a_d = float(self.a[0, 0])
+            if not a_d > 0.0:
+                raise ValueError('A_D has no real matrix logarithm: no continuous equivalent')
+            a_c = np.array([[math.log(a_d) / self.period_s]])
+        else:
+            from scipy.linalg import logm
+            a_c = logm(self.a)
+            if np.max(np.abs(np.imag(a_c))) > 1e-9 * max(1.0, float(np.max(np.abs(a_c)))):
+                raise ValueError('A_D has no real matrix logarithm: no continuous equivalent')
+            a_c = np.real(a_c) / self.period_s
         b_c = a_c @ np.linalg.solve(self.a - np.eye(self.order), self.b)
         return a_c, b_c
 

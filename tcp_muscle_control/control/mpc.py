@@ -270,6 +270,43 @@ class HeldInput:
         return out
 
 
+#: Largest number of doublings :func:`solve_dare` makes (each squares the convergence).
+DARE_DOUBLINGS = 64
+
+
+def solve_dare(a, b, q, r):
+    """
+    Return the stabilising ``X`` of ``X = A' X A - A' X B (R + B' X B)^-1 B' X A + Q``.
+
+    ``scipy.linalg.solve_discrete_are``'s equation, solved by the structure-preserving
+    doubling algorithm (Chu, Fan and Lin, 2005), which converges quadratically and needs
+    numpy alone: importing scipy.linalg cost a controller's process about 0.18 CPU s at
+    every start, more than this whole solve. Where the doubling does not converge, scipy
+    solves it.
+
+    :param a: (n, n); :param b: (n, m); :param q: (n, n) symmetric; :param r: (m, m) > 0.
+    """
+    a_k = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    h = np.asarray(q, dtype=float)
+    eye = np.eye(a_k.shape[0])
+    g = b @ np.linalg.solve(np.asarray(r, dtype=float), b.T)
+    for _ in range(DARE_DOUBLINGS):
+        w = eye + g @ h
+        w_a = np.linalg.solve(w, a_k)
+        h_next = h + a_k.T @ h @ w_a
+        g = g + a_k @ np.linalg.solve(w, g) @ a_k.T
+        a_k = a_k @ w_a
+        if not np.all(np.isfinite(h_next)):
+            break
+        done = np.max(np.abs(h_next - h)) <= 1e-14 * np.max(np.abs(h_next))
+        h = h_next
+        if done:
+            return (h + h.T) / 2.0
+    from scipy.linalg import solve_discrete_are  # a case the doubling cannot solve
+    return solve_discrete_are(a, b, q, r)
+
+
 def make_estimator(model, params, max_force_n=0.2):
     """
     Return the online estimator of a first-order ``model`` (``mpc.adapt``).
@@ -484,9 +521,7 @@ class MpcController(ForceController):
         if start_covariance is not None:
             self._p0 = start_covariance
         else:
-            from scipy.linalg import solve_discrete_are  # only where an MPC is built
-            steady = solve_discrete_are(aa.T, ca, qa + 1e-18 * np.eye(n + 1),
-                                        np.array([[self._r]]))
+            steady = solve_dare(aa.T, ca, qa + 1e-18 * np.eye(n + 1), np.array([[self._r]]))
             p0 = np.zeros((n + 2, n + 2))
             idx = [*range(n), n + 1]
             p0[np.ix_(idx, idx)] = steady
