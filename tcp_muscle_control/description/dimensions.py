@@ -42,4 +42,5 @@ def urdf_dir():
 def load_dimensions(path=None):
     """Return the dimensions file as a dict (``path``: default, the package's own)."""
     with open(path or urdf_dir() / DIMENSIONS) as f:
-        return yaml.safe_load(f)
+        # libyaml where PyYAML has it: a seventh of the Python parser's CPU, the same tree.
+        return yaml.load(f, Loader=getattr(yaml, 'CSafeLoader', yaml.SafeLoader))
