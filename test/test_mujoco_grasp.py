@@ -8,8 +8,9 @@ is closed the pedestal is lowered away (``support_drop_m``), so only the grasp h
 
 Why 3 g at 80 mN: an 80 mN tendon on 5 mm moment arms gives each joint 0.4 mN m, of which the
 return springs (set so a free finger closes at 30 mN) take about 0.15 mN m where the fingers
-meet the cylinder; the four fingers that reach it then press with 6 to 8 mN each and the palm
-answers with their sum, so friction 1.0 holds up to about 50 mN, and 3 g weighs 29 mN. At 20
+meet the cylinder; the four fingers then press with 6 to 9 mN each and the thumb, opposite
+them, with about 11 mN, and the palm answers, so friction 1.0 holds up to about 80 mN, and 3 g
+weighs 29 mN. At 20
 mN per finger the springs take most of the tendon's torque, the normal forces fall to about
 1 mN and the cylinder slides out.
 """
@@ -95,8 +96,9 @@ def test_closing_reaches_the_cylinder_at_80_mN(closed):
     plant = closed.plant
     for f in FINGERS:
         assert plant.true_force(f) == pytest.approx(GRASP_N, abs=0.002), f
-    # The four fingers close on it; the thumb of these dimensions turns away from it.
-    assert set(closed.touching()) >= {'index', 'middle', 'ring', 'little'}
+    # All five close on it: the four fingers from the fingertips' side, the thumb, in
+    # opposition, from the wrist's.
+    assert set(closed.touching()) == set(FINGERS)
     assert plant.grip() > 0.5
 
 

@@ -50,9 +50,11 @@ load_cell:
 #   load_cell_xyz, load_cell_rpy: the load cell's frame in the palm frame.
 fingers:
   thumb:
-    # On the palm's grasping side near the wrist, turned towards the fingers (opposition).
-    base_xyz: [0.038, 0.012, 0.030]          # approx.
-    base_rpy: [0.0, 0.70, -0.90]             # approx.
+    # On the palm's grasping side near the wrist, on the thumb's side: the thumb stands out of
+    # the palm (+y) and flexes towards the fingertips (+z), in opposition to the fingers,
+    # which flex towards the wrist.
+    base_xyz: [0.025, 0.012, 0.030]                        # approx.
+    base_rpy: [1.57079632679490, 0.0, 3.14159265358979]    # approx.
     phalanges:
       - {name: proximal, length: 0.042, radius: 0.0100, mass: 0.012, travel: 0.90}  # approx.
       - {name: distal, length: 0.032, radius: 0.0095, mass: 0.008, travel: 1.10}    # approx.

@@ -158,6 +158,11 @@ def run_bench(config_path, controllers=CONTROLLERS):
     return out
 
 
+def _rounded(value, digits):
+    """``value`` to ``digits`` decimals, with no minus sign on a zero."""
+    return f'{round(float(value), digits) + 0.0:.{digits}f}'
+
+
 def report(results):
     """Return the Markdown tables of the results."""
     lines = ['| controller | step | worst settling s | worst overshoot mN | mean ss error mN | '
@@ -171,8 +176,8 @@ def report(results):
                 f'| {label} | {step["from_n"] * 1e3:.0f} -> {step["to_n"] * 1e3:.0f} mN | '
                 f'{max(r["settling_time_s"] for r in rows):.1f} | '
                 f'{max(r["overshoot_n"] for r in rows) * 1e3:.2f} | '
-                f'{np.mean([r["steady_state_error_n"] for r in rows]) * 1e3:.2f} | '
-                f'{step["fallen_m"] * 1e3:.1f} |')
+                f'{_rounded(np.mean([r["steady_state_error_n"] for r in rows]) * 1e3, 2)} | '
+                f'{_rounded(step["fallen_m"] * 1e3, 1)} |')
     lines += ['', '| controller | plant | real-time factor | CPU s per simulated s | '
               'CPU vs thermal |', '| --- | --- | --- | --- | --- |']
     for (label, kind), res in results.items():
