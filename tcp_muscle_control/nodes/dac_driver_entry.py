@@ -48,6 +48,8 @@ from tcp_muscle_control.sim.sim_bus import SimBusError
 NODE_NAME, NODE_NAMESPACE = 'dac_driver', DEFAULT_NAMESPACE
 #: The start of stage 1's line on stderr once the chip is at 0 V.
 ZEROED_TEXT = f'all {CHANNELS} channels at code 0 before rclpy'
+#: The guardian's chip kind of the DAC driver.
+GUARDIAN_CHIP = 'tlv5628'
 
 
 def first_values(argv):
@@ -99,16 +101,11 @@ def first_word(argv):
     dac_backend.hold(values, opened)
     _say(fqn, f'{ZEROED_TEXT} (backend {values["backend"]})')
     try:
-        output_guardian.prestart(dac_driver_chip(), values)
+        output_guardian.prestart(GUARDIAN_CHIP, values)
     except output_guardian.GuardianError:
         # The node starts its own and refuses to run without one, saying why.
         pass
     return values
-
-
-def dac_driver_chip():
-    """Return the guardian's chip kind of the DAC driver."""
-    return 'tlv5628'
 
 
 def _say(fqn, text):
