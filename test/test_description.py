@@ -13,6 +13,7 @@ from urdf_parser_py.urdf import URDF
 import yaml
 
 from conftest import CONFIG, REPO
+from tcp_muscle_control.description.dimensions import package_path
 from tcp_muscle_control.description.files import DIMENSIONS, expand, MACRO, TOP_LEVEL
 from tcp_muscle_control.description.joints import from_dimensions
 from tcp_muscle_control.hand_names import FINGERS, GRIP_JOINT, load_cell_frame
@@ -213,3 +214,24 @@ def test_hand_states_parameters_are_documented():
     page = (REPO / 'doc' / 'description.md').read_text()
     for name in names:
         assert f'| `{name}` |' in page, name
+
+
+def test_package_files_are_found_in_a_colcon_install_prefix(tmp_path):
+    # colcon's isolated layout: <install>/<pkg>/lib/python3.11/site-packages/<pkg>/... and
+    # <install>/<pkg>/share/<pkg>/{urdf,config,systemd}; hand_state, the Fast DDS profile and
+    # install_service all read from the share.
+    prefix = tmp_path / 'install' / 'tcp_muscle_control'
+    module = (prefix / 'lib' / 'python3.11' / 'site-packages' / 'tcp_muscle_control' /
+              'description' / 'dimensions.py')
+    module.parent.mkdir(parents=True)
+    module.write_text('')
+    share = prefix / 'share' / 'tcp_muscle_control'
+    for parts in (('urdf', TOP_LEVEL), ('config', 'fastdds_profile.xml'),
+                  ('systemd', 'tcp_muscle_hand.service.in')):
+        share.joinpath(*parts).parent.mkdir(parents=True, exist_ok=True)
+        share.joinpath(*parts).write_text('x')
+        found, tried = package_path(*parts, here=module)
+        assert found == share.joinpath(*parts), tried
+    missing, tried = package_path('urdf', 'nothing.xacro', here=module)
+    assert missing is None
+    assert share / 'urdf' / 'nothing.xacro' in tried

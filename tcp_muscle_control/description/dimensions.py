@@ -21,22 +21,38 @@ MACRO = 'hbs2_hand_macro.urdf.xacro'
 DIMENSIONS = 'hbs2_hand_dimensions.yaml'
 
 
+def package_path(*parts, here=None):
+    """
+    Return ``<root>/<parts>`` where it exists: the source tree first, then an installed share.
+
+    The roots are the source tree's top (``urdf/``, ``config/``, ``systemd/``), the
+    ``share/tcp_muscle_control`` of the prefix this package is installed in (colcon's
+    ``<prefix>/lib/pythonX.Y/site-packages/tcp_muscle_control/<layer>/<module>.py``) and the
+    one of ``sys.prefix`` (a pip venv).
+
+    :param here: a module of the package two levels down (default, this one).
+    :return: ``(path, candidates)``: the path (None when no root holds it) and every one tried.
+    """
+    here = Path(here or __file__).resolve()
+    roots = [here.parents[2]]
+    if len(here.parents) > 5:
+        roots.append(here.parents[5] / 'share' / PACKAGE)
+    roots.append(Path(sys.prefix) / 'share' / PACKAGE)
+    candidates = [root.joinpath(*parts) for root in roots]
+    return next((path for path in candidates if path.exists()), None), candidates
+
+
 def urdf_dir():
     """
     Return the directory holding the description (source tree or installed share).
 
     :raises FileNotFoundError: when neither holds ``urdf/hbs2_hand.urdf.xacro``.
     """
-    here = Path(__file__).resolve()
-    candidates = [here.parents[2] / 'urdf']
-    if len(here.parents) > 6:
-        # <prefix>/lib/pythonX.Y/site-packages/tcp_muscle_control/description/dimensions.py
-        candidates.append(here.parents[6] / 'share' / PACKAGE / 'urdf')
-    candidates.append(Path(sys.prefix) / 'share' / PACKAGE / 'urdf')
-    for path in candidates:
-        if (path / TOP_LEVEL).is_file():
-            return path
-    raise FileNotFoundError(f'urdf/{TOP_LEVEL} not found in {", ".join(map(str, candidates))}')
+    path, candidates = package_path('urdf', TOP_LEVEL)
+    if path is None:
+        raise FileNotFoundError(f'urdf/{TOP_LEVEL} not found in '
+                                f'{", ".join(str(c.parent) for c in candidates)}')
+    return path.parent
 
 
 def load_dimensions(path=None):

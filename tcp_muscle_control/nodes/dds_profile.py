@@ -19,8 +19,8 @@ Nothing here imports rclpy.
 
 import fcntl
 import os
-from pathlib import Path
-import sys
+
+from tcp_muscle_control.description.dimensions import package_path
 
 #: The variable Fast DDS 2.x reads its XML profiles from.
 DDS_PROFILE_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
@@ -33,16 +33,8 @@ def package_file(name):
 
     :return: the path, or None when neither exists.
     """
-    here = Path(__file__).resolve()
-    candidates = [here.parents[2] / 'config' / name]
-    # <prefix>/lib/pythonX.Y/site-packages/tcp_muscle_control/nodes/<this file>
-    if len(here.parents) > 5:
-        candidates.append(here.parents[5] / 'share' / 'tcp_muscle_control' / 'config' / name)
-    candidates.append(Path(sys.prefix) / 'share' / 'tcp_muscle_control' / 'config' / name)
-    for path in candidates:
-        if path.is_file():
-            return path
-    return None
+    path, _ = package_path('config', name)
+    return path if path is not None and path.is_file() else None
 
 
 def use_package_profile(environ=None):

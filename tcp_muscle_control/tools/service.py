@@ -30,6 +30,7 @@ import shlex
 import sys
 
 from tcp_muscle_control import hand_names as names
+from tcp_muscle_control.description.dimensions import package_path
 
 UNIT_NAME = 'tcp_muscle_hand.service'
 TEMPLATE = 'tcp_muscle_hand.service.in'
@@ -94,15 +95,11 @@ def check_main(args=None):
 
 def share_dir():
     """Return the directory holding ``systemd/`` (source tree or installed share)."""
-    here = Path(__file__).resolve()
-    candidates = [here.parents[2]]
-    if len(here.parents) > 5:
-        candidates.append(here.parents[5] / 'share' / 'tcp_muscle_control')
-    candidates.append(Path(sys.prefix) / 'share' / 'tcp_muscle_control')
-    for path in candidates:
-        if (path / 'systemd' / TEMPLATE).is_file():
-            return path
-    raise FileNotFoundError(f'systemd/{TEMPLATE} not found in {", ".join(map(str, candidates))}')
+    path, candidates = package_path('systemd', TEMPLATE)
+    if path is None:
+        raise FileNotFoundError(f'systemd/{TEMPLATE} not found in '
+                                f'{", ".join(str(c.parents[1]) for c in candidates)}')
+    return path.parents[1]
 
 
 def bin_dir():
