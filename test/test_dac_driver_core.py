@@ -128,6 +128,21 @@ def test_watchdog_zeroes_a_silent_channel_only():
     assert _status(sup, 'thumb', 0.8).level == OK
 
 
+def test_a_restarted_watch_times_out_only_after_the_next_command():
+    # The lifecycle deactivate: commands are dropped meanwhile, so none is late.
+    config, emu, sup = _rig(command_timeout_s=0.5)
+    sup.command('index', 16.0, 0.0)
+    sup.zero_all(0.1)
+    sup.restart_watch()
+    assert sup.tick(30.0) == [] and not any(ch.timed_out for ch in sup.channels.values())
+    assert _status(sup, 'index', 30.0).level == OK
+    # After the activation the watch runs from the first command on, as at the start.
+    sup.command('index', 16.0, 31.0)
+    assert sup.tick(31.4) == []
+    assert [f for f, _ in sup.tick(31.6)] == ['index']
+    assert _status(sup, 'index', 31.6).level == ERROR
+
+
 def test_estop_latches_every_channel_until_released():
     config, emu, sup = _rig()
     for finger in FINGERS:

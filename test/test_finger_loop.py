@@ -192,6 +192,23 @@ def test_stale_measurement_outputs_zero_and_recovers(cfg):
     assert loop.counts['missed_samples'] > 0
 
 
+def test_a_restarted_watch_counts_from_the_activation(cfg):
+    # The lifecycle activate after a pause: no sample was taken meanwhile.
+    loop = FingerLoop(cfg)
+    timeout = loop.stale_timeout_s
+    loop.set_setpoint(0.05)
+    loop.on_sample(0.0, 10.0)
+    loop.pause()
+    loop.restart_watch(50.0)
+    assert loop.check_stale(50.0 + 0.99 * timeout) is None and not loop.stale
+    assert loop.counts['stale_events'] == 0
+    # A load cell that stays silent after the activation is still caught.
+    assert 'stale' in loop.check_stale(50.0 + 1.01 * timeout)
+    # A sample after the restart counts from itself.
+    loop.on_sample(0.0, 60.0)
+    assert loop.check_stale(60.0 + 0.99 * timeout) is None
+
+
 @pytest.mark.parametrize('kind', ['pi', 'tsk'])
 def test_resume_after_stale_is_bumpless(cfg, kind):
     """The first step after an outage outputs the last command that drove the finger."""

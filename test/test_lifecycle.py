@@ -209,3 +209,53 @@ def test_a_configure_that_fails_on_a_bad_parameter_leaves_the_node_unconfigured(
         assert rig.change(Transition.TRANSITION_CONFIGURE) and rig.state() == 'inactive'
     finally:
         rig.close()
+
+
+def _silent_dac(context, bus):
+    from tcp_muscle_control.nodes.dac_driver import DacDriverNode
+    return DacDriverNode(context=context, namespace=NS, parameter_overrides=[
+        Parameter('sim_bus', value=bus.name), Parameter('autostart', value=False),
+        Parameter('command_timeout_s', value=0.3)])
+
+
+def _silent_controller(context, bus):
+    return _controller(context, bus, stale_timeout_periods=2)
+
+
+@pytest.mark.parametrize('kind, make', [('dac', _silent_dac), ('controller', _silent_controller)])
+def test_an_inactive_node_reports_no_timeout_of_the_inputs_it_drops(rclpy_context, bus, kind,
+                                                                    make):
+    # `ros2 lifecycle set ... deactivate`, then `activate` later: the inputs dropped meanwhile
+    # are no command timeout (ERROR per channel) and no stale load cell (ERROR), during the
+    # pause or at the activation; the watchdogs still catch silence after it.
+    rig = Rig(rclpy_context, make(rclpy_context, bus))
+    probe = Probe(rig, kind, bus)
+    node = rig.node
+
+    def late():
+        if kind == 'dac':
+            return [f for f, ch in node.supervisor.channels.items() if ch.timed_out]
+        return node.loop.counts['stale_events']
+
+    def silent_for(seconds):
+        start = rig.client.get_clock().now().nanoseconds
+        rig.spin(lambda: rig.client.get_clock().now().nanoseconds - start > seconds * 1e9,
+                 seconds + 5.0)
+
+    try:
+        assert rig.change(Transition.TRANSITION_CONFIGURE)
+        assert rig.change(Transition.TRANSITION_ACTIVATE) and probe.drives()
+        timeout_s = 0.3 if kind == 'dac' else node.loop.stale_timeout_s
+        assert rig.change(Transition.TRANSITION_DEACTIVATE)
+        assert not late()
+        # The node's own watchdog timer runs meanwhile, for three timeouts.
+        silent_for(3 * timeout_s)
+        assert not late(), f'{kind}: a timeout while inactive'
+        assert rig.change(Transition.TRANSITION_ACTIVATE)
+        silent_for(0.5 * timeout_s)
+        assert not late(), f'{kind}: a timeout at the activation'
+        # The watchdogs still work: input once, then silence.
+        assert probe.drives()
+        assert rig.spin(lambda: late(), 10 * timeout_s + 5.0), f'{kind}: no timeout'
+    finally:
+        rig.close()

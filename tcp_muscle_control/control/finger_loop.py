@@ -752,6 +752,15 @@ class FingerLoop:
         cfg = self.config
         return cfg.values['stale_timeout_periods'] * cfg.period_s
 
+    def restart_watch(self, now_s):
+        """
+        Watch for samples from ``now_s`` on, as at the start (the node's lifecycle activate).
+
+        A paused loop takes no samples, so the time since the last one says nothing about the
+        load cell; the stale timeout runs again from the activation.
+        """
+        self._watch_from_s = float(now_s)
+
     def check_stale(self, now_s):
         """
         Run the stale-measurement watchdog.
@@ -760,11 +769,9 @@ class FingerLoop:
         :return: the reason when stale (publish 0 V**2), else None.
         """
         now = float(now_s)
-        since = self.last_received_s
-        if since is None:
-            if self._watch_from_s is None:
-                self._watch_from_s = now
-            since = self._watch_from_s
+        if self.last_received_s is None and self._watch_from_s is None:
+            self._watch_from_s = now
+        since = max(t for t in (self.last_received_s, self._watch_from_s) if t is not None)
         age = now - since
         if age <= self.stale_timeout_s:
             return None

@@ -273,6 +273,17 @@ class DacSupervisor:
             out.append((finger, q))
         return out
 
+    def restart_watch(self):
+        """
+        Watch every channel's commands afresh, as at the start (the lifecycle deactivate).
+
+        A deactivated driver drops the commands it gets, so no timeout runs until the first
+        command after its activation; the outputs are at 0 V until then.
+        """
+        for ch in self.channels.values():
+            ch.last_command_s = None
+            ch.timed_out = False
+
     # -- diagnostics --------------------------------------------------------------------
 
     def command_rate_hz(self, finger, now_s):

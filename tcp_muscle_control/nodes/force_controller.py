@@ -184,7 +184,11 @@ class ForceControllerNode(Managed, QuietEvents, LifecycleNode):
     def activate_node(self):
         """Control runs again from the setpoint it kept, re-acquired from the fresh force."""
         with self._lock:
-            self._publish_status(self._now_s())
+            now = self._now_s()
+            if self.loop is not None:
+                # No samples were taken while inactive: the stale timeout starts from now.
+                self.loop.restart_watch(now)
+            self._publish_status(now)
 
     def deactivate_node(self):
         """
@@ -539,6 +543,10 @@ class ForceControllerNode(Managed, QuietEvents, LifecycleNode):
             return
         was = self.loop.stale
         now = self._now_s()
+        if not self.active:
+            # Samples are ignored while inactive: their absence is no stale load cell.
+            self._publish_status(now)
+            return
         reason = self.loop.check_stale(now)
         self._publish_status(now)
         if reason is None:

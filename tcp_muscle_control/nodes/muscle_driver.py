@@ -174,6 +174,8 @@ class MuscleDriverNode(Managed, QuietEvents, LifecycleNode):
         """Every output to 0 V now; commands are counted and ignored until activated."""
         if self.supervisor is not None:
             self._publish_applied(self.supervisor.zero_all(time.monotonic(), 'inactive'))
+            # Commands are dropped from now on: no command timeout until one is applied.
+            self.supervisor.restart_watch()
 
     @locked
     def cleanup_node(self):
