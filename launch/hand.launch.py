@@ -59,7 +59,7 @@ from launch.actions import (DeclareLaunchArgument, ExecuteProcess, LogInfo, Opaq
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
 from launch.substitutions import (Command, EqualsSubstitution, FindExecutable,
-                                  LaunchConfiguration, PythonExpression)
+                                  LaunchConfiguration, PythonExpression, TextSubstitution)
 from launch.utilities import normalize_to_list_of_substitutions, perform_substitutions
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
@@ -124,7 +124,28 @@ def check_sections(context):
     return []
 
 
-def _muscle_driver(namespace, config, wiring, muscle_driver):
+def _frozen(context, value):
+    """Return ``value`` performed in ``context``, as a substitution that needs no context."""
+    return TextSubstitution(text=perform_substitutions(
+        context, normalize_to_list_of_substitutions(value)))
+
+
+def _muscle_driver_here(context, namespace, config, wiring, muscle_driver):
+    """
+    Return the muscle driver with every argument's value of this scope (see _muscle_driver).
+
+    Its exit handler runs in launch's top-level scope, where the launch arguments of an
+    including file's ``IncludeLaunchDescription`` are gone (``launch configuration 'sim_bus'
+    does not exist``), so it is given their values, not the arguments.
+    """
+    after = {key: _frozen(context, LaunchConfiguration(key))
+             for key in ('on_driver_exit', 'respawn_delay')}
+    return _muscle_driver(namespace, _frozen(context, config),
+                          {key: _frozen(context, value) for key, value in wiring.items()},
+                          _frozen(context, muscle_driver), after)
+
+
+def _muscle_driver(namespace, config, wiring, muscle_driver, after):
     """Return the muscle driver (the one ``muscle_driver`` names) and its exit handlers."""
     backend, sim_bus = wiring['backend'], wiring['sim_bus']
     drivers = [
@@ -140,16 +161,17 @@ def _muscle_driver(namespace, config, wiring, muscle_driver):
     ]
     handlers = [RegisterEventHandler(OnProcessExit(
         target_action=driver, on_exit=lambda event, context, kind=kind: _on_driver_exit(
-            event, context, kind, namespace, config, wiring, muscle_driver)))
+            event, context, kind, config, wiring, muscle_driver, after)))
         for driver, kind in zip(drivers, ('dac', 'pwm'))]
     return drivers + handlers
 
 
-def _on_driver_exit(event, context, kind, namespace, config, wiring, muscle_driver):
-    # The driver's own namespace, with any PushRosNamespace of an including file in front.
+def _on_driver_exit(event, context, kind, config, wiring, muscle_driver, after):
+    # The driver's own namespace, with any PushRosNamespace of an including file in front:
+    # absolute, so the respawned driver gets it without the push (gone in this scope too).
+    namespace = event.action.expanded_node_namespace
     zero = [ExecutableInPackage('zero_outputs', PACKAGE), '--driver', kind, '--namespace',
-            event.action.expanded_node_namespace, '--params-file', config,
-            '--backend', wiring['backend']]
+            namespace, '--params-file', config, '--backend', wiring['backend']]
     if perform_substitutions(context, normalize_to_list_of_substitutions(wiring['sim_bus'])):
         zero += ['--sim-bus', wiring['sim_bus']]
     if context.is_shutdown:
@@ -158,13 +180,13 @@ def _on_driver_exit(event, context, kind, namespace, config, wiring, muscle_driv
                         for part in zero], timeout=ZERO_TIMEOUT_S, check=False)
         return None
     step = ExecuteProcess(cmd=zero, name='zero_outputs', output='screen')
-    if LaunchConfiguration('on_driver_exit').perform(context) == 'shutdown':
+    if after['on_driver_exit'].perform(context) == 'shutdown':
         reason = (f'{event.action.name} exited ({event.returncode}), outputs zeroed: '
                   'shutting the hand down (on_driver_exit:=shutdown)')
         then = [LogInfo(msg=reason), Shutdown(reason=reason)]
     else:
-        then = [TimerAction(period=LaunchConfiguration('respawn_delay'),
-                            actions=_muscle_driver(namespace, config, wiring, muscle_driver))]
+        then = [TimerAction(period=after['respawn_delay'], actions=_muscle_driver(
+            namespace, config, wiring, muscle_driver, after))]
     return [RegisterEventHandler(OnProcessExit(target_action=step, on_exit=then)), step]
 
 
@@ -242,7 +264,8 @@ def generate_launch_description():
         OpaqueFunction(function=check_namespace),
         OpaqueFunction(function=check_sections),
         # The muscle driver first: it writes 0 to every output before anything else runs.
-        *_muscle_driver(namespace, config, wiring, muscle_driver),
+        OpaqueFunction(function=_muscle_driver_here,
+                       args=[namespace, config, wiring, muscle_driver]),
         Node(package=PACKAGE, executable='muscle_sim', name='muscle_sim', namespace=namespace,
              parameters=[config, {'sim_bus': sim_bus, 'muscle_driver': muscle_driver,
                                   'strict_parameters': wiring['strict_parameters']}],

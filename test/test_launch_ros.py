@@ -23,8 +23,11 @@ launch = pytest.importorskip('launch')
 launch_ros = pytest.importorskip('launch_ros')
 
 from launch import LaunchContext, LaunchDescription  # noqa: E402, I100, I202
-from launch.actions import GroupAction, IncludeLaunchDescription  # noqa: E402
+from launch.actions import (ExecuteProcess, GroupAction,  # noqa: E402
+                            IncludeLaunchDescription, RegisterEventHandler, TimerAction)
+from launch.events.process import ProcessExited  # noqa: E402
 from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
+from launch.utilities import perform_substitutions  # noqa: E402
 from launch.utilities import visit_all_entities_and_collect_futures  # noqa: E402
 from launch_ros.actions import Node, PushRosNamespace  # noqa: E402
 from test_undeclared_parameters import MISNAMED  # noqa: E402
@@ -49,6 +52,7 @@ def share_prefix(tmp_path, monkeypatch):
     (share / 'ament_index' / 'resource_index' / 'packages').mkdir(parents=True)
     (share / 'ament_index' / 'resource_index' / 'packages' / 'tcp_muscle_control').touch()
     shutil.copytree(REPO / 'config', share / 'tcp_muscle_control' / 'config')
+    shutil.copytree(REPO / 'urdf', share / 'tcp_muscle_control' / 'urdf')
     monkeypatch.setenv('AMENT_PREFIX_PATH', str(tmp_path))
     return tmp_path
 
@@ -170,6 +174,47 @@ def test_description_true_starts_robot_state_publisher_in_the_namespace(share_pr
     assert rsp.expanded_node_namespace == '/robot/left_hand'
     state = by_name['/robot/left_hand/hand_state']
     assert ParamFile(param_files(state)).node_params(state.node_name)['frame_prefix'] == 'left_'
+
+
+def _exited(context, action, returncode=-9):
+    """Run the handlers launch would run when ``action``'s process exits; their actions."""
+    event = ProcessExited(action=action, name=action.name, cmd=[], cwd=None, env=None, pid=1,
+                          returncode=returncode)
+    out = []
+    for handler in [h for h in context._event_handlers if h.matches(event)]:
+        out += handler.handle(event, context) or []
+    return out
+
+
+def test_an_included_hands_driver_exit_is_zeroed_and_respawned_in_its_namespace(
+        share_prefix, started):
+    # launch runs the exit handler in its top-level scope, where the include's arguments
+    # (sim_bus, params_file, ...) and the pushed namespace are gone.
+    zero = share_prefix / 'lib' / 'tcp_muscle_control' / 'zero_outputs'
+    zero.parent.mkdir(parents=True)
+    zero.touch(mode=0o755)
+    context = evaluate(LaunchDescription([GroupAction([PushRosNamespace('robot1'), include(
+        namespace='left_hand', sim_bus='bus_l', respawn_delay='0.5')])]))
+    assert 'sim_bus' not in context.launch_configurations
+    driver = next(n for n in started if n.node_name == '/robot1/left_hand/dac_driver')
+    actions = _exited(context, driver)
+    step = next(a for a in actions if isinstance(a, ExecuteProcess))
+    for action in actions:
+        if isinstance(action, RegisterEventHandler):
+            visit_all_entities_and_collect_futures(action, context)
+    config = share_prefix / 'share' / 'tcp_muscle_control' / 'config' / CONFIG.name
+    assert [perform_substitutions(context, part) for part in step.cmd] == [
+        str(zero), '--driver', 'dac', '--namespace', '/robot1/left_hand',
+        '--params-file', str(config), '--backend', 'sim', '--sim-bus', 'bus_l']
+    timer = next(a for a in _exited(context, step, 0) if isinstance(a, TimerAction))
+    assert float(perform_substitutions(context, timer.period)) == 0.5
+    started.clear()
+    for action in timer.actions:
+        visit_all_entities_and_collect_futures(action, context)
+    again = next(n for n in started if n.node_name.endswith('dac_driver'))
+    assert again.expanded_node_namespace == '/robot1/left_hand'
+    values = ParamFile(param_files(again)).node_params(again.node_name)
+    assert values['sim_bus'] == 'bus_l' and values['autostart'] is True
 
 
 def test_description_false_leaves_the_description_to_the_robot(share_prefix, started):
