@@ -95,6 +95,25 @@ ARGVS = [
 @pytest.mark.dds
 @pytest.mark.parametrize('ros_args', ARGVS, ids=['file', 'ns_p', 'p_first_node_ns', 'node'])
 def test_the_values_are_those_rcl_gives_the_node(domain_id, ros_args):
+    _check_against_rcl(domain_id, ros_args)
+
+
+@pytest.mark.dds
+def test_launch_ros_command_line_reads_as_rcl_reads_it(domain_id, tmp_path):
+    # What launch_ros gave dac_driver (from its /proc/<pid>/cmdline) for hand.launch.py
+    # included under PushRosNamespace('robot1'): the name and namespace remaps, the hand
+    # config, then the file launch_ros writes for the launch file's dict, under the full name.
+    written = _params_file(tmp_path, 'launch_params_x1y2z3w4',
+                           '/robot1/hand/dac_driver:\n  ros__parameters:\n    autostart: true\n'
+                           '    backend: sim\n    sim_bus: bus_l\n    strict_parameters: false\n')
+    fqn, values = _check_against_rcl(domain_id, [
+        '-r', '__node:=dac_driver', '-r', '__ns:=/robot1/hand', '--params-file', str(CONFIG),
+        '--params-file', written])
+    assert fqn == '/robot1/hand/dac_driver' and values['sim_bus'] == 'bus_l'
+
+
+def _check_against_rcl(domain_id, ros_args):
+    """Assert the first stage reads ``ros_args`` as rcl does; return ``(fqn, values)``."""
     import rclpy
     from rclpy.context import Context
     from rclpy.node import Node
@@ -116,6 +135,7 @@ def test_the_values_are_those_rcl_gives_the_node(domain_id, ros_args):
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+    return fqn, values
 
 
 # Stage 1 alone in a fresh interpreter: the words are on the bus before rclpy is imported.
