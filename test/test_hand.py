@@ -265,8 +265,9 @@ def test_sigterm_zeroes_every_channel(processes, harness, bus_name, overrides, e
     harness.send_setpoint('index', 0.08)
     assert harness.spin_until(lambda: any(v > 0.0 for v in harness.applied['index']), 10.0)
     with SimBus(bus_name) as bus:
-        # Driven when the signal comes: the shipped MPC rises by V_max**2 and may coast at 0 V
-        # for a sample or two before it holds, so the first command seen is not enough.
+        # Driven when the signal comes: the first command seen is not enough, as the shipped
+        # MPC can ask 0 V**2 for a sample on its way up when its samples come late (a loaded
+        # machine at T = 0.05 s read the bus in such a sample).
         assert harness.spin_until(lambda: bus.dac_voltage(1) > 0.0, 10.0)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(20.0) == 0
