@@ -15,8 +15,10 @@ worst.
 """
 
 from contextlib import ExitStack
+import json
 import os
 import signal
+import subprocess
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -211,3 +213,23 @@ def test_a_clean_exit_takes_the_guardian_with_it(processes, bus, ros, tmp_path):
     assert not any(bus.pwm_duties())
     # The guardian prints only when it writes; the driver wrote the last zeros itself.
     assert '[output guardian]' not in processes.output(proc)
+
+
+def test_a_driver_started_outside_the_source_tree_arms_its_guardian(bus, tmp_path):
+    # A driver whose cwd and sys.path hold no copy of the package (an editable install is
+    # found through a site hook, which the guardian's `python -S` skips): its guardian must
+    # still import the package, open the chip and arm.
+    values = {spec.name: spec.default for spec in dac_specs()}
+    values.update(backend='sim', sim_bus=bus.name)
+    code = ('import json, sys\n'
+            'from tcp_muscle_control.backends.guardian import Guardian\n'
+            'guardian = Guardian.start("tlv5628", json.loads(sys.argv[1]))\n'
+            'print("armed", guardian.pid)\n'
+            'guardian.release()\n')
+    env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
+    done = subprocess.run([sys.executable, '-c', code, json.dumps(values)], cwd=tmp_path,
+                          env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith('armed '), done.stdout
+    # The guardian zeroed the chip when it armed.
+    assert bus.dac_writes(0) > 0

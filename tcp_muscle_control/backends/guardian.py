@@ -53,6 +53,7 @@ Nothing here imports rclpy.
 import argparse
 import json
 import os
+from pathlib import Path
 import select
 import signal
 import socket
@@ -64,6 +65,8 @@ import time
 #: How long a driver waits for its guardian to report armed, s (a cold Python start on a
 #: loaded board).
 READY_TIMEOUT_S = 10.0
+#: The directory the package is imported from (its parent: a source tree or site-packages).
+PACKAGE_ROOT = str(Path(__file__).resolve().parents[2])
 #: How often the guardian retries a failed zeroing write before giving up.
 ZERO_ATTEMPTS = 3
 #: SCHED_FIFO priority the guardian asks for (it sleeps in poll() all its life, so this costs
@@ -173,8 +176,11 @@ class Guardian:
         self._sock = ours
         env = dict(os.environ)
         # -S: no site hooks at start (a tenth of a second on a busy board); the driver's
-        # own path finds the package and the optional hardware modules alike.
-        env['PYTHONPATH'] = os.pathsep.join(p for p in sys.path if p)
+        # own path finds the optional hardware modules, and the package's own root goes
+        # first: an editable install is found by a site hook alone, so without it a driver
+        # started outside the source tree had a guardian that could not import the package.
+        env['PYTHONPATH'] = os.pathsep.join(
+            dict.fromkeys([PACKAGE_ROOT] + [p for p in sys.path if p]))
         argv = [python or sys.executable, '-S', '-m', __name__, '--parent', str(os.getpid()),
                 '--fd', str(theirs.fileno()), '--chip', chip]
         try:
@@ -229,7 +235,11 @@ class Guardian:
                 self._abandon()
                 raise GuardianError(f'the output guardian did not report armed within '
                                     f'{timeout_s:g} s')
-            chunk = self._sock.recv(4096)
+            try:
+                chunk = self._sock.recv(4096)
+            except ConnectionResetError:
+                # It exited with the driver's values unread (a reset, not an end of file).
+                chunk = b''
             if not chunk:
                 code = self.process.wait()
                 raise GuardianError(f'the output guardian exited (status {code}) before '
