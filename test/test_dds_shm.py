@@ -57,3 +57,36 @@ def test_only_the_files_of_dead_processes_are_removed(tmp_path):
     # Its owner gone, the live participant's files are stale too.
     assert sorted(remove_stale(tmp_path, now_s=time.time() + 120.0)) == sorted(ALIVE)
     assert sorted(os.listdir(tmp_path)) == sorted(OTHERS)
+
+
+BREAK = '''
+import os, signal, sys, time
+from pathlib import Path
+from tcp_muscle_control.nodes import dds_shm
+d = Path(sys.argv[1])
+unlink = Path.unlink
+
+
+def unlink_during_a_break(self, *args, **kwargs):
+    # The kernel's lease-break notice to the holder: SIGIO, as when another process opens
+    # the file while the lease is held.
+    os.kill(os.getpid(), signal.SIGIO)
+    return unlink(self, *args, **kwargs)
+
+
+Path.unlink = unlink_during_a_break
+removed = dds_shm.remove_stale(d, now_s=time.time() + 3600.0)
+print(sorted(removed), signal.getsignal(signal.SIGIO) == signal.SIG_DFL, flush=True)
+'''
+
+
+def test_a_lease_break_during_the_removal_does_not_end_the_process(tmp_path):
+    # SIGIO's default action ends a process: the removal ignores it while it holds leases,
+    # and restores the default after.
+    for name in ('fastrtps_port7415', 'fastrtps_port7415_el'):
+        (tmp_path / name).write_bytes(b'\0' * 64)
+    done = subprocess.run([sys.executable, '-c', BREAK, str(tmp_path)], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, (done.returncode, done.stderr)
+    assert done.stdout.split() == ["['fastrtps_port7415',", "'fastrtps_port7415_el']", 'True']
+    assert not list(tmp_path.iterdir())

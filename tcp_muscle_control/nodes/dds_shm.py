@@ -19,16 +19,25 @@ mapping of it exists. A file is removed only when:
 * the write lease is granted; the file is unlinked while the lease is held, so a process
   opening it meanwhile waits for the lease to be released.
 
+The kernel tells a lease's holder that another process opens the file by SIGIO, whose default
+action ends the holder: a process starting Fast DDS beside the removal (a second hand on the
+same domain, which opens the same port files) ended a hand that way. So the removal runs
+with SIGIO ignored, and only in the main thread, the one that can set it; off the main thread
+it removes nothing.
+
 The ``hand`` runs :func:`remove_stale` at start; ``make test`` (test/conftest.py) at its
 end; ``python -m tcp_muscle_control.nodes.dds_shm`` by hand or from a service's
 ``ExecStartPre`` (doc/robot.md). Nothing here imports ROS.
 """
 
+from contextlib import contextmanager
 import fcntl
 import os
 from pathlib import Path
 import re
+import signal
 import sys
+import threading
 import time
 
 SHM_DIR = Path('/dev/shm')
@@ -82,9 +91,22 @@ def remove_stale(directory=SHM_DIR, min_age_s=MIN_AGE_S, now_s=None):
         names = sorted(os.listdir(directory))
     except OSError:
         return []
-    return [name for name in names if _NAMES.match(name)
-            and _old_and_mine(directory / name, now_s, min_age_s)
-            and _remove_if_unused(directory / name)]
+    stale = [name for name in names if _NAMES.match(name)
+             and _old_and_mine(directory / name, now_s, min_age_s)]
+    if not stale or threading.current_thread() is not threading.main_thread():
+        return []
+    with _lease_breaks_ignored():
+        return [name for name in stale if _remove_if_unused(directory / name)]
+
+
+@contextmanager
+def _lease_breaks_ignored():
+    """Ignore SIGIO (a lease break's signal) in the block, then restore what it was."""
+    before = signal.signal(signal.SIGIO, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGIO, before)
 
 
 def main(args=None):
