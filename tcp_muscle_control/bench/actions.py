@@ -32,6 +32,7 @@ import numpy as np
 from tcp_muscle_control.bench.pipeline import channel_map
 from tcp_muscle_control.bench.procs import cpu_rates, stop, thread_times
 from tcp_muscle_control.hand_names import DEFAULT_NAMESPACE
+from tcp_muscle_control.nodes.dds_profile import package_file
 
 FINGER = 'index'
 FORCE_N = 0.05
@@ -220,7 +221,6 @@ def report(result):
 
 def main(args=None):
     """Run the bench and print its table."""
-    from tcp_muscle_control.nodes.dds_profile import package_file
     parser = argparse.ArgumentParser(prog='bench.actions', description=__doc__.split('\n')[1])
     parser.add_argument('--config', default=str(package_file('hbs2_hand.yaml')))
     parser.add_argument('--trials', type=int, default=20)

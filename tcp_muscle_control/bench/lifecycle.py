@@ -25,6 +25,7 @@ import uuid
 
 from tcp_muscle_control.bench.actions import idle_rounds
 from tcp_muscle_control.bench.procs import reserve_domain_id
+from tcp_muscle_control.nodes.dds_profile import package_file
 
 VARIANTS = {'services': (), 'none': ('--no-lifecycle-services',)}
 #: Of a node, what a single-threaded executor enters into its wait set at every wake-up.
@@ -126,7 +127,6 @@ def report(result):
 
 def main(args=None):
     """Run the bench and print its table."""
-    from tcp_muscle_control.nodes.dds_profile import package_file
     parser = argparse.ArgumentParser(prog='bench.lifecycle',
                                      description=__doc__.split('\n')[1])
     parser.add_argument('--config', default=str(package_file('hbs2_hand.yaml')))

@@ -62,6 +62,7 @@ from tcp_muscle_control.bench.startup import (_bus_name, _FirstSample, _spin_unt
                                               LAUNCH_PROCESSES, process_cpu_s, StartupBench,
                                               TRY_TIMEOUT_S)
 from tcp_muscle_control.hand_names import FINGERS
+from tcp_muscle_control.nodes.dds_profile import package_file
 from tcp_muscle_control.sim.sim_bus import SimBus
 
 #: The hand's start-up phases: (name, text of the log line that ends it, how many).
@@ -558,8 +559,7 @@ def main(argv=None):
                         help='DAC driver respawns per case')
     parser.add_argument('--steady-s', type=float, default=20.0,
                         help='steady-state window per case, s (0: none)')
-    parser.add_argument('--config', default=str(
-        Path(__file__).resolve().parents[2] / 'config' / 'hbs2_hand.yaml'))
+    parser.add_argument('--config', default=str(package_file('hbs2_hand.yaml')))
     parser.add_argument('--json', help='also write the figures here')
     parser.add_argument('--parts', nargs='+', choices=PARTS, default=list(PARTS),
                         help='what to measure (default: all)')
